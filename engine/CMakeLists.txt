@@ -1,0 +1,23 @@
+# The FAB-MAP library: the model, the likelihoods, the filter, the vocabulary and the
+# evaluation. No DDS and no storage here.
+add_library(fabmap_engine STATIC
+  src/types.cpp
+  src/chow_liu_tree.cpp
+  src/observation_model.cpp
+  src/place_model.cpp
+  src/dense_likelihood.cpp
+  src/place_index.cpp
+  src/location_filter.cpp
+  src/synthetic.cpp
+  src/word_file.cpp
+  src/model_io.cpp
+  src/vocabulary.cpp
+  src/image_folder.cpp
+  src/ground_truth.cpp
+  src/evaluation.cpp
+  src/progress.cpp
+)
+target_include_directories(fabmap_engine PUBLIC include)
+target_link_libraries(fabmap_engine
+  PUBLIC ${OpenCV_LIBS} fmt::fmt
+  PRIVATE fabmap_proto spdlog::spdlog PkgConfig::MATIO)

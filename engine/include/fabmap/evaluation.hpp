@@ -1,0 +1,70 @@
+#pragma once
+// Scoring a run against ground truth (ALGORITHM.md section 8) and drawing PR curves.
+
+#include <cstdint>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+namespace fabmap {
+
+// Which images of a sequence show the same place. Symmetric; the diagonal is ignored.
+class GroundTruth {
+ public:
+  explicit GroundTruth(std::size_t images) : n_(images), same_(images * images, 0) {}
+  std::size_t size() const { return n_; }
+  bool same(std::size_t i, std::size_t j) const { return same_[i * n_ + j] != 0; }
+  void mark(std::size_t i, std::size_t j) { same_[i * n_ + j] = same_[j * n_ + i] = 1; }
+  // Does query k have a true match among images 0..k-1?
+  bool hasEarlierMatch(std::size_t k) const;
+  std::size_t positivePairs() const;  // unordered pairs i != j marked same
+
+ private:
+  std::size_t n_;
+  std::vector<std::uint8_t> same_;
+};
+
+// Loads ground truth by extension:
+//  .bmp/.png/.pgm: an N x N 8-bit image, pixel (i, j) = 255 marks images i and j (RTAB-Map);
+//  .mat: MATLAB file with an N x N matrix `truth`, nonzero = same (City Centre, New College,
+//        Lip6);
+//  .csv/.txt: lines "i,j" of 0-based image indices ('#' comments and a non-numeric first
+//        line are skipped); N is given by `images` or is the largest index + 1.
+// Throws Error when the file is missing, malformed, not square, or does not have `images`
+// rows when `images` > 0.
+GroundTruth loadGroundTruth(const std::filesystem::path& path, std::size_t images = 0);
+
+// One query's outcome: the best earlier place and whether it shows the query's place.
+struct QueryOutcome {
+  bool hasCandidate = false;  // an earlier place was eligible
+  double posterior = 0.0;     // of the best earlier place
+  bool correct = false;       // ground truth marks it (any image of it) as the same place
+  bool hasTrueMatch = false;  // the query has a true match among earlier images
+};
+
+struct PrPoint {
+  double threshold;
+  double precision;
+  double recall;
+};
+
+struct PrEvaluation {
+  std::size_t queries = 0;
+  std::size_t queriesWithTrueMatch = 0;
+  double recallAt100Precision = 0.0;
+  double thresholdAt100Precision = 1.0;  // lowest threshold with no false positive
+  std::vector<PrPoint> curve;            // one point per distinct threshold, decreasing
+};
+
+PrEvaluation evaluatePrecisionRecall(const std::vector<QueryOutcome>& outcomes);
+
+struct PrSeries {
+  std::string label;
+  std::vector<PrPoint> curve;
+};
+
+// Draws precision (y) against recall (x) for each series into a PNG.
+void plotPrecisionRecall(const std::filesystem::path& png, const std::string& title,
+                         const std::vector<PrSeries>& series);
+
+}  // namespace fabmap

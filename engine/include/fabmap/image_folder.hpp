@@ -1,0 +1,24 @@
+#pragma once
+// Image sequences on disk.
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+namespace fabmap {
+
+// "Natural" order: runs of digits compare as numbers, so 2.jpg < 10.jpg. This is the
+// "sorted file order" of every command: image k of a sequence is the k-th file in it.
+bool naturalLess(const std::string& a, const std::string& b);
+
+// The image files (jpg, jpeg, png, bmp, pgm, ppm, tif, tiff, webp) directly in `dir`, in
+// natural order of their names. Throws Error when `dir` is not a folder or has no image.
+std::vector<std::filesystem::path> listImages(const std::string& dir);
+
+// Loads an image as 8-bit grey. Throws Error naming the file when it cannot be decoded or
+// is empty.
+cv::Mat loadGreyImage(const std::filesystem::path& path);
+
+}  // namespace fabmap

@@ -1,0 +1,115 @@
+#pragma once
+// The recursive Bayes filter over places (ALGORITHM.md section 5): motion-model prior per
+// robot, new-place likelihood by sampling or mean field, normalisation, data association.
+
+#include <cstdint>
+#include <deque>
+#include <string>
+#include <unordered_map>
+#include <vector>
+
+#include "fabmap/observation_model.hpp"
+#include "fabmap/place_index.hpp"
+
+namespace fabmap {
+
+enum class NewPlaceMethod {
+  Sampling,   // mean of p(Z | L_s) over place models made from single training observations
+  MeanField,  // p(Z | L_avg), L_avg the place with no observations (existence = prior)
+};
+NewPlaceMethod parseNewPlaceMethod(const std::string& name);  // "sampling" | "mean-field"
+std::string toString(NewPlaceMethod method);
+
+enum class Association {
+  LoopClosure,     // update the best place when its posterior >= loopThreshold, else add
+  AlwaysNewPlace,  // score, then add the observation as a new place (openFABMAP's tools)
+  LocalizeOnly,    // score only: neither the map nor the robot's state changes
+};
+Association parseAssociation(const std::string& name);  // "loop-closure" | "new-place" | "localize"
+std::string toString(Association mode);
+
+// Every constant of the filter. Defaults are the anchor's (openFABMAP) where it has one.
+struct FilterParameters {
+  // Prior mass of "a place not in the map" (anchor: 0.9).
+  double pNew = 0.9;
+  // Of the prior mass on mapped places, the share that follows the motion model from the
+  // robot's previous posterior; the rest is spread uniformly so that a loop can close
+  // anywhere, whatever the previous belief.
+  double motionWeight = 0.5;
+  // Motion model: of a place's previous mass, this share moves to its temporal neighbours
+  // (half to the place made just before it by the same robot, half to the one made just
+  // after), the rest stays (anchor's neighbour bias: 0.5).
+  double neighbourBias = 0.5;
+  // Data association: a loop closes when the best place's posterior is at least this.
+  double loopThreshold = 0.99;
+  // Places a robot made or updated in its last `excludeRecent` observations cannot close a
+  // loop for it: consecutive images look alike without being a revisit.
+  std::uint32_t excludeRecent = 10;
+  NewPlaceMethod newPlace = NewPlaceMethod::Sampling;
+  // n_s: the first `samples` observations of the sampling set are used (0 = all).
+  std::uint32_t samples = 0;
+
+  void validate() const;  // throws Error naming the bad parameter
+};
+
+enum class Decision { NewPlace, LoopClosure, None };
+std::string toString(Decision decision);
+
+struct FilterResult {
+  // p(L_i | Z^k) for every place in the map at query time; 0 for excluded places.
+  std::vector<double> posterior;
+  double newPlacePosterior = 1.0;
+  // ln p(Z_k | L_i) for every place (excluded ones too) and for the new place.
+  std::vector<double> logLikelihood;
+  double newPlaceLogLikelihood = 0.0;
+  bool hasBest = false;  // false when no place was eligible
+  PlaceId best = 0;      // the eligible place with the highest posterior
+  double bestPosterior = 0.0;
+  Decision decision = Decision::None;
+  PlaceId place = 0;  // the place created or updated by the decision
+};
+
+class LocationFilter {
+ public:
+  // `model` must outlive the filter. Sampling-set observations must be valid for it.
+  LocationFilter(const ObservationModel& model, const std::vector<Observation>& samplingSet,
+                 FilterParameters parameters);
+
+  // Scores `z` for `robot`, then applies `mode`.
+  FilterResult process(const std::string& robot, const Observation& z, Association mode);
+
+  const PlaceIndex& places() const { return places_; }
+  const FilterParameters& parameters() const { return parameters_; }
+  const std::string& creatorOf(PlaceId id) const { return robotNames_[meta_[id].creator]; }
+
+  // ln p(Z | L_new) alone.
+  double newPlaceLogLikelihood(const std::vector<ActiveWord>& active) const;
+
+ private:
+  struct PlaceMeta {
+    std::uint32_t creator;
+    PlaceId previous;  // made just before by the same robot, or self
+    PlaceId next;      // made just after by the same robot, or self
+  };
+  struct RobotState {
+    std::uint32_t index = 0;
+    std::vector<double> belief;  // posterior over places after its last observation
+    std::deque<PlaceId> recent;  // places made or updated by its last observations
+    bool hasCreated = false;
+    PlaceId lastCreated = 0;  // the last place this robot made
+  };
+
+  RobotState& robotState(const std::string& robot);
+  std::vector<double> motionPrior(const RobotState& state, const std::vector<bool>& eligible) const;
+
+  const ObservationModel& model_;
+  FilterParameters parameters_;
+  PlaceIndex places_;
+  PlaceIndex samples_;
+  PlaceIndex meanField_;  // holds one place with no observations
+  std::vector<PlaceMeta> meta_;
+  std::vector<std::string> robotNames_;
+  std::unordered_map<std::string, RobotState> robots_;
+};
+
+}  // namespace fabmap

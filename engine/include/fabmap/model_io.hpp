@@ -1,0 +1,44 @@
+#pragma once
+// A trained model (vocabulary, Chow-Liu tree, sampling set, parameters) and its file.
+//
+// File layout: an envelope of 32 bytes, then a serialized fabmap.proto.Model (idl/model.proto):
+//   "FABMAPMD" | u32 envelope version | u32 0 | u64 payload bytes | u64 FNV-1a 64 of payload
+// (little endian). A missing, truncated, corrupted or foreign file is a clear Error.
+
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "fabmap/chow_liu_tree.hpp"
+#include "fabmap/location_filter.hpp"
+#include "fabmap/observation_model.hpp"
+#include "fabmap/vocabulary.hpp"
+
+namespace fabmap {
+
+struct ModelParameters {
+  DetectorModel detector;
+  PlacePrior placePrior = PlacePrior::Marginal;
+  FilterParameters filter;
+};
+
+struct Model {
+  std::optional<Vocabulary> vocabulary;  // absent when trained from word files
+  ChowLiuTree tree;
+  std::vector<Observation> samplingSet;
+  ModelParameters parameters;
+  std::string description;
+
+  std::uint32_t vocabularySize() const { return tree.size(); }
+};
+
+// Writes atomically (a temporary file renamed into place), so a crash never leaves a
+// half-written model under `path`.
+void saveModel(const Model& model, const std::filesystem::path& path);
+Model loadModel(const std::filesystem::path& path);
+
+std::uint64_t fnv1a64(const void* data, std::size_t size);
+
+}  // namespace fabmap

@@ -1,0 +1,35 @@
+#pragma once
+// Seeded synthetic worlds: random Chow-Liu models and observations sampled from them, for
+// tests (known ground truth) and benchmarks (controlled sizes).
+
+#include <cstdint>
+#include <random>
+#include <vector>
+
+#include "fabmap/chow_liu_tree.hpp"
+
+namespace fabmap {
+
+struct SyntheticTreeOptions {
+  // Marginals p(z_q = 1) are drawn log-uniformly in [minMarginal, maxMarginal].
+  double minMarginal = 0.01;
+  double maxMarginal = 0.1;
+  // How strongly a word follows its parent: p(z = 1 | parent = 1) moves from the marginal
+  // toward 1 by a share drawn uniformly in [minCoupling, maxCoupling] (0 = independent).
+  double minCoupling = 0.0;
+  double maxCoupling = 0.6;
+};
+
+// A random tree over `v` words (each word's parent drawn uniformly from the words before it
+// in a random permutation), with consistent marginals and conditionals.
+ChowLiuTree randomChowLiuTree(std::uint32_t v, std::mt19937_64& rng,
+                              const SyntheticTreeOptions& options = {});
+
+// Ancestral sampling: each observation is drawn from p(Z) of the tree.
+std::vector<Observation> sampleObservations(const ChowLiuTree& tree, std::size_t count,
+                                            std::mt19937_64& rng);
+
+// Words visited root first, each after its parent.
+std::vector<WordId> topologicalOrder(const ChowLiuTree& tree);
+
+}  // namespace fabmap

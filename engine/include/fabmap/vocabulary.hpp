@@ -1,0 +1,113 @@
+#pragma once
+// Visual vocabulary: local features, k-means clustering and nearest-word quantization
+// (ALGORITHM.md section 1).
+
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "fabmap/types.hpp"
+
+namespace cv::flann {
+class Index;
+}
+
+namespace fabmap {
+
+enum class FeatureType { Sift, Orb };
+FeatureType parseFeatureType(const std::string& name);  // "sift" | "orb"
+std::string toString(FeatureType type);
+
+enum class Quantizer {
+  Exact,  // brute-force nearest centre
+  Flann,  // FLANN randomized kd-trees (4 trees, 64 checks): approximate, much faster
+};
+Quantizer parseQuantizer(const std::string& name);  // "exact" | "flann"
+std::string toString(Quantizer quantizer);
+
+struct FeatureOptions {
+  FeatureType type = FeatureType::Sift;
+  int maxFeatures = 1500;    // strongest features kept per image (0 = all)
+  int maxImageSize = 640;    // longer side is scaled down to this first (0 = keep)
+};
+
+struct ImageFeatures {
+  std::vector<cv::Point2f> points;  // in the scaled image
+  cv::Size size;                    // of the scaled image
+  cv::Mat descriptors;              // CV_32F, one row per point; ORB bits unpacked to 0/1
+};
+
+// Detects and describes features in an 8-bit grey image.
+ImageFeatures extractFeatures(const cv::Mat& grey, const FeatureOptions& options);
+
+class Vocabulary {
+ public:
+  // `centers`: CV_32F, one row per word.
+  Vocabulary(FeatureOptions features, cv::Mat centers, Quantizer quantizer);
+
+  std::uint32_t size() const { return static_cast<std::uint32_t>(centers_.rows); }
+  int dimension() const { return centers_.cols; }
+  const FeatureOptions& features() const { return features_; }
+  const cv::Mat& centers() const { return centers_; }
+  Quantizer quantizer() const { return quantizer_; }
+
+  // The nearest word of each descriptor row. Not safe to call concurrently (FLANN).
+  std::vector<WordId> nearestWords(const cv::Mat& descriptors) const;
+  // The set of words present among `descriptors`.
+  Observation quantize(const cv::Mat& descriptors) const;
+  // Features of a grey image, quantized.
+  Observation wordsOfImage(const cv::Mat& grey) const;
+
+ private:
+  FeatureOptions features_;
+  cv::Mat centers_;
+  Quantizer quantizer_;
+  std::shared_ptr<cv::flann::Index> index_;
+};
+
+using ProgressFn = std::function<void(std::uint64_t done, std::uint64_t total)>;
+
+struct KMeansOptions {
+  std::uint32_t clusters = 1000;
+  std::uint64_t seed = 1;
+  int iterations = 10;
+  Quantizer assignment = Quantizer::Flann;  // how points are assigned each iteration
+  ProgressFn progress;
+};
+
+// Lloyd's k-means with k-means++ seeding (on a subsample when the data are large), seeded
+// and deterministic. Empty clusters are re-seeded with random points. Throws Error when
+// there are fewer rows than clusters.
+cv::Mat kmeansCenters(const cv::Mat& data, const KMeansOptions& options);
+
+struct ImageTrainingOptions {
+  std::uint32_t vocabularySize = 1000;
+  std::uint64_t seed = 1;
+  int iterations = 10;
+  FeatureOptions features;
+  Quantizer quantizer = Quantizer::Flann;
+  // Besides the whole image, this many random sub-windows (4:3, 40-80% of the width) of
+  // each training image become training observations: the Chow-Liu tree needs many more
+  // observations than a photo collection has images.
+  int cropsPerImage = 0;
+  // Descriptors used for k-means, sampled uniformly when there are more (0 = all).
+  std::size_t maxDescriptors = 200000;
+};
+
+struct ImageTrainingResult {
+  Vocabulary vocabulary;
+  std::vector<Observation> observations;  // training observations, for the tree and samples
+  std::size_t descriptors = 0;
+};
+
+// Builds a vocabulary from training images and quantizes them. Throws Error on unreadable
+// images or too few features for the requested vocabulary size.
+ImageTrainingResult trainFromImages(const std::vector<std::filesystem::path>& images,
+                                    const ImageTrainingOptions& options);
+
+}  // namespace fabmap

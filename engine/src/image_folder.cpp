@@ -1,0 +1,79 @@
+#include "fabmap/image_folder.hpp"
+
+#include <algorithm>
+#include <cctype>
+#include <fmt/format.h>
+#include <opencv2/imgcodecs.hpp>
+
+#include "fabmap/types.hpp"
+
+namespace fabmap {
+
+bool naturalLess(const std::string& a, const std::string& b) {
+  std::size_t i = 0, j = 0;
+  auto digit = [](char c) { return std::isdigit(static_cast<unsigned char>(c)) != 0; };
+  while (i < a.size() && j < b.size()) {
+    if (digit(a[i]) && digit(b[j])) {
+      std::size_t ei = i, ej = j;
+      while (ei < a.size() && digit(a[ei])) ++ei;
+      while (ej < b.size() && digit(b[ej])) ++ej;
+      // Compare the numbers without converting (no overflow): skip leading zeros, then
+      // a longer run is larger, then lexicographic.
+      std::size_t si = i, sj = j;
+      while (si + 1 < ei && a[si] == '0') ++si;
+      while (sj + 1 < ej && b[sj] == '0') ++sj;
+      if (ei - si != ej - sj) return ei - si < ej - sj;
+      const int c = a.compare(si, ei - si, b, sj, ej - sj);
+      if (c != 0) return c < 0;
+      if (ei - i != ej - j) return ei - i < ej - j;
+      i = ei;
+      j = ej;
+    } else {
+      if (a[i] != b[j]) return a[i] < b[j];
+      ++i;
+      ++j;
+    }
+  }
+  return a.size() - i < b.size() - j;
+}
+
+std::vector<std::filesystem::path> listImages(const std::string& dir) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) throw Error(fmt::format("'{}' is not a folder", dir));
+  static const std::vector<std::string> extensions = {".jpg", ".jpeg", ".png", ".bmp", ".pgm",
+                                                      ".ppm", ".tif",  ".tiff", ".webp"};
+  std::vector<fs::path> images;
+  for (const auto& entry : fs::directory_iterator(dir)) {
+    if (!entry.is_regular_file()) continue;
+    std::string ext = entry.path().extension().string();
+    std::transform(ext.begin(), ext.end(), ext.begin(),
+                   [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+    if (std::find(extensions.begin(), extensions.end(), ext) != extensions.end())
+      images.push_back(entry.path());
+  }
+  if (images.empty()) {
+    throw Error(fmt::format("folder '{}' has no images (looked for jpg, png, bmp, pgm, ppm, tif, "
+                            "webp files)", dir));
+  }
+  std::sort(images.begin(), images.end(), [](const fs::path& x, const fs::path& y) {
+    return naturalLess(x.filename().string(), y.filename().string());
+  });
+  return images;
+}
+
+cv::Mat loadGreyImage(const std::filesystem::path& path) {
+  cv::Mat image;
+  try {
+    image = cv::imread(path.string(), cv::IMREAD_GRAYSCALE);
+  } catch (const cv::Exception& e) {
+    throw Error(fmt::format("cannot read image '{}': {}", path.string(), e.what()));
+  }
+  if (image.empty()) {
+    throw Error(fmt::format("cannot read image '{}': not a decodable image, or empty",
+                            path.string()));
+  }
+  return image;
+}
+
+}  // namespace fabmap

@@ -1,0 +1,215 @@
+#include "fabmap/location_filter.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <fmt/format.h>
+#include <limits>
+
+namespace fabmap {
+
+NewPlaceMethod parseNewPlaceMethod(const std::string& name) {
+  if (name == "sampling") return NewPlaceMethod::Sampling;
+  if (name == "mean-field") return NewPlaceMethod::MeanField;
+  throw Error(fmt::format("unknown new-place method '{}' (expected sampling or mean-field)", name));
+}
+
+std::string toString(NewPlaceMethod method) {
+  return method == NewPlaceMethod::Sampling ? "sampling" : "mean-field";
+}
+
+Association parseAssociation(const std::string& name) {
+  if (name == "loop-closure") return Association::LoopClosure;
+  if (name == "new-place") return Association::AlwaysNewPlace;
+  if (name == "localize") return Association::LocalizeOnly;
+  throw Error(fmt::format(
+      "unknown association mode '{}' (expected loop-closure, new-place or localize)", name));
+}
+
+std::string toString(Association mode) {
+  switch (mode) {
+    case Association::LoopClosure: return "loop-closure";
+    case Association::AlwaysNewPlace: return "new-place";
+    case Association::LocalizeOnly: return "localize";
+  }
+  return "?";
+}
+
+std::string toString(Decision decision) {
+  switch (decision) {
+    case Decision::NewPlace: return "new-place";
+    case Decision::LoopClosure: return "loop-closure";
+    case Decision::None: return "none";
+  }
+  return "?";
+}
+
+void FilterParameters::validate() const {
+  auto probability = [](double value, const char* name, bool open) {
+    const bool ok = open ? (value > 0.0 && value < 1.0) : (value >= 0.0 && value <= 1.0);
+    if (!ok) {
+      throw Error(fmt::format("filter parameter {} must be in {} (got {})", name,
+                              open ? "(0, 1)" : "[0, 1]", value));
+    }
+  };
+  probability(pNew, "p_new", true);
+  probability(motionWeight, "motion_weight", false);
+  probability(neighbourBias, "neighbour_bias", false);
+  probability(loopThreshold, "loop_threshold", false);
+}
+
+namespace {
+
+double logSumExp(const std::vector<double>& values) {
+  double top = -std::numeric_limits<double>::infinity();
+  for (double v : values) top = std::max(top, v);
+  if (!std::isfinite(top)) return top;
+  double sum = 0.0;
+  for (double v : values) sum += std::exp(v - top);
+  return top + std::log(sum);
+}
+
+}  // namespace
+
+LocationFilter::LocationFilter(const ObservationModel& model,
+                               const std::vector<Observation>& samplingSet,
+                               FilterParameters parameters)
+    : model_(model),
+      parameters_(parameters),
+      places_(model),
+      samples_(model),
+      meanField_(model) {
+  parameters_.validate();
+  const std::size_t n = parameters_.samples == 0
+                            ? samplingSet.size()
+                            : std::min<std::size_t>(parameters_.samples, samplingSet.size());
+  if (parameters_.newPlace == NewPlaceMethod::Sampling && n == 0) {
+    throw Error(
+        "new place by sampling needs a sampling set, and the model has none: train with "
+        "sampling observations or use the mean-field new place");
+  }
+  if (parameters_.newPlace == NewPlaceMethod::Sampling) {
+    for (std::size_t i = 0; i < n; ++i) {
+      validateObservation(samplingSet[i], model.vocabularySize(),
+                          fmt::format("sampling-set observation {}", i));
+      samples_.add(placeFromObservation(samplingSet[i]));
+    }
+  }
+  meanField_.add(PlaceModel{});
+}
+
+LocationFilter::RobotState& LocationFilter::robotState(const std::string& robot) {
+  auto [it, inserted] = robots_.try_emplace(robot);
+  if (inserted) {
+    it->second.index = static_cast<std::uint32_t>(robotNames_.size());
+    robotNames_.push_back(robot);
+  }
+  return it->second;
+}
+
+double LocationFilter::newPlaceLogLikelihood(const std::vector<ActiveWord>& active) const {
+  std::vector<double> ll;
+  if (parameters_.newPlace == NewPlaceMethod::MeanField) {
+    meanField_.logLikelihoods(active, ll);
+    return ll[0];
+  }
+  samples_.logLikelihoods(active, ll);
+  return logSumExp(ll) - std::log(static_cast<double>(ll.size()));
+}
+
+std::vector<double> LocationFilter::motionPrior(const RobotState& state,
+                                                const std::vector<bool>& eligible) const {
+  const std::size_t k = eligible.size();
+  std::vector<double> prior(k, 0.0);
+  const auto count = static_cast<std::size_t>(std::count(eligible.begin(), eligible.end(), true));
+  if (count == 0) return prior;
+
+  // Motion model: spread the previous belief over each place and its temporal neighbours.
+  std::vector<double> moved(k, 0.0);
+  const double stay = 1.0 - parameters_.neighbourBias, step = parameters_.neighbourBias / 2.0;
+  for (std::size_t j = 0; j < state.belief.size() && j < k; ++j) {
+    const double mass = state.belief[j];
+    if (mass <= 0.0) continue;
+    moved[j] += stay * mass;
+    moved[meta_[j].previous] += step * mass;
+    moved[meta_[j].next] += step * mass;
+  }
+  double movedSum = 0.0;
+  for (std::size_t j = 0; j < k; ++j) {
+    if (!eligible[j]) moved[j] = 0.0;
+    movedSum += moved[j];
+  }
+  const double w = movedSum > 0.0 ? parameters_.motionWeight : 0.0;
+  const double uniform = (1.0 - w) / static_cast<double>(count);
+  for (std::size_t j = 0; j < k; ++j) {
+    if (eligible[j]) prior[j] = uniform + (w > 0.0 ? w * moved[j] / movedSum : 0.0);
+  }
+  return prior;
+}
+
+FilterResult LocationFilter::process(const std::string& robot, const Observation& z,
+                                     Association mode) {
+  validateObservation(z, model_.vocabularySize(), "observation");
+  const bool changesMap = mode != Association::LocalizeOnly;
+  RobotState unknownRobot;
+  RobotState* state = &unknownRobot;
+  if (changesMap) {
+    state = &robotState(robot);
+  } else if (auto it = robots_.find(robot); it != robots_.end()) {
+    state = &it->second;
+  }
+
+  FilterResult r;
+  const auto active = activeWords(model_, z);
+  places_.logLikelihoods(active, r.logLikelihood);
+  r.newPlaceLogLikelihood = newPlaceLogLikelihood(active);
+
+  const std::size_t k = places_.size();
+  std::vector<bool> eligible(k, true);
+  for (PlaceId id : state->recent) eligible[id] = false;
+  const std::vector<double> prior = motionPrior(*state, eligible);
+
+  // Posterior in log space, normalised over the eligible places and the new place.
+  const double inf = std::numeric_limits<double>::infinity();
+  std::vector<double> logPosterior(k + 1, -inf);
+  for (std::size_t j = 0; j < k; ++j) {
+    if (prior[j] > 0.0) {
+      logPosterior[j] = r.logLikelihood[j] + std::log((1.0 - parameters_.pNew) * prior[j]);
+    }
+  }
+  logPosterior[k] = r.newPlaceLogLikelihood + std::log(parameters_.pNew);
+  const double norm = logSumExp(logPosterior);
+  r.posterior.resize(k);
+  for (std::size_t j = 0; j < k; ++j) {
+    r.posterior[j] = std::exp(logPosterior[j] - norm);
+    if (eligible[j] && (!r.hasBest || r.posterior[j] > r.bestPosterior)) {
+      r.hasBest = true;
+      r.best = static_cast<PlaceId>(j);
+      r.bestPosterior = r.posterior[j];
+    }
+  }
+  r.newPlacePosterior = std::exp(logPosterior[k] - norm);
+
+  if (!changesMap) return r;
+  if (mode == Association::LoopClosure && r.hasBest &&
+      r.bestPosterior >= parameters_.loopThreshold) {
+    r.decision = Decision::LoopClosure;
+    r.place = r.best;
+    places_.addObservation(r.best, z);
+    state->belief = r.posterior;
+  } else {
+    r.decision = Decision::NewPlace;
+    r.place = places_.add(placeFromObservation(z));
+    const PlaceId previous = state->hasCreated ? state->lastCreated : r.place;
+    meta_.push_back({state->index, previous, r.place});
+    if (state->hasCreated) meta_[previous].next = r.place;
+    state->hasCreated = true;
+    state->lastCreated = r.place;
+    state->belief = r.posterior;
+    state->belief.push_back(r.newPlacePosterior);  // the new place is where the robot is
+  }
+  state->recent.push_back(r.place);
+  while (state->recent.size() > parameters_.excludeRecent) state->recent.pop_front();
+  return r;
+}
+
+}  // namespace fabmap

@@ -1,0 +1,154 @@
+#include "fabmap/place_index.hpp"
+
+#include <algorithm>
+#include <array>
+
+namespace fabmap {
+
+std::vector<ActiveWord> activeWords(const ObservationModel& model, const Observation& z) {
+  std::vector<ActiveWord> active;
+  active.reserve(z.size() * 2);
+  auto isPresent = [&z](WordId q) { return std::binary_search(z.begin(), z.end(), q); };
+  for (WordId q : z) {
+    active.push_back({q, true, q != model.root() && isPresent(model.parent(q))});
+    // A child has one parent, so it is added at most once here.
+    for (WordId child : model.children(q)) {
+      if (!isPresent(child)) active.push_back({child, false, true});
+    }
+  }
+  return active;
+}
+
+PlaceIndex::PlaceIndex(const ObservationModel& model)
+    : model_(model), postings_(model.vocabularySize()) {}
+
+double PlaceIndex::allAbsentCorrection(const PlaceModel& place) const {
+  const std::uint32_t m = place.observations;
+  double sum = 0.0;
+  for (const auto& [q, n] : place.counts) {
+    sum += model_.termLog(q, false, false, model_.existence(q, m, n)) -
+           model_.termLog(q, false, false, model_.existence(q, m, 0));
+  }
+  return sum;
+}
+
+void PlaceIndex::enterGroup(std::uint32_t m) {
+  auto [it, inserted] = groups_.try_emplace(m);
+  if (inserted) {
+    double sum = 0.0;
+    for (WordId q = 0; q < model_.vocabularySize(); ++q)
+      sum += model_.termLog(q, false, false, model_.existence(q, m, 0));
+    it->second.allAbsent = sum;
+  }
+  ++it->second.places;
+}
+
+void PlaceIndex::leaveGroup(std::uint32_t m) { --groups_.at(m).places; }
+
+void PlaceIndex::insertPosting(WordId q, PlaceId id, std::uint32_t count) {
+  auto& list = postings_[q];
+  auto it = std::lower_bound(list.begin(), list.end(), id,
+                             [](const Posting& p, PlaceId place) { return p.place < place; });
+  if (it != list.end() && it->place == id) {
+    it->count = count;
+  } else {
+    list.insert(it, {id, count});
+  }
+}
+
+PlaceId PlaceIndex::add(PlaceModel place) {
+  const PlaceId id = static_cast<PlaceId>(places_.size());
+  for (const auto& c : place.counts) {
+    if (c.word >= model_.vocabularySize()) throw Error("place model: word id out of range");
+    insertPosting(c.word, id, c.count);
+  }
+  enterGroup(place.observations);
+  placeCorrection_.push_back(allAbsentCorrection(place));
+  places_.push_back(std::move(place));
+  return id;
+}
+
+void PlaceIndex::addObservation(PlaceId id, const Observation& z) {
+  PlaceModel& place = places_.at(id);
+  leaveGroup(place.observations);
+  place.add(z);
+  enterGroup(place.observations);
+  for (WordId q : z) insertPosting(q, id, place.countOf(q));
+  placeCorrection_[id] = allAbsentCorrection(place);
+}
+
+void PlaceIndex::logLikelihoods(const Observation& z, std::vector<double>& out) const {
+  const auto active = activeWords(model_, z);
+  logLikelihoods(active, out);
+}
+
+void PlaceIndex::logLikelihoods(std::span<const ActiveWord> active,
+                                std::vector<double>& out) const {
+  // Base per distinct m: the all-absent sum corrected for the active words.
+  std::vector<std::pair<std::uint32_t, double>> base;
+  base.reserve(groups_.size());
+  for (const auto& [m, group] : groups_) {
+    if (group.places == 0) continue;
+    double sum = group.allAbsent;
+    for (const auto& w : active) {
+      const double theta = model_.existence(w.word, m, 0);
+      sum += model_.termLog(w.word, w.present, w.parentPresent, theta) -
+             model_.termLog(w.word, false, false, theta);
+    }
+    base.emplace_back(m, sum);
+  }
+  auto baseOf = [&base](std::uint32_t m) {
+    if (base.size() == 1) return base.front().second;
+    return std::lower_bound(base.begin(), base.end(), m,
+                            [](const auto& b, std::uint32_t key) { return b.first < key; })
+        ->second;
+  };
+
+  out.resize(places_.size());
+  for (PlaceId i = 0; i < places_.size(); ++i)
+    out[i] = baseOf(places_[i].observations) + placeCorrection_[i];
+
+  // Per active word, a correction for each place that saw the word. The correction depends
+  // on (m, n) only, and nearly all postings share a few pairs: remember the last ones.
+  struct Memo {
+    std::uint32_t m, n;
+    double value;
+  };
+  for (const auto& w : active) {
+    std::array<Memo, 4> memo{};
+    std::size_t memoSize = 0, memoNext = 0;
+    for (const Posting& p : postings_[w.word]) {
+      const std::uint32_t m = places_[p.place].observations;
+      double correction = 0.0;
+      bool found = false;
+      for (std::size_t k = 0; k < memoSize; ++k) {
+        if (memo[k].m == m && memo[k].n == p.count) {
+          correction = memo[k].value;
+          found = true;
+          break;
+        }
+      }
+      if (!found) {
+        const double theta = model_.existence(w.word, m, p.count);
+        const double theta0 = model_.existence(w.word, m, 0);
+        correction = model_.termLog(w.word, w.present, w.parentPresent, theta) -
+                     model_.termLog(w.word, w.present, w.parentPresent, theta0) -
+                     (model_.termLog(w.word, false, false, theta) -
+                      model_.termLog(w.word, false, false, theta0));
+        memo[memoNext] = {m, p.count, correction};
+        memoNext = (memoNext + 1) % memo.size();
+        memoSize = std::min(memoSize + 1, memo.size());
+      }
+      out[p.place] += correction;
+    }
+  }
+}
+
+std::size_t PlaceIndex::memoryBytes() const {
+  std::size_t bytes = places_.size() * (sizeof(PlaceModel) + sizeof(double));
+  for (const auto& p : places_) bytes += p.counts.capacity() * sizeof(WordCount);
+  for (const auto& list : postings_) bytes += list.capacity() * sizeof(Posting);
+  return bytes;
+}
+
+}  // namespace fabmap

@@ -1,0 +1,79 @@
+#include "fabmap/synthetic.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+
+namespace fabmap {
+
+ChowLiuTree randomChowLiuTree(std::uint32_t v, std::mt19937_64& rng,
+                              const SyntheticTreeOptions& options) {
+  std::vector<WordId> order(v);
+  std::iota(order.begin(), order.end(), 0);
+  std::shuffle(order.begin(), order.end(), rng);
+  ChowLiuTree tree;
+  tree.root = order[0];
+  tree.parent.assign(v, tree.root);
+  tree.marginal.assign(v, 0.0);
+  tree.givenParent0.assign(v, 0.0);
+  tree.givenParent1.assign(v, 0.0);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const double lo = std::log(options.minMarginal), hi = std::log(options.maxMarginal);
+  for (std::uint32_t k = 0; k < v; ++k) {
+    const WordId q = order[k];
+    const double target = std::exp(lo + (hi - lo) * unit(rng));
+    if (k == 0) {
+      tree.marginal[q] = tree.givenParent0[q] = tree.givenParent1[q] = target;
+      continue;
+    }
+    const WordId p = order[std::uniform_int_distribution<std::uint32_t>(0, k - 1)(rng)];
+    tree.parent[q] = p;
+    // Choose p(q | parent = 1) between the target and 1, then p(q | parent = 0) so that the
+    // marginal equals the target where possible.
+    const double pp = tree.marginal[p];
+    const double share =
+        options.minCoupling + (options.maxCoupling - options.minCoupling) * unit(rng);
+    double g1 = target + share * (1.0 - target);
+    double g0 = (target - pp * g1) / (1.0 - pp);
+    if (g0 < 1e-4) {
+      g0 = 1e-4;
+      g1 = std::min(0.999, (target - (1.0 - pp) * g0) / pp);
+    }
+    g1 = std::clamp(g1, 1e-4, 0.999);
+    tree.givenParent1[q] = g1;
+    tree.givenParent0[q] = g0;
+    tree.marginal[q] = pp * g1 + (1.0 - pp) * g0;
+  }
+  tree.trainingObservations = 0;
+  tree.smoothing = 0.0;
+  return tree;
+}
+
+std::vector<WordId> topologicalOrder(const ChowLiuTree& tree) {
+  const TreeChildren children = treeChildren(tree);
+  std::vector<WordId> order;
+  order.reserve(tree.size());
+  order.push_back(tree.root);
+  for (std::size_t i = 0; i < order.size(); ++i)
+    for (WordId c : children.of(order[i])) order.push_back(c);
+  return order;
+}
+
+std::vector<Observation> sampleObservations(const ChowLiuTree& tree, std::size_t count,
+                                            std::mt19937_64& rng) {
+  const std::vector<WordId> order = topologicalOrder(tree);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  std::vector<std::uint8_t> z(tree.size());
+  std::vector<Observation> out(count);
+  for (auto& obs : out) {
+    for (WordId q : order) {
+      const bool parentPresent = q != tree.root && z[tree.parent[q]];
+      z[q] = unit(rng) < tree.pPresentGivenParent(q, parentPresent);
+    }
+    for (WordId q = 0; q < tree.size(); ++q)
+      if (z[q]) obs.push_back(q);
+  }
+  return out;
+}
+
+}  // namespace fabmap

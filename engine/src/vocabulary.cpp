@@ -1,0 +1,291 @@
+#include "fabmap/vocabulary.hpp"
+
+#include <algorithm>
+#include <cstdlib>
+#include <fmt/format.h>
+#include <numeric>
+#include <opencv2/features2d.hpp>
+#include <opencv2/flann.hpp>
+#include <opencv2/imgproc.hpp>
+#include <random>
+#include <spdlog/spdlog.h>
+
+#include "fabmap/image_folder.hpp"
+#include "fabmap/progress.hpp"
+
+namespace fabmap {
+
+FeatureType parseFeatureType(const std::string& name) {
+  if (name == "sift") return FeatureType::Sift;
+  if (name == "orb") return FeatureType::Orb;
+  throw Error(fmt::format("unknown feature detector '{}' (expected sift or orb)", name));
+}
+
+std::string toString(FeatureType type) { return type == FeatureType::Sift ? "sift" : "orb"; }
+
+Quantizer parseQuantizer(const std::string& name) {
+  if (name == "exact") return Quantizer::Exact;
+  if (name == "flann") return Quantizer::Flann;
+  throw Error(fmt::format("unknown quantizer '{}' (expected exact or flann)", name));
+}
+
+std::string toString(Quantizer quantizer) {
+  return quantizer == Quantizer::Exact ? "exact" : "flann";
+}
+
+ImageFeatures extractFeatures(const cv::Mat& grey, const FeatureOptions& options) {
+  if (grey.empty() || grey.type() != CV_8UC1) throw Error("feature extraction needs a grey image");
+  cv::Mat image = grey;
+  const int longer = std::max(grey.cols, grey.rows);
+  if (options.maxImageSize > 0 && longer > options.maxImageSize) {
+    const double scale = static_cast<double>(options.maxImageSize) / longer;
+    cv::resize(grey, image, cv::Size(), scale, scale, cv::INTER_AREA);
+  }
+  std::vector<cv::KeyPoint> keypoints;
+  cv::Mat raw;
+  if (options.type == FeatureType::Sift) {
+    auto sift = cv::SIFT::create(options.maxFeatures);
+    sift->detectAndCompute(image, cv::noArray(), keypoints, raw);
+  } else {
+    auto orb = cv::ORB::create(options.maxFeatures > 0 ? options.maxFeatures : 1500);
+    orb->detectAndCompute(image, cv::noArray(), keypoints, raw);
+  }
+  ImageFeatures f;
+  f.size = image.size();
+  for (const auto& k : keypoints) f.points.push_back(k.pt);
+  if (raw.empty()) {
+    f.descriptors = cv::Mat(0, options.type == FeatureType::Sift ? 128 : 256, CV_32F);
+  } else if (raw.type() == CV_8U) {
+    // Binary descriptors as 0/1 floats: squared Euclidean distance equals Hamming distance,
+    // so one k-means and one quantizer serve both detectors.
+    f.descriptors = cv::Mat(raw.rows, raw.cols * 8, CV_32F);
+    for (int r = 0; r < raw.rows; ++r) {
+      const auto* in = raw.ptr<std::uint8_t>(r);
+      auto* out = f.descriptors.ptr<float>(r);
+      for (int b = 0; b < raw.cols * 8; ++b) out[b] = (in[b / 8] >> (b % 8)) & 1 ? 1.0f : 0.0f;
+    }
+  } else {
+    raw.convertTo(f.descriptors, CV_32F);
+  }
+  return f;
+}
+
+namespace {
+
+std::shared_ptr<cv::flann::Index> buildIndex(const cv::Mat& centers, std::uint64_t seed) {
+  // FLANN picks split dimensions with std::rand: seed it so results repeat.
+  std::srand(static_cast<unsigned>(seed));
+  return std::make_shared<cv::flann::Index>(centers, cv::flann::KDTreeIndexParams(4));
+}
+
+std::vector<WordId> nearest(const cv::Mat& data, const cv::Mat& centers, cv::flann::Index* index) {
+  std::vector<WordId> result(data.rows);
+  if (data.rows == 0) return result;
+  if (index != nullptr) {
+    cv::Mat indices, dists;
+    index->knnSearch(data, indices, dists, 1, cv::flann::SearchParams(64));
+    for (int r = 0; r < data.rows; ++r) result[r] = static_cast<WordId>(indices.at<int>(r, 0));
+  } else {
+    cv::BFMatcher matcher(cv::NORM_L2);
+    std::vector<cv::DMatch> matches;
+    matcher.match(data, centers, matches);
+    for (const auto& m : matches) result[m.queryIdx] = static_cast<WordId>(m.trainIdx);
+  }
+  return result;
+}
+
+}  // namespace
+
+Vocabulary::Vocabulary(FeatureOptions features, cv::Mat centers, Quantizer quantizer)
+    : features_(features), centers_(std::move(centers)), quantizer_(quantizer) {
+  if (centers_.empty() || centers_.type() != CV_32F) {
+    throw Error("vocabulary: centres must be a non-empty CV_32F matrix");
+  }
+  const int expected = features_.type == FeatureType::Sift ? 128 : 256;
+  if (centers_.cols != expected) {
+    throw Error(fmt::format("vocabulary: {} words have {} dimensions, but {} descriptors have {}",
+                            centers_.rows, centers_.cols, toString(features_.type), expected));
+  }
+  if (quantizer_ == Quantizer::Flann) index_ = buildIndex(centers_, 0);
+}
+
+std::vector<WordId> Vocabulary::nearestWords(const cv::Mat& descriptors) const {
+  if (descriptors.rows > 0 && (descriptors.cols != centers_.cols || descriptors.type() != CV_32F)) {
+    throw Error(fmt::format("descriptors have {} dimensions, the vocabulary {}", descriptors.cols,
+                            centers_.cols));
+  }
+  return nearest(descriptors, centers_, index_.get());
+}
+
+Observation Vocabulary::quantize(const cv::Mat& descriptors) const {
+  std::vector<WordId> words = nearestWords(descriptors);
+  std::sort(words.begin(), words.end());
+  words.erase(std::unique(words.begin(), words.end()), words.end());
+  return words;
+}
+
+Observation Vocabulary::wordsOfImage(const cv::Mat& grey) const {
+  return quantize(extractFeatures(grey, features_).descriptors);
+}
+
+cv::Mat kmeansCenters(const cv::Mat& data, const KMeansOptions& options) {
+  const int n = data.rows, d = data.cols;
+  const int k = static_cast<int>(options.clusters);
+  if (k < 1) throw Error("k-means: need at least one cluster");
+  if (n < k) {
+    throw Error(fmt::format("k-means: {} descriptors cannot make {} words: use a smaller "
+                            "vocabulary or more training images", n, k));
+  }
+  std::mt19937_64 rng(options.seed);
+  cv::Mat centers(k, d, CV_32F);
+  auto sqDist = [d](const float* a, const float* b) {
+    float s = 0.f;
+    for (int j = 0; j < d; ++j) {
+      const float t = a[j] - b[j];
+      s += t * t;
+    }
+    return s;
+  };
+
+  // Seeding: k-means++ on a subsample while it stays affordable, else distinct random rows.
+  std::vector<int> rows(n);
+  std::iota(rows.begin(), rows.end(), 0);
+  std::shuffle(rows.begin(), rows.end(), rng);
+  const std::int64_t sampleSize = std::min<std::int64_t>(n, std::max<std::int64_t>(20000, 4 * k));
+  if (static_cast<double>(sampleSize) * k * d <= 1e10) {
+    std::vector<float> best(sampleSize, std::numeric_limits<float>::max());
+    data.row(rows[0]).copyTo(centers.row(0));
+    for (int c = 1; c < k; ++c) {
+      const float* last = centers.ptr<float>(c - 1);
+      double total = 0.0;
+      for (std::int64_t i = 0; i < sampleSize; ++i) {
+        best[i] = std::min(best[i], sqDist(data.ptr<float>(rows[i]), last));
+        total += best[i];
+      }
+      std::int64_t pick = 0;
+      if (total > 0.0) {
+        double target = std::uniform_real_distribution<double>(0.0, total)(rng);
+        for (pick = 0; pick + 1 < sampleSize; ++pick) {
+          target -= best[pick];
+          if (target <= 0.0) break;
+        }
+      } else {
+        pick = c % sampleSize;
+      }
+      data.row(rows[pick]).copyTo(centers.row(c));
+      if (options.progress) options.progress(c, static_cast<std::uint64_t>(k) + options.iterations * k);
+    }
+  } else {
+    for (int c = 0; c < k; ++c) data.row(rows[c]).copyTo(centers.row(c));
+  }
+
+  std::vector<WordId> assignment(n, 0), previous;
+  for (int it = 0; it < options.iterations; ++it) {
+    std::shared_ptr<cv::flann::Index> index;
+    if (options.assignment == Quantizer::Flann && k > 64) index = buildIndex(centers, options.seed + it);
+    previous = assignment;
+    assignment = nearest(data, centers, index.get());
+    std::size_t changed = 0;
+    for (int i = 0; i < n; ++i) changed += assignment[i] != previous[i];
+    cv::Mat sums = cv::Mat::zeros(k, d, CV_64F);
+    std::vector<int> members(k, 0);
+    for (int i = 0; i < n; ++i) {
+      const float* x = data.ptr<float>(i);
+      double* s = sums.ptr<double>(static_cast<int>(assignment[i]));
+      for (int j = 0; j < d; ++j) s[j] += x[j];
+      ++members[assignment[i]];
+    }
+    int empty = 0;
+    for (int c = 0; c < k; ++c) {
+      float* out = centers.ptr<float>(c);
+      if (members[c] == 0) {
+        ++empty;
+        data.row(std::uniform_int_distribution<int>(0, n - 1)(rng)).copyTo(centers.row(c));
+        continue;
+      }
+      const double* s = sums.ptr<double>(c);
+      for (int j = 0; j < d; ++j) out[j] = static_cast<float>(s[j] / members[c]);
+    }
+    spdlog::debug("k-means iteration {}: {} assignments changed, {} empty clusters re-seeded",
+                  it + 1, it == 0 ? n : changed, empty);
+    if (options.progress) options.progress(static_cast<std::uint64_t>(k) * (it + 2),
+                                           static_cast<std::uint64_t>(k) * (options.iterations + 1));
+    if (it > 0 && changed <= static_cast<std::size_t>(n) / 1000 && empty == 0) break;
+  }
+  return centers;
+}
+
+ImageTrainingResult trainFromImages(const std::vector<std::filesystem::path>& images,
+                                    const ImageTrainingOptions& options) {
+  if (images.empty()) throw Error("training needs at least one image");
+  std::mt19937_64 rng(options.seed);
+  std::vector<ImageFeatures> features;
+  features.reserve(images.size());
+  std::size_t total = 0;
+  {
+    ProgressBar bar("features", images.size());
+    for (std::size_t i = 0; i < images.size(); ++i) {
+      features.push_back(extractFeatures(loadGreyImage(images[i]), options.features));
+      total += features.back().descriptors.rows;
+      bar.update(i + 1);
+    }
+  }
+  spdlog::info("{} training images, {} descriptors", images.size(), total);
+
+  // Descriptors for k-means: all, or a uniform sample.
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> refs;  // (image, row)
+  refs.reserve(total);
+  for (std::uint32_t i = 0; i < features.size(); ++i)
+    for (int r = 0; r < features[i].descriptors.rows; ++r) refs.emplace_back(i, r);
+  if (options.maxDescriptors > 0 && refs.size() > options.maxDescriptors) {
+    std::shuffle(refs.begin(), refs.end(), rng);
+    refs.resize(options.maxDescriptors);
+  }
+  const int dim = options.features.type == FeatureType::Sift ? 128 : 256;
+  cv::Mat data(static_cast<int>(refs.size()), dim, CV_32F);
+  for (std::size_t r = 0; r < refs.size(); ++r)
+    features[refs[r].first].descriptors.row(static_cast<int>(refs[r].second))
+        .copyTo(data.row(static_cast<int>(r)));
+
+  KMeansOptions km;
+  km.clusters = options.vocabularySize;
+  km.seed = options.seed;
+  km.iterations = options.iterations;
+  km.assignment = options.quantizer;
+  ProgressBar bar("k-means", 1000);
+  km.progress = [&bar](std::uint64_t done, std::uint64_t all) {
+    bar.update(all ? done * 1000 / all : 0);
+  };
+  cv::Mat centers = kmeansCenters(data, km);
+  bar.finish();
+
+  ImageTrainingResult result{Vocabulary(options.features, centers, options.quantizer), {}, total};
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (const auto& f : features) {
+    const std::vector<WordId> words = result.vocabulary.nearestWords(f.descriptors);
+    auto observationOf = [&](const cv::Rect2f& window) {
+      Observation z;
+      for (std::size_t p = 0; p < words.size(); ++p)
+        if (window.contains(f.points[p])) z.push_back(words[p]);
+      std::sort(z.begin(), z.end());
+      z.erase(std::unique(z.begin(), z.end()), z.end());
+      return z;
+    };
+    result.observations.push_back(
+        observationOf(cv::Rect2f(0, 0, static_cast<float>(f.size.width), static_cast<float>(f.size.height))));
+    for (int c = 0; c < options.cropsPerImage; ++c) {
+      float w = static_cast<float>(f.size.width * (0.4 + 0.4 * unit(rng)));
+      float h = w * 0.75f;
+      if (h > f.size.height) {
+        h = static_cast<float>(f.size.height);
+        w = h / 0.75f;
+      }
+      const float x = static_cast<float>(unit(rng) * (f.size.width - w));
+      const float y = static_cast<float>(unit(rng) * (f.size.height - h));
+      result.observations.push_back(observationOf(cv::Rect2f(x, y, w, h)));
+    }
+  }
+  return result;
+}
+
+}  // namespace fabmap

@@ -1,0 +1,237 @@
+// Files: models, word files, ground truth and image folders, good and bad.
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <opencv2/imgcodecs.hpp>
+
+#include "fabmap/evaluation.hpp"
+#include "fabmap/image_folder.hpp"
+#include "fabmap/model_io.hpp"
+#include "fabmap/word_file.hpp"
+#include "test_support.hpp"
+
+namespace fabmap {
+namespace {
+
+namespace fs = std::filesystem;
+
+class TempDir {
+ public:
+  TempDir() {
+    path_ = fs::temp_directory_path() /
+            ("fabmap-test-" + std::to_string(::getpid()) + "-" +
+             ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(path_);
+    fs::create_directories(path_);
+  }
+  ~TempDir() { fs::remove_all(path_); }
+  fs::path operator/(const std::string& name) const { return path_ / name; }
+  const fs::path& path() const { return path_; }
+
+ private:
+  fs::path path_;
+};
+
+void writeText(const fs::path& p, const std::string& text) { std::ofstream(p, std::ios::binary) << text; }
+
+std::string readBytes(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), {}};
+}
+
+template <typename F>
+std::string errorOf(F&& f) {
+  try {
+    f();
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "(no error)";
+}
+
+Model sampleModel(bool withVocabulary) {
+  std::mt19937_64 rng(3);
+  Model m;
+  m.tree = testing::randomTree(64, rng);
+  m.samplingSet = sampleObservations(m.tree, 20, rng);
+  m.parameters.detector = {0.4, 0.01};
+  m.parameters.placePrior = PlacePrior::Corrected;
+  m.parameters.filter.pNew = 0.8;
+  m.parameters.filter.excludeRecent = 7;
+  m.parameters.filter.newPlace = NewPlaceMethod::MeanField;
+  m.description = "test model";
+  if (withVocabulary) {
+    cv::Mat centers(64, 128, CV_32F);
+    cv::randu(centers, 0, 1);
+    m.vocabulary.emplace(FeatureOptions{}, centers, Quantizer::Exact);
+  }
+  return m;
+}
+
+TEST(ModelFile, RoundTrips) {
+  TempDir dir;
+  for (bool vocab : {false, true}) {
+    const Model m = sampleModel(vocab);
+    saveModel(m, dir / "m.fabmap");
+    const Model back = loadModel(dir / "m.fabmap");
+    EXPECT_EQ(back.tree.parent, m.tree.parent);
+    EXPECT_EQ(back.tree.marginal, m.tree.marginal);
+    EXPECT_EQ(back.tree.givenParent0, m.tree.givenParent0);
+    EXPECT_EQ(back.tree.givenParent1, m.tree.givenParent1);
+    EXPECT_EQ(back.samplingSet, m.samplingSet);
+    EXPECT_EQ(back.parameters.detector.falsePositive, 0.01);
+    EXPECT_EQ(back.parameters.placePrior, PlacePrior::Corrected);
+    EXPECT_EQ(back.parameters.filter.excludeRecent, 7u);
+    EXPECT_EQ(back.parameters.filter.newPlace, NewPlaceMethod::MeanField);
+    EXPECT_EQ(back.description, "test model");
+    ASSERT_EQ(back.vocabulary.has_value(), vocab);
+    if (vocab) {
+      EXPECT_EQ(cv::norm(back.vocabulary->centers(), m.vocabulary->centers()), 0.0);
+    }
+  }
+}
+
+TEST(ModelFile, BadFilesGiveClearErrors) {
+  TempDir dir;
+  saveModel(sampleModel(true), dir / "good.fabmap");
+  const std::string good = readBytes(dir / "good.fabmap");
+
+  EXPECT_NE(errorOf([&] { loadModel(dir / "missing.fabmap"); }).find("cannot open"), std::string::npos);
+
+  writeText(dir / "truncated.fabmap", good.substr(0, good.size() / 2));
+  EXPECT_NE(errorOf([&] { loadModel(dir / "truncated.fabmap"); }).find("truncated"), std::string::npos);
+
+  writeText(dir / "short.fabmap", good.substr(0, 10));
+  EXPECT_NE(errorOf([&] { loadModel(dir / "short.fabmap"); }).find("not a fabmap model"), std::string::npos);
+
+  std::string flipped = good;
+  flipped[flipped.size() / 2] ^= 0x10;
+  writeText(dir / "flipped.fabmap", flipped);
+  EXPECT_NE(errorOf([&] { loadModel(dir / "flipped.fabmap"); }).find("corrupted"), std::string::npos);
+
+  writeText(dir / "words.txt", "10 1\n1 2 3\n");
+  EXPECT_NE(errorOf([&] { loadModel(dir / "words.txt"); }).find("not a fabmap model"), std::string::npos);
+
+  std::string newer = good;
+  newer[8] = 9;  // envelope version
+  writeText(dir / "newer.fabmap", newer);
+  EXPECT_NE(errorOf([&] { loadModel(dir / "newer.fabmap"); }).find("envelope version 9"), std::string::npos);
+}
+
+TEST(WordFile, RoundTripsAndSortsIds) {
+  TempDir dir;
+  writeText(dir / "w.txt", "10 3\n3 1 2\n\n9\n");
+  const WordData d = readWordFile(dir / "w.txt");
+  EXPECT_EQ(d.vocabularySize, 10u);
+  ASSERT_EQ(d.observations.size(), 3u);
+  EXPECT_EQ(d.observations[0], (Observation{1, 2, 3}));
+  EXPECT_TRUE(d.observations[1].empty());
+  writeWordFile(dir / "out.txt", d);
+  EXPECT_EQ(readBytes(dir / "out.txt"), "10 3\n1 2 3\n\n9\n");
+}
+
+TEST(WordFile, BadFilesGiveClearErrors) {
+  TempDir dir;
+  auto err = [&](const std::string& text) {
+    writeText(dir / "w.txt", text);
+    return errorOf([&] { readWordFile(dir / "w.txt"); });
+  };
+  EXPECT_NE(err("10 2\n1 2\n3 10\n").find("w.txt:3: word id 10 is out of range (V = 10)"), std::string::npos);
+  EXPECT_NE(err("10 2\n1 1\n3\n").find("appears twice"), std::string::npos);
+  EXPECT_NE(err("10 3\n1\n2\n").find("truncated"), std::string::npos);
+  EXPECT_NE(err("10 1\n1\n2\n").find("more observation lines"), std::string::npos);
+  EXPECT_NE(err("ten 1\n1\n").find("not a non-negative integer"), std::string::npos);
+  EXPECT_NE(err("10\n1\n").find("header"), std::string::npos);
+  EXPECT_NE(err("").find("empty"), std::string::npos);
+  EXPECT_NE(err("10 1\n1 -2\n").find("not a non-negative integer"), std::string::npos);
+  EXPECT_NE(errorOf([&] { readWordFile(dir / "none.txt"); }).find("cannot open"), std::string::npos);
+}
+
+TEST(GroundTruth, ReadsTheRtabmapImage) {
+  const fs::path gt = fs::path(FABMAP_SHARED_DATA) / "rtabmap-samples" / "samples_GT.bmp";
+  if (!fs::exists(gt)) GTEST_SKIP() << "shared data not found at " << gt;
+  const GroundTruth t = loadGroundTruth(gt, 84);
+  EXPECT_EQ(t.size(), 84u);
+  EXPECT_EQ(t.positivePairs(), 228u);  // as ../shared/data/README.md says
+  EXPECT_TRUE(t.same(40, 0));          // image 41 revisits image 1
+  EXPECT_TRUE(t.same(0, 40));
+  EXPECT_FALSE(t.same(1, 0));
+  std::size_t withMatch = 0;
+  for (std::size_t k = 0; k < 84; ++k) withMatch += t.hasEarlierMatch(k);
+  EXPECT_EQ(withMatch, 44u);
+  EXPECT_THROW(loadGroundTruth(gt, 90), Error);
+}
+
+TEST(GroundTruth, ReadsMatlabFiles) {
+  const fs::path dir = fs::path(FABMAP_SHARED_DATA) / "ground-truth";
+  if (!fs::exists(dir)) GTEST_SKIP() << "shared data not found at " << dir;
+  const GroundTruth lip6 = loadGroundTruth(dir / "Lip6IndoorGroundTruth.mat");
+  EXPECT_EQ(lip6.size(), 388u);
+  EXPECT_GT(lip6.positivePairs(), 0u);
+  const GroundTruth nc = loadGroundTruth(dir / "NewCollegeGroundTruth.mat");
+  EXPECT_EQ(nc.size(), 2146u);
+  EXPECT_GT(nc.positivePairs(), 0u);
+}
+
+TEST(GroundTruth, ReadsCsvPairsAndRejectsBadOnes) {
+  TempDir dir;
+  writeText(dir / "gt.csv", "query,match\n3,0\n# comment\n4, 1\n");
+  const GroundTruth t = loadGroundTruth(dir / "gt.csv", 5);
+  EXPECT_TRUE(t.same(3, 0));
+  EXPECT_TRUE(t.same(1, 4));
+  EXPECT_EQ(t.positivePairs(), 2u);
+  writeText(dir / "bad.csv", "3,0\n3;x\n");
+  EXPECT_NE(errorOf([&] { loadGroundTruth(dir / "bad.csv"); }).find("bad.csv:2"), std::string::npos);
+  EXPECT_NE(errorOf([&] { loadGroundTruth(dir / "gt.csv", 4); }).find("beyond"), std::string::npos);
+  EXPECT_NE(errorOf([&] { loadGroundTruth(dir / "none.csv"); }).find("does not exist"), std::string::npos);
+  writeText(dir / "gt.xyz", "1");
+  EXPECT_NE(errorOf([&] { loadGroundTruth(dir / "gt.xyz"); }).find("unknown format"), std::string::npos);
+}
+
+TEST(ImageFolder, NaturalOrderAndErrors) {
+  EXPECT_TRUE(naturalLess("2.jpg", "10.jpg"));
+  EXPECT_FALSE(naturalLess("10.jpg", "2.jpg"));
+  EXPECT_TRUE(naturalLess("img9", "img10"));
+  EXPECT_TRUE(naturalLess("a", "b"));
+  TempDir dir;
+  EXPECT_NE(errorOf([&] { listImages(dir.path().string()); }).find("has no images"), std::string::npos);
+  EXPECT_NE(errorOf([&] { listImages((dir / "nope").string()); }).find("is not a folder"), std::string::npos);
+  cv::Mat img(8, 8, CV_8UC1, cv::Scalar(7));
+  cv::imwrite((dir / "10.png").string(), img);
+  cv::imwrite((dir / "2.png").string(), img);
+  writeText(dir / "notes.txt", "x");
+  const auto images = listImages(dir.path().string());
+  ASSERT_EQ(images.size(), 2u);
+  EXPECT_EQ(images[0].filename(), "2.png");
+  writeText(dir / "broken.jpg", "this is not a jpeg");
+  EXPECT_NE(errorOf([&] { loadGreyImage(dir / "broken.jpg"); }).find("broken.jpg"), std::string::npos);
+  writeText(dir / "empty.png", "");
+  EXPECT_THROW(loadGreyImage(dir / "empty.png"), Error);
+}
+
+TEST(Evaluation, PrecisionRecallByHand) {
+  // Posteriors 0.9 (correct), 0.8 (correct), 0.7 (wrong), 0.6 (correct); 5 queries with a
+  // true match.
+  std::vector<QueryOutcome> q = {
+      {true, 0.9, true, true}, {true, 0.8, true, true}, {true, 0.7, false, true},
+      {true, 0.6, true, true}, {false, 0.0, false, true}, {true, 0.95, false, false}};
+  q[5].correct = false;
+  q[5].posterior = 0.5;
+  const PrEvaluation e = evaluatePrecisionRecall(q);
+  EXPECT_EQ(e.queries, 6u);
+  EXPECT_EQ(e.queriesWithTrueMatch, 5u);
+  EXPECT_DOUBLE_EQ(e.recallAt100Precision, 0.4);
+  EXPECT_DOUBLE_EQ(e.thresholdAt100Precision, 0.8);
+  ASSERT_EQ(e.curve.size(), 5u);
+  EXPECT_DOUBLE_EQ(e.curve[2].precision, 2.0 / 3.0);
+  EXPECT_DOUBLE_EQ(e.curve[3].recall, 0.6);
+  TempDir dir;
+  plotPrecisionRecall(dir / "pr.png", "test", {{"run", e.curve}});
+  const cv::Mat png = cv::imread((dir / "pr.png").string());
+  EXPECT_EQ(png.cols, 800);
+}
+
+}  // namespace
+}  // namespace fabmap

@@ -1,0 +1,139 @@
+// The filter: normalisation, new-place likelihood, data association and exclusion.
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numeric>
+
+#include "fabmap/dense_likelihood.hpp"
+#include "fabmap/location_filter.hpp"
+#include "test_support.hpp"
+
+namespace fabmap {
+namespace {
+
+struct World {
+  ChowLiuTree tree;
+  std::vector<Observation> training;
+  std::vector<Observation> sequence;
+};
+
+World makeWorld(std::uint64_t seed, std::uint32_t v = 400) {
+  std::mt19937_64 rng(seed);
+  World w;
+  w.tree = testing::randomTree(v, rng);
+  w.training = sampleObservations(w.tree, 50, rng);
+  w.sequence = sampleObservations(w.tree, 30, rng);
+  return w;
+}
+
+double total(const FilterResult& r) {
+  return std::accumulate(r.posterior.begin(), r.posterior.end(), r.newPlacePosterior);
+}
+
+TEST(Filter, PosteriorSumsToOne) {
+  for (auto method : {NewPlaceMethod::Sampling, NewPlaceMethod::MeanField}) {
+    for (auto mode : {Association::LoopClosure, Association::AlwaysNewPlace}) {
+      World w = makeWorld(1);
+      const ObservationModel model(w.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+      FilterParameters p;
+      p.newPlace = method;
+      p.excludeRecent = 2;
+      LocationFilter filter(model, w.training, p);
+      for (std::size_t k = 0; k < w.sequence.size(); ++k) {
+        // Revisit earlier observations now and then so that loops close.
+        const Observation& z = k >= 15 && k % 3 == 0 ? w.sequence[k - 12] : w.sequence[k];
+        const FilterResult r = filter.process(k % 2 ? "a" : "b", z, mode);
+        EXPECT_NEAR(total(r), 1.0, 1e-12);
+        for (double p : r.posterior) EXPECT_GE(p, 0.0);
+      }
+    }
+  }
+}
+
+TEST(Filter, SamplingNewPlaceIsTheMeanOverTheSamplingSet) {
+  World w = makeWorld(2, 120);
+  const DetectorModel d{0.39, 0.01};
+  const ObservationModel model(w.tree, d, PlacePrior::Marginal);
+  LocationFilter filter(model, w.training, FilterParameters{});
+  const Observation& z = w.sequence[0];
+  double mean = 0;
+  for (const auto& s : w.training)
+    mean += std::exp(denseLogLikelihood(w.tree, d, PlacePrior::Marginal, placeFromObservation(s), z));
+  mean /= w.training.size();
+  const double got = filter.newPlaceLogLikelihood(activeWords(model, z));
+  EXPECT_NEAR(got, std::log(mean), 1e-9 * std::abs(std::log(mean)));
+
+  FilterParameters mf;
+  mf.newPlace = NewPlaceMethod::MeanField;
+  LocationFilter meanField(model, {}, mf);
+  EXPECT_NEAR(meanField.newPlaceLogLikelihood(activeWords(model, z)),
+              denseLogLikelihood(w.tree, d, PlacePrior::Marginal, PlaceModel{}, z), 1e-9);
+}
+
+TEST(Filter, RevisitClosesTheLoopAndUpdatesThePlace) {
+  World w = makeWorld(3);
+  const ObservationModel model(w.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  FilterParameters p;
+  p.excludeRecent = 3;
+  LocationFilter filter(model, w.training, p);
+  // Independent samples of one model are not distinct places (any of them may look like
+  // another), so the map is built by adding; the revisit below is what is tested.
+  for (int k = 0; k < 10; ++k) filter.process("robot", w.sequence[k], Association::AlwaysNewPlace);
+  const FilterResult again = filter.process("robot", w.sequence[2], Association::LoopClosure);
+  ASSERT_TRUE(again.hasBest);
+  EXPECT_EQ(again.best, 2u);
+  EXPECT_GE(again.bestPosterior, 0.99);
+  EXPECT_EQ(again.decision, Decision::LoopClosure);
+  EXPECT_EQ(filter.places().size(), 10u);
+  EXPECT_EQ(filter.places().place(2).observations, 2u);
+}
+
+TEST(Filter, RecentPlacesAreExcludedAndOtherRobotsCanCloseLoops) {
+  World w = makeWorld(4);
+  const ObservationModel model(w.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  FilterParameters p;
+  p.excludeRecent = 5;
+  LocationFilter filter(model, w.training, p);
+  for (int k = 0; k < 4; ++k) filter.process("a", w.sequence[k], Association::AlwaysNewPlace);
+  // Robot a sees its own last place again: excluded, so a new place.
+  const FilterResult own = filter.process("a", w.sequence[3], Association::LoopClosure);
+  EXPECT_EQ(own.decision, Decision::NewPlace);
+  EXPECT_EQ(own.posterior[3], 0.0);
+  // Robot b, which has no recent places, closes the loop on a's place.
+  const FilterResult other = filter.process("b", w.sequence[1], Association::LoopClosure);
+  EXPECT_EQ(other.decision, Decision::LoopClosure);
+  EXPECT_EQ(other.place, 1u);
+  EXPECT_EQ(filter.creatorOf(other.place), "a");
+}
+
+TEST(Filter, LocalizeOnlyChangesNothing) {
+  World w = makeWorld(5);
+  const ObservationModel model(w.tree, DetectorModel{}, PlacePrior::Marginal);
+  LocationFilter filter(model, w.training, FilterParameters{});
+  for (int k = 0; k < 5; ++k) filter.process("a", w.sequence[k], Association::AlwaysNewPlace);
+  const FilterResult first = filter.process("b", w.sequence[6], Association::LocalizeOnly);
+  const FilterResult second = filter.process("b", w.sequence[6], Association::LocalizeOnly);
+  EXPECT_EQ(first.decision, Decision::None);
+  EXPECT_EQ(filter.places().size(), 5u);
+  EXPECT_EQ(first.posterior, second.posterior);
+}
+
+TEST(Filter, RejectsBadParametersAndObservations) {
+  World w = makeWorld(6, 50);
+  const ObservationModel model(w.tree, DetectorModel{}, PlacePrior::Marginal);
+  FilterParameters p;
+  p.pNew = 1.0;
+  EXPECT_THROW(LocationFilter(model, w.training, p), Error);
+  p = FilterParameters{};
+  p.loopThreshold = std::nan("");
+  EXPECT_THROW(LocationFilter(model, w.training, p), Error);
+  EXPECT_THROW(LocationFilter(model, {}, FilterParameters{}), Error);  // sampling needs samples
+  LocationFilter filter(model, w.training, FilterParameters{});
+  EXPECT_THROW(filter.process("a", {3, 50}, Association::LoopClosure), Error);
+  EXPECT_THROW(filter.process("a", {4, 3}, Association::LoopClosure), Error);
+  EXPECT_EQ(filter.places().size(), 0u);
+}
+
+}  // namespace
+}  // namespace fabmap

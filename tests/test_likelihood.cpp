@@ -1,0 +1,184 @@
+// Exact checks of the observation likelihood: normalisation over all 2^V observations,
+// the sparse calculation against the dense reference, and commuting place updates.
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <set>
+
+#include "fabmap/dense_likelihood.hpp"
+#include "fabmap/place_index.hpp"
+#include "test_support.hpp"
+
+namespace fabmap {
+namespace {
+
+using testing::randomDetector;
+using testing::randomObservation;
+using testing::randomPlace;
+using testing::randomTree;
+
+Observation fromMask(std::uint32_t mask, std::uint32_t v) {
+  Observation z;
+  for (WordId q = 0; q < v; ++q)
+    if (mask & (1u << q)) z.push_back(q);
+  return z;
+}
+
+TEST(Likelihood, SumsToOneOverAllObservations) {
+  std::mt19937_64 rng(7);
+  int cases = 0;
+  for (std::uint32_t v = 1; v <= 10; ++v) {
+    for (int trial = 0; trial < 6; ++trial) {
+      const bool zeroFp = trial % 2 == 0;
+      const PlacePrior prior = trial % 3 == 0 ? PlacePrior::Corrected : PlacePrior::Marginal;
+      const ChowLiuTree tree = randomTree(v, rng);
+      const DetectorModel detector = randomDetector(rng, zeroFp);
+      const ObservationModel model(tree, detector, prior);
+      PlaceIndex index(model);
+      std::vector<PlaceModel> places;
+      for (std::uint32_t m = 0; m <= 4; ++m) places.push_back(randomPlace(v, m, rng));
+      for (const auto& p : places) index.add(p);
+
+      std::vector<double> denseSum(places.size(), 0.0), sparseSum(places.size(), 0.0);
+      std::vector<double> ll;
+      for (std::uint32_t mask = 0; mask < (1u << v); ++mask) {
+        const Observation z = fromMask(mask, v);
+        index.logLikelihoods(z, ll);
+        for (std::size_t i = 0; i < places.size(); ++i) {
+          denseSum[i] += std::exp(denseLogLikelihood(tree, detector, prior, places[i], z));
+          sparseSum[i] += std::exp(ll[i]);
+        }
+      }
+      for (std::size_t i = 0; i < places.size(); ++i) {
+        EXPECT_NEAR(denseSum[i], 1.0, 1e-12) << "V=" << v << " trial " << trial << " place " << i;
+        EXPECT_NEAR(sparseSum[i], 1.0, 1e-12) << "V=" << v << " trial " << trial << " place " << i;
+      }
+      ++cases;
+    }
+  }
+  EXPECT_EQ(cases, 60);
+}
+
+// Relative agreement of the sparse calculation with the dense reference.
+void expectAgreement(const ChowLiuTree& tree, const DetectorModel& detector, PlacePrior prior,
+                     const PlaceIndex& index, const std::vector<Observation>& queries) {
+  std::vector<double> ll;
+  for (const auto& z : queries) {
+    index.logLikelihoods(z, ll);
+    ASSERT_EQ(ll.size(), index.size());
+    for (PlaceId i = 0; i < index.size(); ++i) {
+      const double dense = denseLogLikelihood(tree, detector, prior, index.place(i), z);
+      ASSERT_TRUE(std::isfinite(dense));
+      EXPECT_LE(std::abs(ll[i] - dense), 1e-9 * std::abs(dense))
+          << "place " << i << " (m=" << index.place(i).observations << "): sparse " << ll[i]
+          << " dense " << dense;
+    }
+  }
+}
+
+TEST(Likelihood, SparseAgreesWithDense) {
+  std::mt19937_64 rng(11);
+  for (int trial = 0; trial < 8; ++trial) {
+    const std::uint32_t v = 200 + 100 * trial;
+    const ChowLiuTree tree = randomTree(v, rng);
+    const DetectorModel detector = randomDetector(rng, trial % 2 == 0);
+    const PlacePrior prior = trial % 4 < 2 ? PlacePrior::Marginal : PlacePrior::Corrected;
+    const ObservationModel model(tree, detector, prior);
+    PlaceIndex index(model);
+    // Places seen once (sampled from the model, as real places are), and several times.
+    auto sampled = sampleObservations(tree, 60, rng);
+    for (int i = 0; i < 40; ++i) index.add(placeFromObservation(sampled[i]));
+    for (std::uint32_t m = 0; m < 6; ++m) index.add(randomPlace(v, m, rng));
+    // Loop closures on existing places change their m and counts in place.
+    for (int i = 0; i < 10; ++i) index.addObservation(i, sampled[40 + i]);
+    std::vector<Observation> queries(sampled.begin() + 50, sampled.end());
+    queries.push_back({});                              // nothing seen
+    queries.push_back(randomObservation(v, 0.5, rng));  // dense, unlike the model
+    queries.push_back(sampled[3]);                      // identical to a place
+    expectAgreement(tree, detector, prior, index, queries);
+  }
+}
+
+TEST(Likelihood, ActiveWordsAreExactlyTheWordsDifferingFromAllAbsent) {
+  std::mt19937_64 rng(3);
+  const ChowLiuTree tree = randomTree(500, rng);
+  const ObservationModel model(tree, DetectorModel{}, PlacePrior::Marginal);
+  for (int trial = 0; trial < 20; ++trial) {
+    const Observation z = randomObservation(500, 0.05 * (trial % 5), rng);
+    std::set<WordId> expected;
+    for (WordId q = 0; q < 500; ++q) {
+      const bool zq = std::binary_search(z.begin(), z.end(), q);
+      const bool zp = q != tree.root && std::binary_search(z.begin(), z.end(), tree.parent[q]);
+      if (zq || zp) expected.insert(q);
+    }
+    std::set<WordId> got;
+    for (const auto& a : activeWords(model, z)) {
+      EXPECT_TRUE(got.insert(a.word).second) << "word " << a.word << " listed twice";
+      EXPECT_EQ(a.present, std::binary_search(z.begin(), z.end(), a.word));
+    }
+    EXPECT_EQ(got, expected);
+  }
+}
+
+TEST(PlaceModel, UpdatesCommute) {
+  std::mt19937_64 rng(5);
+  const std::uint32_t v = 300;
+  const ChowLiuTree tree = randomTree(v, rng);
+  const DetectorModel detector{0.39, 0.01};
+  std::vector<Observation> observations;
+  for (int i = 0; i < 6; ++i) observations.push_back(randomObservation(v, 0.1, rng));
+  PlaceModel inOrder;
+  for (const auto& z : observations) inOrder.add(z);
+  const Observation query = randomObservation(v, 0.1, rng);
+  const double reference = denseLogLikelihood(tree, detector, PlacePrior::Marginal, inOrder, query);
+  for (int shuffle = 0; shuffle < 10; ++shuffle) {
+    std::shuffle(observations.begin(), observations.end(), rng);
+    PlaceModel permuted;
+    for (const auto& z : observations) permuted.add(z);
+    EXPECT_EQ(permuted, inOrder);
+    EXPECT_EQ(denseLogLikelihood(tree, detector, PlacePrior::Marginal, permuted, query), reference);
+  }
+  EXPECT_EQ(inOrder.observations, 6u);
+  for (const auto& c : inOrder.counts) {
+    const auto n = std::count_if(observations.begin(), observations.end(), [&](const Observation& z) {
+      return std::binary_search(z.begin(), z.end(), c.word);
+    });
+    EXPECT_EQ(c.count, static_cast<std::uint32_t>(n));
+  }
+}
+
+TEST(ObservationModel, ClosedFormExistenceMatchesSequentialUpdates) {
+  std::mt19937_64 rng(9);
+  const ChowLiuTree tree = randomTree(50, rng);
+  for (double fp : {0.0, 0.02}) {
+    const DetectorModel d{0.39, fp};
+    const ObservationModel model(tree, d, PlacePrior::Marginal);
+    for (WordId q = 0; q < 50; q += 7) {
+      for (std::uint32_t m = 0; m <= 8; ++m) {
+        for (std::uint32_t n = 0; n <= m; ++n) {
+          double e = model.existencePrior(q);
+          for (std::uint32_t k = 0; k < m; ++k) {
+            const bool present = k < n;
+            const double a = present ? d.truePositive : 1 - d.truePositive;
+            const double b = present ? d.falsePositive : 1 - d.falsePositive;
+            e = a * e / (a * e + b * (1 - e));
+          }
+          EXPECT_NEAR(model.existence(q, m, n), e, 1e-12) << "q=" << q << " m=" << m << " n=" << n;
+        }
+      }
+    }
+  }
+}
+
+TEST(ObservationModel, RejectsBadDetector) {
+  std::mt19937_64 rng(1);
+  const ChowLiuTree tree = randomTree(5, rng);
+  EXPECT_THROW(ObservationModel(tree, DetectorModel{0.3, 0.4}, PlacePrior::Marginal), Error);
+  EXPECT_THROW(ObservationModel(tree, DetectorModel{1.0, 0.0}, PlacePrior::Marginal), Error);
+  EXPECT_THROW(ObservationModel(tree, DetectorModel{0.5, -0.1}, PlacePrior::Marginal), Error);
+}
+
+}  // namespace
+}  // namespace fabmap

@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Installs the Debian 12 packages the project builds and tests with. Idempotent: when every
+# package is already installed it does nothing (no network), so it is cheap to call first.
+set -euo pipefail
+
+PACKAGES=(
+  cmake g++ make pkg-config
+  cyclonedds-dev cyclonedds-tools
+  libeigen3-dev libopencv-dev
+  libprotobuf-dev protobuf-compiler
+  libspdlog-dev libfmt-dev liblmdb-dev
+  libgtest-dev libgmock-dev libbenchmark-dev
+  libcli11-dev libyaml-cpp-dev libmatio-dev
+  # Real photographs used to train the vocabulary (disjoint from the test sequence).
+  opencv-doc
+)
+
+missing=()
+for p in "${PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -eq 0 ]; then
+  exit 0
+fi
+
+SUDO=""
+if [ "$(id -u)" -ne 0 ]; then
+  command -v sudo >/dev/null || { echo "setup: need root or sudo to install: ${missing[*]}" >&2; exit 1; }
+  SUDO="sudo"
+fi
+echo "setup: installing ${missing[*]}"
+$SUDO apt-get update -q
+DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -q --no-install-recommends "${missing[@]}"
