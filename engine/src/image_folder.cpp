@@ -37,24 +37,33 @@ bool naturalLess(const std::string& a, const std::string& b) {
   return a.size() - i < b.size() - j;
 }
 
-std::vector<std::filesystem::path> listImages(const std::string& dir) {
+std::vector<std::filesystem::path> listImages(const std::string& dir,
+                                              const std::vector<std::string>& extensions,
+                                              const std::vector<std::filesystem::path>& exclude) {
   namespace fs = std::filesystem;
   std::error_code ec;
   if (!fs::is_directory(dir, ec)) throw Error(fmt::format("'{}' is not a folder", dir));
-  static const std::vector<std::string> extensions = {".jpg", ".jpeg", ".png", ".bmp", ".pgm",
-                                                      ".ppm", ".tif",  ".tiff", ".webp"};
+  static const std::vector<std::string> defaults = {"jpg", "jpeg", "png", "bmp", "pgm",
+                                                    "ppm", "tif",  "tiff", "webp"};
+  const auto& wanted = extensions.empty() ? defaults : extensions;
+  std::vector<fs::path> skip;
+  for (const auto& p : exclude) skip.push_back(fs::weakly_canonical(p, ec));
   std::vector<fs::path> images;
   for (const auto& entry : fs::directory_iterator(dir)) {
     if (!entry.is_regular_file()) continue;
     std::string ext = entry.path().extension().string();
+    if (!ext.empty()) ext.erase(0, 1);
     std::transform(ext.begin(), ext.end(), ext.begin(),
                    [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
-    if (std::find(extensions.begin(), extensions.end(), ext) != extensions.end())
-      images.push_back(entry.path());
+    if (std::find(wanted.begin(), wanted.end(), ext) == wanted.end()) continue;
+    if (std::find(skip.begin(), skip.end(), fs::weakly_canonical(entry.path(), ec)) != skip.end())
+      continue;
+    images.push_back(entry.path());
   }
   if (images.empty()) {
-    throw Error(fmt::format("folder '{}' has no images (looked for jpg, png, bmp, pgm, ppm, tif, "
-                            "webp files)", dir));
+    std::string list;
+    for (const auto& e : wanted) list += (list.empty() ? "" : ", ") + e;
+    throw Error(fmt::format("folder '{}' has no images (looked for {} files)", dir, list));
   }
   std::sort(images.begin(), images.end(), [](const fs::path& x, const fs::path& y) {
     return naturalLess(x.filename().string(), y.filename().string());

@@ -1,0 +1,14 @@
+#pragma once
+// The subcommands of the `fabmap` program. Each adds itself to the CLI11 app and returns
+// nothing; its callback runs the command and throws fabmap::Error on bad input.
+
+#include <CLI/CLI.hpp>
+
+namespace fabmap::cli {
+
+void addTrainCommand(CLI::App& app);
+void addWordsCommand(CLI::App& app);
+void addRunCommands(CLI::App& app);  // run and eval
+void addSimulateCommand(CLI::App& app);
+
+}  // namespace fabmap::cli

@@ -1,0 +1,40 @@
+#include "parameters.hpp"
+
+namespace fabmap::cli {
+
+void ParameterOptions::addTo(CLI::App& c) {
+  auto* g = c.add_option_group("model parameters", "override the model file's defaults");
+  g->add_option("--p-true-positive", pTruePositive, "detector D_t = p(z=1|e=1) [0.39]");
+  g->add_option("--p-false-positive", pFalsePositive, "detector D_f = p(z=1|e=0) [0]");
+  g->add_option("--place-prior", placePrior, "initial p(e=1): marginal or corrected [marginal]")
+      ->check(CLI::IsMember({"marginal", "corrected"}));
+  g->add_option("--new-place", newPlace, "new-place likelihood: sampling or mean-field [sampling]")
+      ->check(CLI::IsMember({"sampling", "mean-field"}));
+  g->add_option("--samples", samples, "n_s: sampling-set places used, 0 = all [0]");
+  g->add_option("--p-new", pNew, "prior probability of a new place [0.9]");
+  g->add_option("--motion-weight", motionWeight,
+                "share of the mapped-place prior following the motion model [0.5]");
+  g->add_option("--neighbour-bias", neighbourBias,
+                "share of a place's belief moving to its temporal neighbours [0.5]");
+  g->add_option("--loop-threshold", loopThreshold, "posterior needed to close a loop [0.99]");
+  g->add_option("--exclude-recent", excludeRecent,
+                "a robot's places of its last N observations cannot close loops [10]");
+}
+
+ModelParameters ParameterOptions::applyTo(ModelParameters p) const {
+  if (pTruePositive) p.detector.truePositive = *pTruePositive;
+  if (pFalsePositive) p.detector.falsePositive = *pFalsePositive;
+  if (placePrior) p.placePrior = parsePlacePrior(*placePrior);
+  if (newPlace) p.filter.newPlace = parseNewPlaceMethod(*newPlace);
+  if (samples) p.filter.samples = *samples;
+  if (pNew) p.filter.pNew = *pNew;
+  if (motionWeight) p.filter.motionWeight = *motionWeight;
+  if (neighbourBias) p.filter.neighbourBias = *neighbourBias;
+  if (loopThreshold) p.filter.loopThreshold = *loopThreshold;
+  if (excludeRecent) p.filter.excludeRecent = *excludeRecent;
+  p.detector.validate();
+  p.filter.validate();
+  return p;
+}
+
+}  // namespace fabmap::cli

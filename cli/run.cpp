@@ -1,0 +1,251 @@
+// fabmap run / fabmap eval: a sequence through the filter, and its score against ground truth.
+
+#include <algorithm>
+#include <chrono>
+#include <fmt/format.h>
+#include <fmt/os.h>
+#include <numeric>
+#include <spdlog/spdlog.h>
+
+#include "commands.hpp"
+#include "fabmap/evaluation.hpp"
+#include "fabmap/location_filter.hpp"
+#include "fabmap/progress.hpp"
+#include "parameters.hpp"
+#include "sequence.hpp"
+
+namespace fabmap::cli {
+
+namespace {
+
+struct RunOptions {
+  std::string model, images, words, out, decisions, mode = "loop-closure", robot = "robot";
+  std::size_t top = 0;
+  std::vector<std::string> extensions;
+  // eval only
+  std::string groundTruth, report, plot, label;
+  ParameterOptions parameters;
+};
+
+struct QueryRecord {
+  FilterResult result;
+  double updateMs;
+};
+
+struct SequenceRun {
+  Model model;
+  ModelParameters parameters;
+  ImageSequence sequence;
+  std::vector<QueryRecord> queries;
+  std::vector<std::vector<std::size_t>> placeImages;  // images folded into each place
+  std::vector<double> updateMs;
+};
+
+SequenceRun runSequence(const RunOptions& o) {
+  SequenceRun run;
+  run.model = loadModel(o.model);
+  run.parameters = o.parameters.applyTo(run.model.parameters);
+  run.sequence = o.images.empty() ? readWordSequence(run.model, o.words)
+                                  : quantizeImages(run.model, o.images, o.extensions,
+                                                   {std::filesystem::path(o.groundTruth)});
+  const Association mode = parseAssociation(o.mode);
+  const ObservationModel observationModel(run.model.tree, run.parameters.detector,
+                                          run.parameters.placePrior);
+  LocationFilter filter(observationModel, run.model.samplingSet, run.parameters.filter);
+  spdlog::info("running {} observations, mode {}, new place by {}", run.sequence.observations.size(),
+               toString(mode), toString(run.parameters.filter.newPlace));
+  ProgressBar bar("filter", run.sequence.observations.size());
+  for (std::size_t k = 0; k < run.sequence.observations.size(); ++k) {
+    const auto start = std::chrono::steady_clock::now();
+    FilterResult r = filter.process(o.robot, run.sequence.observations[k], mode);
+    const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+    if (r.decision == Decision::NewPlace) run.placeImages.push_back({k});
+    if (r.decision == Decision::LoopClosure) {
+      run.placeImages[r.place].push_back(k);
+      spdlog::info("{}: loop closure with place {} (image {}), p = {:.4f}", run.sequence.names[k],
+                   r.place, run.sequence.names[run.placeImages[r.place].front()], r.bestPosterior);
+    }
+    run.updateMs.push_back(ms);
+    run.queries.push_back({std::move(r), ms});
+    bar.update(k + 1);
+  }
+  bar.finish();
+  return run;
+}
+
+void writePdf(const SequenceRun& run, const std::string& path, std::size_t top) {
+  auto out = fmt::output_file(path);
+  out.print("query,hypothesis,posterior\n");
+  for (std::size_t k = 0; k < run.queries.size(); ++k) {
+    const FilterResult& r = run.queries[k].result;
+    std::vector<PlaceId> ids;
+    for (PlaceId i = 0; i < r.posterior.size(); ++i)
+      if (r.posterior[i] > 0.0) ids.push_back(i);
+    if (top > 0 && ids.size() > top) {
+      std::partial_sort(ids.begin(), ids.begin() + static_cast<std::ptrdiff_t>(top), ids.end(),
+                        [&](PlaceId a, PlaceId b) { return r.posterior[a] > r.posterior[b]; });
+      ids.resize(top);
+      std::sort(ids.begin(), ids.end());
+    }
+    for (PlaceId i : ids) out.print("{},{},{:.9g}\n", k, i, r.posterior[i]);
+    out.print("{},new,{:.9g}\n", k, r.newPlacePosterior);
+  }
+}
+
+void writeDecisions(const SequenceRun& run, const std::string& path) {
+  auto out = fmt::output_file(path);
+  out.print("query,image,decision,place,best_place,best_posterior,new_place_posterior,update_ms\n");
+  for (std::size_t k = 0; k < run.queries.size(); ++k) {
+    const FilterResult& r = run.queries[k].result;
+    out.print("{},{},{},{},{},{:.9g},{:.9g},{:.4f}\n", k, run.sequence.names[k], toString(r.decision),
+              r.place, r.hasBest ? std::to_string(r.best) : "", r.hasBest ? r.bestPosterior : 0.0,
+              r.newPlacePosterior, run.queries[k].updateMs);
+  }
+}
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  std::sort(v.begin(), v.end());
+  return v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
+}
+
+std::string jsonString(const std::string& s) {
+  std::string out = "\"";
+  for (char c : s) {
+    if (c == '"' || c == '\\') out += '\\';
+    if (static_cast<unsigned char>(c) < 0x20) {
+      out += fmt::format("\\u{:04x}", c);
+      continue;
+    }
+    out += c;
+  }
+  return out + "\"";
+}
+
+void evaluate(const RunOptions& o, const SequenceRun& run) {
+  const std::size_t n = run.queries.size();
+  const GroundTruth gt = loadGroundTruth(o.groundTruth, n);
+  std::vector<QueryOutcome> outcomes(n);
+  for (std::size_t k = 0; k < n; ++k) {
+    const FilterResult& r = run.queries[k].result;
+    QueryOutcome& q = outcomes[k];
+    q.hasTrueMatch = gt.hasEarlierMatch(k);
+    q.hasCandidate = r.hasBest;
+    q.posterior = r.bestPosterior;
+    if (r.hasBest) {
+      const auto& images = run.placeImages[r.best];
+      q.correct = std::any_of(images.begin(), images.end(),
+                              [&](std::size_t j) { return j < k && gt.same(k, j); });
+    }
+  }
+  const PrEvaluation e = evaluatePrecisionRecall(outcomes);
+  const double meanMs = std::accumulate(run.updateMs.begin(), run.updateMs.end(), 0.0) /
+                        std::max<std::size_t>(1, n);
+  std::size_t loops = 0;
+  for (const auto& q : run.queries) loops += q.result.decision == Decision::LoopClosure;
+  spdlog::info("{} queries, {} with a true match: recall at 100% precision {:.1f}% (threshold {:.4g}), "
+               "mean update {:.3f} ms, {} places", e.queries, e.queriesWithTrueMatch,
+               100 * e.recallAt100Precision, e.thresholdAt100Precision, meanMs, run.placeImages.size());
+
+  if (!o.report.empty()) {
+    auto out = fmt::output_file(o.report);
+    out.print("{{\n");
+    out.print("  \"queries\": {},\n", e.queries);
+    out.print("  \"queries_with_true_match\": {},\n", e.queriesWithTrueMatch);
+    out.print("  \"recall_at_100_precision\": {:.6f},\n", e.recallAt100Precision);
+    out.print("  \"threshold_at_100_precision\": {:.9g},\n", e.thresholdAt100Precision);
+    out.print("  \"mean_update_ms\": {:.6f},\n", meanMs);
+    out.print("  \"median_update_ms\": {:.6f},\n", median(run.updateMs));
+    out.print("  \"mean_quantize_ms\": {:.6f},\n", run.sequence.meanQuantizeMs);
+    out.print("  \"method\": \"full\",\n");
+    out.print("  \"mode\": {},\n", jsonString(o.mode));
+    out.print("  \"new_place\": {},\n", jsonString(toString(run.parameters.filter.newPlace)));
+    out.print("  \"places\": {},\n", run.placeImages.size());
+    out.print("  \"loop_closures\": {},\n", loops);
+    out.print("  \"vocabulary_size\": {},\n", run.model.vocabularySize());
+    out.print("  \"model\": {},\n", jsonString(run.model.description));
+    out.print("  \"ground_truth\": {},\n", jsonString(o.groundTruth));
+    out.print("  \"pr_curve\": [");
+    for (std::size_t i = 0; i < e.curve.size(); ++i) {
+      out.print("{}\n    {{\"threshold\": {:.9g}, \"precision\": {:.6f}, \"recall\": {:.6f}}}",
+                i ? "," : "", e.curve[i].threshold, e.curve[i].precision, e.curve[i].recall);
+    }
+    out.print("\n  ],\n  \"best_matches\": [");
+    for (std::size_t k = 0; k < n; ++k) {
+      const FilterResult& r = run.queries[k].result;
+      out.print("{}\n    {{\"query\": {}, \"image\": {}, \"best_place\": {}, \"posterior\": {:.6g}, "
+                "\"correct\": {}, \"has_true_match\": {}, \"decision\": \"{}\"}}",
+                k ? "," : "", k, jsonString(run.sequence.names[k]),
+                r.hasBest ? std::to_string(r.best) : "null", r.bestPosterior,
+                outcomes[k].correct ? "true" : "false", outcomes[k].hasTrueMatch ? "true" : "false",
+                toString(r.decision));
+    }
+    out.print("\n  ]\n}}\n");
+  }
+  if (!o.plot.empty()) {
+    const std::string label = o.label.empty() ? "full" : o.label;
+    plotPrecisionRecall(o.plot,
+                        fmt::format("precision-recall, {} queries ({} with a true match)", e.queries,
+                                    e.queriesWithTrueMatch),
+                        {{fmt::format("{}: recall {:.1f}% at 100% precision", label,
+                                      100 * e.recallAt100Precision), e.curve}});
+  }
+}
+
+void addSequenceOptions(CLI::App* c, RunOptions& o, bool requireOut) {
+  c->add_option("--model", o.model, "model file")->required();
+  auto* images = c->add_option("--images", o.images, "folder of images (natural file-name order)");
+  auto* words = c->add_option("--words", o.words, "word file of the sequence");
+  c->add_option("--ext", o.extensions, "image file extensions to read, e.g. --ext jpg (default: all "
+                "image types; eval skips its --gt file)")->delimiter(',');
+  images->excludes(words);
+  words->excludes(images);
+  auto* out = c->add_option("--out", o.out, "PDF per query: CSV rows query,hypothesis,posterior");
+  if (requireOut) out->required();
+  c->add_option("--top", o.top, "write only the N most likely places per query (0 = all)");
+  c->add_option("--decisions", o.decisions, "CSV of the decision taken for each query");
+  c->add_option("--mode", o.mode,
+                "loop-closure: update the matched place or add a new one; new-place: add every "
+                "observation as a new place after scoring it (as openFABMAP's tools)")
+      ->capture_default_str()->check(CLI::IsMember({"loop-closure", "new-place"}));
+  c->add_option("--robot", o.robot, "robot name the sequence is attributed to")->capture_default_str();
+  o.parameters.addTo(*c);
+}
+
+void checkSequenceSource(const RunOptions& o) {
+  if (o.images.empty() == o.words.empty()) throw Error("give the sequence as --images DIR or --words FILE");
+}
+
+}  // namespace
+
+void addRunCommands(CLI::App& app) {
+  auto run = std::make_shared<RunOptions>();
+  auto* r = app.add_subcommand("run", "run a sequence through the filter and write its PDFs");
+  addSequenceOptions(r, *run, true);
+  r->callback([run] {
+    checkSequenceSource(*run);
+    const SequenceRun result = runSequence(*run);
+    writePdf(result, run->out, run->top);
+    if (!run->decisions.empty()) writeDecisions(result, run->decisions);
+    spdlog::info("{} queries, {} places -> '{}'", result.queries.size(), result.placeImages.size(), run->out);
+  });
+
+  auto ev = std::make_shared<RunOptions>();
+  auto* e = app.add_subcommand("eval", "run a sequence and score it against ground truth");
+  addSequenceOptions(e, *ev, false);
+  e->add_option("--gt", ev->groundTruth,
+                "ground truth: N x N image (255 = same place), .mat with 'truth', or CSV of "
+                "0-based index pairs")->required();
+  e->add_option("--report", ev->report, "JSON report to write");
+  e->add_option("--plot", ev->plot, "precision-recall curve PNG to write");
+  e->add_option("--label", ev->label, "legend label of the curve");
+  e->callback([ev] {
+    checkSequenceSource(*ev);
+    const SequenceRun result = runSequence(*ev);
+    if (!ev->out.empty()) writePdf(result, ev->out, ev->top);
+    if (!ev->decisions.empty()) writeDecisions(result, ev->decisions);
+    evaluate(*ev, result);
+  });
+}
+
+}  // namespace fabmap::cli

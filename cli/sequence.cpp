@@ -1,0 +1,47 @@
+#include "sequence.hpp"
+
+#include <chrono>
+#include <fmt/format.h>
+
+#include "fabmap/image_folder.hpp"
+#include "fabmap/progress.hpp"
+#include "fabmap/word_file.hpp"
+
+namespace fabmap::cli {
+
+ImageSequence quantizeImages(const Model& model, const std::string& folder,
+                             const std::vector<std::string>& extensions,
+                             const std::vector<std::filesystem::path>& exclude) {
+  if (!model.vocabulary) {
+    throw Error("this model has no vocabulary (it was trained from a word file): give the "
+                "sequence as --words FILE");
+  }
+  const auto images = listImages(folder, extensions, exclude);
+  ImageSequence seq;
+  ProgressBar bar("quantizing", images.size());
+  double totalMs = 0;
+  for (std::size_t i = 0; i < images.size(); ++i) {
+    const cv::Mat grey = loadGreyImage(images[i]);
+    const auto start = std::chrono::steady_clock::now();
+    seq.observations.push_back(model.vocabulary->wordsOfImage(grey));
+    totalMs += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+    seq.names.push_back(images[i].filename().string());
+    bar.update(i + 1);
+  }
+  seq.meanQuantizeMs = totalMs / static_cast<double>(images.size());
+  return seq;
+}
+
+ImageSequence readWordSequence(const Model& model, const std::string& wordFile) {
+  WordData data = readWordFile(wordFile);
+  if (data.vocabularySize != model.vocabularySize()) {
+    throw Error(fmt::format("word file '{}' is for V = {} words, the model has V = {}", wordFile,
+                            data.vocabularySize, model.vocabularySize()));
+  }
+  ImageSequence seq;
+  seq.observations = std::move(data.observations);
+  for (std::size_t i = 0; i < seq.observations.size(); ++i) seq.names.push_back(fmt::format("line {}", i + 2));
+  return seq;
+}
+
+}  // namespace fabmap::cli

@@ -1,0 +1,25 @@
+#pragma once
+// Loading a sequence of observations from images or a word file, for a given model.
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "fabmap/model_io.hpp"
+
+namespace fabmap::cli {
+
+struct ImageSequence {
+  std::vector<std::string> names;  // file names, or "line N" for word files
+  std::vector<Observation> observations;
+  double meanQuantizeMs = 0.0;  // feature extraction and quantization, per image
+};
+
+// Throws Error when the model has no vocabulary or an image cannot be read.
+ImageSequence quantizeImages(const Model& model, const std::string& folder,
+                             const std::vector<std::string>& extensions = {},
+                             const std::vector<std::filesystem::path>& exclude = {});
+// Throws Error when the file is malformed or its V differs from the model's.
+ImageSequence readWordSequence(const Model& model, const std::string& wordFile);
+
+}  // namespace fabmap::cli

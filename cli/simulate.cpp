@@ -1,0 +1,40 @@
+// fabmap simulate: word data sampled from a random Chow-Liu model, for timing and tests.
+
+#include <cmath>
+#include <spdlog/spdlog.h>
+
+#include "commands.hpp"
+#include "fabmap/synthetic.hpp"
+#include "fabmap/word_file.hpp"
+
+namespace fabmap::cli {
+
+void addSimulateCommand(CLI::App& app) {
+  struct Options {
+    std::uint32_t vocabularySize = 10000, observations = 5000;
+    double wordsPerObservation = 300;
+    std::uint64_t seed = 1;
+    std::string out;
+  };
+  auto o = std::make_shared<Options>();
+  auto* c = app.add_subcommand("simulate", "write observations sampled from a random Chow-Liu model");
+  c->add_option("--vocab-size", o->vocabularySize, "V")->capture_default_str()->check(CLI::Range(2u, 10000000u));
+  c->add_option("--observations", o->observations, "N")->capture_default_str();
+  c->add_option("--words-per-observation", o->wordsPerObservation, "mean present words")->capture_default_str();
+  c->add_option("--seed", o->seed, "random seed")->capture_default_str();
+  c->add_option("--out", o->out, "word file to write")->required();
+  c->callback([o] {
+    // Log-uniform marginals on [a, 10a] have mean 9a / ln 10.
+    SyntheticTreeOptions t;
+    t.minMarginal = o->wordsPerObservation / o->vocabularySize * std::log(10.0) / 9.0;
+    t.maxMarginal = std::min(0.9, 10 * t.minMarginal);
+    if (!(t.minMarginal > 0 && t.minMarginal < 0.5)) throw Error("--words-per-observation must be in (0, V/20)");
+    std::mt19937_64 rng(o->seed);
+    const ChowLiuTree tree = randomChowLiuTree(o->vocabularySize, rng, t);
+    WordData data{o->vocabularySize, sampleObservations(tree, o->observations, rng)};
+    writeWordFile(o->out, data);
+    spdlog::info("{} observations over V = {} -> '{}'", data.observations.size(), o->vocabularySize, o->out);
+  });
+}
+
+}  // namespace fabmap::cli
