@@ -19,6 +19,14 @@ void ParameterOptions::addTo(CLI::App& c) {
   g->add_option("--loop-threshold", loopThreshold, "posterior needed to close a loop [0.99]");
   g->add_option("--exclude-recent", excludeRecent,
                 "a robot's places of its last N observations cannot close loops [10]");
+  g->add_option("--method", method, "likelihood: dense, full (exact sparse) or bailout [full]")
+      ->check(CLI::IsMember({"dense", "full", "bailout"}));
+  g->add_option("--epsilon", epsilon, "bail-out: P(dropping the best hypothesis) [1e-5]");
+  g->add_option("--margin", margin, "bail-out: C, keep hypotheses that may end within C nats [15]");
+  g->add_option("--bound", bound, "bail-out: bennett, hoeffding or auto [auto]")
+      ->check(CLI::IsMember({"bennett", "hoeffding", "auto"}));
+  g->add_option("--order", order, "bail-out feature order: information-gain or random [information-gain]")
+      ->check(CLI::IsMember({"information-gain", "random"}));
 }
 
 ModelParameters ParameterOptions::applyTo(ModelParameters p) const {
@@ -32,6 +40,11 @@ ModelParameters ParameterOptions::applyTo(ModelParameters p) const {
   if (neighbourBias) p.filter.neighbourBias = *neighbourBias;
   if (loopThreshold) p.filter.loopThreshold = *loopThreshold;
   if (excludeRecent) p.filter.excludeRecent = *excludeRecent;
+  if (method) p.filter.method = parseLikelihoodMethod(*method);
+  if (epsilon) p.filter.bailout.epsilon = *epsilon;
+  if (margin) p.filter.bailout.margin = *margin;
+  if (bound) p.filter.bailout.policy = parseBoundPolicy(*bound);
+  if (order) p.filter.bailout.order = parseFeatureOrder(*order);
   p.detector.validate();
   p.filter.validate();
   return p;

@@ -12,8 +12,8 @@ namespace fabmap::cli {
 
 struct ParameterOptions {
   std::optional<double> pTruePositive, pFalsePositive, pNew, motionWeight, neighbourBias,
-      loopThreshold;
-  std::optional<std::string> placePrior, newPlace;
+      loopThreshold, epsilon, margin;
+  std::optional<std::string> placePrior, newPlace, method, bound, order;
   std::optional<std::uint32_t> excludeRecent, samples;
 
   void addTo(CLI::App& command);

@@ -157,7 +157,23 @@ void evaluate(const RunOptions& o, const SequenceRun& run) {
     out.print("  \"mean_update_ms\": {:.6f},\n", meanMs);
     out.print("  \"median_update_ms\": {:.6f},\n", median(run.updateMs));
     out.print("  \"mean_quantize_ms\": {:.6f},\n", run.sequence.meanQuantizeMs);
-    out.print("  \"method\": \"full\",\n");
+    out.print("  \"method\": {},\n", jsonString(toString(run.parameters.filter.method)));
+    if (run.parameters.filter.method == LikelihoodMethod::Bailout) {
+      const auto& b = run.parameters.filter.bailout;
+      out.print("  \"bailout\": {{\"epsilon\": {}, \"margin\": {}, \"bound\": {}, \"order\": {}}},\n",
+                b.epsilon, b.margin, jsonString(toString(b.policy)), jsonString(toString(b.order)));
+    }
+    double hyp = 0, surv = 0, feat = 0, act = 0;
+    for (const auto& q : run.queries) {
+      hyp += q.result.statistics.hypotheses;
+      surv += q.result.statistics.survivors;
+      feat += q.result.statistics.meanFeatures;
+      act += q.result.statistics.activeWords;
+    }
+    const double nq = std::max<double>(1.0, static_cast<double>(n));
+    out.print("  \"search\": {{\"mean_hypotheses\": {:.3f}, \"mean_survivors\": {:.3f}, "
+              "\"mean_features_per_hypothesis\": {:.3f}, \"mean_active_words\": {:.3f}}},\n",
+              hyp / nq, surv / nq, feat / nq, act / nq);
     out.print("  \"mode\": {},\n", jsonString(o.mode));
     out.print("  \"new_place\": {},\n", jsonString(toString(run.parameters.filter.newPlace)));
     out.print("  \"places\": {},\n", run.placeImages.size());
@@ -183,7 +199,7 @@ void evaluate(const RunOptions& o, const SequenceRun& run) {
     out.print("\n  ]\n}}\n");
   }
   if (!o.plot.empty()) {
-    const std::string label = o.label.empty() ? "full" : o.label;
+    const std::string label = o.label.empty() ? toString(run.parameters.filter.method) : o.label;
     plotPrecisionRecall(o.plot,
                         fmt::format("precision-recall, {} queries ({} with a true match)", e.queries,
                                     e.queriesWithTrueMatch),

@@ -24,11 +24,7 @@ void addSimulateCommand(CLI::App& app) {
   c->add_option("--seed", o->seed, "random seed")->capture_default_str();
   c->add_option("--out", o->out, "word file to write")->required();
   c->callback([o] {
-    // Log-uniform marginals on [a, 10a] have mean 9a / ln 10.
-    SyntheticTreeOptions t;
-    t.minMarginal = o->wordsPerObservation / o->vocabularySize * std::log(10.0) / 9.0;
-    t.maxMarginal = std::min(0.9, 10 * t.minMarginal);
-    if (!(t.minMarginal > 0 && t.minMarginal < 0.5)) throw Error("--words-per-observation must be in (0, V/20)");
+    const SyntheticTreeOptions t = optionsForWordsPerObservation(o->vocabularySize, o->wordsPerObservation);
     std::mt19937_64 rng(o->seed);
     const ChowLiuTree tree = randomChowLiuTree(o->vocabularySize, rng, t);
     WordData data{o->vocabularySize, sampleObservations(tree, o->observations, rng)};

@@ -8,6 +8,8 @@ add_library(fabmap_engine STATIC
   src/dense_likelihood.cpp
   src/place_index.cpp
   src/location_filter.cpp
+  src/concentration_bounds.cpp
+  src/bailout_search.cpp
   src/synthetic.cpp
   src/word_file.cpp
   src/model_io.cpp
@@ -20,4 +22,4 @@ add_library(fabmap_engine STATIC
 target_include_directories(fabmap_engine PUBLIC include)
 target_link_libraries(fabmap_engine
   PUBLIC ${OpenCV_LIBS} fmt::fmt
-  PRIVATE fabmap_proto spdlog::spdlog PkgConfig::MATIO)
+  PUBLIC spdlog::spdlog PRIVATE fabmap_proto PkgConfig::MATIO)

@@ -11,3 +11,12 @@ foreach(name likelihood chow_liu filter files vocabulary)
   target_link_libraries(test_${name} PRIVATE fabmap_test_support)
   gtest_discover_tests(test_${name} DISCOVERY_TIMEOUT 60)
 endforeach()
+
+# The real command on bad input, and on the real image sequence of ../shared/data.
+add_test(NAME cli.bad_input
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_errors.sh $<TARGET_FILE:fabmap>
+          ${CMAKE_CURRENT_BINARY_DIR}/cli-errors)
+add_test(NAME eval.rtabmap_samples
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/real_sequence_eval.sh $<TARGET_FILE:fabmap>
+          ${CMAKE_SOURCE_DIR}/../shared/data ${CMAKE_CURRENT_BINARY_DIR}/real-eval)
+set_tests_properties(eval.rtabmap_samples PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600)

@@ -62,3 +62,41 @@ double denseLogLikelihood(const ChowLiuTree& tree, const DetectorModel& detector
 }
 
 }  // namespace fabmap
+
+namespace fabmap {
+
+std::vector<std::uint8_t> DenseScorer::presence(const Observation& z) const {
+  std::vector<std::uint8_t> present(model_.vocabularySize(), 0);
+  for (WordId q : z) present[q] = 1;
+  return present;
+}
+
+const std::vector<double>& DenseScorer::absentExistence(std::uint32_t m) const {
+  auto it = absentExistence_.find(m);
+  if (it == absentExistence_.end()) {
+    std::vector<double> theta(model_.vocabularySize());
+    for (WordId q = 0; q < theta.size(); ++q) theta[q] = model_.existence(q, m, 0);
+    it = absentExistence_.emplace(m, std::move(theta)).first;
+  }
+  return it->second;
+}
+
+double DenseScorer::logLikelihood(const PlaceModel& place,
+                                  const std::vector<std::uint8_t>& present) const {
+  const std::vector<double>& theta0 = absentExistence(place.observations);
+  const WordId root = model_.root();
+  auto next = place.counts.begin();
+  double sum = 0.0;
+  for (WordId q = 0; q < model_.vocabularySize(); ++q) {
+    double theta = theta0[q];
+    if (next != place.counts.end() && next->word == q) {
+      theta = model_.existence(q, place.observations, next->count);
+      ++next;
+    }
+    const bool parentPresent = q != root && present[model_.parent(q)] != 0;
+    sum += model_.termLog(q, present[q] != 0, parentPresent, theta);
+  }
+  return sum;
+}
+
+}  // namespace fabmap

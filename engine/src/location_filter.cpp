@@ -1,6 +1,7 @@
 #include "fabmap/location_filter.hpp"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <fmt/format.h>
 #include <limits>
@@ -15,6 +16,22 @@ NewPlaceMethod parseNewPlaceMethod(const std::string& name) {
 
 std::string toString(NewPlaceMethod method) {
   return method == NewPlaceMethod::Sampling ? "sampling" : "mean-field";
+}
+
+LikelihoodMethod parseLikelihoodMethod(const std::string& name) {
+  if (name == "dense") return LikelihoodMethod::Dense;
+  if (name == "full") return LikelihoodMethod::Full;
+  if (name == "bailout") return LikelihoodMethod::Bailout;
+  throw Error(fmt::format("unknown likelihood method '{}' (expected dense, full or bailout)", name));
+}
+
+std::string toString(LikelihoodMethod method) {
+  switch (method) {
+    case LikelihoodMethod::Dense: return "dense";
+    case LikelihoodMethod::Full: return "full";
+    case LikelihoodMethod::Bailout: return "bailout";
+  }
+  return "?";
 }
 
 Association parseAssociation(const std::string& name) {
@@ -55,6 +72,7 @@ void FilterParameters::validate() const {
   probability(motionWeight, "motion_weight", false);
   probability(neighbourBias, "neighbour_bias", false);
   probability(loopThreshold, "loop_threshold", false);
+  bailout.validate();
 }
 
 namespace {
@@ -77,7 +95,9 @@ LocationFilter::LocationFilter(const ObservationModel& model,
       parameters_(parameters),
       places_(model),
       samples_(model),
-      meanField_(model) {
+      meanField_(model),
+      bailout_(model, parameters.bailout),
+      dense_(model) {
   parameters_.validate();
   const std::size_t n = parameters_.samples == 0
                             ? samplingSet.size()
@@ -146,6 +166,55 @@ std::vector<double> LocationFilter::motionPrior(const RobotState& state,
   return prior;
 }
 
+void LocationFilter::score(const Observation& z, const std::vector<double>& mapLogPrior,
+                           FilterResult& r) const {
+  const auto start = std::chrono::steady_clock::now();
+  const std::size_t k = places_.size();
+  const PlaceIndex& newPlaces = newPlaceIndex();
+  const double inf = std::numeric_limits<double>::infinity();
+  std::vector<double> newLogLikelihood;
+  std::size_t hypotheses = newPlaces.size();
+  for (double p : mapLogPrior) hypotheses += p > -inf;
+  switch (parameters_.method) {
+    case LikelihoodMethod::Full: {
+      const auto active = activeWords(model_, z);
+      places_.logLikelihoods(active, r.logLikelihood);
+      newPlaces.logLikelihoods(active, newLogLikelihood);
+      break;
+    }
+    case LikelihoodMethod::Dense: {
+      const auto present = dense_.presence(z);
+      r.logLikelihood.assign(k, -inf);
+      for (PlaceId j = 0; j < k; ++j)
+        if (mapLogPrior[j] > -inf) r.logLikelihood[j] = dense_.logLikelihood(places_.place(j), present);
+      newLogLikelihood.resize(newPlaces.size());
+      for (PlaceId j = 0; j < newPlaces.size(); ++j)
+        newLogLikelihood[j] = dense_.logLikelihood(newPlaces.place(j), present);
+      break;
+    }
+    case LikelihoodMethod::Bailout: {
+      // Each new-place hypothesis carries its share of p_new: the race is for the posterior.
+      const std::vector<double> newLogPrior(
+          newPlaces.size(), std::log(parameters_.pNew / static_cast<double>(newPlaces.size())));
+      const HypothesisSet sets[] = {{&places_, mapLogPrior}, {&newPlaces, newLogPrior}};
+      SearchResult s = bailout_.search(activeWords(model_, z), sets);
+      r.logLikelihood = std::move(s.logLikelihood[0]);
+      newLogLikelihood = std::move(s.logLikelihood[1]);
+      r.statistics = s.statistics;
+      break;
+    }
+  }
+  // p(Z | L_new): the mean over the sampling set (discarded samples count as 0), or the
+  // mean-field place's.
+  r.newPlaceLogLikelihood = logSumExp(newLogLikelihood) - std::log(static_cast<double>(newLogLikelihood.size()));
+  if (parameters_.method != LikelihoodMethod::Bailout) {
+    r.statistics.hypotheses = r.statistics.survivors = hypotheses;
+    r.statistics.meanFeatures = model_.vocabularySize();
+  }
+  r.statistics.milliseconds =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+}
+
 FilterResult LocationFilter::process(const std::string& robot, const Observation& z,
                                      Association mode) {
   validateObservation(z, model_.vocabularySize(), "observation");
@@ -159,22 +228,20 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
   }
 
   FilterResult r;
-  const auto active = activeWords(model_, z);
-  places_.logLikelihoods(active, r.logLikelihood);
-  r.newPlaceLogLikelihood = newPlaceLogLikelihood(active);
-
   const std::size_t k = places_.size();
   std::vector<bool> eligible(k, true);
   for (PlaceId id : state->recent) eligible[id] = false;
   const std::vector<double> prior = motionPrior(*state, eligible);
+  const double inf = std::numeric_limits<double>::infinity();
+  std::vector<double> mapLogPrior(k, -inf);
+  for (std::size_t j = 0; j < k; ++j)
+    if (prior[j] > 0.0) mapLogPrior[j] = std::log((1.0 - parameters_.pNew) * prior[j]);
+  score(z, mapLogPrior, r);
 
   // Posterior in log space, normalised over the eligible places and the new place.
-  const double inf = std::numeric_limits<double>::infinity();
   std::vector<double> logPosterior(k + 1, -inf);
   for (std::size_t j = 0; j < k; ++j) {
-    if (prior[j] > 0.0) {
-      logPosterior[j] = r.logLikelihood[j] + std::log((1.0 - parameters_.pNew) * prior[j]);
-    }
+    if (mapLogPrior[j] > -inf) logPosterior[j] = r.logLikelihood[j] + mapLogPrior[j];
   }
   logPosterior[k] = r.newPlaceLogLikelihood + std::log(parameters_.pNew);
   const double norm = logSumExp(logPosterior);

@@ -64,6 +64,11 @@ proto::Model toProto(const Model& model) {
   p->set_loop_threshold(mp.filter.loopThreshold);
   p->set_exclude_recent(mp.filter.excludeRecent);
   p->set_samples(mp.filter.samples);
+  p->set_method(toString(mp.filter.method));
+  p->set_bailout_epsilon(mp.filter.bailout.epsilon);
+  p->set_bailout_margin(mp.filter.bailout.margin);
+  p->set_bailout_bound(toString(mp.filter.bailout.policy));
+  p->set_bailout_order(toString(mp.filter.bailout.order));
   return m;
 }
 
@@ -127,6 +132,11 @@ Model fromProto(const proto::Model& m, const std::string& where) {
   mp.filter.loopThreshold = p.loop_threshold();
   mp.filter.excludeRecent = p.exclude_recent();
   mp.filter.samples = p.samples();
+  mp.filter.method = parseLikelihoodMethod(p.method());
+  mp.filter.bailout.epsilon = p.bailout_epsilon();
+  mp.filter.bailout.margin = p.bailout_margin();
+  mp.filter.bailout.policy = parseBoundPolicy(p.bailout_bound());
+  mp.filter.bailout.order = parseFeatureOrder(p.bailout_order());
   try {
     mp.detector.validate();
     mp.filter.validate();

@@ -6,6 +6,17 @@
 
 namespace fabmap {
 
+SyntheticTreeOptions optionsForWordsPerObservation(std::uint32_t v, double wordsPerObservation) {
+  // The mean of a log-uniform law on [a, 10a] is 9a / ln 10.
+  SyntheticTreeOptions t;
+  t.minMarginal = wordsPerObservation / v * std::log(10.0) / 9.0;
+  t.maxMarginal = 10 * t.minMarginal;
+  if (!(wordsPerObservation > 0 && t.maxMarginal < 0.9)) {
+    throw Error("synthetic world: words per observation must be in (0, V / 20)");
+  }
+  return t;
+}
+
 ChowLiuTree randomChowLiuTree(std::uint32_t v, std::mt19937_64& rng,
                               const SyntheticTreeOptions& options) {
   std::vector<WordId> order(v);

@@ -15,3 +15,27 @@ double denseLogLikelihood(const ChowLiuTree& tree, const DetectorModel& detector
                           PlacePrior prior, const PlaceModel& place, const Observation& z);
 
 }  // namespace fabmap
+
+#include <map>
+#include <vector>
+
+namespace fabmap {
+
+// The paper's dense baseline at production speed: every word of every hypothesis, each
+// factor from ObservationModel's tables (one log per word and place), O(V) per place.
+class DenseScorer {
+ public:
+  explicit DenseScorer(const ObservationModel& model) : model_(model) {}
+
+  // z as a dense 0/1 vector of length V.
+  std::vector<std::uint8_t> presence(const Observation& z) const;
+  double logLikelihood(const PlaceModel& place, const std::vector<std::uint8_t>& present) const;
+
+ private:
+  const std::vector<double>& absentExistence(std::uint32_t m) const;
+
+  const ObservationModel& model_;
+  mutable std::map<std::uint32_t, std::vector<double>> absentExistence_;  // theta_q(m, 0) per m
+};
+
+}  // namespace fabmap

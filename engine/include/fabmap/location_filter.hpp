@@ -8,6 +8,8 @@
 #include <unordered_map>
 #include <vector>
 
+#include "fabmap/bailout_search.hpp"
+#include "fabmap/dense_likelihood.hpp"
 #include "fabmap/observation_model.hpp"
 #include "fabmap/place_index.hpp"
 
@@ -19,6 +21,15 @@ enum class NewPlaceMethod {
 };
 NewPlaceMethod parseNewPlaceMethod(const std::string& name);  // "sampling" | "mean-field"
 std::string toString(NewPlaceMethod method);
+
+// How p(Z | L) is computed for the hypotheses.
+enum class LikelihoodMethod {
+  Dense,    // every word of every hypothesis: the paper's baseline
+  Full,     // the exact sparse calculation (PlaceIndex): same numbers, far less work
+  Bailout,  // the probabilistic bail-out (BailoutSearch) on top of the sparse calculation
+};
+LikelihoodMethod parseLikelihoodMethod(const std::string& name);  // "dense" | "full" | "bailout"
+std::string toString(LikelihoodMethod method);
 
 enum class Association {
   LoopClosure,     // update the best place when its posterior >= loopThreshold, else add
@@ -48,6 +59,8 @@ struct FilterParameters {
   NewPlaceMethod newPlace = NewPlaceMethod::Sampling;
   // n_s: the first `samples` observations of the sampling set are used (0 = all).
   std::uint32_t samples = 0;
+  LikelihoodMethod method = LikelihoodMethod::Full;
+  BailoutOptions bailout;  // used with LikelihoodMethod::Bailout
 
   void validate() const;  // throws Error naming the bad parameter
 };
@@ -62,6 +75,7 @@ struct FilterResult {
   // ln p(Z_k | L_i) for every place (excluded ones too) and for the new place.
   std::vector<double> logLikelihood;
   double newPlaceLogLikelihood = 0.0;
+  SearchStatistics statistics;  // hypotheses, survivors, features evaluated, time
   bool hasBest = false;  // false when no place was eligible
   PlaceId best = 0;      // the eligible place with the highest posterior
   double bestPosterior = 0.0;
@@ -82,7 +96,7 @@ class LocationFilter {
   const FilterParameters& parameters() const { return parameters_; }
   const std::string& creatorOf(PlaceId id) const { return robotNames_[meta_[id].creator]; }
 
-  // ln p(Z | L_new) alone.
+  // ln p(Z | L_new) alone, by the exact sparse calculation.
   double newPlaceLogLikelihood(const std::vector<ActiveWord>& active) const;
 
  private:
@@ -101,12 +115,19 @@ class LocationFilter {
 
   RobotState& robotState(const std::string& robot);
   std::vector<double> motionPrior(const RobotState& state, const std::vector<bool>& eligible) const;
+  // Fills r.logLikelihood, r.newPlaceLogLikelihood and r.statistics.
+  void score(const Observation& z, const std::vector<double>& mapLogPrior, FilterResult& r) const;
+  const PlaceIndex& newPlaceIndex() const {
+    return parameters_.newPlace == NewPlaceMethod::Sampling ? samples_ : meanField_;
+  }
 
   const ObservationModel& model_;
   FilterParameters parameters_;
   PlaceIndex places_;
   PlaceIndex samples_;
   PlaceIndex meanField_;  // holds one place with no observations
+  BailoutSearch bailout_;
+  DenseScorer dense_;
   std::vector<PlaceMeta> meta_;
   std::vector<std::string> robotNames_;
   std::unordered_map<std::string, RobotState> robots_;

@@ -20,6 +20,10 @@ struct SyntheticTreeOptions {
   double maxCoupling = 0.6;
 };
 
+// Options whose marginals (log-uniform on [a, 10a]) give about `wordsPerObservation`
+// present words per sampled observation. Throws Error unless 0 < words < V / 20.
+SyntheticTreeOptions optionsForWordsPerObservation(std::uint32_t v, double wordsPerObservation);
+
 // A random tree over `v` words (each word's parent drawn uniformly from the words before it
 // in a random permutation), with consistent marginals and conditionals.
 ChowLiuTree randomChowLiuTree(std::uint32_t v, std::mt19937_64& rng,

@@ -1,0 +1,315 @@
+#include "fabmap/bailout_search.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <fmt/format.h>
+#include <random>
+#include <spdlog/spdlog.h>
+
+#include "fabmap/concentration_bounds.hpp"
+
+namespace fabmap {
+
+BoundPolicy parseBoundPolicy(const std::string& name) {
+  if (name == "bennett") return BoundPolicy::Bennett;
+  if (name == "hoeffding") return BoundPolicy::Hoeffding;
+  if (name == "auto") return BoundPolicy::Auto;
+  throw Error(fmt::format("unknown bound policy '{}' (expected bennett, hoeffding or auto)", name));
+}
+
+std::string toString(BoundPolicy policy) {
+  switch (policy) {
+    case BoundPolicy::Bennett: return "bennett";
+    case BoundPolicy::Hoeffding: return "hoeffding";
+    case BoundPolicy::Auto: return "auto";
+  }
+  return "?";
+}
+
+FeatureOrder parseFeatureOrder(const std::string& name) {
+  if (name == "information-gain") return FeatureOrder::InformationGain;
+  if (name == "random") return FeatureOrder::Random;
+  throw Error(fmt::format("unknown feature order '{}' (expected information-gain or random)", name));
+}
+
+std::string toString(FeatureOrder order) {
+  return order == FeatureOrder::InformationGain ? "information-gain" : "random";
+}
+
+void BailoutOptions::validate() const {
+  if (!(epsilon > 0.0 && epsilon < 1.0)) {
+    throw Error(fmt::format("bail-out epsilon must be in (0, 1) (got {})", epsilon));
+  }
+  if (!(margin >= 0.0) || !std::isfinite(margin)) {
+    throw Error(fmt::format("bail-out margin C must be a finite number >= 0 (got {})", margin));
+  }
+}
+
+double bailoutThreshold(BoundPolicy policy, double epsilon, std::size_t hypotheses,
+                        double maxAbs, double variance, double sumSquaredRanges) {
+  const bool bennett = policy == BoundPolicy::Bennett ||
+                       (policy == BoundPolicy::Auto && hypotheses >= 32);
+  return bennett ? bennettThreshold(epsilon, maxAbs, variance)
+                 : hoeffdingThreshold(epsilon, sumSquaredRanges);
+}
+
+BailoutSearch::BailoutSearch(const ObservationModel& model, BailoutOptions options)
+    : model_(model), options_(options) {
+  options_.validate();
+}
+
+namespace {
+
+struct BinValue {
+  std::uint32_t m, n;
+  double present;  // e: correction of d_q for a place with (m, n) over one without the word
+  double absent;   // c: the same for the all-absent observation
+};
+
+}  // namespace
+
+SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
+                                   std::span<const HypothesisSet> sets) const {
+  const auto start = std::chrono::steady_clock::now();
+  const double inf = std::numeric_limits<double>::infinity();
+  SearchResult result;
+  result.logLikelihood.resize(sets.size());
+
+  // Groups (distinct m) over all sets.
+  std::vector<std::vector<PlaceIndex::Group>> setGroups(sets.size());
+  std::vector<std::uint32_t> ms;
+  for (std::size_t s = 0; s < sets.size(); ++s) {
+    setGroups[s] = sets[s].index->groups();
+    for (const auto& g : setGroups[s]) ms.push_back(g.m);
+  }
+  std::sort(ms.begin(), ms.end());
+  ms.erase(std::unique(ms.begin(), ms.end()), ms.end());
+  const std::size_t nG = ms.size();
+  auto groupOf = [&ms](std::uint32_t m) {
+    return static_cast<std::size_t>(std::lower_bound(ms.begin(), ms.end(), m) - ms.begin());
+  };
+  std::vector<double> groupPlaces(nG, 0.0), allAbsent(nG, 0.0);
+  std::size_t totalPlaces = 0;
+  for (std::size_t s = 0; s < sets.size(); ++s) {
+    for (const auto& g : setGroups[s]) {
+      groupPlaces[groupOf(g.m)] += g.places;
+      allAbsent[groupOf(g.m)] = g.allAbsent;
+      totalPlaces += g.places;
+    }
+  }
+
+  // Feature order: information gain -ln p(z_q = s_q | z_p = s_p) (Eq. 13), or random.
+  std::vector<ActiveWord> active = activeIn;
+  if (options_.order == FeatureOrder::InformationGain) {
+    std::vector<std::pair<double, std::size_t>> gain(active.size());
+    for (std::size_t k = 0; k < active.size(); ++k) {
+      const auto& w = active[k];
+      const double p = model_.tree().pPresentGivenParent(w.word, w.parentPresent);
+      gain[k] = {-std::log(w.present ? p : 1.0 - p), k};
+    }
+    std::sort(gain.begin(), gain.end(), [](const auto& a, const auto& b) {
+      return a.first != b.first ? a.first > b.first : a.second < b.second;
+    });
+    std::vector<ActiveWord> ordered;
+    ordered.reserve(active.size());
+    for (const auto& [g, k] : gain) ordered.push_back(active[k]);
+    active = std::move(ordered);
+  } else {
+    std::mt19937_64 rng(options_.seed + 0x9E3779B97F4A7C15ull * ++queries_);
+    std::shuffle(active.begin(), active.end(), rng);
+  }
+  const std::size_t nA = active.size();
+
+  // Per active word and group: d_q for places without the word (g) and its all-absent
+  // value (b0); per (m, n) bin the corrections; and the spread of d_q over the hypotheses.
+  std::vector<double> without(nA * nG), absentBase(nA * nG);
+  std::vector<std::uint32_t> binStart(nA + 1, 0);
+  std::vector<BinValue> bins;
+  std::vector<double> suffixVariance(nA + 1, 0.0), suffixMax(nA + 1, 0.0), suffixRange2(nA + 1, 0.0);
+  std::vector<double> variance(nA), range(nA);
+  std::vector<double> withWord(nG);
+  for (std::size_t k = 0; k < nA; ++k) {
+    const ActiveWord& w = active[k];
+    for (std::size_t j = 0; j < nG; ++j) {
+      const double theta0 = model_.existence(w.word, ms[j], 0);
+      without[k * nG + j] = model_.termLog(w.word, w.present, w.parentPresent, theta0);
+      absentBase[k * nG + j] = model_.termLog(w.word, false, false, theta0);
+    }
+    binStart[k] = static_cast<std::uint32_t>(bins.size());
+    std::fill(withWord.begin(), withWord.end(), 0.0);
+    double sum = 0, sum2 = 0, lo = inf, hi = -inf;
+    for (const auto& set : sets) {
+      for (const auto& b : set.index->histogram(w.word)) {
+        const std::size_t j = groupOf(b.m);
+        auto it = std::find_if(bins.begin() + binStart[k], bins.end(),
+                               [&](const BinValue& v) { return v.m == b.m && v.n == b.n; });
+        if (it == bins.end()) {
+          const double theta = model_.existence(w.word, b.m, b.n);
+          const double e = model_.termLog(w.word, w.present, w.parentPresent, theta) - without[k * nG + j];
+          const double c = model_.termLog(w.word, false, false, theta) - absentBase[k * nG + j];
+          bins.push_back({b.m, b.n, e, c});
+          it = bins.end() - 1;
+        }
+        const double value = without[k * nG + j] + it->present - it->absent;
+        sum += b.places * value;
+        sum2 += b.places * value * value;
+        lo = std::min(lo, value);
+        hi = std::max(hi, value);
+        withWord[j] += b.places;
+      }
+    }
+    for (std::size_t j = 0; j < nG; ++j) {
+      const double rest = groupPlaces[j] - withWord[j];
+      if (rest <= 0) continue;
+      const double value = without[k * nG + j];
+      sum += rest * value;
+      sum2 += rest * value * value;
+      lo = std::min(lo, value);
+      hi = std::max(hi, value);
+    }
+    const double n = static_cast<double>(std::max<std::size_t>(1, totalPlaces));
+    const double mean = sum / n;
+    variance[k] = 2.0 * std::max(0.0, sum2 / n - mean * mean);  // Var(X) of two draws
+    range[k] = hi > lo ? hi - lo : 0.0;
+  }
+  binStart[nA] = static_cast<std::uint32_t>(bins.size());
+  for (std::size_t k = nA; k-- > 0;) {
+    suffixVariance[k] = suffixVariance[k + 1] + variance[k];
+    suffixMax[k] = std::max(suffixMax[k + 1], range[k]);
+    suffixRange2[k] = suffixRange2[k + 1] + range[k] * range[k];
+  }
+
+  // Race state per set.
+  struct SetState {
+    std::vector<double> partial;  // log prior + C_i + corrections of the place's own words
+    std::vector<std::uint32_t> group;
+    std::vector<std::uint8_t> alive;
+    std::vector<PlaceId> aliveList;
+    std::vector<std::uint32_t> evaluated;  // active features evaluated when discarded
+  };
+  // The inactive words come first: their factors are known in closed form, per group
+  // A(m) minus the active words' all-absent terms, per place C_i.
+  std::vector<double> groupSum(nG);
+  for (std::size_t j = 0; j < nG; ++j) {
+    groupSum[j] = allAbsent[j];
+    for (std::size_t k = 0; k < nA; ++k) groupSum[j] -= absentBase[k * nG + j];
+  }
+  std::vector<SetState> state(sets.size());
+  std::size_t aliveTotal = 0;
+  for (std::size_t s = 0; s < sets.size(); ++s) {
+    const PlaceIndex& index = *sets[s].index;
+    SetState& st = state[s];
+    const std::size_t k = index.size();
+    st.partial.assign(k, -inf);
+    st.group.resize(k);
+    st.alive.assign(k, 0);
+    st.evaluated.assign(k, static_cast<std::uint32_t>(nA));
+    for (PlaceId i = 0; i < k; ++i) {
+      st.group[i] = static_cast<std::uint32_t>(groupOf(index.place(i).observations));
+      if (i < sets[s].logPrior.size() && sets[s].logPrior[i] > -inf) {
+        st.partial[i] = sets[s].logPrior[i] + index.placeCorrection(i);
+        st.alive[i] = 1;
+        st.aliveList.push_back(i);
+      }
+    }
+    aliveTotal += st.aliveList.size();
+  }
+  result.statistics.hypotheses = aliveTotal;
+  result.statistics.activeWords = nA;
+
+  auto binOf = [&](std::size_t k, std::uint32_t m, std::uint32_t n) -> const BinValue& {
+    for (std::uint32_t b = binStart[k]; b + 1 < binStart[k + 1]; ++b)
+      if (bins[b].m == m && bins[b].n == n) return bins[b];
+    return bins[binStart[k + 1] - 1];  // the histogram guarantees the bin exists
+  };
+
+  std::size_t work = 0;
+  for (std::size_t k = 0; k < nA; ++k) {
+    const WordId q = active[k].word;
+    for (std::size_t j = 0; j < nG; ++j) groupSum[j] += without[k * nG + j];
+    for (std::size_t s = 0; s < sets.size(); ++s) {
+      const PlaceIndex& index = *sets[s].index;
+      SetState& st = state[s];
+      const auto postings = index.postings(q);
+      if (postings.empty() || st.aliveList.empty()) continue;
+      if (st.aliveList.size() * 8 < postings.size()) {
+        // Few survivors: look the word up in each of them.
+        for (PlaceId i : st.aliveList) {
+          const PlaceModel& place = index.place(i);
+          const std::uint32_t n = place.countOf(q);
+          if (n == 0) continue;
+          const BinValue& b = binOf(k, place.observations, n);
+          st.partial[i] += b.present - b.absent;
+        }
+        work += st.aliveList.size();
+      } else {
+        const BinValue* last = &bins[binStart[k]];
+        for (const auto& p : postings) {
+          if (!st.alive[p.place]) continue;
+          const std::uint32_t m = index.place(p.place).observations;
+          if (last->m != m || last->n != p.count) last = &binOf(k, m, p.count);
+          st.partial[p.place] += last->present - last->absent;
+        }
+        work += postings.size();
+      }
+    }
+
+    // Check when the work since the last check pays for a pass over the survivors. After
+    // the last word there is nothing left to save.
+    if (work < 2 * aliveTotal || k + 1 == nA) continue;
+    work = 0;
+    const double delta = bailoutThreshold(options_.policy, options_.epsilon, aliveTotal,
+                                          suffixMax[k + 1], suffixVariance[k + 1],
+                                          suffixRange2[k + 1]);
+    double leader = -inf;
+    for (const auto& st : state)
+      for (PlaceId i : st.aliveList) leader = std::max(leader, st.partial[i] + groupSum[st.group[i]]);
+    const double cut = leader - delta - options_.margin;
+    spdlog::trace("bail-out check after {} of {} active words: {} alive, M {:.3g}, v {:.3g}, delta {:.3g}",
+                  k + 1, nA, aliveTotal, suffixMax[k + 1], suffixVariance[k + 1], delta);
+    aliveTotal = 0;
+    for (auto& st : state) {
+      std::size_t keep = 0;
+      for (PlaceId i : st.aliveList) {
+        if (st.partial[i] + groupSum[st.group[i]] < cut) {
+          st.alive[i] = 0;
+          st.evaluated[i] = static_cast<std::uint32_t>(k + 1);
+        } else {
+          st.aliveList[keep++] = i;
+        }
+      }
+      st.aliveList.resize(keep);
+      aliveTotal += keep;
+    }
+  }
+
+  // Survivors hold their exact log posterior; remove the prior.
+  double features = 0, activeFeatures = 0;
+  const double v = model_.vocabularySize();
+  for (std::size_t s = 0; s < sets.size(); ++s) {
+    const PlaceIndex& index = *sets[s].index;
+    SetState& st = state[s];
+    auto& out = result.logLikelihood[s];
+    out.assign(index.size(), -inf);
+    for (PlaceId i : st.aliveList) {
+      const std::uint32_t j = st.group[i];
+      out[i] = st.partial[i] + groupSum[j] - sets[s].logPrior[i];
+    }
+    for (PlaceId i = 0; i < index.size(); ++i) {
+      if (!(i < sets[s].logPrior.size() && sets[s].logPrior[i] > -inf)) continue;
+      activeFeatures += st.evaluated[i];
+      features += st.alive[i] ? v : st.evaluated[i];
+    }
+    result.statistics.survivors += st.aliveList.size();
+  }
+  if (result.statistics.hypotheses > 0) {
+    result.statistics.meanFeatures = features / static_cast<double>(result.statistics.hypotheses);
+    result.statistics.meanActiveFeatures = activeFeatures / static_cast<double>(result.statistics.hypotheses);
+  }
+  result.statistics.milliseconds =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  return result;
+}
+
+}  // namespace fabmap

@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# Bad input through the real command: each case must fail with exit code 1 and a message
+# naming the problem, never crash. Usage: cli_errors.sh FABMAP WORKDIR
+set -uo pipefail
+fabmap=$1 work=$2
+rm -rf "$work" && mkdir -p "$work"
+failures=0 passed=0
+expect_error() {  # expect_error "message fragment" command...
+  local want=$1; shift
+  local out rc
+  out=$("$@" 2>&1); rc=$?
+  if [ "$rc" -ne 1 ] || ! grep -qF -- "$want" <<<"$out"; then
+    echo "FAIL: '$*' exited $rc, expected 1 with '$want'; said: $out"
+    failures=$((failures + 1))
+  else
+    passed=$((passed + 1))
+  fi
+}
+mkdir -p "$work/empty" "$work/bad-image"
+printf 'not an image' > "$work/bad-image/1.jpg"
+printf '5 2\n0 1\n2 7\n' > "$work/out-of-range.txt"
+printf '5 3\n0 1\n2\n' > "$work/truncated.txt"
+printf '8 40\n' > "$work/train.txt"
+for i in $(seq 1 40); do echo "$((i % 8)) $(((i + 3) % 8))" | tr ' ' '\n' | sort -un | tr '\n' ' ' >> "$work/train.txt"; echo >> "$work/train.txt"; done
+"$fabmap" --log-level warn train --words "$work/train.txt" --out "$work/words.fabmap" || { echo "FAIL: training on words"; exit 1; }
+printf '9 1\n1 2\n' > "$work/other-v.txt"
+
+expect_error "has no images" "$fabmap" train --images "$work/empty" --out "$work/m.fabmap"
+expect_error "is not a folder" "$fabmap" train --images "$work/missing" --out "$work/m.fabmap"
+expect_error "cannot read image" "$fabmap" train --images "$work/bad-image" --out "$work/m.fabmap"
+expect_error "word id 7 is out of range" "$fabmap" train --words "$work/out-of-range.txt" --out "$work/m.fabmap"
+expect_error "truncated" "$fabmap" train --words "$work/truncated.txt" --out "$work/m.fabmap"
+expect_error "not a fabmap model" "$fabmap" run --model "$work/train.txt" --words "$work/train.txt" --out "$work/p.csv"
+expect_error "cannot open" "$fabmap" run --model "$work/none.fabmap" --words "$work/train.txt" --out "$work/p.csv"
+head -c 100 "$work/words.fabmap" > "$work/cut.fabmap"
+expect_error "truncated" "$fabmap" run --model "$work/cut.fabmap" --words "$work/train.txt" --out "$work/p.csv"
+expect_error "has no vocabulary" "$fabmap" run --model "$work/words.fabmap" --images "$work/bad-image" --out "$work/p.csv"
+expect_error "V = 9 words, the model has V = 8" "$fabmap" run --model "$work/words.fabmap" --words "$work/other-v.txt" --out "$work/p.csv"
+expect_error "p_new must be in (0, 1)" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --p-new 1.5
+expect_error "p_false_positive < p_true_positive" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --p-false-positive 0.5
+expect_error "does not exist" "$fabmap" eval --model "$work/words.fabmap" --words "$work/train.txt" --gt "$work/none.csv"
+
+# And the good path on the same files works.
+"$fabmap" --log-level warn run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" \
+  --decisions "$work/d.csv" || { echo "FAIL: run on good input"; failures=$((failures + 1)); }
+[ "$(grep -c ',new,' "$work/p.csv")" = 40 ] || { echo "FAIL: expected 40 queries in the PDF file"; failures=$((failures + 1)); }
+echo "cli errors: $passed passed, $failures failed"
+[ "$failures" -eq 0 ]

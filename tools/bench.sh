@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Runs the benchmarks whose figures are in docs/BENCHMARKS.md. Not part of the tests:
+# these machines are shared, so timings belong here, not in assertions.
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+bash "$root/tools/setup.sh"
+build="${FABMAP_BUILD_DIR:-$root/build}"
+cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo >/dev/null
+cmake --build "$build" -j"$(nproc)"
+fabmap="$build/cli/fabmap"
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+
+echo "== Chow-Liu training (fabmap train --words on simulated word data)"
+for cfg in "5000 2000 40" "10000 5000 300" "50000 5000 300"; do
+  set -- $cfg
+  "$fabmap" --log-level warn simulate --vocab-size "$1" --observations "$2" \
+    --words-per-observation "$3" --out "$work/words.txt"
+  /usr/bin/time -f "V=$1 N=$2 words/obs=$3: whole command %e s wall, peak RSS %M KiB" \
+    "$fabmap" --log-level info train --words "$work/words.txt" --out "$work/model.fabmap" 2>&1 |
+    grep -E "learned in|wall"
+done
+
+echo "== Likelihood over a map, dense reference vs exact sparse"
+"$build/bench/likelihood_bench" --benchmark_counters_tabular=true
