@@ -6,7 +6,7 @@ target_link_libraries(fabmap_test_support INTERFACE fabmap_engine GTest::gtest G
 target_compile_definitions(fabmap_test_support INTERFACE
   FABMAP_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")
 
-foreach(name likelihood chow_liu filter files vocabulary)
+foreach(name likelihood chow_liu filter files vocabulary bailout)
   add_executable(test_${name} test_${name}.cpp)
   target_link_libraries(test_${name} PRIVATE fabmap_test_support)
   gtest_discover_tests(test_${name} DISCOVERY_TIMEOUT 60)

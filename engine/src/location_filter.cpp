@@ -153,15 +153,19 @@ std::vector<double> LocationFilter::motionPrior(const RobotState& state,
     moved[meta_[j].previous] += step * mass;
     moved[meta_[j].next] += step * mass;
   }
+  // The belief that stays on eligible places follows the motion model; the belief that
+  // sat on excluded (recent) places says nothing about the others, so it joins the uniform
+  // part rather than being renormalised onto whatever eligible neighbour had a trace of it.
   double movedSum = 0.0;
   for (std::size_t j = 0; j < k; ++j) {
     if (!eligible[j]) moved[j] = 0.0;
     movedSum += moved[j];
   }
-  const double w = movedSum > 0.0 ? parameters_.motionWeight : 0.0;
+  const double w = parameters_.motionWeight;
+  const double total = (1.0 - w) + w * movedSum;
   const double uniform = (1.0 - w) / static_cast<double>(count);
   for (std::size_t j = 0; j < k; ++j) {
-    if (eligible[j]) prior[j] = uniform + (w > 0.0 ? w * moved[j] / movedSum : 0.0);
+    if (eligible[j]) prior[j] = total > 0.0 ? (uniform + w * moved[j]) / total : 1.0 / count;
   }
   return prior;
 }

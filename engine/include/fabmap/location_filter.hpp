@@ -45,7 +45,8 @@ struct FilterParameters {
   double pNew = 0.9;
   // Of the prior mass on mapped places, the share that follows the motion model from the
   // robot's previous posterior; the rest is spread uniformly so that a loop can close
-  // anywhere, whatever the previous belief.
+  // anywhere, whatever the previous belief. Only the previous belief that lands on eligible
+  // places counts: prior_j = ((1 - w) / K + w moved_j) / ((1 - w) + w sum moved).
   double motionWeight = 0.5;
   // Motion model: of a place's previous mass, this share moves to its temporal neighbours
   // (half to the place made just before it by the same robot, half to the one made just

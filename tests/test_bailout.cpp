@@ -1,0 +1,206 @@
+// The bail-out: its tail bounds against Monte Carlo, the threshold solver, agreement with
+// the full calculation, and the rate at which it loses the best hypothesis.
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include "fabmap/bailout_search.hpp"
+#include "fabmap/concentration_bounds.hpp"
+#include "fabmap/location_filter.hpp"
+#include "test_support.hpp"
+
+namespace fabmap {
+namespace {
+
+// Sums of independent symmetric variables: X_q = +-r_q with probability p_q / 2 each,
+// else 0. Returns the empirical P(S >= delta) for each delta.
+std::vector<double> monteCarloTail(const std::vector<double>& r, const std::vector<double>& p,
+                                   const std::vector<double>& deltas, int trials, std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> unit(0, 1);
+  std::vector<double> hits(deltas.size(), 0);
+  for (int t = 0; t < trials; ++t) {
+    double s = 0;
+    for (std::size_t q = 0; q < r.size(); ++q) {
+      const double u = unit(rng);
+      if (u < p[q] / 2) s += r[q];
+      else if (u < p[q]) s -= r[q];
+    }
+    for (std::size_t d = 0; d < deltas.size(); ++d) hits[d] += s >= deltas[d];
+  }
+  for (auto& h : hits) h /= trials;
+  return hits;
+}
+
+TEST(ConcentrationBounds, HoldAgainstMonteCarlo) {
+  std::mt19937_64 rng(1);
+  std::uniform_real_distribution<double> range(0.1, 3.0), prob(0.01, 0.5);
+  for (int world = 0; world < 4; ++world) {
+    const int n = 50 + 150 * world;
+    std::vector<double> r(n), p(n);
+    double maxAbs = 0, variance = 0, range2 = 0;
+    for (int q = 0; q < n; ++q) {
+      r[q] = range(rng);
+      p[q] = prob(rng);
+      maxAbs = std::max(maxAbs, r[q]);
+      variance += p[q] * r[q] * r[q];
+      range2 += r[q] * r[q];
+    }
+    const double sd = std::sqrt(variance);
+    const std::vector<double> deltas = {0.5 * sd, sd, 2 * sd, 3 * sd, 4 * sd};
+    const auto empirical = monteCarloTail(r, p, deltas, 200000, 7 + world);
+    for (std::size_t d = 0; d < deltas.size(); ++d) {
+      // Three standard errors of slack for the Monte Carlo estimate.
+      const double slack = 3 * std::sqrt(empirical[d] * (1 - empirical[d]) / 200000) + 1e-6;
+      EXPECT_LE(empirical[d], bennettTailBound(deltas[d], maxAbs, variance) + slack)
+          << "world " << world << " delta " << deltas[d];
+      EXPECT_LE(empirical[d], hoeffdingTailBound(deltas[d], range2) + slack);
+      // Bennett uses the variance, so it is the tighter of the two here.
+      EXPECT_LE(bennettTailBound(deltas[d], maxAbs, variance), hoeffdingTailBound(deltas[d], range2) + 1e-12);
+    }
+  }
+}
+
+TEST(ConcentrationBounds, ThresholdInvertsTheBound) {
+  for (double eps : {1e-2, 1e-5, 1e-9}) {
+    for (double maxAbs : {0.01, 0.5, 3.0, 40.0}) {
+      for (double variance : {1e-4, 0.3, 10.0, 5000.0}) {
+        const double delta = bennettThreshold(eps, maxAbs, variance);
+        EXPECT_NEAR(std::log(bennettTailBound(delta, maxAbs, variance)), std::log(eps), 1e-6 * std::abs(std::log(eps)))
+            << "M " << maxAbs << " v " << variance;
+        const double h = hoeffdingThreshold(eps, variance);
+        EXPECT_NEAR(hoeffdingTailBound(h, variance), eps, 1e-9 * eps);
+      }
+    }
+  }
+  EXPECT_EQ(bennettThreshold(1e-5, 0.0, 3.0), 0.0);
+  EXPECT_EQ(bennettThreshold(1e-5, 2.0, 0.0), 0.0);
+  EXPECT_EQ(bennettTailBound(1.0, 0.0, 0.0), 0.0);
+  EXPECT_NEAR(inverseBennettG(bennettG(7.25)), 7.25, 1e-9);
+}
+
+struct Race {
+  ChowLiuTree tree;
+  std::vector<Observation> training, sequence;
+};
+
+Race makeRace(std::uint64_t seed, std::uint32_t v) {
+  std::mt19937_64 rng(seed);
+  Race r;
+  r.tree = randomChowLiuTree(v, rng, optionsForWordsPerObservation(v, v / 25.0));
+  r.training = sampleObservations(r.tree, 100, rng);
+  r.sequence = sampleObservations(r.tree, 60, rng);
+  return r;
+}
+
+TEST(Bailout, WithALargeMarginItEqualsTheFullCalculation) {
+  for (std::uint64_t seed : {1, 2, 3}) {
+    const Race race = makeRace(seed, 800);
+    for (double falsePositive : {0.0, 0.01}) {
+      const ObservationModel model(race.tree, DetectorModel{0.39, falsePositive}, PlacePrior::Marginal);
+      FilterParameters full, bailout;
+      full.excludeRecent = bailout.excludeRecent = 3;
+      bailout.method = LikelihoodMethod::Bailout;
+      bailout.bailout.margin = 1e6;
+      LocationFilter a(model, race.training, full), b(model, race.training, bailout);
+      for (std::size_t k = 0; k < race.sequence.size(); ++k) {
+        // Revisits make places with several observations (several groups of m).
+        const Observation& z = k > 20 && k % 4 == 0 ? race.sequence[k - 17] : race.sequence[k];
+        const FilterResult ra = a.process("r", z, Association::LoopClosure);
+        const FilterResult rb = b.process("r", z, Association::LoopClosure);
+        ASSERT_EQ(ra.decision, rb.decision) << "query " << k;
+        ASSERT_EQ(ra.posterior.size(), rb.posterior.size());
+        for (std::size_t i = 0; i < ra.posterior.size(); ++i) {
+          EXPECT_NEAR(ra.posterior[i], rb.posterior[i], 1e-9) << "query " << k << " place " << i;
+          if (ra.posterior[i] > 0) {
+            EXPECT_NEAR(ra.logLikelihood[i], rb.logLikelihood[i], 1e-9 * std::abs(ra.logLikelihood[i]));
+          }
+        }
+        EXPECT_NEAR(ra.newPlacePosterior, rb.newPlacePosterior, 1e-9);
+        EXPECT_EQ(rb.statistics.survivors, rb.statistics.hypotheses);
+      }
+    }
+  }
+}
+
+TEST(Bailout, DiscardsAndKeepsTheBest) {
+  const Race race = makeRace(5, 2000);
+  const ObservationModel model(race.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  FilterParameters p;
+  p.method = LikelihoodMethod::Bailout;
+  p.bailout.margin = 0;
+  LocationFilter filter(model, race.training, p);
+  for (const auto& z : race.sequence) filter.process("a", z, Association::AlwaysNewPlace);
+  const FilterResult r = filter.process("b", race.sequence[7], Association::LocalizeOnly);
+  EXPECT_LT(r.statistics.survivors, r.statistics.hypotheses / 2);
+  EXPECT_LT(r.statistics.meanFeatures, model.vocabularySize());
+  ASSERT_TRUE(r.hasBest);
+  EXPECT_EQ(r.best, 7u);
+}
+
+// The paper's guarantee: with probability >= 1 - epsilon the best hypothesis survives.
+// Simulated maps: places observed through the detector model, revisits drawn from them.
+TEST(Bailout, MissesTheBestAtMostEpsilonOfTheTime) {
+  const double epsilon = 1e-2;
+  std::size_t queries = 0, missed = 0;
+  for (std::uint64_t seed = 1; seed <= 6; ++seed) {
+    std::mt19937_64 rng(seed);
+    const std::uint32_t v = 1500;
+    const ChowLiuTree tree = randomChowLiuTree(v, rng, optionsForWordsPerObservation(v, 60 / 0.39));
+    const auto appearances = sampleObservations(tree, 400, rng);
+    std::bernoulli_distribution detect(0.39);
+    auto observe = [&](const Observation& e) {
+      Observation z;
+      for (WordId q : e)
+        if (detect(rng)) z.push_back(q);
+      return z;
+    };
+    std::vector<Observation> training;
+    for (int i = 0; i < 200; ++i) training.push_back(observe(appearances[i]));
+    // The generative model of the observations, as the engine would learn it.
+    const ChowLiuTree learned = learnChowLiuTree(training, v);
+    const ObservationModel model(learned, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+    FilterParameters full, fast;
+    fast.method = LikelihoodMethod::Bailout;
+    fast.bailout.epsilon = epsilon;
+    fast.bailout.margin = 0;
+    fast.bailout.policy = BoundPolicy::Bennett;
+    LocationFilter a(model, training, full), b(model, training, fast);
+    for (int i = 200; i < 400; ++i) {
+      const Observation z = observe(appearances[i]);
+      a.process("map", z, Association::AlwaysNewPlace);
+      b.process("map", z, Association::AlwaysNewPlace);
+    }
+    for (int t = 0; t < 150; ++t) {
+      const auto& e = appearances[200 + std::uniform_int_distribution<int>(0, 199)(rng)];
+      const Observation z = observe(e);
+      const FilterResult ra = a.process("query", z, Association::LocalizeOnly);
+      const FilterResult rb = b.process("query", z, Association::LocalizeOnly);
+      // The best hypothesis of the full calculation: a place, or the new place.
+      const bool bestIsPlace = ra.hasBest && ra.bestPosterior > ra.newPlacePosterior;
+      ++queries;
+      if (bestIsPlace ? rb.posterior[ra.best] == 0.0 : rb.newPlacePosterior == 0.0) ++missed;
+    }
+  }
+  const double rate = static_cast<double>(missed) / queries;
+  RecordProperty("miss_rate", std::to_string(rate));
+  // Allow the binomial noise of `queries` trials above epsilon (3 standard deviations).
+  EXPECT_LE(rate, epsilon + 3 * std::sqrt(epsilon * (1 - epsilon) / queries))
+      << missed << " of " << queries << " queries lost their best hypothesis";
+}
+
+TEST(Bailout, RejectsBadOptions) {
+  BailoutOptions o;
+  o.epsilon = 0;
+  EXPECT_THROW(o.validate(), Error);
+  o.epsilon = 1e-5;
+  o.margin = -1;
+  EXPECT_THROW(o.validate(), Error);
+  EXPECT_THROW(parseBoundPolicy("chernoff"), Error);
+  EXPECT_THROW(parseFeatureOrder("alphabetical"), Error);
+}
+
+}  // namespace
+}  // namespace fabmap
