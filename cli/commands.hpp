@@ -10,5 +10,6 @@ void addTrainCommand(CLI::App& app);
 void addWordsCommand(CLI::App& app);
 void addRunCommands(CLI::App& app);  // run and eval
 void addSimulateCommand(CLI::App& app);
+void addBenchCommand(CLI::App& app);
 
 }  // namespace fabmap::cli

@@ -23,6 +23,7 @@ int main(int argc, char** argv) {
   fabmap::cli::addWordsCommand(app);
   fabmap::cli::addRunCommands(app);
   fabmap::cli::addSimulateCommand(app);
+  fabmap::cli::addBenchCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -18,6 +18,7 @@ add_library(fabmap_engine STATIC
   src/ground_truth.cpp
   src/evaluation.cpp
   src/progress.cpp
+  src/plot.cpp
 )
 target_include_directories(fabmap_engine PUBLIC include)
 target_link_libraries(fabmap_engine

@@ -180,14 +180,6 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     suffixRange2[k] = suffixRange2[k + 1] + range[k] * range[k];
   }
 
-  // Race state per set.
-  struct SetState {
-    std::vector<double> partial;  // log prior + C_i + corrections of the place's own words
-    std::vector<std::uint32_t> group;
-    std::vector<std::uint8_t> alive;
-    std::vector<PlaceId> aliveList;
-    std::vector<std::uint32_t> evaluated;  // active features evaluated when discarded
-  };
   // The inactive words come first: their factors are known in closed form, per group
   // A(m) minus the active words' all-absent terms, per place C_i.
   std::vector<double> groupSum(nG);
@@ -195,7 +187,8 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     groupSum[j] = allAbsent[j];
     for (std::size_t k = 0; k < nA; ++k) groupSum[j] -= absentBase[k * nG + j];
   }
-  std::vector<SetState> state(sets.size());
+  std::vector<SetState>& state = scratch_;
+  state.resize(sets.size());
   std::size_t aliveTotal = 0;
   for (std::size_t s = 0; s < sets.size(); ++s) {
     const PlaceIndex& index = *sets[s].index;
@@ -204,9 +197,11 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     st.partial.assign(k, -inf);
     st.group.resize(k);
     st.alive.assign(k, 0);
+    st.aliveList.clear();
     st.evaluated.assign(k, static_cast<std::uint32_t>(nA));
+    const auto observations = index.observationCounts();
     for (PlaceId i = 0; i < k; ++i) {
-      st.group[i] = static_cast<std::uint32_t>(groupOf(index.place(i).observations));
+      st.group[i] = nG == 1 ? 0 : static_cast<std::uint32_t>(groupOf(observations[i]));
       if (i < sets[s].logPrior.size() && sets[s].logPrior[i] > -inf) {
         st.partial[i] = sets[s].logPrior[i] + index.placeCorrection(i);
         st.alive[i] = 1;
@@ -224,7 +219,22 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     return bins[binStart[k + 1] - 1];  // the histogram guarantees the bin exists
   };
 
-  std::size_t work = 0;
+  // Postings still to walk after word k, to decide when finishing the survivors directly
+  // is cheaper than racing on.
+  std::vector<std::size_t> postingsAfter(nA + 1, 0);
+  for (std::size_t k = nA; k-- > 0;) {
+    postingsAfter[k] = postingsAfter[k + 1];
+    for (const auto& set : sets) postingsAfter[k] += set.index->postings(active[k].word).size();
+  }
+  // Mean length of a hypothesis' word list: what finishing it by a merge walks.
+  double volume = 0, places = 0;
+  for (const auto& set : sets) {
+    volume += static_cast<double>(set.index->postingsVolume());
+    places += static_cast<double>(set.index->size());
+  }
+  const double meanPlaceWords = places > 0 ? volume / places : 0.0;
+
+  std::size_t work = 0, processed = 0;
   for (std::size_t k = 0; k < nA; ++k) {
     const WordId q = active[k].word;
     for (std::size_t j = 0; j < nG; ++j) groupSum[j] += without[k * nG + j];
@@ -233,31 +243,27 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       SetState& st = state[s];
       const auto postings = index.postings(q);
       if (postings.empty() || st.aliveList.empty()) continue;
-      if (st.aliveList.size() * 8 < postings.size()) {
-        // Few survivors: look the word up in each of them.
-        for (PlaceId i : st.aliveList) {
-          const PlaceModel& place = index.place(i);
-          const std::uint32_t n = place.countOf(q);
-          if (n == 0) continue;
-          const BinValue& b = binOf(k, place.observations, n);
-          st.partial[i] += b.present - b.absent;
-        }
-        work += st.aliveList.size();
-      } else {
-        const BinValue* last = &bins[binStart[k]];
-        for (const auto& p : postings) {
-          if (!st.alive[p.place]) continue;
-          const std::uint32_t m = index.place(p.place).observations;
-          if (last->m != m || last->n != p.count) last = &binOf(k, m, p.count);
-          st.partial[p.place] += last->present - last->absent;
-        }
-        work += postings.size();
+      const BinValue* last = &bins[binStart[k]];
+      const auto observations = index.observationCounts();
+      for (const auto& p : postings) {
+        if (!st.alive[p.place]) continue;
+        const std::uint32_t m = observations[p.place];
+        if (last->m != m || last->n != p.count) last = &binOf(k, m, p.count);
+        st.partial[p.place] += last->present - last->absent;
       }
+      work += postings.size();
     }
+    processed = k + 1;
+    if (k + 1 == nA) break;
 
-    // Check when the work since the last check pays for a pass over the survivors. After
-    // the last word there is nothing left to save.
-    if (work < 2 * aliveTotal || k + 1 == nA) continue;
+    // Once few survive, merging each survivor's word list with the remaining active words
+    // costs less than the remaining postings: finish them exactly, no more checks.
+    if (static_cast<double>(aliveTotal) * (meanPlaceWords + static_cast<double>(nA - k - 1)) <
+        static_cast<double>(postingsAfter[k + 1])) {
+      break;
+    }
+    // Check when the work since the last check pays for a pass over the survivors.
+    if (work < 2 * aliveTotal) continue;
     work = 0;
     const double delta = bailoutThreshold(options_.policy, options_.epsilon, aliveTotal,
                                           suffixMax[k + 1], suffixVariance[k + 1],
@@ -281,6 +287,38 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       }
       st.aliveList.resize(keep);
       aliveTotal += keep;
+    }
+  }
+
+  if (processed < nA) {
+    // The remaining active words, sorted by id for a merge with each survivor's words.
+    std::vector<std::pair<WordId, std::uint32_t>> remaining;
+    remaining.reserve(nA - processed);
+    for (std::size_t k = processed; k < nA; ++k) {
+      remaining.emplace_back(active[k].word, static_cast<std::uint32_t>(k));
+      for (std::size_t j = 0; j < nG; ++j) groupSum[j] += without[k * nG + j];
+    }
+    std::sort(remaining.begin(), remaining.end());
+    for (std::size_t s = 0; s < sets.size(); ++s) {
+      const PlaceIndex& index = *sets[s].index;
+      SetState& st = state[s];
+      for (PlaceId i : st.aliveList) {
+        const PlaceModel& place = index.place(i);
+        auto c = place.counts.begin();
+        auto r = remaining.begin();
+        while (c != place.counts.end() && r != remaining.end()) {
+          if (c->word < r->first) {
+            ++c;
+          } else if (r->first < c->word) {
+            ++r;
+          } else {
+            const BinValue& b = binOf(r->second, place.observations, c->count);
+            st.partial[i] += b.present - b.absent;
+            ++c;
+            ++r;
+          }
+        }
+      }
     }
   }
 

@@ -77,12 +77,18 @@ void FilterParameters::validate() const {
 
 namespace {
 
+// Terms more than 60 nats below the largest add less than e^-60 each: skipping their exp
+// changes nothing at double precision for any realistic number of hypotheses, and most
+// hypotheses of a large map are that far behind.
+constexpr double kNegligible = -60.0;
+
 double logSumExp(const std::vector<double>& values) {
   double top = -std::numeric_limits<double>::infinity();
   for (double v : values) top = std::max(top, v);
   if (!std::isfinite(top)) return top;
   double sum = 0.0;
-  for (double v : values) sum += std::exp(v - top);
+  for (double v : values)
+    if (v - top > kNegligible) sum += std::exp(v - top);
   return top + std::log(sum);
 }
 
@@ -136,38 +142,36 @@ double LocationFilter::newPlaceLogLikelihood(const std::vector<ActiveWord>& acti
   return logSumExp(ll) - std::log(static_cast<double>(ll.size()));
 }
 
-std::vector<double> LocationFilter::motionPrior(const RobotState& state,
-                                                const std::vector<bool>& eligible) const {
-  const std::size_t k = eligible.size();
-  std::vector<double> prior(k, 0.0);
-  const auto count = static_cast<std::size_t>(std::count(eligible.begin(), eligible.end(), true));
-  if (count == 0) return prior;
+void LocationFilter::motionPrior(const RobotState& state) {
+  const std::size_t k = eligible_.size();
+  prior_.assign(k, 0.0);
+  const auto count = static_cast<std::size_t>(std::count(eligible_.begin(), eligible_.end(), 1));
+  if (count == 0) return;
 
   // Motion model: spread the previous belief over each place and its temporal neighbours.
-  std::vector<double> moved(k, 0.0);
+  moved_.assign(k, 0.0);
   const double stay = 1.0 - parameters_.neighbourBias, step = parameters_.neighbourBias / 2.0;
   for (std::size_t j = 0; j < state.belief.size() && j < k; ++j) {
     const double mass = state.belief[j];
     if (mass <= 0.0) continue;
-    moved[j] += stay * mass;
-    moved[meta_[j].previous] += step * mass;
-    moved[meta_[j].next] += step * mass;
+    moved_[j] += stay * mass;
+    moved_[meta_[j].previous] += step * mass;
+    moved_[meta_[j].next] += step * mass;
   }
   // The belief that stays on eligible places follows the motion model; the belief that
   // sat on excluded (recent) places says nothing about the others, so it joins the uniform
   // part rather than being renormalised onto whatever eligible neighbour had a trace of it.
   double movedSum = 0.0;
   for (std::size_t j = 0; j < k; ++j) {
-    if (!eligible[j]) moved[j] = 0.0;
-    movedSum += moved[j];
+    if (!eligible_[j]) moved_[j] = 0.0;
+    movedSum += moved_[j];
   }
   const double w = parameters_.motionWeight;
   const double total = (1.0 - w) + w * movedSum;
   const double uniform = (1.0 - w) / static_cast<double>(count);
   for (std::size_t j = 0; j < k; ++j) {
-    if (eligible[j]) prior[j] = total > 0.0 ? (uniform + w * moved[j]) / total : 1.0 / count;
+    if (eligible_[j]) prior_[j] = total > 0.0 ? (uniform + w * moved_[j]) / total : 1.0 / count;
   }
-  return prior;
 }
 
 void LocationFilter::score(const Observation& z, const std::vector<double>& mapLogPrior,
@@ -219,6 +223,21 @@ void LocationFilter::score(const Observation& z, const std::vector<double>& mapL
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
 }
 
+PlaceId LocationFilter::appendPlace(RobotState& state, const Observation& z) {
+  const PlaceId id = places_.add(placeFromObservation(z));
+  const PlaceId previous = state.hasCreated ? state.lastCreated : id;
+  meta_.push_back({state.index, previous, id});
+  if (state.hasCreated) meta_[previous].next = id;
+  state.hasCreated = true;
+  state.lastCreated = id;
+  return id;
+}
+
+PlaceId LocationFilter::addPlace(const std::string& robot, const Observation& z) {
+  validateObservation(z, model_.vocabularySize(), "observation");
+  return appendPlace(robotState(robot), z);
+}
+
 FilterResult LocationFilter::process(const std::string& robot, const Observation& z,
                                      Association mode) {
   validateObservation(z, model_.vocabularySize(), "observation");
@@ -233,17 +252,26 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
 
   FilterResult r;
   const std::size_t k = places_.size();
-  std::vector<bool> eligible(k, true);
-  for (PlaceId id : state->recent) eligible[id] = false;
-  const std::vector<double> prior = motionPrior(*state, eligible);
+  eligible_.assign(k, 1);
+  for (PlaceId id : state->recent) eligible_[id] = 0;
+  motionPrior(*state);
   const double inf = std::numeric_limits<double>::infinity();
-  std::vector<double> mapLogPrior(k, -inf);
-  for (std::size_t j = 0; j < k; ++j)
-    if (prior[j] > 0.0) mapLogPrior[j] = std::log((1.0 - parameters_.pNew) * prior[j]);
+  std::vector<double>& mapLogPrior = mapLogPrior_;
+  mapLogPrior.assign(k, -inf);
+  double lastPrior = -1.0, lastLog = 0.0;  // most places share the uniform prior: one log
+  for (std::size_t j = 0; j < k; ++j) {
+    if (prior_[j] <= 0.0) continue;
+    if (prior_[j] != lastPrior) {
+      lastPrior = prior_[j];
+      lastLog = std::log((1.0 - parameters_.pNew) * prior_[j]);
+    }
+    mapLogPrior[j] = lastLog;
+  }
   score(z, mapLogPrior, r);
 
   // Posterior in log space, normalised over the eligible places and the new place.
-  std::vector<double> logPosterior(k + 1, -inf);
+  std::vector<double>& logPosterior = logPosterior_;
+  logPosterior.assign(k + 1, -inf);
   for (std::size_t j = 0; j < k; ++j) {
     if (mapLogPrior[j] > -inf) logPosterior[j] = r.logLikelihood[j] + mapLogPrior[j];
   }
@@ -251,8 +279,9 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
   const double norm = logSumExp(logPosterior);
   r.posterior.resize(k);
   for (std::size_t j = 0; j < k; ++j) {
-    r.posterior[j] = std::exp(logPosterior[j] - norm);
-    if (eligible[j] && (!r.hasBest || r.posterior[j] > r.bestPosterior)) {
+    const double relative = logPosterior[j] - norm;
+    r.posterior[j] = relative > -745.0 ? std::exp(relative) : 0.0;  // exp underflows there
+    if (eligible_[j] && (!r.hasBest || r.posterior[j] > r.bestPosterior)) {
       r.hasBest = true;
       r.best = static_cast<PlaceId>(j);
       r.bestPosterior = r.posterior[j];
@@ -269,12 +298,7 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
     state->belief = r.posterior;
   } else {
     r.decision = Decision::NewPlace;
-    r.place = places_.add(placeFromObservation(z));
-    const PlaceId previous = state->hasCreated ? state->lastCreated : r.place;
-    meta_.push_back({state->index, previous, r.place});
-    if (state->hasCreated) meta_[previous].next = r.place;
-    state->hasCreated = true;
-    state->lastCreated = r.place;
+    r.place = appendPlace(*state, z);
     state->belief = r.posterior;
     state->belief.push_back(r.newPlacePosterior);  // the new place is where the robot is
   }

@@ -114,6 +114,7 @@ void PlaceIndex::insertPosting(WordId q, PlaceId id, std::uint32_t count) {
     it->count = count;
   } else {
     list.insert(it, {id, count});
+    ++postingsVolume_;
   }
 }
 
@@ -131,6 +132,7 @@ PlaceId PlaceIndex::add(PlaceModel place) {
   placeCorrection_.push_back(correction);
   placeDeviation_.push_back(deviation);
   sumPlaceDeviation_ += deviation;
+  observations_.push_back(place.observations);
   places_.push_back(std::move(place));
   return id;
 }
@@ -140,6 +142,7 @@ void PlaceIndex::addObservation(PlaceId id, const Observation& z) {
   for (const auto& c : place.counts) changeBin(c.word, place.observations, c.count, -1);
   leaveGroup(place.observations);
   place.add(z);
+  observations_[id] = place.observations;
   enterGroup(place.observations);
   for (WordId q : z) insertPosting(q, id, place.countOf(q));
   for (const auto& c : place.counts) changeBin(c.word, place.observations, c.count, +1);
@@ -177,8 +180,7 @@ void PlaceIndex::logLikelihoods(std::span<const ActiveWord> active,
   };
 
   out.resize(places_.size());
-  for (PlaceId i = 0; i < places_.size(); ++i)
-    out[i] = baseOf(places_[i].observations) + placeCorrection_[i];
+  for (PlaceId i = 0; i < places_.size(); ++i) out[i] = baseOf(observations_[i]) + placeCorrection_[i];
 
   // Per active word, a correction for each place that saw the word. The correction depends
   // on (m, n) only, and nearly all postings share a few pairs: remember the last ones.
@@ -190,7 +192,7 @@ void PlaceIndex::logLikelihoods(std::span<const ActiveWord> active,
     std::array<Memo, 4> memo{};
     std::size_t memoSize = 0, memoNext = 0;
     for (const Posting& p : postings_[w.word]) {
-      const std::uint32_t m = places_[p.place].observations;
+      const std::uint32_t m = observations_[p.place];
       double correction = 0.0;
       bool found = false;
       for (std::size_t k = 0; k < memoSize; ++k) {

@@ -88,3 +88,42 @@ std::vector<Observation> sampleObservations(const ChowLiuTree& tree, std::size_t
 }
 
 }  // namespace fabmap
+
+namespace fabmap {
+
+World makeWorld(const WorldOptions& o) {
+  std::mt19937_64 rng(o.seed);
+  const ChowLiuTree generator = randomChowLiuTree(
+      o.vocabularySize, rng, optionsForWordsPerObservation(o.vocabularySize, o.wordsPerObservation / o.detection));
+  std::bernoulli_distribution detect(o.detection), revisit(o.revisitShare);
+  auto observe = [&](const Observation& appearance) {
+    Observation z;
+    for (WordId q : appearance)
+      if (detect(rng)) z.push_back(q);
+    return z;
+  };
+  auto appearances = [&](std::size_t n) { return sampleObservations(generator, n, rng); };
+  World w;
+  for (const auto& a : appearances(o.training)) w.training.push_back(observe(a));
+  const auto mapped = appearances(o.places);
+  for (const auto& a : mapped) w.map.push_back(observe(a));
+  std::vector<Observation> seen;  // appearances of the places queried so far (sequence mode)
+  for (std::uint32_t k = 0; k < o.queries; ++k) {
+    const bool again = revisit(rng) && (o.sequence ? !seen.empty() : !mapped.empty());
+    if (again) {
+      const std::size_t pool = o.sequence ? seen.size() : mapped.size();
+      const std::size_t j = std::uniform_int_distribution<std::size_t>(0, pool - 1)(rng);
+      w.queries.push_back(observe(o.sequence ? seen[j] : mapped[j]));
+      w.revisits.push_back(static_cast<std::int64_t>(j));
+      if (o.sequence) seen.push_back(seen[j]);
+    } else {
+      const Observation a = appearances(1).front();
+      w.queries.push_back(observe(a));
+      w.revisits.push_back(-1);
+      if (o.sequence) seen.push_back(a);
+    }
+  }
+  return w;
+}
+
+}  // namespace fabmap

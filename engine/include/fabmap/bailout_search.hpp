@@ -89,13 +89,23 @@ class BailoutSearch {
 
   const BailoutOptions& options() const { return options_; }
 
+  // Not safe to call concurrently on one object: it reuses its scratch buffers.
   SearchResult search(const std::vector<ActiveWord>& active,
                       std::span<const HypothesisSet> sets) const;
 
  private:
+  struct SetState {
+    std::vector<double> partial;  // log prior + C_i + corrections of the place's own words
+    std::vector<std::uint32_t> group;
+    std::vector<std::uint8_t> alive;
+    std::vector<PlaceId> aliveList;
+    std::vector<std::uint32_t> evaluated;  // active features evaluated when discarded
+  };
+
   const ObservationModel& model_;
   BailoutOptions options_;
-  mutable std::uint64_t queries_ = 0;  // varies the random order between queries
+  mutable std::uint64_t queries_ = 0;       // varies the random order between queries
+  mutable std::vector<SetState> scratch_;   // per set, reused so large maps do not page-fault
 };
 
 }  // namespace fabmap

@@ -93,6 +93,11 @@ class LocationFilter {
   // Scores `z` for `robot`, then applies `mode`.
   FilterResult process(const std::string& robot, const Observation& z, Association mode);
 
+  // Adds `z` as a new place made by `robot` without scoring it (bulk loading, benchmarks).
+  PlaceId addPlace(const std::string& robot, const Observation& z);
+  // Switches how likelihoods are computed; the map and the robots' states stay.
+  void setLikelihoodMethod(LikelihoodMethod method) { parameters_.method = method; }
+
   const PlaceIndex& places() const { return places_; }
   const FilterParameters& parameters() const { return parameters_; }
   const std::string& creatorOf(PlaceId id) const { return robotNames_[meta_[id].creator]; }
@@ -115,7 +120,9 @@ class LocationFilter {
   };
 
   RobotState& robotState(const std::string& robot);
-  std::vector<double> motionPrior(const RobotState& state, const std::vector<bool>& eligible) const;
+  PlaceId appendPlace(RobotState& state, const Observation& z);
+  // Fills prior_ (over places, summing to 1 over the eligible ones) from eligible_.
+  void motionPrior(const RobotState& state);
   // Fills r.logLikelihood, r.newPlaceLogLikelihood and r.statistics.
   void score(const Observation& z, const std::vector<double>& mapLogPrior, FilterResult& r) const;
   const PlaceIndex& newPlaceIndex() const {
@@ -129,6 +136,9 @@ class LocationFilter {
   PlaceIndex meanField_;  // holds one place with no observations
   BailoutSearch bailout_;
   DenseScorer dense_;
+  // Per-query scratch, reused so that large maps do not page-fault on every query.
+  std::vector<std::uint8_t> eligible_;
+  std::vector<double> prior_, moved_, mapLogPrior_, logPosterior_;
   std::vector<PlaceMeta> meta_;
   std::vector<std::string> robotNames_;
   std::unordered_map<std::string, RobotState> robots_;

@@ -81,6 +81,9 @@ class PlaceIndex {
   };
 
   std::span<const Posting> postings(WordId q) const { return postings_[q]; }
+  std::size_t postingsVolume() const { return postingsVolume_; }  // sum of all lists' lengths
+  // m of every place, compact: what a postings walk reads per entry.
+  std::span<const std::uint32_t> observationCounts() const { return observations_; }
   std::span<const WordBin> histogram(WordId q) const { return histogram_[q]; }
   double placeCorrection(PlaceId id) const { return placeCorrection_[id]; }
   std::vector<Group> groups() const;  // groups with at least one place, by m
@@ -104,10 +107,12 @@ class PlaceIndex {
 
   const ObservationModel& model_;
   std::vector<PlaceModel> places_;
+  std::vector<std::uint32_t> observations_;  // places_[i].observations
   std::vector<double> placeCorrection_;  // C_i
   std::vector<double> placeDeviation_;   // sum_{q in i} (shift_q + c_q)^2 - shift_q^2
   double sumPlaceDeviation_ = 0;
   std::vector<std::vector<Posting>> postings_;
+  std::size_t postingsVolume_ = 0;
   std::vector<std::vector<WordBin>> histogram_;
   std::vector<double> maxCorrection_;  // per word, max |c_q(m, n)| over its bins
   double sumSquaredMaxCorrection_ = 0;

@@ -37,3 +37,34 @@ std::vector<Observation> sampleObservations(const ChowLiuTree& tree, std::size_t
 std::vector<WordId> topologicalOrder(const ChowLiuTree& tree);
 
 }  // namespace fabmap
+
+namespace fabmap {
+
+// A seeded synthetic world for benchmarks and the bail-out tests: every place has a hidden
+// appearance (the words that exist there, a sample of a random Chow-Liu model), and each
+// observation of it keeps each existing word with the detector's true-positive rate, so
+// revisits share words as real ones do.
+struct WorldOptions {
+  std::uint32_t vocabularySize = 10000;
+  double wordsPerObservation = 300;
+  double detection = 0.39;           // D_t of the simulated detector (D_f = 0)
+  std::uint32_t training = 5000;     // observations of other places: tree and sampling set
+  std::uint32_t places = 1000;       // mapped places, observed once each
+  std::uint32_t queries = 200;
+  double revisitShare = 0.5;         // of the queries, revisits of a mapped place
+  bool sequence = false;             // no map: queries revisit earlier queries' places
+  std::uint64_t seed = 1;
+};
+
+struct World {
+  std::vector<Observation> training;
+  std::vector<Observation> map;
+  std::vector<Observation> queries;
+  // Per query: the mapped place it revisits (or, with `sequence`, the earlier query whose
+  // place it revisits), -1 for a place seen for the first time.
+  std::vector<std::int64_t> revisits;
+};
+
+World makeWorld(const WorldOptions& options);
+
+}  // namespace fabmap

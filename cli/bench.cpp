@@ -1,0 +1,234 @@
+// fabmap bench: filter-update time of the dense, exact sparse (full) and bail-out methods on
+// seeded synthetic worlds, in our scale setting and in the anchor's (openFABMAP) setting.
+// One run prints the whole table; timings are medians over queries of one run.
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fmt/format.h>
+#include <memory>
+#include <numeric>
+#include <spdlog/spdlog.h>
+
+#include "commands.hpp"
+#include "fabmap/location_filter.hpp"
+#include "fabmap/plot.hpp"
+#include "fabmap/synthetic.hpp"
+#include "fabmap/word_file.hpp"
+
+namespace fabmap::cli {
+
+namespace {
+
+struct BenchOptions {
+  std::uint32_t vocabularySize = 10000;
+  double words = 300;
+  std::vector<std::uint32_t> places = {1000, 10000, 100000};
+  std::uint32_t queries = 200, denseQueries = 6, training = 5000, samples = 2000;
+  std::uint64_t seed = 1;
+  std::string plot, exportDir;
+  bool anchor = false, scale = true;
+  double epsilon = 1e-5, margin = 15;
+};
+
+double quantile(std::vector<double> v, double q) {
+  if (v.empty()) return NAN;
+  std::sort(v.begin(), v.end());
+  const double pos = q * (v.size() - 1);
+  const std::size_t i = static_cast<std::size_t>(pos);
+  return i + 1 < v.size() ? v[i] + (pos - i) * (v[i + 1] - v[i]) : v[i];
+}
+
+struct Timed {
+  std::vector<double> ms;
+  std::vector<FilterResult> results;
+};
+
+Timed timeQueries(LocationFilter& filter, const std::vector<Observation>& queries, std::size_t count) {
+  Timed t;
+  for (std::size_t k = 0; k < std::min(count, queries.size()); ++k) {
+    const auto start = std::chrono::steady_clock::now();
+    FilterResult r = filter.process("query", queries[k], Association::LocalizeOnly);
+    t.ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count());
+    t.results.push_back(std::move(r));
+  }
+  return t;
+}
+
+double maxPosteriorDifference(const FilterResult& a, const FilterResult& b) {
+  double d = std::abs(a.newPlacePosterior - b.newPlacePosterior);
+  for (std::size_t i = 0; i < a.posterior.size(); ++i) d = std::max(d, std::abs(a.posterior[i] - b.posterior[i]));
+  return d;
+}
+
+// The best hypothesis: a place id, or -1 for the new place.
+std::int64_t bestOf(const FilterResult& r) {
+  return r.hasBest && r.bestPosterior > r.newPlacePosterior ? static_cast<std::int64_t>(r.best) : -1;
+}
+
+void scaleSetting(const BenchOptions& o) {
+  fmt::print("## Scale setting: V = {}, ~{} words per observation, {} training observations, "
+             "sampling set {}, seed {}\n\n", o.vocabularySize, o.words, o.training, o.samples, o.seed);
+  fmt::print("| places | method | queries | median ms | p99 ms | speed-up vs dense | vs full | "
+             "survivors | features/hyp. | bytes/place | best differs | max abs dP |\n");
+  fmt::print("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+  std::vector<LineSeries> series(3);
+  series[0].label = "dense";
+  series[1].label = "full (exact sparse)";
+  series[2].label = "bail-out";
+  for (std::uint32_t k : o.places) {
+    WorldOptions w;
+    w.vocabularySize = o.vocabularySize;
+    w.wordsPerObservation = o.words;
+    w.training = o.training;
+    w.places = k;
+    w.queries = o.queries;
+    w.seed = o.seed;
+    spdlog::info("building a world of {} places", k);
+    const World world = makeWorld(w);
+    ChowLiuTree tree = learnChowLiuTree(world.training, o.vocabularySize);
+    const ObservationModel model(std::move(tree), DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+    FilterParameters p;
+    p.samples = o.samples;
+    p.bailout.epsilon = o.epsilon;
+    p.bailout.margin = o.margin;
+    LocationFilter filter(model, world.training, p);
+    for (const auto& z : world.map) filter.addPlace("map", z);
+    const double bytes = static_cast<double>(filter.places().memoryBytes()) / k;
+
+    filter.setLikelihoodMethod(LikelihoodMethod::Full);
+    const Timed full = timeQueries(filter, world.queries, o.queries);
+    filter.setLikelihoodMethod(LikelihoodMethod::Bailout);
+    const Timed bail = timeQueries(filter, world.queries, o.queries);
+    filter.setLikelihoodMethod(LikelihoodMethod::Dense);
+    const Timed dense = timeQueries(filter, world.queries, o.denseQueries);
+
+    std::size_t differ = 0;
+    double maxDiff = 0, survivors = 0, features = 0;
+    for (std::size_t q = 0; q < bail.results.size(); ++q) {
+      differ += bestOf(full.results[q]) != bestOf(bail.results[q]);
+      maxDiff = std::max(maxDiff, maxPosteriorDifference(full.results[q], bail.results[q]));
+      survivors += bail.results[q].statistics.survivors;
+      features += bail.results[q].statistics.meanFeatures;
+    }
+    const double nq = static_cast<double>(bail.results.size());
+    const double hyp = full.results.empty() ? 0 : full.results[0].statistics.hypotheses;
+    const double mDense = quantile(dense.ms, 0.5), mFull = quantile(full.ms, 0.5), mBail = quantile(bail.ms, 0.5);
+    auto row = [&](const char* name, const Timed& t, double med, const std::string& surv, const std::string& feat,
+                   const std::string& extra) {
+      fmt::print("| {} | {} | {} | {:.3f} | {:.3f} | {:.1f}x | {:.2f}x | {} | {} | {:.0f} | {} |\n", k, name, t.ms.size(), med,
+                 quantile(t.ms, 0.99), mDense / med, mFull / med, surv, feat, bytes, extra);
+    };
+    row("dense", dense, mDense, fmt::format("{:.0f}", hyp), fmt::format("{}", o.vocabularySize), "- | -");
+    row("full", full, mFull, fmt::format("{:.0f}", hyp), fmt::format("{}", o.vocabularySize), "- | -");
+    row("bailout", bail, mBail, fmt::format("{:.1f}", survivors / nq), fmt::format("{:.1f}", features / nq),
+        fmt::format("{} of {} | {:.2g}", differ, bail.results.size(), maxDiff));
+    std::fflush(stdout);
+    series[0].x.push_back(k), series[0].y.push_back(mDense);
+    series[1].x.push_back(k), series[1].y.push_back(mFull);
+    series[2].x.push_back(k), series[2].y.push_back(mBail);
+  }
+  fmt::print("\n");
+  if (!o.plot.empty()) {
+    plotLines(o.plot,
+              {fmt::format("median filter update, V = {}, ~{:.0f} words per observation", o.vocabularySize, o.words),
+               "places in the map", "milliseconds per update", true, true},
+              series);
+    spdlog::info("plot written to '{}'", o.plot);
+  }
+}
+
+// openFABMAP's setting: V = 5000, ~40 words, 2000 training observations as the sampling
+// set, 1000 queries each added as a new place after scoring (the map grows 0 -> 999).
+void anchorSetting(const BenchOptions& o) {
+  WorldOptions w;
+  w.vocabularySize = 5000;
+  w.wordsPerObservation = 40;
+  w.training = 2000;
+  w.places = 0;
+  w.queries = 1000;
+  w.sequence = true;
+  w.seed = o.seed;
+  const World world = makeWorld(w);
+  if (!o.exportDir.empty()) {
+    std::filesystem::create_directories(o.exportDir);
+    writeWordFile(std::filesystem::path(o.exportDir) / "training.txt", {w.vocabularySize, world.training});
+    writeWordFile(std::filesystem::path(o.exportDir) / "queries.txt", {w.vocabularySize, world.queries});
+    spdlog::info("anchor world written to '{}' (training.txt, queries.txt)", o.exportDir);
+  }
+  ChowLiuTree tree = learnChowLiuTree(world.training, w.vocabularySize);
+  const ObservationModel model(std::move(tree), DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  fmt::print("## Anchor setting: V = 5000, ~40 words, 2000 training observations, 1000 queries "
+             "added as new places (seed {})\n\n", o.seed);
+  fmt::print("| method | new place | mean ms | median ms | p99 ms | best differs from full | max abs dP |\n");
+  fmt::print("|---|---|---|---|---|---|---|\n");
+  struct Run {
+    LikelihoodMethod method;
+    NewPlaceMethod newPlace;
+  };
+  std::vector<FilterResult> reference[2];
+  for (const Run run : {Run{LikelihoodMethod::Full, NewPlaceMethod::Sampling}, Run{LikelihoodMethod::Bailout, NewPlaceMethod::Sampling},
+                        Run{LikelihoodMethod::Full, NewPlaceMethod::MeanField}, Run{LikelihoodMethod::Bailout, NewPlaceMethod::MeanField},
+                        Run{LikelihoodMethod::Dense, NewPlaceMethod::MeanField}}) {
+    FilterParameters p;
+    p.method = run.method;
+    p.newPlace = run.newPlace;
+    p.excludeRecent = 0;
+    p.bailout.epsilon = o.epsilon;
+    p.bailout.margin = o.margin;
+    LocationFilter filter(model, world.training, p);
+    std::vector<double> ms;
+    std::vector<FilterResult> results;
+    for (const auto& z : world.queries) {
+      const auto start = std::chrono::steady_clock::now();
+      FilterResult r = filter.process("robot", z, Association::AlwaysNewPlace);
+      ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count());
+      results.push_back(std::move(r));
+    }
+    const int slot = run.newPlace == NewPlaceMethod::Sampling ? 0 : 1;
+    std::string agreement = "- | -";
+    if (run.method == LikelihoodMethod::Full) {
+      reference[slot] = results;
+    } else {
+      std::size_t differ = 0;
+      double maxDiff = 0;
+      for (std::size_t q = 0; q < results.size(); ++q) {
+        differ += bestOf(results[q]) != bestOf(reference[slot][q]);
+        maxDiff = std::max(maxDiff, maxPosteriorDifference(results[q], reference[slot][q]));
+      }
+      agreement = fmt::format("{} of {} | {:.2g}", differ, results.size(), maxDiff);
+    }
+    fmt::print("| {} | {} | {:.4f} | {:.4f} | {:.4f} | {} |\n", toString(run.method), toString(run.newPlace),
+               std::accumulate(ms.begin(), ms.end(), 0.0) / ms.size(), quantile(ms, 0.5), quantile(ms, 0.99), agreement);
+    std::fflush(stdout);
+  }
+  fmt::print("\n");
+}
+
+}  // namespace
+
+void addBenchCommand(CLI::App& app) {
+  auto o = std::make_shared<BenchOptions>();
+  auto* c = app.add_subcommand("bench", "time dense, full and bail-out filter updates on synthetic worlds");
+  c->add_option("--vocab-size", o->vocabularySize, "V of the scale setting")->capture_default_str();
+  c->add_option("--words", o->words, "mean words per observation")->capture_default_str();
+  c->add_option("--places", o->places, "map sizes")->delimiter(',')->capture_default_str();
+  c->add_option("--queries", o->queries, "queries per map size (full and bail-out)")->capture_default_str();
+  c->add_option("--dense-queries", o->denseQueries, "queries per map size for dense")->capture_default_str();
+  c->add_option("--training", o->training, "training observations (tree)")->capture_default_str();
+  c->add_option("--samples", o->samples, "sampling-set size")->capture_default_str();
+  c->add_option("--seed", o->seed, "world seed")->capture_default_str();
+  c->add_option("--epsilon", o->epsilon, "bail-out epsilon")->capture_default_str();
+  c->add_option("--margin", o->margin, "bail-out C")->capture_default_str();
+  c->add_option("--plot", o->plot, "PNG of median update time against map size");
+  c->add_option("--export", o->exportDir, "write the anchor world as word files into this folder");
+  c->add_flag("--anchor,!--no-anchor", o->anchor, "also run the anchor (openFABMAP) setting");
+  c->add_flag("--scale,!--no-scale", o->scale, "run the scale setting");
+  c->callback([o] {
+    if (o->scale) scaleSetting(*o);
+    if (o->anchor || !o->exportDir.empty()) anchorSetting(*o);
+  });
+}
+
+}  // namespace fabmap::cli
