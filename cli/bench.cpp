@@ -28,7 +28,7 @@ struct BenchOptions {
   std::uint32_t queries = 200, denseQueries = 6, training = 5000, samples = 2000;
   std::uint64_t seed = 1;
   std::string plot, exportDir;
-  bool anchor = false, scale = true;
+  bool anchor = false, scale = true, fullQueries = true;
   double epsilon = 1e-5, margin = 15;
 };
 
@@ -42,19 +42,7 @@ double quantile(std::vector<double> v, double q) {
 
 struct Timed {
   std::vector<double> ms;
-  std::vector<FilterResult> results;
 };
-
-Timed timeQueries(LocationFilter& filter, const std::vector<Observation>& queries, std::size_t count) {
-  Timed t;
-  for (std::size_t k = 0; k < std::min(count, queries.size()); ++k) {
-    const auto start = std::chrono::steady_clock::now();
-    FilterResult r = filter.process("query", queries[k], Association::LocalizeOnly);
-    t.ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count());
-    t.results.push_back(std::move(r));
-  }
-  return t;
-}
 
 double maxPosteriorDifference(const FilterResult& a, const FilterResult& b) {
   double d = std::abs(a.newPlacePosterior - b.newPlacePosterior);
@@ -97,23 +85,32 @@ void scaleSetting(const BenchOptions& o) {
     for (const auto& z : world.map) filter.addPlace("map", z);
     const double bytes = static_cast<double>(filter.places().memoryBytes()) / k;
 
-    filter.setLikelihoodMethod(LikelihoodMethod::Full);
-    const Timed full = timeQueries(filter, world.queries, o.queries);
-    filter.setLikelihoodMethod(LikelihoodMethod::Bailout);
-    const Timed bail = timeQueries(filter, world.queries, o.queries);
-    filter.setLikelihoodMethod(LikelihoodMethod::Dense);
-    const Timed dense = timeQueries(filter, world.queries, o.denseQueries);
-
+    // Full and bail-out alternate query by query, so both see the same machine load; the
+    // results are compared at once and dropped (keeping them all would page-fault the
+    // allocator on every query and time that instead).
+    Timed full, bail, dense;
     std::size_t differ = 0;
     double maxDiff = 0, survivors = 0, features = 0;
-    for (std::size_t q = 0; q < bail.results.size(); ++q) {
-      differ += bestOf(full.results[q]) != bestOf(bail.results[q]);
-      maxDiff = std::max(maxDiff, maxPosteriorDifference(full.results[q], bail.results[q]));
-      survivors += bail.results[q].statistics.survivors;
-      features += bail.results[q].statistics.meanFeatures;
+    for (std::size_t q = 0; q < world.queries.size() && q < o.queries; ++q) {
+      auto timed = [&](LikelihoodMethod method, Timed& into) {
+        filter.setLikelihoodMethod(method);
+        const auto start = std::chrono::steady_clock::now();
+        FilterResult r = filter.process("query", world.queries[q], Association::LocalizeOnly);
+        into.ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count());
+        return r;
+      };
+      const FilterResult rb = timed(LikelihoodMethod::Bailout, bail);
+      if (o.fullQueries || q == 0) {
+        const FilterResult rf = timed(LikelihoodMethod::Full, full);
+        differ += bestOf(rf) != bestOf(rb);
+        maxDiff = std::max(maxDiff, maxPosteriorDifference(rf, rb));
+      }
+      survivors += rb.statistics.survivors;
+      features += rb.statistics.meanFeatures;
+      if (q < o.denseQueries) timed(LikelihoodMethod::Dense, dense);
     }
-    const double nq = static_cast<double>(bail.results.size());
-    const double hyp = full.results.empty() ? 0 : full.results[0].statistics.hypotheses;
+    const double hyp = static_cast<double>(filter.places().size() + std::min<std::size_t>(o.samples, world.training.size()));
+    const double nq = static_cast<double>(bail.ms.size());
     const double mDense = quantile(dense.ms, 0.5), mFull = quantile(full.ms, 0.5), mBail = quantile(bail.ms, 0.5);
     auto row = [&](const char* name, const Timed& t, double med, const std::string& surv, const std::string& feat,
                    const std::string& extra) {
@@ -123,7 +120,7 @@ void scaleSetting(const BenchOptions& o) {
     row("dense", dense, mDense, fmt::format("{:.0f}", hyp), fmt::format("{}", o.vocabularySize), "- | -");
     row("full", full, mFull, fmt::format("{:.0f}", hyp), fmt::format("{}", o.vocabularySize), "- | -");
     row("bailout", bail, mBail, fmt::format("{:.1f}", survivors / nq), fmt::format("{:.1f}", features / nq),
-        fmt::format("{} of {} | {:.2g}", differ, bail.results.size(), maxDiff));
+        fmt::format("{} of {} | {:.2g}", differ, full.ms.size(), maxDiff));
     std::fflush(stdout);
     series[0].x.push_back(k), series[0].y.push_back(mDense);
     series[1].x.push_back(k), series[1].y.push_back(mFull);
@@ -225,6 +222,7 @@ void addBenchCommand(CLI::App& app) {
   c->add_option("--export", o->exportDir, "write the anchor world as word files into this folder");
   c->add_flag("--anchor,!--no-anchor", o->anchor, "also run the anchor (openFABMAP) setting");
   c->add_flag("--scale,!--no-scale", o->scale, "run the scale setting");
+  c->add_flag("!--no-full", o->fullQueries, "time one full query only (profiling the bail-out)");
   c->callback([o] {
     if (o->scale) scaleSetting(*o);
     if (o->anchor || !o->exportDir.empty()) anchorSetting(*o);

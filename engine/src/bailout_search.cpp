@@ -105,8 +105,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     std::vector<std::pair<double, std::size_t>> gain(active.size());
     for (std::size_t k = 0; k < active.size(); ++k) {
       const auto& w = active[k];
-      const double p = model_.tree().pPresentGivenParent(w.word, w.parentPresent);
-      gain[k] = {-std::log(w.present ? p : 1.0 - p), k};
+      gain[k] = {model_.commonTerms(w.word).informationGain[(w.present ? 2 : 0) + (w.parentPresent ? 1 : 0)], k};
     }
     std::sort(gain.begin(), gain.end(), [](const auto& a, const auto& b) {
       return a.first != b.first ? a.first > b.first : a.second < b.second;
@@ -132,9 +131,8 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   for (std::size_t k = 0; k < nA; ++k) {
     const ActiveWord& w = active[k];
     for (std::size_t j = 0; j < nG; ++j) {
-      const double theta0 = model_.existence(w.word, ms[j], 0);
-      without[k * nG + j] = model_.termLog(w.word, w.present, w.parentPresent, theta0);
-      absentBase[k * nG + j] = model_.termLog(w.word, false, false, theta0);
+      without[k * nG + j] = model_.termLog(w.word, w.present, w.parentPresent, ms[j], 0);
+      absentBase[k * nG + j] = model_.termLog(w.word, false, false, ms[j], 0);
     }
     binStart[k] = static_cast<std::uint32_t>(bins.size());
     std::fill(withWord.begin(), withWord.end(), 0.0);
@@ -145,9 +143,8 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
         auto it = std::find_if(bins.begin() + binStart[k], bins.end(),
                                [&](const BinValue& v) { return v.m == b.m && v.n == b.n; });
         if (it == bins.end()) {
-          const double theta = model_.existence(w.word, b.m, b.n);
-          const double e = model_.termLog(w.word, w.present, w.parentPresent, theta) - without[k * nG + j];
-          const double c = model_.termLog(w.word, false, false, theta) - absentBase[k * nG + j];
+          const double e = model_.termLog(w.word, w.present, w.parentPresent, b.m, b.n) - without[k * nG + j];
+          const double c = model_.termLog(w.word, false, false, b.m, b.n) - absentBase[k * nG + j];
           bins.push_back({b.m, b.n, e, c});
           it = bins.end() - 1;
         }

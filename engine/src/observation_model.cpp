@@ -61,6 +61,17 @@ ObservationModel::ObservationModel(ChowLiuTree tree, DetectorModel detector, Pla
       }
     }
   }
+  common_.resize(v);
+  for (WordId q = 0; q < v; ++q) {
+    for (int i = 0; i < 4; ++i) {
+      const bool a = i >= 2, b = (i & 1) != 0;
+      common_[q].unseen[i] = termLog(q, a, b, existence(q, 0, 0));
+      common_[q].onceWithout[i] = termLog(q, a, b, existence(q, 1, 0));
+      common_[q].onceWith[i] = termLog(q, a, b, existence(q, 1, 1));
+      const double p = tree_.pPresentGivenParent(q, b);
+      common_[q].informationGain[i] = -std::log(a ? p : 1.0 - p);
+    }
+  }
 }
 
 double ObservationModel::existence(WordId q, std::uint32_t m, std::uint32_t n) const {

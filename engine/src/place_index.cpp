@@ -27,8 +27,7 @@ PlaceIndex::PlaceIndex(const ObservationModel& model)
       maxCorrection_(model.vocabularySize(), 0.0) {}
 
 double PlaceIndex::absentCorrection(WordId q, std::uint32_t m, std::uint32_t n) const {
-  return model_.termLog(q, false, false, model_.existence(q, m, n)) -
-         model_.termLog(q, false, false, model_.existence(q, m, 0));
+  return model_.termLog(q, false, false, m, n) - model_.termLog(q, false, false, m, 0);
 }
 
 std::pair<double, double> PlaceIndex::placeSums(const PlaceModel& place) const {
@@ -166,9 +165,8 @@ void PlaceIndex::logLikelihoods(std::span<const ActiveWord> active,
     if (group.places == 0) continue;
     double sum = group.allAbsent;
     for (const auto& w : active) {
-      const double theta = model_.existence(w.word, m, 0);
-      sum += model_.termLog(w.word, w.present, w.parentPresent, theta) -
-             model_.termLog(w.word, false, false, theta);
+      sum += model_.termLog(w.word, w.present, w.parentPresent, m, 0) -
+             model_.termLog(w.word, false, false, m, 0);
     }
     base.emplace_back(m, sum);
   }
@@ -203,12 +201,10 @@ void PlaceIndex::logLikelihoods(std::span<const ActiveWord> active,
         }
       }
       if (!found) {
-        const double theta = model_.existence(w.word, m, p.count);
-        const double theta0 = model_.existence(w.word, m, 0);
-        correction = model_.termLog(w.word, w.present, w.parentPresent, theta) -
-                     model_.termLog(w.word, w.present, w.parentPresent, theta0) -
-                     (model_.termLog(w.word, false, false, theta) -
-                      model_.termLog(w.word, false, false, theta0));
+        correction = model_.termLog(w.word, w.present, w.parentPresent, m, p.count) -
+                     model_.termLog(w.word, w.present, w.parentPresent, m, 0) -
+                     (model_.termLog(w.word, false, false, m, p.count) -
+                      model_.termLog(w.word, false, false, m, 0));
         memo[memoNext] = {m, p.count, correction};
         memoNext = (memoNext + 1) % memo.size();
         memoSize = std::min(memoSize + 1, memo.size());

@@ -55,6 +55,22 @@ class ObservationModel {
     return std::log(theta * t[1] + (1.0 - theta) * t[0]);
   }
 
+  // ln p(z_q = a | z_parent = b, L) for the three place states that make up nearly every
+  // hypothesis, precomputed: a place never seen (m = 0, the mean-field place), and a place
+  // seen once without (m = 1, n = 0) or with (m = 1, n = 1) the word. Index 2a + b.
+  struct CommonTerms {
+    std::array<double, 4> unseen, onceWithout, onceWith;
+    std::array<double, 4> informationGain;  // -ln p(z_q = a | z_parent = b), Eq. 13
+  };
+  const CommonTerms& commonTerms(WordId q) const { return common_[q]; }
+  // termLog for a place with (m, n), through the table when it has the value.
+  double termLog(WordId q, bool a, bool b, std::uint32_t m, std::uint32_t n) const {
+    const int i = (a ? 2 : 0) + (b ? 1 : 0);
+    if (m == 1) return n == 0 ? common_[q].onceWithout[i] : common_[q].onceWith[i];
+    if (m == 0) return common_[q].unseen[i];
+    return termLog(q, a, b, existence(q, m, n));
+  }
+
   // p(z_q = a | e_q = s, z_parent = b) (ALGORITHM.md section 4, the alpha/beta formula).
   double factor(WordId q, bool a, bool b, bool s) const {
     return factor_[q][(a ? 2 : 0) + (b ? 1 : 0)][s ? 1 : 0];
@@ -71,6 +87,7 @@ class ObservationModel {
   double logitAbsent_ = 0;   // ln((1 - D_t) / (1 - D_f))
   // factor_[q][2a + b][s]
   std::vector<std::array<std::array<double, 2>, 4>> factor_;
+  std::vector<CommonTerms> common_;
 };
 
 }  // namespace fabmap
