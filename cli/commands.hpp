@@ -11,5 +11,6 @@ void addWordsCommand(CLI::App& app);
 void addRunCommands(CLI::App& app);  // run and eval
 void addSimulateCommand(CLI::App& app);
 void addBenchCommand(CLI::App& app);
+void addExplainCommand(CLI::App& app);
 
 }  // namespace fabmap::cli

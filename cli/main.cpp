@@ -24,6 +24,7 @@ int main(int argc, char** argv) {
   fabmap::cli::addRunCommands(app);
   fabmap::cli::addSimulateCommand(app);
   fabmap::cli::addBenchCommand(app);
+  fabmap::cli::addExplainCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -5,6 +5,7 @@
 #include <fmt/format.h>
 #include <fmt/os.h>
 #include <numeric>
+#include <optional>
 #include <spdlog/spdlog.h>
 
 #include "commands.hpp"
@@ -23,7 +24,7 @@ struct RunOptions {
   std::size_t top = 0;
   std::vector<std::string> extensions;
   // eval only
-  std::string groundTruth, report, plot, label;
+  std::string groundTruth, report, plot, label, compare;
   ParameterOptions parameters;
 };
 
@@ -41,13 +42,21 @@ struct SequenceRun {
   std::vector<double> updateMs;
 };
 
-SequenceRun runSequence(const RunOptions& o) {
+SequenceRun loadSequence(const RunOptions& o) {
   SequenceRun run;
   run.model = loadModel(o.model);
   run.parameters = o.parameters.applyTo(run.model.parameters);
   run.sequence = o.images.empty() ? readWordSequence(run.model, o.words)
                                   : quantizeImages(run.model, o.images, o.extensions,
                                                    {std::filesystem::path(o.groundTruth)});
+  return run;
+}
+
+// Runs run.sequence through a new filter; fills the queries and places of `run`.
+void runFilter(const RunOptions& o, SequenceRun& run) {
+  run.queries.clear();
+  run.placeImages.clear();
+  run.updateMs.clear();
   const Association mode = parseAssociation(o.mode);
   const ObservationModel observationModel(run.model.tree, run.parameters.detector,
                                           run.parameters.placePrior);
@@ -70,6 +79,11 @@ SequenceRun runSequence(const RunOptions& o) {
     bar.update(k + 1);
   }
   bar.finish();
+}
+
+SequenceRun runSequence(const RunOptions& o) {
+  SequenceRun run = loadSequence(o);
+  runFilter(o, run);
   return run;
 }
 
@@ -122,9 +136,15 @@ std::string jsonString(const std::string& s) {
   return out + "\"";
 }
 
-void evaluate(const RunOptions& o, const SequenceRun& run) {
+struct Score {
+  std::vector<QueryOutcome> outcomes;
+  PrEvaluation pr;
+  double meanMs = 0;
+  std::size_t loops = 0;
+};
+
+Score scoreRun(const SequenceRun& run, const GroundTruth& gt) {
   const std::size_t n = run.queries.size();
-  const GroundTruth gt = loadGroundTruth(o.groundTruth, n);
   std::vector<QueryOutcome> outcomes(n);
   for (std::size_t k = 0; k < n; ++k) {
     const FilterResult& r = run.queries[k].result;
@@ -138,14 +158,38 @@ void evaluate(const RunOptions& o, const SequenceRun& run) {
                               [&](std::size_t j) { return j < k && gt.same(k, j); });
     }
   }
-  const PrEvaluation e = evaluatePrecisionRecall(outcomes);
-  const double meanMs = std::accumulate(run.updateMs.begin(), run.updateMs.end(), 0.0) /
-                        std::max<std::size_t>(1, n);
-  std::size_t loops = 0;
-  for (const auto& q : run.queries) loops += q.result.decision == Decision::LoopClosure;
+  Score score;
+  score.pr = evaluatePrecisionRecall(outcomes);
+  score.outcomes = std::move(outcomes);
+  score.meanMs = std::accumulate(run.updateMs.begin(), run.updateMs.end(), 0.0) / std::max<std::size_t>(1, n);
+  for (const auto& q : run.queries) score.loops += q.result.decision == Decision::LoopClosure;
+  return score;
+}
+
+void evaluate(const RunOptions& o, SequenceRun& run) {
+  const std::size_t n = run.queries.size();
+  const GroundTruth gt = loadGroundTruth(o.groundTruth, n);
+  const Score score = scoreRun(run, gt);
+  const PrEvaluation& e = score.pr;
+  const auto& outcomes = score.outcomes;
+  const double meanMs = score.meanMs;
+  const std::size_t loops = score.loops;
   spdlog::info("{} queries, {} with a true match: recall at 100% precision {:.1f}% (threshold {:.4g}), "
                "mean update {:.3f} ms, {} places", e.queries, e.queriesWithTrueMatch,
                100 * e.recallAt100Precision, e.thresholdAt100Precision, meanMs, run.placeImages.size());
+
+  // The same sequence through another method, for a side-by-side comparison.
+  std::optional<Score> other;
+  std::string otherName;
+  if (!o.compare.empty()) {
+    SequenceRun second = run;
+    second.parameters.filter.method = parseLikelihoodMethod(o.compare);
+    otherName = o.compare;
+    runFilter(o, second);
+    other = scoreRun(second, gt);
+    spdlog::info("{}: recall at 100% precision {:.1f}%, mean update {:.3f} ms, {} places", o.compare,
+                 100 * other->pr.recallAt100Precision, other->meanMs, second.placeImages.size());
+  }
 
   if (!o.report.empty()) {
     auto out = fmt::output_file(o.report);
@@ -181,6 +225,11 @@ void evaluate(const RunOptions& o, const SequenceRun& run) {
     out.print("  \"vocabulary_size\": {},\n", run.model.vocabularySize());
     out.print("  \"model\": {},\n", jsonString(run.model.description));
     out.print("  \"ground_truth\": {},\n", jsonString(o.groundTruth));
+    if (other) {
+      out.print("  \"comparison\": {{\"method\": {}, \"recall_at_100_precision\": {:.6f}, "
+                "\"mean_update_ms\": {:.6f}, \"loop_closures\": {}}},\n",
+                jsonString(otherName), other->pr.recallAt100Precision, other->meanMs, other->loops);
+    }
     out.print("  \"pr_curve\": [");
     for (std::size_t i = 0; i < e.curve.size(); ++i) {
       out.print("{}\n    {{\"threshold\": {:.9g}, \"precision\": {:.6f}, \"recall\": {:.6f}}}",
@@ -200,11 +249,16 @@ void evaluate(const RunOptions& o, const SequenceRun& run) {
   }
   if (!o.plot.empty()) {
     const std::string label = o.label.empty() ? toString(run.parameters.filter.method) : o.label;
+    std::vector<PrSeries> curves = {{fmt::format("{}: recall {:.1f}% at 100% precision, {:.3f} ms", label,
+                                                 100 * e.recallAt100Precision, meanMs), e.curve}};
+    if (other) {
+      curves.push_back({fmt::format("{}: recall {:.1f}% at 100% precision, {:.3f} ms", otherName,
+                                    100 * other->pr.recallAt100Precision, other->meanMs), other->pr.curve});
+    }
     plotPrecisionRecall(o.plot,
                         fmt::format("precision-recall, {} queries ({} with a true match)", e.queries,
                                     e.queriesWithTrueMatch),
-                        {{fmt::format("{}: recall {:.1f}% at 100% precision", label,
-                                      100 * e.recallAt100Precision), e.curve}});
+                        curves);
   }
 }
 
@@ -255,9 +309,11 @@ void addRunCommands(CLI::App& app) {
   e->add_option("--report", ev->report, "JSON report to write");
   e->add_option("--plot", ev->plot, "precision-recall curve PNG to write");
   e->add_option("--label", ev->label, "legend label of the curve");
+  e->add_option("--compare", ev->compare, "also run the sequence with this method (dense, full, bailout) "
+                "and draw both curves")->check(CLI::IsMember({"dense", "full", "bailout"}));
   e->callback([ev] {
     checkSequenceSource(*ev);
-    const SequenceRun result = runSequence(*ev);
+    SequenceRun result = runSequence(*ev);
     if (!ev->out.empty()) writePdf(result, ev->out, ev->top);
     if (!ev->decisions.empty()) writeDecisions(result, ev->decisions);
     evaluate(*ev, result);

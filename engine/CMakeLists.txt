@@ -19,6 +19,7 @@ add_library(fabmap_engine STATIC
   src/evaluation.cpp
   src/progress.cpp
   src/plot.cpp
+  src/race_trace.cpp
 )
 target_include_directories(fabmap_engine PUBLIC include)
 target_link_libraries(fabmap_engine

@@ -9,6 +9,7 @@
 #include "fabmap/bailout_search.hpp"
 #include "fabmap/concentration_bounds.hpp"
 #include "fabmap/location_filter.hpp"
+#include "fabmap/race_trace.hpp"
 #include "test_support.hpp"
 
 namespace fabmap {
@@ -104,12 +105,21 @@ TEST(Bailout, WithALargeMarginItEqualsTheFullCalculation) {
       full.excludeRecent = bailout.excludeRecent = 3;
       bailout.method = LikelihoodMethod::Bailout;
       bailout.bailout.margin = 1e6;
-      LocationFilter a(model, race.training, full), b(model, race.training, bailout);
+      bailout.bailout.alwaysRace = true;
+      // And with the default options, which on a map this small take the exact path.
+      FilterParameters fallback = full;
+      fallback.method = LikelihoodMethod::Bailout;
+      LocationFilter a(model, race.training, full), b(model, race.training, bailout),
+          c(model, race.training, fallback);
       for (std::size_t k = 0; k < race.sequence.size(); ++k) {
         // Revisits make places with several observations (several groups of m).
         const Observation& z = k > 20 && k % 4 == 0 ? race.sequence[k - 17] : race.sequence[k];
         const FilterResult ra = a.process("r", z, Association::LoopClosure);
         const FilterResult rb = b.process("r", z, Association::LoopClosure);
+        const FilterResult rc = c.process("r", z, Association::LoopClosure);
+        EXPECT_FALSE(rc.statistics.raced);
+        ASSERT_EQ(rc.posterior.size(), ra.posterior.size());
+        for (std::size_t i = 0; i < ra.posterior.size(); ++i) EXPECT_NEAR(ra.posterior[i], rc.posterior[i], 1e-12);
         ASSERT_EQ(ra.decision, rb.decision) << "query " << k;
         ASSERT_EQ(ra.posterior.size(), rb.posterior.size());
         for (std::size_t i = 0; i < ra.posterior.size(); ++i) {
@@ -131,6 +141,7 @@ TEST(Bailout, DiscardsAndKeepsTheBest) {
   FilterParameters p;
   p.method = LikelihoodMethod::Bailout;
   p.bailout.margin = 0;
+  p.bailout.alwaysRace = true;
   LocationFilter filter(model, race.training, p);
   for (const auto& z : race.sequence) filter.process("a", z, Association::AlwaysNewPlace);
   const FilterResult r = filter.process("b", race.sequence[7], Association::LocalizeOnly);
@@ -144,7 +155,7 @@ TEST(Bailout, DiscardsAndKeepsTheBest) {
 // Simulated maps: places observed through the detector model, revisits drawn from them.
 TEST(Bailout, MissesTheBestAtMostEpsilonOfTheTime) {
   const double epsilon = 1e-2;
-  std::size_t queries = 0, missed = 0;
+  std::size_t queries = 0, missed = 0, raced = 0, discarded = 0;
   for (std::uint64_t seed = 1; seed <= 6; ++seed) {
     std::mt19937_64 rng(seed);
     const std::uint32_t v = 1500;
@@ -167,6 +178,7 @@ TEST(Bailout, MissesTheBestAtMostEpsilonOfTheTime) {
     fast.bailout.epsilon = epsilon;
     fast.bailout.margin = 0;
     fast.bailout.policy = BoundPolicy::Bennett;
+    fast.bailout.alwaysRace = true;
     LocationFilter a(model, training, full), b(model, training, fast);
     for (int i = 200; i < 400; ++i) {
       const Observation z = observe(appearances[i]);
@@ -181,10 +193,14 @@ TEST(Bailout, MissesTheBestAtMostEpsilonOfTheTime) {
       // The best hypothesis of the full calculation: a place, or the new place.
       const bool bestIsPlace = ra.hasBest && ra.bestPosterior > ra.newPlacePosterior;
       ++queries;
+      raced += rb.statistics.raced;
+      discarded += rb.statistics.hypotheses - rb.statistics.survivors;
       if (bestIsPlace ? rb.posterior[ra.best] == 0.0 : rb.newPlacePosterior == 0.0) ++missed;
     }
   }
   const double rate = static_cast<double>(missed) / queries;
+  EXPECT_EQ(raced, queries);
+  EXPECT_GT(discarded, queries * 100) << "the race must actually discard for the test to mean anything";
   RecordProperty("miss_rate", std::to_string(rate));
   // Allow the binomial noise of `queries` trials above epsilon (3 standard deviations).
   EXPECT_LE(rate, epsilon + 3 * std::sqrt(epsilon * (1 - epsilon) / queries))
@@ -200,6 +216,39 @@ TEST(Bailout, RejectsBadOptions) {
   EXPECT_THROW(o.validate(), Error);
   EXPECT_THROW(parseBoundPolicy("chernoff"), Error);
   EXPECT_THROW(parseFeatureOrder("alphabetical"), Error);
+}
+
+}  // namespace
+}  // namespace fabmap
+
+namespace fabmap {
+namespace {
+
+TEST(RaceTrace, EndsAtTheExactLikelihoodsInEitherOrder) {
+  const Race race = makeRace(9, 300);
+  const ObservationModel model(race.tree, DetectorModel{0.39, 0.01}, PlacePrior::Marginal);
+  PlaceIndex index(model);
+  std::vector<PlaceModel> places;
+  for (int i = 0; i < 30; ++i) places.push_back(placeFromObservation(race.sequence[i]));
+  places[3].add(race.sequence[40]);
+  for (const auto& p : places) index.add(p);
+  std::vector<double> exact;
+  index.logLikelihoods(race.sequence[3], exact);
+  for (auto order : {FeatureOrder::InformationGain, FeatureOrder::Random}) {
+    BailoutOptions o;
+    o.order = order;
+    const RaceTrace t = traceRace(model, places, race.sequence[3], o, {0, 3});
+    ASSERT_EQ(t.finalLogLikelihood.size(), places.size());
+    for (std::size_t i = 0; i < places.size(); ++i)
+      EXPECT_NEAR(t.finalLogLikelihood[i], exact[i], 1e-9 * std::abs(exact[i]));
+    EXPECT_EQ(t.partial[1].back(), t.finalLogLikelihood[3]);
+    EXPECT_EQ(t.partial[0].front(), 0.0);
+    // With no feature left Delta is 0: the threshold is the leader minus C.
+    const double leader = *std::max_element(t.finalLogLikelihood.begin(), t.finalLogLikelihood.end());
+    EXPECT_NEAR(t.threshold.back(), leader - o.margin, 1e-9);
+    // Before that it lies at least C below the leader of the moment.
+    EXPECT_LT(t.threshold.front(), -o.margin);
+  }
 }
 
 }  // namespace

@@ -28,15 +28,21 @@ for mode in loop-closure new-place; do
   echo "== 3. run and score the sequence ($mode mode)"
   "$fabmap" eval --model "$out/model.fabmap" --images "$data" --gt "$data/samples_GT.bmp" \
     --mode "$mode" --report "$out/report-$mode.json" --plot "$out/pr-$mode.png" \
-    --decisions "$out/decisions-$mode.csv" --out "$out/pdf-$mode.csv" --label "$mode"
+    --decisions "$out/decisions-$mode.csv" --out "$out/pdf-$mode.csv" --method full --compare bailout
 done
 echo "== summary"
+key() { sed -n "s/^  \"$1\": \([^,]*\),*$/\1/p" "$2"; }
 for mode in loop-closure new-place; do
-  awk -v mode="$mode" -F': ' '
-    /"queries"/ {q=$2} /"queries_with_true_match"/ {t=$2} /"recall_at_100_precision"/ {r=$2}
-    /"mean_update_ms"/ {u=$2} /"places"/ {p=$2} /"loop_closures"/ {l=$2}
-    END { gsub(",", "", q); gsub(",", "", t); gsub(",", "", r); gsub(",", "", u); gsub(",", "", p); gsub(",", "", l);
-          printf "%-13s %s queries (%s with a true match), %s places, %s loop closures, recall at 100%% precision %.1f%%, mean update %.3f ms\n",
-                 mode, q, t, p, l, 100 * r, u }' "$out/report-$mode.json"
+  r="$out/report-$mode.json"
+  bail=$(sed -n 's/.*"comparison": .*"recall_at_100_precision": \([0-9.]*\), "mean_update_ms": \([0-9.]*\).*/\1 \2/p' "$r")
+  awk -v mode="$mode" -v q="$(key queries "$r")" -v t="$(key queries_with_true_match "$r")" \
+      -v p="$(key places "$r")" -v l="$(key loop_closures "$r")" -v rec="$(key recall_at_100_precision "$r")" \
+      -v ms="$(key mean_update_ms "$r")" -v bail="$bail" 'BEGIN {
+    split(bail, b, " ");
+    printf "%-13s %s queries (%s with a true match), %s places, %s loop closures\n", mode, q, t, p, l;
+    printf "              recall at 100%% precision: full %.1f%% (%.3f ms/update), bail-out %.1f%% (%.3f ms/update)\n",
+           100 * rec, ms, 100 * b[1], b[2] }'
 done
+echo "== the bail-out race of one query (the paper's Fig. 2)"
+"$fabmap" explain --model "$out/model.fabmap" --images "$data" --ext jpg --query 44 --out "$out/race"
 echo "pictures and reports in $out"

@@ -76,6 +76,34 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   SearchResult result;
   result.logLikelihood.resize(sets.size());
 
+  // The race saves postings work only; below this much of it, the exact path is cheaper.
+  std::size_t postingsWork = 0, hypotheses = 0;
+  for (const auto& set : sets) {
+    for (const auto& w : activeIn) postingsWork += set.index->postings(w.word).size();
+    hypotheses += set.index->size();
+  }
+  if (!options_.alwaysRace && postingsWork < 4 * (hypotheses + 8 * activeIn.size())) {
+    for (std::size_t s = 0; s < sets.size(); ++s) {
+      auto& out = result.logLikelihood[s];
+      sets[s].index->logLikelihoods(activeIn, out);
+      for (PlaceId i = 0; i < out.size(); ++i) {
+        if (i < sets[s].logPrior.size() && sets[s].logPrior[i] > -inf) {
+          ++result.statistics.hypotheses;
+        } else {
+          out[i] = -inf;
+        }
+      }
+    }
+    result.statistics.survivors = result.statistics.hypotheses;
+    result.statistics.meanFeatures = model_.vocabularySize();
+    result.statistics.meanActiveFeatures = static_cast<double>(activeIn.size());
+    result.statistics.activeWords = activeIn.size();
+    result.statistics.milliseconds =
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+    return result;
+  }
+  result.statistics.raced = true;
+
   // Groups (distinct m) over all sets.
   std::vector<std::vector<PlaceIndex::Group>> setGroups(sets.size());
   std::vector<std::uint32_t> ms;

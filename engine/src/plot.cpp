@@ -74,8 +74,8 @@ void plotLines(const std::filesystem::path& png, const ChartOptions& o,
 
   const cv::Scalar colours[] = {{200, 80, 0}, {0, 120, 230}, {40, 160, 40}, {160, 0, 160}, {0, 0, 200}, {120, 120, 0}};
   for (std::size_t s = 0; s < series.size(); ++s) {
-    const cv::Scalar c = colours[s % std::size(colours)];
     const auto& line = series[s];
+    const cv::Scalar c = line.dashed ? cv::Scalar(30, 30, 30) : colours[s % std::size(colours)];
     for (std::size_t i = 0; i + 1 < line.x.size(); ++i) {
       const cv::Point a(px(line.x[i]), py(line.y[i])), b(px(line.x[i + 1]), py(line.y[i + 1]));
       if (line.dashed) {
@@ -90,7 +90,7 @@ void plotLines(const std::filesystem::path& png, const ChartOptions& o,
     }
     if (line.x.size() <= 40)
       for (std::size_t i = 0; i < line.x.size(); ++i) cv::circle(img, {px(line.x[i]), py(line.y[i])}, 4, c, cv::FILLED, cv::LINE_AA);
-    const cv::Point legend(left + 15, top + 20 + 24 * static_cast<int>(s));
+    const cv::Point legend(o.legendRight ? left + plotW - 470 : left + 15, top + 20 + 24 * static_cast<int>(s));
     cv::line(img, legend, legend + cv::Point(30, 0), c, 3, cv::LINE_AA);
     cv::putText(img, line.label, legend + cv::Point(40, 5), font, 0.5, black, 1, cv::LINE_AA);
   }

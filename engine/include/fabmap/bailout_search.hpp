@@ -22,6 +22,9 @@
 //   most places have one observation). Over-estimating M or v only makes the search more
 //   cautious.
 // - Each hypothesis starts with its log prior, so the race is for the posterior.
+// - When the postings of the active words are too few to pay for the race's set-up (its
+//   per-word statistics and per-hypothesis state), the exact sparse calculation runs
+//   instead: the answer is then exact and SearchStatistics::raced is false.
 // - Discarded hypotheses get likelihood 0 (log -inf): with probability >= 1 - epsilon each
 //   would have ended more than C nats below the leader, so each discarded mass is at most
 //   e^-C of the leader's. The PDF is normalised over the survivors.
@@ -54,6 +57,7 @@ struct BailoutOptions {
   BoundPolicy policy = BoundPolicy::Auto;
   FeatureOrder order = FeatureOrder::InformationGain;
   std::uint64_t seed = 1;  // of the random order
+  bool alwaysRace = false; // race even when the exact path would be cheaper (tests, studies)
   void validate() const;   // throws Error
 };
 
@@ -70,6 +74,7 @@ struct SearchStatistics {
   double meanFeatures = 0.0;     // features evaluated per hypothesis (survivors count V)
   double meanActiveFeatures = 0.0;  // of the active words, evaluated per hypothesis
   std::size_t activeWords = 0;
+  bool raced = false;  // false: the race could not pay for itself, the exact path ran
   double milliseconds = 0.0;
 };
 
