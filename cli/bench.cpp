@@ -90,7 +90,7 @@ void scaleSetting(const BenchOptions& o) {
     // allocator on every query and time that instead).
     Timed full, bail, dense;
     std::size_t differ = 0;
-    double maxDiff = 0, survivors = 0, features = 0;
+    double maxDiff = 0, survivors = 0, features = 0, raced = 0;
     for (std::size_t q = 0; q < world.queries.size() && q < o.queries; ++q) {
       auto timed = [&](LikelihoodMethod method, Timed& into) {
         filter.setLikelihoodMethod(method);
@@ -106,6 +106,7 @@ void scaleSetting(const BenchOptions& o) {
         maxDiff = std::max(maxDiff, maxPosteriorDifference(rf, rb));
       }
       survivors += rb.statistics.survivors;
+      raced += rb.statistics.raced;
       features += rb.statistics.meanFeatures;
       if (q < o.denseQueries) timed(LikelihoodMethod::Dense, dense);
     }
@@ -119,7 +120,8 @@ void scaleSetting(const BenchOptions& o) {
     };
     row("dense", dense, mDense, fmt::format("{:.0f}", hyp), fmt::format("{}", o.vocabularySize), "- | -");
     row("full", full, mFull, fmt::format("{:.0f}", hyp), fmt::format("{}", o.vocabularySize), "- | -");
-    row("bailout", bail, mBail, fmt::format("{:.1f}", survivors / nq), fmt::format("{:.1f}", features / nq),
+    row("bailout", bail, mBail, fmt::format("{:.1f} (raced {:.0f}%)", survivors / nq, 100 * raced / nq),
+        fmt::format("{:.1f}", features / nq),
         fmt::format("{} of {} | {:.2g}", differ, full.ms.size(), maxDiff));
     std::fflush(stdout);
     series[0].x.push_back(k), series[0].y.push_back(mDense);

@@ -207,8 +207,9 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
       out.print("  \"bailout\": {{\"epsilon\": {}, \"margin\": {}, \"bound\": {}, \"order\": {}}},\n",
                 b.epsilon, b.margin, jsonString(toString(b.policy)), jsonString(toString(b.order)));
     }
-    double hyp = 0, surv = 0, feat = 0, act = 0;
+    double hyp = 0, surv = 0, feat = 0, act = 0, raced = 0;
     for (const auto& q : run.queries) {
+      raced += q.result.statistics.raced;
       hyp += q.result.statistics.hypotheses;
       surv += q.result.statistics.survivors;
       feat += q.result.statistics.meanFeatures;
@@ -216,8 +217,9 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
     }
     const double nq = std::max<double>(1.0, static_cast<double>(n));
     out.print("  \"search\": {{\"mean_hypotheses\": {:.3f}, \"mean_survivors\": {:.3f}, "
-              "\"mean_features_per_hypothesis\": {:.3f}, \"mean_active_words\": {:.3f}}},\n",
-              hyp / nq, surv / nq, feat / nq, act / nq);
+              "\"mean_features_per_hypothesis\": {:.3f}, \"mean_active_words\": {:.3f}, "
+              "\"raced_fraction\": {:.3f}}},\n",
+              hyp / nq, surv / nq, feat / nq, act / nq, raced / nq);
     out.print("  \"mode\": {},\n", jsonString(o.mode));
     out.print("  \"new_place\": {},\n", jsonString(toString(run.parameters.filter.newPlace)));
     out.print("  \"places\": {},\n", run.placeImages.size());

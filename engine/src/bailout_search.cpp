@@ -117,6 +117,9 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   auto groupOf = [&ms](std::uint32_t m) {
     return static_cast<std::size_t>(std::lower_bound(ms.begin(), ms.end(), m) - ms.begin());
   };
+  std::vector<std::uint8_t> onlySeenOnce(sets.size(), 0);
+  for (std::size_t s = 0; s < sets.size(); ++s)
+    onlySeenOnce[s] = setGroups[s].size() == 1 && setGroups[s][0].m == 1;
   std::vector<double> groupPlaces(nG, 0.0), allAbsent(nG, 0.0);
   std::size_t totalPlaces = 0;
   for (std::size_t s = 0; s < sets.size(); ++s) {
@@ -165,8 +168,18 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     binStart[k] = static_cast<std::uint32_t>(bins.size());
     std::fill(withWord.begin(), withWord.end(), 0.0);
     double sum = 0, sum2 = 0, lo = inf, hi = -inf;
-    for (const auto& set : sets) {
-      for (const auto& b : set.index->histogram(w.word)) {
+    for (std::size_t s = 0; s < sets.size(); ++s) {
+      // An index whose places were all seen once has one bin per word, (1, 1), as large
+      // as its postings list: no need to read the histogram.
+      PlaceIndex::WordBin single{1, 1, 0};
+      std::span<const PlaceIndex::WordBin> wordBins;
+      if (onlySeenOnce[s]) {
+        single.places = static_cast<std::uint32_t>(sets[s].index->postings(w.word).size());
+        if (single.places > 0) wordBins = {&single, 1};
+      } else {
+        wordBins = sets[s].index->histogram(w.word);
+      }
+      for (const auto& b : wordBins) {
         const std::size_t j = groupOf(b.m);
         auto it = std::find_if(bins.begin() + binStart[k], bins.end(),
                                [&](const BinValue& v) { return v.m == b.m && v.n == b.n; });
@@ -223,7 +236,6 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     st.group.resize(k);
     st.alive.assign(k, 0);
     st.aliveList.clear();
-    st.evaluated.assign(k, static_cast<std::uint32_t>(nA));
     const auto observations = index.observationCounts();
     for (PlaceId i = 0; i < k; ++i) {
       st.group[i] = nG == 1 ? 0 : static_cast<std::uint32_t>(groupOf(observations[i]));
@@ -260,6 +272,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   const double meanPlaceWords = places > 0 ? volume / places : 0.0;
 
   std::size_t work = 0, processed = 0;
+  double discardedFeatures = 0;  // active features evaluated by the discarded hypotheses
   for (std::size_t k = 0; k < nA; ++k) {
     const WordId q = active[k].word;
     for (std::size_t j = 0; j < nG; ++j) groupSum[j] += without[k * nG + j];
@@ -305,7 +318,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       for (PlaceId i : st.aliveList) {
         if (st.partial[i] + groupSum[st.group[i]] < cut) {
           st.alive[i] = 0;
-          st.evaluated[i] = static_cast<std::uint32_t>(k + 1);
+          discardedFeatures += static_cast<double>(k + 1);
         } else {
           st.aliveList[keep++] = i;
         }
@@ -359,13 +372,11 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       const std::uint32_t j = st.group[i];
       out[i] = st.partial[i] + groupSum[j] - sets[s].logPrior[i];
     }
-    for (PlaceId i = 0; i < index.size(); ++i) {
-      if (!(i < sets[s].logPrior.size() && sets[s].logPrior[i] > -inf)) continue;
-      activeFeatures += st.evaluated[i];
-      features += st.alive[i] ? v : st.evaluated[i];
-    }
     result.statistics.survivors += st.aliveList.size();
   }
+  const double survivors = static_cast<double>(result.statistics.survivors);
+  features = discardedFeatures + survivors * v;
+  activeFeatures = discardedFeatures + survivors * static_cast<double>(nA);
   if (result.statistics.hypotheses > 0) {
     result.statistics.meanFeatures = features / static_cast<double>(result.statistics.hypotheses);
     result.statistics.meanActiveFeatures = activeFeatures / static_cast<double>(result.statistics.hypotheses);

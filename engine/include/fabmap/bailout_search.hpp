@@ -104,7 +104,6 @@ class BailoutSearch {
     std::vector<std::uint32_t> group;
     std::vector<std::uint8_t> alive;
     std::vector<PlaceId> aliveList;
-    std::vector<std::uint32_t> evaluated;  // active features evaluated when discarded
   };
 
   const ObservationModel& model_;
