@@ -99,9 +99,13 @@ void scaleSetting(const BenchOptions& o) {
         into.ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count());
         return r;
       };
+      // Alternate which runs first: the second finds the map's postings in cache.
+      const bool fullFirst = q % 2 == 1 && o.fullQueries;
+      FilterResult rf;
+      if (fullFirst) rf = timed(LikelihoodMethod::Full, full);
       const FilterResult rb = timed(LikelihoodMethod::Bailout, bail);
+      if (!fullFirst && (o.fullQueries || q == 0)) rf = timed(LikelihoodMethod::Full, full);
       if (o.fullQueries || q == 0) {
-        const FilterResult rf = timed(LikelihoodMethod::Full, full);
         differ += bestOf(rf) != bestOf(rb);
         maxDiff = std::max(maxDiff, maxPosteriorDifference(rf, rb));
       }
@@ -160,8 +164,8 @@ void anchorSetting(const BenchOptions& o) {
   const ObservationModel model(std::move(tree), DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
   fmt::print("## Anchor setting: V = 5000, ~40 words, 2000 training observations, 1000 queries "
              "added as new places (seed {})\n\n", o.seed);
-  fmt::print("| method | new place | mean ms | median ms | p99 ms | best differs from full | max abs dP |\n");
-  fmt::print("|---|---|---|---|---|---|---|\n");
+  fmt::print("| method | new place | mean ms | median ms | p99 ms | raced | best differs from full | max abs dP |\n");
+  fmt::print("|---|---|---|---|---|---|---|---|\n");
   struct Run {
     LikelihoodMethod method;
     NewPlaceMethod newPlace;
@@ -179,9 +183,11 @@ void anchorSetting(const BenchOptions& o) {
     LocationFilter filter(model, world.training, p);
     std::vector<double> ms;
     std::vector<FilterResult> results;
+    double raced = 0;
     for (const auto& z : world.queries) {
       const auto start = std::chrono::steady_clock::now();
       FilterResult r = filter.process("robot", z, Association::AlwaysNewPlace);
+      raced += r.statistics.raced;
       ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count());
       results.push_back(std::move(r));
     }
@@ -198,8 +204,10 @@ void anchorSetting(const BenchOptions& o) {
       }
       agreement = fmt::format("{} of {} | {:.2g}", differ, results.size(), maxDiff);
     }
-    fmt::print("| {} | {} | {:.4f} | {:.4f} | {:.4f} | {} |\n", toString(run.method), toString(run.newPlace),
-               std::accumulate(ms.begin(), ms.end(), 0.0) / ms.size(), quantile(ms, 0.5), quantile(ms, 0.99), agreement);
+    fmt::print("| {} | {} | {:.4f} | {:.4f} | {:.4f} | {} | {} |\n", toString(run.method), toString(run.newPlace),
+               std::accumulate(ms.begin(), ms.end(), 0.0) / ms.size(), quantile(ms, 0.5), quantile(ms, 0.99),
+               run.method == LikelihoodMethod::Bailout ? fmt::format("{:.0f}%", 100 * raced / ms.size()) : "-",
+               agreement);
     std::fflush(stdout);
   }
   fmt::print("\n");

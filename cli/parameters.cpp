@@ -25,6 +25,7 @@ void ParameterOptions::addTo(CLI::App& c) {
   g->add_option("--margin", margin, "bail-out: C, keep hypotheses that may end within C nats [15]");
   g->add_option("--bound", bound, "bail-out: bennett, hoeffding or auto [auto]")
       ->check(CLI::IsMember({"bennett", "hoeffding", "auto"}));
+  g->add_flag("--always-race", alwaysRace, "bail-out: race even where the exact path is cheaper");
   g->add_option("--order", order, "bail-out feature order: information-gain or random [information-gain]")
       ->check(CLI::IsMember({"information-gain", "random"}));
 }
@@ -45,6 +46,7 @@ ModelParameters ParameterOptions::applyTo(ModelParameters p) const {
   if (margin) p.filter.bailout.margin = *margin;
   if (bound) p.filter.bailout.policy = parseBoundPolicy(*bound);
   if (order) p.filter.bailout.order = parseFeatureOrder(*order);
+  if (alwaysRace) p.filter.bailout.alwaysRace = true;
   p.detector.validate();
   p.filter.validate();
   return p;

@@ -49,20 +49,20 @@ void plotLines(const std::filesystem::path& png, const ChartOptions& o,
   auto tickLabel = [](double value, bool log) {
     return log ? fmt::format("{:g}", std::pow(10.0, value)) : fmt::format("{:.3g}", value);
   };
-  const int ticks = 8;
-  for (int k = 0; k <= ticks; ++k) {
-    const bool xTick = !o.logX || std::abs((x1 - x0) / ticks * k - std::round((x1 - x0) / ticks * k)) < 1e-9;
-    const double xv = x0 + (x1 - x0) * k / ticks, yv = y0 + (y1 - y0) * k / ticks;
-    const int gx = left + plotW * k / ticks, gy = top + plotH - plotH * k / ticks;
-    if (xTick) {
-      cv::line(img, {gx, top}, {gx, top + plotH}, grid, 1);
-      cv::putText(img, tickLabel(xv, o.logX), {gx - 18, top + plotH + 22}, font, 0.45, black, 1, cv::LINE_AA);
-    }
-    const bool yTick = !o.logY || std::abs((y1 - y0) / ticks * k - std::round((y1 - y0) / ticks * k)) < 1e-9;
-    if (yTick) {
-      cv::line(img, {left, gy}, {left + plotW, gy}, grid, 1);
-      cv::putText(img, tickLabel(yv, o.logY), {8, gy + 5}, font, 0.45, black, 1, cv::LINE_AA);
-    }
+  // Linear axes get 8 divisions; log axes one per decade (the range is whole decades).
+  const int ticksX = o.logX ? std::max(1, static_cast<int>(std::lround(x1 - x0))) : 8;
+  const int ticksY = o.logY ? std::max(1, static_cast<int>(std::lround(y1 - y0))) : 8;
+  for (int k = 0; k <= ticksX; ++k) {
+    const double xv = x0 + (x1 - x0) * k / ticksX;
+    const int gx = left + plotW * k / ticksX;
+    cv::line(img, {gx, top}, {gx, top + plotH}, grid, 1);
+    cv::putText(img, tickLabel(xv, o.logX), {gx - 18, top + plotH + 22}, font, 0.45, black, 1, cv::LINE_AA);
+  }
+  for (int k = 0; k <= ticksY; ++k) {
+    const double yv = y0 + (y1 - y0) * k / ticksY;
+    const int gy = top + plotH - plotH * k / ticksY;
+    cv::line(img, {left, gy}, {left + plotW, gy}, grid, 1);
+    cv::putText(img, tickLabel(yv, o.logY), {8, gy + 5}, font, 0.45, black, 1, cv::LINE_AA);
   }
   cv::rectangle(img, {left, top}, {left + plotW, top + plotH}, black, 1);
   cv::putText(img, o.title, {left, 35}, font, 0.65, black, 1, cv::LINE_AA);
