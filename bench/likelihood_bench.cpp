@@ -30,11 +30,13 @@ const World& world(std::uint32_t places) {
   std::mt19937_64 rng(2024);
   ChowLiuTree tree = randomChowLiuTree(v, rng, optionsForWordsPerObservation(v, 300));
   World w;
-  w.model = std::make_unique<ObservationModel>(tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  w.model =
+      std::make_unique<ObservationModel>(tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
   w.index = std::make_unique<PlaceIndex>(*w.model);
   const auto observations = sampleObservations(tree, places + places / 10 + 16, rng);
   for (std::uint32_t i = 0; i < places; ++i) w.index->add(placeFromObservation(observations[i]));
-  for (std::uint32_t i = 0; i < places / 10; ++i) w.index->addObservation(i * 10, observations[places + i]);
+  for (std::uint32_t i = 0; i < places / 10; ++i)
+    w.index->addObservation(i * 10, observations[places + i]);
   w.queries.assign(observations.end() - 16, observations.end());
   return worlds.emplace(places, std::move(w)).first->second;
 }
@@ -48,9 +50,9 @@ void Sparse(benchmark::State& state) {
     benchmark::DoNotOptimize(out.data());
   }
   state.counters["places"] = static_cast<double>(w.index->size());
-  state.counters["per_place"] = benchmark::Counter(static_cast<double>(w.index->size()),
-                                                   benchmark::Counter::kIsIterationInvariantRate |
-                                                       benchmark::Counter::kInvert);
+  state.counters["per_place"] = benchmark::Counter(
+      static_cast<double>(w.index->size()),
+      benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
   state.counters["bytes_per_place"] =
       static_cast<double>(w.index->memoryBytes()) / static_cast<double>(w.index->size());
 }
@@ -67,13 +69,24 @@ void Dense(benchmark::State& state) {
     benchmark::DoNotOptimize(sum);
   }
   state.counters["places"] = static_cast<double>(w.index->size());
-  state.counters["per_place"] = benchmark::Counter(static_cast<double>(w.index->size()),
-                                                   benchmark::Counter::kIsIterationInvariantRate |
-                                                       benchmark::Counter::kInvert);
+  state.counters["per_place"] = benchmark::Counter(
+      static_cast<double>(w.index->size()),
+      benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
 }
 
-BENCHMARK(Sparse)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond)->Repetitions(5)->ReportAggregatesOnly();
-BENCHMARK(Dense)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond)->Iterations(2)->Repetitions(3)->ReportAggregatesOnly();
+BENCHMARK(Sparse)
+    ->Arg(1000)
+    ->Arg(10000)
+    ->Unit(benchmark::kMillisecond)
+    ->Repetitions(5)
+    ->ReportAggregatesOnly();
+BENCHMARK(Dense)
+    ->Arg(1000)
+    ->Arg(10000)
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(2)
+    ->Repetitions(3)
+    ->ReportAggregatesOnly();
 
 }  // namespace
 

@@ -2,14 +2,14 @@
 // seeded synthetic worlds, in our scale setting and in the anchor's (openFABMAP) setting.
 // One run prints the whole table; timings are medians over queries of one run.
 
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
-#include <fmt/format.h>
 #include <memory>
 #include <numeric>
-#include <spdlog/spdlog.h>
 
 #include "commands.hpp"
 #include "fabmap/location_filter.hpp"
@@ -46,20 +46,25 @@ struct Timed {
 
 double maxPosteriorDifference(const FilterResult& a, const FilterResult& b) {
   double d = std::abs(a.newPlacePosterior - b.newPlacePosterior);
-  for (std::size_t i = 0; i < a.posterior.size(); ++i) d = std::max(d, std::abs(a.posterior[i] - b.posterior[i]));
+  for (std::size_t i = 0; i < a.posterior.size(); ++i)
+    d = std::max(d, std::abs(a.posterior[i] - b.posterior[i]));
   return d;
 }
 
 // The best hypothesis: a place id, or -1 for the new place.
 std::int64_t bestOf(const FilterResult& r) {
-  return r.hasBest && r.bestPosterior > r.newPlacePosterior ? static_cast<std::int64_t>(r.best) : -1;
+  return r.hasBest && r.bestPosterior > r.newPlacePosterior ? static_cast<std::int64_t>(r.best)
+                                                            : -1;
 }
 
 void scaleSetting(const BenchOptions& o) {
-  fmt::print("## Scale setting: V = {}, ~{} words per observation, {} training observations, "
-             "sampling set {}, seed {}\n\n", o.vocabularySize, o.words, o.training, o.samples, o.seed);
-  fmt::print("| places | method | queries | median ms | p99 ms | speed-up vs dense | vs full | "
-             "survivors | features/hyp. | bytes/place | best differs | max abs dP |\n");
+  fmt::print(
+      "## Scale setting: V = {}, ~{} words per observation, {} training observations, "
+      "sampling set {}, seed {}\n\n",
+      o.vocabularySize, o.words, o.training, o.samples, o.seed);
+  fmt::print(
+      "| places | method | queries | median ms | p99 ms | speed-up vs dense | vs full | "
+      "survivors | features/hyp. | bytes/place | best differs | max abs dP |\n");
   fmt::print("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
   std::vector<LineSeries> series(3);
   series[0].label = "dense";
@@ -96,7 +101,9 @@ void scaleSetting(const BenchOptions& o) {
         filter.setLikelihoodMethod(method);
         const auto start = std::chrono::steady_clock::now();
         FilterResult r = filter.process("query", world.queries[q], Association::LocalizeOnly);
-        into.ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count());
+        into.ms.push_back(
+            std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
+                .count());
         return r;
       };
       // Alternate which runs first: the second finds the map's postings in cache.
@@ -114,17 +121,23 @@ void scaleSetting(const BenchOptions& o) {
       features += rb.statistics.meanFeatures;
       if (q < o.denseQueries) timed(LikelihoodMethod::Dense, dense);
     }
-    const double hyp = static_cast<double>(filter.places().size() + std::min<std::size_t>(o.samples, world.training.size()));
+    const double hyp = static_cast<double>(filter.places().size() +
+                                           std::min<std::size_t>(o.samples, world.training.size()));
     const double nq = static_cast<double>(bail.ms.size());
-    const double mDense = quantile(dense.ms, 0.5), mFull = quantile(full.ms, 0.5), mBail = quantile(bail.ms, 0.5);
-    auto row = [&](const char* name, const Timed& t, double med, const std::string& surv, const std::string& feat,
-                   const std::string& extra) {
-      fmt::print("| {} | {} | {} | {:.3f} | {:.3f} | {:.1f}x | {:.2f}x | {} | {} | {:.0f} | {} |\n", k, name, t.ms.size(), med,
-                 quantile(t.ms, 0.99), mDense / med, mFull / med, surv, feat, bytes, extra);
+    const double mDense = quantile(dense.ms, 0.5), mFull = quantile(full.ms, 0.5),
+                 mBail = quantile(bail.ms, 0.5);
+    auto row = [&](const char* name, const Timed& t, double med, const std::string& surv,
+                   const std::string& feat, const std::string& extra) {
+      fmt::print("| {} | {} | {} | {:.3f} | {:.3f} | {:.1f}x | {:.2f}x | {} | {} | {:.0f} | {} |\n",
+                 k, name, t.ms.size(), med, quantile(t.ms, 0.99), mDense / med, mFull / med, surv,
+                 feat, bytes, extra);
     };
-    row("dense", dense, mDense, fmt::format("{:.0f}", hyp), fmt::format("{}", o.vocabularySize), "- | -");
-    row("full", full, mFull, fmt::format("{:.0f}", hyp), fmt::format("{}", o.vocabularySize), "- | -");
-    row("bailout", bail, mBail, fmt::format("{:.1f} (raced {:.0f}%)", survivors / nq, 100 * raced / nq),
+    row("dense", dense, mDense, fmt::format("{:.0f}", hyp), fmt::format("{}", o.vocabularySize),
+        "- | -");
+    row("full", full, mFull, fmt::format("{:.0f}", hyp), fmt::format("{}", o.vocabularySize),
+        "- | -");
+    row("bailout", bail, mBail,
+        fmt::format("{:.1f} (raced {:.0f}%)", survivors / nq, 100 * raced / nq),
         fmt::format("{:.1f}", features / nq),
         fmt::format("{} of {} | {:.2g}", differ, full.ms.size(), maxDiff));
     std::fflush(stdout);
@@ -135,7 +148,8 @@ void scaleSetting(const BenchOptions& o) {
   fmt::print("\n");
   if (!o.plot.empty()) {
     plotLines(o.plot,
-              {fmt::format("median filter update, V = {}, ~{:.0f} words per observation", o.vocabularySize, o.words),
+              {fmt::format("median filter update, V = {}, ~{:.0f} words per observation",
+                           o.vocabularySize, o.words),
                "places in the map", "milliseconds per update", true, true},
               series);
     spdlog::info("plot written to '{}'", o.plot);
@@ -156,23 +170,31 @@ void anchorSetting(const BenchOptions& o) {
   const World world = makeWorld(w);
   if (!o.exportDir.empty()) {
     std::filesystem::create_directories(o.exportDir);
-    writeWordFile(std::filesystem::path(o.exportDir) / "training.txt", {w.vocabularySize, world.training});
-    writeWordFile(std::filesystem::path(o.exportDir) / "queries.txt", {w.vocabularySize, world.queries});
+    writeWordFile(std::filesystem::path(o.exportDir) / "training.txt",
+                  {w.vocabularySize, world.training});
+    writeWordFile(std::filesystem::path(o.exportDir) / "queries.txt",
+                  {w.vocabularySize, world.queries});
     spdlog::info("anchor world written to '{}' (training.txt, queries.txt)", o.exportDir);
   }
   ChowLiuTree tree = learnChowLiuTree(world.training, w.vocabularySize);
   const ObservationModel model(std::move(tree), DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
-  fmt::print("## Anchor setting: V = 5000, ~40 words, 2000 training observations, 1000 queries "
-             "added as new places (seed {})\n\n", o.seed);
-  fmt::print("| method | new place | mean ms | median ms | p99 ms | raced | best differs from full | max abs dP |\n");
+  fmt::print(
+      "## Anchor setting: V = 5000, ~40 words, 2000 training observations, 1000 queries "
+      "added as new places (seed {})\n\n",
+      o.seed);
+  fmt::print(
+      "| method | new place | mean ms | median ms | p99 ms | raced | best differs from full | max "
+      "abs dP |\n");
   fmt::print("|---|---|---|---|---|---|---|---|\n");
   struct Run {
     LikelihoodMethod method;
     NewPlaceMethod newPlace;
   };
   std::vector<FilterResult> reference[2];
-  for (const Run run : {Run{LikelihoodMethod::Full, NewPlaceMethod::Sampling}, Run{LikelihoodMethod::Bailout, NewPlaceMethod::Sampling},
-                        Run{LikelihoodMethod::Full, NewPlaceMethod::MeanField}, Run{LikelihoodMethod::Bailout, NewPlaceMethod::MeanField},
+  for (const Run run : {Run{LikelihoodMethod::Full, NewPlaceMethod::Sampling},
+                        Run{LikelihoodMethod::Bailout, NewPlaceMethod::Sampling},
+                        Run{LikelihoodMethod::Full, NewPlaceMethod::MeanField},
+                        Run{LikelihoodMethod::Bailout, NewPlaceMethod::MeanField},
                         Run{LikelihoodMethod::Dense, NewPlaceMethod::MeanField}}) {
     FilterParameters p;
     p.method = run.method;
@@ -188,7 +210,9 @@ void anchorSetting(const BenchOptions& o) {
       const auto start = std::chrono::steady_clock::now();
       FilterResult r = filter.process("robot", z, Association::AlwaysNewPlace);
       raced += r.statistics.raced;
-      ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count());
+      ms.push_back(
+          std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
+              .count());
       results.push_back(std::move(r));
     }
     const int slot = run.newPlace == NewPlaceMethod::Sampling ? 0 : 1;
@@ -204,9 +228,12 @@ void anchorSetting(const BenchOptions& o) {
       }
       agreement = fmt::format("{} of {} | {:.2g}", differ, results.size(), maxDiff);
     }
-    fmt::print("| {} | {} | {:.4f} | {:.4f} | {:.4f} | {} | {} |\n", toString(run.method), toString(run.newPlace),
-               std::accumulate(ms.begin(), ms.end(), 0.0) / ms.size(), quantile(ms, 0.5), quantile(ms, 0.99),
-               run.method == LikelihoodMethod::Bailout ? fmt::format("{:.0f}%", 100 * raced / ms.size()) : "-",
+    fmt::print("| {} | {} | {:.4f} | {:.4f} | {:.4f} | {} | {} |\n", toString(run.method),
+               toString(run.newPlace), std::accumulate(ms.begin(), ms.end(), 0.0) / ms.size(),
+               quantile(ms, 0.5), quantile(ms, 0.99),
+               run.method == LikelihoodMethod::Bailout
+                   ? fmt::format("{:.0f}%", 100 * raced / ms.size())
+                   : "-",
                agreement);
     std::fflush(stdout);
   }
@@ -217,12 +244,15 @@ void anchorSetting(const BenchOptions& o) {
 
 void addBenchCommand(CLI::App& app) {
   auto o = std::make_shared<BenchOptions>();
-  auto* c = app.add_subcommand("bench", "time dense, full and bail-out filter updates on synthetic worlds");
+  auto* c = app.add_subcommand("bench",
+                               "time dense, full and bail-out filter updates on synthetic worlds");
   c->add_option("--vocab-size", o->vocabularySize, "V of the scale setting")->capture_default_str();
   c->add_option("--words", o->words, "mean words per observation")->capture_default_str();
   c->add_option("--places", o->places, "map sizes")->delimiter(',')->capture_default_str();
-  c->add_option("--queries", o->queries, "queries per map size (full and bail-out)")->capture_default_str();
-  c->add_option("--dense-queries", o->denseQueries, "queries per map size for dense")->capture_default_str();
+  c->add_option("--queries", o->queries, "queries per map size (full and bail-out)")
+      ->capture_default_str();
+  c->add_option("--dense-queries", o->denseQueries, "queries per map size for dense")
+      ->capture_default_str();
   c->add_option("--training", o->training, "training observations (tree)")->capture_default_str();
   c->add_option("--samples", o->samples, "sampling-set size")->capture_default_str();
   c->add_option("--seed", o->seed, "world seed")->capture_default_str();

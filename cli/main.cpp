@@ -1,8 +1,8 @@
 // fabmap: train models, turn images into words, run and score sequences.
 
-#include <CLI/CLI.hpp>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
+#include <CLI/CLI.hpp>
 
 #include "commands.hpp"
 #include "fabmap/types.hpp"

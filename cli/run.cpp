@@ -1,12 +1,12 @@
 // fabmap run / fabmap eval: a sequence through the filter, and its score against ground truth.
 
-#include <algorithm>
-#include <chrono>
 #include <fmt/format.h>
 #include <fmt/os.h>
+#include <spdlog/spdlog.h>
+#include <algorithm>
+#include <chrono>
 #include <numeric>
 #include <optional>
-#include <spdlog/spdlog.h>
 
 #include "commands.hpp"
 #include "fabmap/evaluation.hpp"
@@ -61,13 +61,15 @@ void runFilter(const RunOptions& o, SequenceRun& run) {
   const ObservationModel observationModel(run.model.tree, run.parameters.detector,
                                           run.parameters.placePrior);
   LocationFilter filter(observationModel, run.model.samplingSet, run.parameters.filter);
-  spdlog::info("running {} observations, mode {}, new place by {}", run.sequence.observations.size(),
-               toString(mode), toString(run.parameters.filter.newPlace));
+  spdlog::info("running {} observations, mode {}, new place by {}",
+               run.sequence.observations.size(), toString(mode),
+               toString(run.parameters.filter.newPlace));
   ProgressBar bar("filter", run.sequence.observations.size());
   for (std::size_t k = 0; k < run.sequence.observations.size(); ++k) {
     const auto start = std::chrono::steady_clock::now();
     FilterResult r = filter.process(o.robot, run.sequence.observations[k], mode);
-    const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+    const double ms =
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
     if (r.decision == Decision::NewPlace) run.placeImages.push_back({k});
     if (r.decision == Decision::LoopClosure) {
       run.placeImages[r.place].push_back(k);
@@ -111,9 +113,9 @@ void writeDecisions(const SequenceRun& run, const std::string& path) {
   out.print("query,image,decision,place,best_place,best_posterior,new_place_posterior,update_ms\n");
   for (std::size_t k = 0; k < run.queries.size(); ++k) {
     const FilterResult& r = run.queries[k].result;
-    out.print("{},{},{},{},{},{:.9g},{:.9g},{:.4f}\n", k, run.sequence.names[k], toString(r.decision),
-              r.place, r.hasBest ? std::to_string(r.best) : "", r.hasBest ? r.bestPosterior : 0.0,
-              r.newPlacePosterior, run.queries[k].updateMs);
+    out.print("{},{},{},{},{},{:.9g},{:.9g},{:.4f}\n", k, run.sequence.names[k],
+              toString(r.decision), r.place, r.hasBest ? std::to_string(r.best) : "",
+              r.hasBest ? r.bestPosterior : 0.0, r.newPlacePosterior, run.queries[k].updateMs);
   }
 }
 
@@ -161,7 +163,8 @@ Score scoreRun(const SequenceRun& run, const GroundTruth& gt) {
   Score score;
   score.pr = evaluatePrecisionRecall(outcomes);
   score.outcomes = std::move(outcomes);
-  score.meanMs = std::accumulate(run.updateMs.begin(), run.updateMs.end(), 0.0) / std::max<std::size_t>(1, n);
+  score.meanMs =
+      std::accumulate(run.updateMs.begin(), run.updateMs.end(), 0.0) / std::max<std::size_t>(1, n);
   for (const auto& q : run.queries) score.loops += q.result.decision == Decision::LoopClosure;
   return score;
 }
@@ -174,9 +177,11 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
   const auto& outcomes = score.outcomes;
   const double meanMs = score.meanMs;
   const std::size_t loops = score.loops;
-  spdlog::info("{} queries, {} with a true match: recall at 100% precision {:.1f}% (threshold {:.4g}), "
-               "mean update {:.3f} ms, {} places", e.queries, e.queriesWithTrueMatch,
-               100 * e.recallAt100Precision, e.thresholdAt100Precision, meanMs, run.placeImages.size());
+  spdlog::info(
+      "{} queries, {} with a true match: recall at 100% precision {:.1f}% (threshold {:.4g}), "
+      "mean update {:.3f} ms, {} places",
+      e.queries, e.queriesWithTrueMatch, 100 * e.recallAt100Precision, e.thresholdAt100Precision,
+      meanMs, run.placeImages.size());
 
   // The same sequence through another method, for a side-by-side comparison.
   std::optional<Score> other;
@@ -187,8 +192,9 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
     otherName = o.compare;
     runFilter(o, second);
     other = scoreRun(second, gt);
-    spdlog::info("{}: recall at 100% precision {:.1f}%, mean update {:.3f} ms, {} places", o.compare,
-                 100 * other->pr.recallAt100Precision, other->meanMs, second.placeImages.size());
+    spdlog::info("{}: recall at 100% precision {:.1f}%, mean update {:.3f} ms, {} places",
+                 o.compare, 100 * other->pr.recallAt100Precision, other->meanMs,
+                 second.placeImages.size());
   }
 
   if (!o.report.empty()) {
@@ -204,8 +210,9 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
     out.print("  \"method\": {},\n", jsonString(toString(run.parameters.filter.method)));
     if (run.parameters.filter.method == LikelihoodMethod::Bailout) {
       const auto& b = run.parameters.filter.bailout;
-      out.print("  \"bailout\": {{\"epsilon\": {}, \"margin\": {}, \"bound\": {}, \"order\": {}}},\n",
-                b.epsilon, b.margin, jsonString(toString(b.policy)), jsonString(toString(b.order)));
+      out.print(
+          "  \"bailout\": {{\"epsilon\": {}, \"margin\": {}, \"bound\": {}, \"order\": {}}},\n",
+          b.epsilon, b.margin, jsonString(toString(b.policy)), jsonString(toString(b.order)));
     }
     double hyp = 0, surv = 0, feat = 0, act = 0, raced = 0;
     for (const auto& q : run.queries) {
@@ -216,10 +223,11 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
       act += q.result.statistics.activeWords;
     }
     const double nq = std::max<double>(1.0, static_cast<double>(n));
-    out.print("  \"search\": {{\"mean_hypotheses\": {:.3f}, \"mean_survivors\": {:.3f}, "
-              "\"mean_features_per_hypothesis\": {:.3f}, \"mean_active_words\": {:.3f}, "
-              "\"raced_fraction\": {:.3f}}},\n",
-              hyp / nq, surv / nq, feat / nq, act / nq, raced / nq);
+    out.print(
+        "  \"search\": {{\"mean_hypotheses\": {:.3f}, \"mean_survivors\": {:.3f}, "
+        "\"mean_features_per_hypothesis\": {:.3f}, \"mean_active_words\": {:.3f}, "
+        "\"raced_fraction\": {:.3f}}},\n",
+        hyp / nq, surv / nq, feat / nq, act / nq, raced / nq);
     out.print("  \"mode\": {},\n", jsonString(o.mode));
     out.print("  \"new_place\": {},\n", jsonString(toString(run.parameters.filter.newPlace)));
     out.print("  \"places\": {},\n", run.placeImages.size());
@@ -228,9 +236,10 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
     out.print("  \"model\": {},\n", jsonString(run.model.description));
     out.print("  \"ground_truth\": {},\n", jsonString(o.groundTruth));
     if (other) {
-      out.print("  \"comparison\": {{\"method\": {}, \"recall_at_100_precision\": {:.6f}, "
-                "\"mean_update_ms\": {:.6f}, \"loop_closures\": {}}},\n",
-                jsonString(otherName), other->pr.recallAt100Precision, other->meanMs, other->loops);
+      out.print(
+          "  \"comparison\": {{\"method\": {}, \"recall_at_100_precision\": {:.6f}, "
+          "\"mean_update_ms\": {:.6f}, \"loop_closures\": {}}},\n",
+          jsonString(otherName), other->pr.recallAt100Precision, other->meanMs, other->loops);
     }
     out.print("  \"pr_curve\": [");
     for (std::size_t i = 0; i < e.curve.size(); ++i) {
@@ -240,26 +249,29 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
     out.print("\n  ],\n  \"best_matches\": [");
     for (std::size_t k = 0; k < n; ++k) {
       const FilterResult& r = run.queries[k].result;
-      out.print("{}\n    {{\"query\": {}, \"image\": {}, \"best_place\": {}, \"posterior\": {:.6g}, "
-                "\"correct\": {}, \"has_true_match\": {}, \"decision\": \"{}\"}}",
-                k ? "," : "", k, jsonString(run.sequence.names[k]),
-                r.hasBest ? std::to_string(r.best) : "null", r.bestPosterior,
-                outcomes[k].correct ? "true" : "false", outcomes[k].hasTrueMatch ? "true" : "false",
-                toString(r.decision));
+      out.print(
+          "{}\n    {{\"query\": {}, \"image\": {}, \"best_place\": {}, \"posterior\": {:.6g}, "
+          "\"correct\": {}, \"has_true_match\": {}, \"decision\": \"{}\"}}",
+          k ? "," : "", k, jsonString(run.sequence.names[k]),
+          r.hasBest ? std::to_string(r.best) : "null", r.bestPosterior,
+          outcomes[k].correct ? "true" : "false", outcomes[k].hasTrueMatch ? "true" : "false",
+          toString(r.decision));
     }
     out.print("\n  ]\n}}\n");
   }
   if (!o.plot.empty()) {
     const std::string label = o.label.empty() ? toString(run.parameters.filter.method) : o.label;
-    std::vector<PrSeries> curves = {{fmt::format("{}: recall {:.1f}% at 100% precision, {:.3f} ms", label,
-                                                 100 * e.recallAt100Precision, meanMs), e.curve}};
+    std::vector<PrSeries> curves = {{fmt::format("{}: recall {:.1f}% at 100% precision, {:.3f} ms",
+                                                 label, 100 * e.recallAt100Precision, meanMs),
+                                     e.curve}};
     if (other) {
       curves.push_back({fmt::format("{}: recall {:.1f}% at 100% precision, {:.3f} ms", otherName,
-                                    100 * other->pr.recallAt100Precision, other->meanMs), other->pr.curve});
+                                    100 * other->pr.recallAt100Precision, other->meanMs),
+                        other->pr.curve});
     }
     plotPrecisionRecall(o.plot,
-                        fmt::format("precision-recall, {} queries ({} with a true match)", e.queries,
-                                    e.queriesWithTrueMatch),
+                        fmt::format("precision-recall, {} queries ({} with a true match)",
+                                    e.queries, e.queriesWithTrueMatch),
                         curves);
   }
 }
@@ -268,8 +280,10 @@ void addSequenceOptions(CLI::App* c, RunOptions& o, bool requireOut) {
   c->add_option("--model", o.model, "model file")->required();
   auto* images = c->add_option("--images", o.images, "folder of images (natural file-name order)");
   auto* words = c->add_option("--words", o.words, "word file of the sequence");
-  c->add_option("--ext", o.extensions, "image file extensions to read, e.g. --ext jpg (default: all "
-                "image types; eval skips its --gt file)")->delimiter(',');
+  c->add_option("--ext", o.extensions,
+                "image file extensions to read, e.g. --ext jpg (default: all "
+                "image types; eval skips its --gt file)")
+      ->delimiter(',');
   images->excludes(words);
   words->excludes(images);
   auto* out = c->add_option("--out", o.out, "PDF per query: CSV rows query,hypothesis,posterior");
@@ -279,13 +293,16 @@ void addSequenceOptions(CLI::App* c, RunOptions& o, bool requireOut) {
   c->add_option("--mode", o.mode,
                 "loop-closure: update the matched place or add a new one; new-place: add every "
                 "observation as a new place after scoring it (as openFABMAP's tools)")
-      ->capture_default_str()->check(CLI::IsMember({"loop-closure", "new-place"}));
-  c->add_option("--robot", o.robot, "robot name the sequence is attributed to")->capture_default_str();
+      ->capture_default_str()
+      ->check(CLI::IsMember({"loop-closure", "new-place"}));
+  c->add_option("--robot", o.robot, "robot name the sequence is attributed to")
+      ->capture_default_str();
   o.parameters.addTo(*c);
 }
 
 void checkSequenceSource(const RunOptions& o) {
-  if (o.images.empty() == o.words.empty()) throw Error("give the sequence as --images DIR or --words FILE");
+  if (o.images.empty() == o.words.empty())
+    throw Error("give the sequence as --images DIR or --words FILE");
 }
 
 }  // namespace
@@ -299,7 +316,8 @@ void addRunCommands(CLI::App& app) {
     const SequenceRun result = runSequence(*run);
     writePdf(result, run->out, run->top);
     if (!run->decisions.empty()) writeDecisions(result, run->decisions);
-    spdlog::info("{} queries, {} places -> '{}'", result.queries.size(), result.placeImages.size(), run->out);
+    spdlog::info("{} queries, {} places -> '{}'", result.queries.size(), result.placeImages.size(),
+                 run->out);
   });
 
   auto ev = std::make_shared<RunOptions>();
@@ -307,12 +325,15 @@ void addRunCommands(CLI::App& app) {
   addSequenceOptions(e, *ev, false);
   e->add_option("--gt", ev->groundTruth,
                 "ground truth: N x N image (255 = same place), .mat with 'truth', or CSV of "
-                "0-based index pairs")->required();
+                "0-based index pairs")
+      ->required();
   e->add_option("--report", ev->report, "JSON report to write");
   e->add_option("--plot", ev->plot, "precision-recall curve PNG to write");
   e->add_option("--label", ev->label, "legend label of the curve");
-  e->add_option("--compare", ev->compare, "also run the sequence with this method (dense, full, bailout) "
-                "and draw both curves")->check(CLI::IsMember({"dense", "full", "bailout"}));
+  e->add_option("--compare", ev->compare,
+                "also run the sequence with this method (dense, full, bailout) "
+                "and draw both curves")
+      ->check(CLI::IsMember({"dense", "full", "bailout"}));
   e->callback([ev] {
     checkSequenceSource(*ev);
     SequenceRun result = runSequence(*ev);

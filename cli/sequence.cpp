@@ -1,7 +1,7 @@
 #include "sequence.hpp"
 
-#include <chrono>
 #include <fmt/format.h>
+#include <chrono>
 
 #include "fabmap/image_folder.hpp"
 #include "fabmap/progress.hpp"
@@ -13,8 +13,9 @@ ImageSequence quantizeImages(const Model& model, const std::string& folder,
                              const std::vector<std::string>& extensions,
                              const std::vector<std::filesystem::path>& exclude) {
   if (!model.vocabulary) {
-    throw Error("this model has no vocabulary (it was trained from a word file): give the "
-                "sequence as --words FILE");
+    throw Error(
+        "this model has no vocabulary (it was trained from a word file): give the "
+        "sequence as --words FILE");
   }
   const auto images = listImages(folder, extensions, exclude);
   ImageSequence seq;
@@ -24,7 +25,8 @@ ImageSequence quantizeImages(const Model& model, const std::string& folder,
     const cv::Mat grey = loadGreyImage(images[i]);
     const auto start = std::chrono::steady_clock::now();
     seq.observations.push_back(model.vocabulary->wordsOfImage(grey));
-    totalMs += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+    totalMs +=
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
     seq.names.push_back(images[i].filename().string());
     bar.update(i + 1);
   }
@@ -40,7 +42,8 @@ ImageSequence readWordSequence(const Model& model, const std::string& wordFile) 
   }
   ImageSequence seq;
   seq.observations = std::move(data.observations);
-  for (std::size_t i = 0; i < seq.observations.size(); ++i) seq.names.push_back(fmt::format("line {}", i + 2));
+  for (std::size_t i = 0; i < seq.observations.size(); ++i)
+    seq.names.push_back(fmt::format("line {}", i + 2));
   return seq;
 }
 

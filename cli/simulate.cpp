@@ -1,7 +1,7 @@
 // fabmap simulate: word data sampled from a random Chow-Liu model, for timing and tests.
 
-#include <cmath>
 #include <spdlog/spdlog.h>
+#include <cmath>
 
 #include "commands.hpp"
 #include "fabmap/synthetic.hpp"
@@ -17,19 +17,25 @@ void addSimulateCommand(CLI::App& app) {
     std::string out;
   };
   auto o = std::make_shared<Options>();
-  auto* c = app.add_subcommand("simulate", "write observations sampled from a random Chow-Liu model");
-  c->add_option("--vocab-size", o->vocabularySize, "V")->capture_default_str()->check(CLI::Range(2u, 10000000u));
+  auto* c =
+      app.add_subcommand("simulate", "write observations sampled from a random Chow-Liu model");
+  c->add_option("--vocab-size", o->vocabularySize, "V")
+      ->capture_default_str()
+      ->check(CLI::Range(2u, 10000000u));
   c->add_option("--observations", o->observations, "N")->capture_default_str();
-  c->add_option("--words-per-observation", o->wordsPerObservation, "mean present words")->capture_default_str();
+  c->add_option("--words-per-observation", o->wordsPerObservation, "mean present words")
+      ->capture_default_str();
   c->add_option("--seed", o->seed, "random seed")->capture_default_str();
   c->add_option("--out", o->out, "word file to write")->required();
   c->callback([o] {
-    const SyntheticTreeOptions t = optionsForWordsPerObservation(o->vocabularySize, o->wordsPerObservation);
+    const SyntheticTreeOptions t =
+        optionsForWordsPerObservation(o->vocabularySize, o->wordsPerObservation);
     std::mt19937_64 rng(o->seed);
     const ChowLiuTree tree = randomChowLiuTree(o->vocabularySize, rng, t);
     WordData data{o->vocabularySize, sampleObservations(tree, o->observations, rng)};
     writeWordFile(o->out, data);
-    spdlog::info("{} observations over V = {} -> '{}'", data.observations.size(), o->vocabularySize, o->out);
+    spdlog::info("{} observations over V = {} -> '{}'", data.observations.size(), o->vocabularySize,
+                 o->out);
   });
 }
 

@@ -1,9 +1,9 @@
 // fabmap train: vocabulary (from images), Chow-Liu tree and sampling set -> model file.
 
-#include <chrono>
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 #include <sys/resource.h>
+#include <chrono>
 
 #include "commands.hpp"
 #include "fabmap/image_folder.hpp"
@@ -46,8 +46,9 @@ void train(const TrainOptions& o) {
     t.features.type = parseFeatureType(o.detector);
     t.features.maxFeatures = o.maxFeatures;
     t.features.maxImageSize = o.maxImageSize;
-    t.quantizer = o.quantizer == "auto" ? (o.vocabularySize > 1024 ? Quantizer::Flann : Quantizer::Exact)
-                                        : parseQuantizer(o.quantizer);
+    t.quantizer = o.quantizer == "auto"
+                      ? (o.vocabularySize > 1024 ? Quantizer::Flann : Quantizer::Exact)
+                      : parseQuantizer(o.quantizer);
     t.cropsPerImage = o.crops;
     t.maxDescriptors = o.maxDescriptors;
     spdlog::info("training a {}-word {} vocabulary from {} images in '{}'", o.vocabularySize,
@@ -58,8 +59,8 @@ void train(const TrainOptions& o) {
     model.vocabulary.emplace(std::move(r.vocabulary));
     model.description = fmt::format(
         "trained on {} images of '{}' ({} training observations with {} crops each), {} "
-        "vocabulary of {} words, seed {}", images.size(), o.images, observations.size(), o.crops,
-        o.detector, v, o.seed);
+        "vocabulary of {} words, seed {}",
+        images.size(), o.images, observations.size(), o.crops, o.detector, v, o.seed);
   } else {
     WordData data = readWordFile(o.words);
     v = data.vocabularySize;
@@ -71,8 +72,10 @@ void train(const TrainOptions& o) {
 
   double words = 0;
   for (const auto& z : observations) words += z.size();
-  spdlog::info("learning the Chow-Liu tree over V = {} words from N = {} observations "
-               "({:.1f} words each)", v, observations.size(), words / std::max<std::size_t>(1, observations.size()));
+  spdlog::info(
+      "learning the Chow-Liu tree over V = {} words from N = {} observations "
+      "({:.1f} words each)",
+      v, observations.size(), words / std::max<std::size_t>(1, observations.size()));
   const auto start = std::chrono::steady_clock::now();
   ChowLiuOptions co;
   co.smoothing = o.smoothing;
@@ -80,13 +83,16 @@ void train(const TrainOptions& o) {
   co.progress = [&bar](std::uint64_t done, std::uint64_t) { bar.update(done); };
   model.tree = learnChowLiuTree(observations, v, co);
   bar.finish();
-  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  spdlog::info("Chow-Liu tree learned in {:.2f} s (peak resident memory so far {:.0f} MiB)", seconds,
-               peakRssMiB());
+  const double seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  spdlog::info("Chow-Liu tree learned in {:.2f} s (peak resident memory so far {:.0f} MiB)",
+               seconds, peakRssMiB());
 
-  const std::size_t keep = o.samplingSet == 0 ? observations.size()
-                                              : std::min<std::size_t>(o.samplingSet, observations.size());
-  model.samplingSet.assign(observations.begin(), observations.begin() + static_cast<std::ptrdiff_t>(keep));
+  const std::size_t keep = o.samplingSet == 0
+                               ? observations.size()
+                               : std::min<std::size_t>(o.samplingSet, observations.size());
+  model.samplingSet.assign(observations.begin(),
+                           observations.begin() + static_cast<std::ptrdiff_t>(keep));
   model.parameters = o.parameters.applyTo(ModelParameters{});
   saveModel(model, o.out);
   spdlog::info("model written to '{}' (V = {}, sampling set {} observations)", o.out, v,
@@ -99,24 +105,32 @@ void addTrainCommand(CLI::App& app) {
   auto o = std::make_shared<TrainOptions>();
   auto* c = app.add_subcommand("train", "train a model: vocabulary, Chow-Liu tree, sampling set");
   auto* images = c->add_option("--images", o->images, "folder of training images");
-  auto* words = c->add_option("--words", o->words, "word file of training observations (no vocabulary)");
+  auto* words =
+      c->add_option("--words", o->words, "word file of training observations (no vocabulary)");
   images->excludes(words);
   words->excludes(images);
   c->add_option("--out", o->out, "model file to write")->required();
-  c->add_option("--ext", o->extensions, "image file extensions to read, e.g. --ext jpg")->delimiter(',');
+  c->add_option("--ext", o->extensions, "image file extensions to read, e.g. --ext jpg")
+      ->delimiter(',');
   c->add_option("--words-out", o->wordsOut, "also write the training observations as a word file");
   c->add_option("--vocab-size", o->vocabularySize, "V, words in the vocabulary (images only)")
-      ->capture_default_str()->check(CLI::Range(2u, 1000000u));
+      ->capture_default_str()
+      ->check(CLI::Range(2u, 1000000u));
   c->add_option("--detector", o->detector, "local features: sift or orb")
-      ->capture_default_str()->check(CLI::IsMember({"sift", "orb"}));
-  c->add_option("--quantizer", o->quantizer, "nearest word: exact, flann, or auto (flann above 1024 words)")
-      ->capture_default_str()->check(CLI::IsMember({"auto", "exact", "flann"}));
+      ->capture_default_str()
+      ->check(CLI::IsMember({"sift", "orb"}));
+  c->add_option("--quantizer", o->quantizer,
+                "nearest word: exact, flann, or auto (flann above 1024 words)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"auto", "exact", "flann"}));
   c->add_option("--seed", o->seed, "seed of k-means and crops")->capture_default_str();
   c->add_option("--crops", o->crops, "random sub-windows per image, as extra training observations")
-      ->capture_default_str()->check(CLI::Range(0, 1000));
+      ->capture_default_str()
+      ->check(CLI::Range(0, 1000));
   c->add_option("--max-features", o->maxFeatures, "strongest features per image, 0 = all")
       ->capture_default_str();
-  c->add_option("--max-image-size", o->maxImageSize, "scale images so the longer side is at most this")
+  c->add_option("--max-image-size", o->maxImageSize,
+                "scale images so the longer side is at most this")
       ->capture_default_str();
   c->add_option("--kmeans-iterations", o->iterations, "Lloyd iterations")->capture_default_str();
   c->add_option("--max-descriptors", o->maxDescriptors, "descriptors sampled for k-means, 0 = all")
@@ -128,7 +142,8 @@ void addTrainCommand(CLI::App& app) {
       ->capture_default_str();
   o->parameters.addTo(*c);
   c->callback([o, images, words] {
-    if (images->count() == 0 && words->count() == 0) throw Error("train needs --images DIR or --words FILE");
+    if (images->count() == 0 && words->count() == 0)
+      throw Error("train needs --images DIR or --words FILE");
     train(*o);
   });
 }

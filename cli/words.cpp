@@ -21,7 +21,8 @@ void addWordsCommand(CLI::App& app) {
   c->add_option("--model", o->model, "model file with a vocabulary")->required();
   c->add_option("--images", o->images, "folder of images (natural file-name order)")->required();
   c->add_option("--out", o->out, "word file to write")->required();
-  c->add_option("--ext", o->extensions, "image file extensions to read, e.g. --ext jpg")->delimiter(',');
+  c->add_option("--ext", o->extensions, "image file extensions to read, e.g. --ext jpg")
+      ->delimiter(',');
   c->callback([o] {
     const Model model = loadModel(o->model);
     const ImageSequence seq = quantizeImages(model, o->images, o->extensions);

@@ -18,7 +18,8 @@ namespace {
 // Sums of independent symmetric variables: X_q = +-r_q with probability p_q / 2 each,
 // else 0. Returns the empirical P(S >= delta) for each delta.
 std::vector<double> monteCarloTail(const std::vector<double>& r, const std::vector<double>& p,
-                                   const std::vector<double>& deltas, int trials, std::uint64_t seed) {
+                                   const std::vector<double>& deltas, int trials,
+                                   std::uint64_t seed) {
   std::mt19937_64 rng(seed);
   std::uniform_real_distribution<double> unit(0, 1);
   std::vector<double> hits(deltas.size(), 0);
@@ -26,8 +27,10 @@ std::vector<double> monteCarloTail(const std::vector<double>& r, const std::vect
     double s = 0;
     for (std::size_t q = 0; q < r.size(); ++q) {
       const double u = unit(rng);
-      if (u < p[q] / 2) s += r[q];
-      else if (u < p[q]) s -= r[q];
+      if (u < p[q] / 2)
+        s += r[q];
+      else if (u < p[q])
+        s -= r[q];
     }
     for (std::size_t d = 0; d < deltas.size(); ++d) hits[d] += s >= deltas[d];
   }
@@ -59,7 +62,8 @@ TEST(ConcentrationBounds, HoldAgainstMonteCarlo) {
           << "world " << world << " delta " << deltas[d];
       EXPECT_LE(empirical[d], hoeffdingTailBound(deltas[d], range2) + slack);
       // Bennett uses the variance, so it is the tighter of the two here.
-      EXPECT_LE(bennettTailBound(deltas[d], maxAbs, variance), hoeffdingTailBound(deltas[d], range2) + 1e-12);
+      EXPECT_LE(bennettTailBound(deltas[d], maxAbs, variance),
+                hoeffdingTailBound(deltas[d], range2) + 1e-12);
     }
   }
 }
@@ -69,7 +73,8 @@ TEST(ConcentrationBounds, ThresholdInvertsTheBound) {
     for (double maxAbs : {0.01, 0.5, 3.0, 40.0}) {
       for (double variance : {1e-4, 0.3, 10.0, 5000.0}) {
         const double delta = bennettThreshold(eps, maxAbs, variance);
-        EXPECT_NEAR(std::log(bennettTailBound(delta, maxAbs, variance)), std::log(eps), 1e-6 * std::abs(std::log(eps)))
+        EXPECT_NEAR(std::log(bennettTailBound(delta, maxAbs, variance)), std::log(eps),
+                    1e-6 * std::abs(std::log(eps)))
             << "M " << maxAbs << " v " << variance;
         const double h = hoeffdingThreshold(eps, variance);
         EXPECT_NEAR(hoeffdingTailBound(h, variance), eps, 1e-9 * eps);
@@ -100,7 +105,8 @@ TEST(Bailout, WithALargeMarginItEqualsTheFullCalculation) {
   for (std::uint64_t seed : {1, 2, 3}) {
     const Race race = makeRace(seed, 800);
     for (double falsePositive : {0.0, 0.01}) {
-      const ObservationModel model(race.tree, DetectorModel{0.39, falsePositive}, PlacePrior::Marginal);
+      const ObservationModel model(race.tree, DetectorModel{0.39, falsePositive},
+                                   PlacePrior::Marginal);
       FilterParameters full, bailout;
       full.excludeRecent = bailout.excludeRecent = 3;
       bailout.method = LikelihoodMethod::Bailout;
@@ -119,13 +125,15 @@ TEST(Bailout, WithALargeMarginItEqualsTheFullCalculation) {
         const FilterResult rc = c.process("r", z, Association::LoopClosure);
         EXPECT_FALSE(rc.statistics.raced);
         ASSERT_EQ(rc.posterior.size(), ra.posterior.size());
-        for (std::size_t i = 0; i < ra.posterior.size(); ++i) EXPECT_NEAR(ra.posterior[i], rc.posterior[i], 1e-12);
+        for (std::size_t i = 0; i < ra.posterior.size(); ++i)
+          EXPECT_NEAR(ra.posterior[i], rc.posterior[i], 1e-12);
         ASSERT_EQ(ra.decision, rb.decision) << "query " << k;
         ASSERT_EQ(ra.posterior.size(), rb.posterior.size());
         for (std::size_t i = 0; i < ra.posterior.size(); ++i) {
           EXPECT_NEAR(ra.posterior[i], rb.posterior[i], 1e-9) << "query " << k << " place " << i;
           if (ra.posterior[i] > 0) {
-            EXPECT_NEAR(ra.logLikelihood[i], rb.logLikelihood[i], 1e-9 * std::abs(ra.logLikelihood[i]));
+            EXPECT_NEAR(ra.logLikelihood[i], rb.logLikelihood[i],
+                        1e-9 * std::abs(ra.logLikelihood[i]));
           }
         }
         EXPECT_NEAR(ra.newPlacePosterior, rb.newPlacePosterior, 1e-9);
@@ -200,7 +208,8 @@ TEST(Bailout, MissesTheBestAtMostEpsilonOfTheTime) {
   }
   const double rate = static_cast<double>(missed) / queries;
   EXPECT_EQ(raced, queries);
-  EXPECT_GT(discarded, queries * 100) << "the race must actually discard for the test to mean anything";
+  EXPECT_GT(discarded, queries * 100)
+      << "the race must actually discard for the test to mean anything";
   RecordProperty("miss_rate", std::to_string(rate));
   // Allow the binomial noise of `queries` trials above epsilon (3 standard deviations).
   EXPECT_LE(rate, epsilon + 3 * std::sqrt(epsilon * (1 - epsilon) / queries))
@@ -244,7 +253,8 @@ TEST(RaceTrace, EndsAtTheExactLikelihoodsInEitherOrder) {
     EXPECT_EQ(t.partial[1].back(), t.finalLogLikelihood[3]);
     EXPECT_EQ(t.partial[0].front(), 0.0);
     // With no feature left Delta is 0: the threshold is the leader minus C.
-    const double leader = *std::max_element(t.finalLogLikelihood.begin(), t.finalLogLikelihood.end());
+    const double leader =
+        *std::max_element(t.finalLogLikelihood.begin(), t.finalLogLikelihood.end());
     EXPECT_NEAR(t.threshold.back(), leader - o.margin, 1e-9);
     // Before that it lies at least C below the leader of the moment.
     EXPECT_LT(t.threshold.front(), -o.margin);

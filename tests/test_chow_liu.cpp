@@ -52,7 +52,8 @@ TEST(ChowLiu, MatchesBruteForceMaximumSpanningTree) {
   // Kruskal over the explicitly computed complete graph.
   std::vector<std::tuple<double, WordId, WordId>> all;
   for (WordId a = 0; a < v; ++a)
-    for (WordId b = a + 1; b < v; ++b) all.emplace_back(pairwiseMutualInformation(obs, a, b, 0.5), a, b);
+    for (WordId b = a + 1; b < v; ++b)
+      all.emplace_back(pairwiseMutualInformation(obs, a, b, 0.5), a, b);
   std::sort(all.rbegin(), all.rend());
   std::vector<WordId> group(v);
   std::iota(group.begin(), group.end(), 0);
@@ -93,8 +94,8 @@ TEST(ChowLiu, NeverCoOccurringWordsCanBeLinked) {
   // Words 0 and 1 are mutually exclusive and each present half the time: the strongest
   // dependency in the data, although they never co-occur.
   std::vector<Observation> obs;
-  for (int i = 0; i < 200; ++i) obs.push_back(i % 2 ? Observation{0, 2 + static_cast<WordId>(i % 3 == 0)}
-                                                     : Observation{1});
+  for (int i = 0; i < 200; ++i)
+    obs.push_back(i % 2 ? Observation{0, 2 + static_cast<WordId>(i % 3 == 0)} : Observation{1});
   const ChowLiuTree t = learnChowLiuTree(obs, 4);
   EXPECT_TRUE(edges(t).count({0, 1}));
   EXPECT_LT(t.givenParent1[t.root == 0 ? 1 : 0], 0.01);
@@ -107,7 +108,8 @@ TEST(ChowLiu, RejectsBadInput) {
     learnChowLiuTree({{1, 12}}, 10);
     FAIL() << "expected an error";
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("word id 12 is out of range"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("word id 12 is out of range"), std::string::npos)
+        << e.what();
   }
   ChowLiuTree cyclic;
   cyclic.root = 0;

@@ -34,7 +34,9 @@ class TempDir {
   fs::path path_;
 };
 
-void writeText(const fs::path& p, const std::string& text) { std::ofstream(p, std::ios::binary) << text; }
+void writeText(const fs::path& p, const std::string& text) {
+  std::ofstream(p, std::ios::binary) << text;
+}
 
 std::string readBytes(const fs::path& p) {
   std::ifstream in(p, std::ios::binary);
@@ -98,26 +100,32 @@ TEST(ModelFile, BadFilesGiveClearErrors) {
   saveModel(sampleModel(true), dir / "good.fabmap");
   const std::string good = readBytes(dir / "good.fabmap");
 
-  EXPECT_NE(errorOf([&] { loadModel(dir / "missing.fabmap"); }).find("cannot open"), std::string::npos);
+  EXPECT_NE(errorOf([&] { loadModel(dir / "missing.fabmap"); }).find("cannot open"),
+            std::string::npos);
 
   writeText(dir / "truncated.fabmap", good.substr(0, good.size() / 2));
-  EXPECT_NE(errorOf([&] { loadModel(dir / "truncated.fabmap"); }).find("truncated"), std::string::npos);
+  EXPECT_NE(errorOf([&] { loadModel(dir / "truncated.fabmap"); }).find("truncated"),
+            std::string::npos);
 
   writeText(dir / "short.fabmap", good.substr(0, 10));
-  EXPECT_NE(errorOf([&] { loadModel(dir / "short.fabmap"); }).find("not a fabmap model"), std::string::npos);
+  EXPECT_NE(errorOf([&] { loadModel(dir / "short.fabmap"); }).find("not a fabmap model"),
+            std::string::npos);
 
   std::string flipped = good;
   flipped[flipped.size() / 2] ^= 0x10;
   writeText(dir / "flipped.fabmap", flipped);
-  EXPECT_NE(errorOf([&] { loadModel(dir / "flipped.fabmap"); }).find("corrupted"), std::string::npos);
+  EXPECT_NE(errorOf([&] { loadModel(dir / "flipped.fabmap"); }).find("corrupted"),
+            std::string::npos);
 
   writeText(dir / "words.txt", "10 1\n1 2 3\n");
-  EXPECT_NE(errorOf([&] { loadModel(dir / "words.txt"); }).find("not a fabmap model"), std::string::npos);
+  EXPECT_NE(errorOf([&] { loadModel(dir / "words.txt"); }).find("not a fabmap model"),
+            std::string::npos);
 
   std::string newer = good;
   newer[8] = 9;  // envelope version
   writeText(dir / "newer.fabmap", newer);
-  EXPECT_NE(errorOf([&] { loadModel(dir / "newer.fabmap"); }).find("envelope version 9"), std::string::npos);
+  EXPECT_NE(errorOf([&] { loadModel(dir / "newer.fabmap"); }).find("envelope version 9"),
+            std::string::npos);
 }
 
 TEST(WordFile, RoundTripsAndSortsIds) {
@@ -138,7 +146,8 @@ TEST(WordFile, BadFilesGiveClearErrors) {
     writeText(dir / "w.txt", text);
     return errorOf([&] { readWordFile(dir / "w.txt"); });
   };
-  EXPECT_NE(err("10 2\n1 2\n3 10\n").find("w.txt:3: word id 10 is out of range (V = 10)"), std::string::npos);
+  EXPECT_NE(err("10 2\n1 2\n3 10\n").find("w.txt:3: word id 10 is out of range (V = 10)"),
+            std::string::npos);
   EXPECT_NE(err("10 2\n1 1\n3\n").find("appears twice"), std::string::npos);
   EXPECT_NE(err("10 3\n1\n2\n").find("truncated"), std::string::npos);
   EXPECT_NE(err("10 1\n1\n2\n").find("more observation lines"), std::string::npos);
@@ -146,7 +155,8 @@ TEST(WordFile, BadFilesGiveClearErrors) {
   EXPECT_NE(err("10\n1\n").find("header"), std::string::npos);
   EXPECT_NE(err("").find("empty"), std::string::npos);
   EXPECT_NE(err("10 1\n1 -2\n").find("not a non-negative integer"), std::string::npos);
-  EXPECT_NE(errorOf([&] { readWordFile(dir / "none.txt"); }).find("cannot open"), std::string::npos);
+  EXPECT_NE(errorOf([&] { readWordFile(dir / "none.txt"); }).find("cannot open"),
+            std::string::npos);
 }
 
 TEST(GroundTruth, ReadsTheRtabmapImage) {
@@ -183,11 +193,14 @@ TEST(GroundTruth, ReadsCsvPairsAndRejectsBadOnes) {
   EXPECT_TRUE(t.same(1, 4));
   EXPECT_EQ(t.positivePairs(), 2u);
   writeText(dir / "bad.csv", "3,0\n3;x\n");
-  EXPECT_NE(errorOf([&] { loadGroundTruth(dir / "bad.csv"); }).find("bad.csv:2"), std::string::npos);
+  EXPECT_NE(errorOf([&] { loadGroundTruth(dir / "bad.csv"); }).find("bad.csv:2"),
+            std::string::npos);
   EXPECT_NE(errorOf([&] { loadGroundTruth(dir / "gt.csv", 4); }).find("beyond"), std::string::npos);
-  EXPECT_NE(errorOf([&] { loadGroundTruth(dir / "none.csv"); }).find("does not exist"), std::string::npos);
+  EXPECT_NE(errorOf([&] { loadGroundTruth(dir / "none.csv"); }).find("does not exist"),
+            std::string::npos);
   writeText(dir / "gt.xyz", "1");
-  EXPECT_NE(errorOf([&] { loadGroundTruth(dir / "gt.xyz"); }).find("unknown format"), std::string::npos);
+  EXPECT_NE(errorOf([&] { loadGroundTruth(dir / "gt.xyz"); }).find("unknown format"),
+            std::string::npos);
 }
 
 TEST(ImageFolder, NaturalOrderAndErrors) {
@@ -196,8 +209,10 @@ TEST(ImageFolder, NaturalOrderAndErrors) {
   EXPECT_TRUE(naturalLess("img9", "img10"));
   EXPECT_TRUE(naturalLess("a", "b"));
   TempDir dir;
-  EXPECT_NE(errorOf([&] { listImages(dir.path().string()); }).find("has no images"), std::string::npos);
-  EXPECT_NE(errorOf([&] { listImages((dir / "nope").string()); }).find("is not a folder"), std::string::npos);
+  EXPECT_NE(errorOf([&] { listImages(dir.path().string()); }).find("has no images"),
+            std::string::npos);
+  EXPECT_NE(errorOf([&] { listImages((dir / "nope").string()); }).find("is not a folder"),
+            std::string::npos);
   cv::Mat img(8, 8, CV_8UC1, cv::Scalar(7));
   cv::imwrite((dir / "10.png").string(), img);
   cv::imwrite((dir / "2.png").string(), img);
@@ -206,7 +221,8 @@ TEST(ImageFolder, NaturalOrderAndErrors) {
   ASSERT_EQ(images.size(), 2u);
   EXPECT_EQ(images[0].filename(), "2.png");
   writeText(dir / "broken.jpg", "this is not a jpeg");
-  EXPECT_NE(errorOf([&] { loadGreyImage(dir / "broken.jpg"); }).find("broken.jpg"), std::string::npos);
+  EXPECT_NE(errorOf([&] { loadGreyImage(dir / "broken.jpg"); }).find("broken.jpg"),
+            std::string::npos);
   writeText(dir / "empty.png", "");
   EXPECT_THROW(loadGreyImage(dir / "empty.png"), Error);
 }
@@ -214,9 +230,9 @@ TEST(ImageFolder, NaturalOrderAndErrors) {
 TEST(Evaluation, PrecisionRecallByHand) {
   // Posteriors 0.9 (correct), 0.8 (correct), 0.7 (wrong), 0.6 (correct); 5 queries with a
   // true match.
-  std::vector<QueryOutcome> q = {
-      {true, 0.9, true, true}, {true, 0.8, true, true}, {true, 0.7, false, true},
-      {true, 0.6, true, true}, {false, 0.0, false, true}, {true, 0.95, false, false}};
+  std::vector<QueryOutcome> q = {{true, 0.9, true, true},   {true, 0.8, true, true},
+                                 {true, 0.7, false, true},  {true, 0.6, true, true},
+                                 {false, 0.0, false, true}, {true, 0.95, false, false}};
   q[5].correct = false;
   q[5].posterior = 0.5;
   const PrEvaluation e = evaluatePrecisionRecall(q);

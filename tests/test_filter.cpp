@@ -59,7 +59,8 @@ TEST(Filter, SamplingNewPlaceIsTheMeanOverTheSamplingSet) {
   const Observation& z = w.sequence[0];
   double mean = 0;
   for (const auto& s : w.training)
-    mean += std::exp(denseLogLikelihood(w.tree, d, PlacePrior::Marginal, placeFromObservation(s), z));
+    mean +=
+        std::exp(denseLogLikelihood(w.tree, d, PlacePrior::Marginal, placeFromObservation(s), z));
   mean /= w.training.size();
   const double got = filter.newPlaceLogLikelihood(activeWords(model, z));
   EXPECT_NEAR(got, std::log(mean), 1e-9 * std::abs(std::log(mean)));

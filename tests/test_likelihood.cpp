@@ -142,9 +142,9 @@ TEST(PlaceModel, UpdatesCommute) {
   }
   EXPECT_EQ(inOrder.observations, 6u);
   for (const auto& c : inOrder.counts) {
-    const auto n = std::count_if(observations.begin(), observations.end(), [&](const Observation& z) {
-      return std::binary_search(z.begin(), z.end(), c.word);
-    });
+    const auto n = std::count_if(
+        observations.begin(), observations.end(),
+        [&](const Observation& z) { return std::binary_search(z.begin(), z.end(), c.word); });
     EXPECT_EQ(c.count, static_cast<std::uint32_t>(n));
   }
 }

@@ -20,7 +20,8 @@ TEST(KMeans, FindsWellSeparatedClustersDeterministically) {
   const int k = 8, d = 16, per = 200;
   cv::Mat truth(k, d, CV_32F);
   for (int c = 0; c < k; ++c)
-    for (int j = 0; j < d; ++j) truth.at<float>(c, j) = (j == c ? 5.f : 0.f) + (j == c + 8 ? 3.f : 0.f);
+    for (int j = 0; j < d; ++j)
+      truth.at<float>(c, j) = (j == c ? 5.f : 0.f) + (j == c + 8 ? 3.f : 0.f);
   cv::Mat data(k * per, d, CV_32F);
   for (int i = 0; i < k * per; ++i)
     for (int j = 0; j < d; ++j) data.at<float>(i, j) = truth.at<float>(i % k, j) + noise(rng);
@@ -56,7 +57,8 @@ TEST(Vocabulary, QuantizesToTheNearestWord) {
   for (int r = 0; r < 50; ++r) agree += f[r] == e[r];
   EXPECT_GE(agree, 45);
   EXPECT_THROW(exact.nearestWords(cv::Mat::zeros(2, 64, CV_32F)), Error);
-  EXPECT_THROW(Vocabulary(FeatureOptions{}, cv::Mat::zeros(10, 64, CV_32F), Quantizer::Exact), Error);
+  EXPECT_THROW(Vocabulary(FeatureOptions{}, cv::Mat::zeros(10, 64, CV_32F), Quantizer::Exact),
+               Error);
 }
 
 cv::Mat texturedImage(std::mt19937_64& rng) {

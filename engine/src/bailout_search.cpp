@@ -1,11 +1,11 @@
 #include "fabmap/bailout_search.hpp"
 
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <fmt/format.h>
 #include <random>
-#include <spdlog/spdlog.h>
 
 #include "fabmap/concentration_bounds.hpp"
 
@@ -20,9 +20,12 @@ BoundPolicy parseBoundPolicy(const std::string& name) {
 
 std::string toString(BoundPolicy policy) {
   switch (policy) {
-    case BoundPolicy::Bennett: return "bennett";
-    case BoundPolicy::Hoeffding: return "hoeffding";
-    case BoundPolicy::Auto: return "auto";
+    case BoundPolicy::Bennett:
+      return "bennett";
+    case BoundPolicy::Hoeffding:
+      return "hoeffding";
+    case BoundPolicy::Auto:
+      return "auto";
   }
   return "?";
 }
@@ -30,7 +33,8 @@ std::string toString(BoundPolicy policy) {
 FeatureOrder parseFeatureOrder(const std::string& name) {
   if (name == "information-gain") return FeatureOrder::InformationGain;
   if (name == "random") return FeatureOrder::Random;
-  throw Error(fmt::format("unknown feature order '{}' (expected information-gain or random)", name));
+  throw Error(
+      fmt::format("unknown feature order '{}' (expected information-gain or random)", name));
 }
 
 std::string toString(FeatureOrder order) {
@@ -46,10 +50,10 @@ void BailoutOptions::validate() const {
   }
 }
 
-double bailoutThreshold(BoundPolicy policy, double epsilon, std::size_t hypotheses,
-                        double maxAbs, double variance, double sumSquaredRanges) {
-  const bool bennett = policy == BoundPolicy::Bennett ||
-                       (policy == BoundPolicy::Auto && hypotheses >= 32);
+double bailoutThreshold(BoundPolicy policy, double epsilon, std::size_t hypotheses, double maxAbs,
+                        double variance, double sumSquaredRanges) {
+  const bool bennett =
+      policy == BoundPolicy::Bennett || (policy == BoundPolicy::Auto && hypotheses >= 32);
   return bennett ? bennettThreshold(epsilon, maxAbs, variance)
                  : hoeffdingThreshold(epsilon, sumSquaredRanges);
 }
@@ -136,7 +140,9 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     std::vector<std::pair<double, std::size_t>> gain(active.size());
     for (std::size_t k = 0; k < active.size(); ++k) {
       const auto& w = active[k];
-      gain[k] = {model_.commonTerms(w.word).informationGain[(w.present ? 2 : 0) + (w.parentPresent ? 1 : 0)], k};
+      gain[k] = {model_.commonTerms(w.word)
+                     .informationGain[(w.present ? 2 : 0) + (w.parentPresent ? 1 : 0)],
+                 k};
     }
     std::sort(gain.begin(), gain.end(), [](const auto& a, const auto& b) {
       return a.first != b.first ? a.first > b.first : a.second < b.second;
@@ -156,7 +162,8 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   std::vector<double> without(nA * nG), absentBase(nA * nG);
   std::vector<std::uint32_t> binStart(nA + 1, 0);
   std::vector<BinValue> bins;
-  std::vector<double> suffixVariance(nA + 1, 0.0), suffixMax(nA + 1, 0.0), suffixRange2(nA + 1, 0.0);
+  std::vector<double> suffixVariance(nA + 1, 0.0), suffixMax(nA + 1, 0.0),
+      suffixRange2(nA + 1, 0.0);
   std::vector<double> variance(nA), range(nA);
   std::vector<double> withWord(nG);
   for (std::size_t k = 0; k < nA; ++k) {
@@ -184,7 +191,8 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
         auto it = std::find_if(bins.begin() + binStart[k], bins.end(),
                                [&](const BinValue& v) { return v.m == b.m && v.n == b.n; });
         if (it == bins.end()) {
-          const double e = model_.termLog(w.word, w.present, w.parentPresent, b.m, b.n) - without[k * nG + j];
+          const double e =
+              model_.termLog(w.word, w.present, w.parentPresent, b.m, b.n) - without[k * nG + j];
           const double c = model_.termLog(w.word, false, false, b.m, b.n) - absentBase[k * nG + j];
           bins.push_back({b.m, b.n, e, c});
           it = bins.end() - 1;
@@ -303,15 +311,17 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     // Check when the work since the last check pays for a pass over the survivors.
     if (work < 2 * aliveTotal) continue;
     work = 0;
-    const double delta = bailoutThreshold(options_.policy, options_.epsilon, aliveTotal,
-                                          suffixMax[k + 1], suffixVariance[k + 1],
-                                          suffixRange2[k + 1]);
+    const double delta =
+        bailoutThreshold(options_.policy, options_.epsilon, aliveTotal, suffixMax[k + 1],
+                         suffixVariance[k + 1], suffixRange2[k + 1]);
     double leader = -inf;
     for (const auto& st : state)
-      for (PlaceId i : st.aliveList) leader = std::max(leader, st.partial[i] + groupSum[st.group[i]]);
+      for (PlaceId i : st.aliveList)
+        leader = std::max(leader, st.partial[i] + groupSum[st.group[i]]);
     const double cut = leader - delta - options_.margin;
-    spdlog::trace("bail-out check after {} of {} active words: {} alive, M {:.3g}, v {:.3g}, delta {:.3g}",
-                  k + 1, nA, aliveTotal, suffixMax[k + 1], suffixVariance[k + 1], delta);
+    spdlog::trace(
+        "bail-out check after {} of {} active words: {} alive, M {:.3g}, v {:.3g}, delta {:.3g}",
+        k + 1, nA, aliveTotal, suffixMax[k + 1], suffixVariance[k + 1], delta);
     aliveTotal = 0;
     for (auto& st : state) {
       std::size_t keep = 0;
@@ -379,7 +389,8 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   activeFeatures = discardedFeatures + survivors * static_cast<double>(nA);
   if (result.statistics.hypotheses > 0) {
     result.statistics.meanFeatures = features / static_cast<double>(result.statistics.hypotheses);
-    result.statistics.meanActiveFeatures = activeFeatures / static_cast<double>(result.statistics.hypotheses);
+    result.statistics.meanActiveFeatures =
+        activeFeatures / static_cast<double>(result.statistics.hypotheses);
   }
   result.statistics.milliseconds =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();

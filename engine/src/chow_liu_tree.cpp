@@ -1,8 +1,8 @@
 #include "fabmap/chow_liu_tree.hpp"
 
+#include <fmt/format.h>
 #include <algorithm>
 #include <cmath>
-#include <fmt/format.h>
 #include <limits>
 
 namespace fabmap {
@@ -12,8 +12,8 @@ void ChowLiuTree::validate() const {
   if (v == 0) throw Error("Chow-Liu tree: no words");
   if (marginal.size() != v || givenParent0.size() != v || givenParent1.size() != v) {
     throw Error(fmt::format(
-        "Chow-Liu tree: {} parent links but {} marginals and {}/{} conditional probabilities",
-        v, marginal.size(), givenParent0.size(), givenParent1.size()));
+        "Chow-Liu tree: {} parent links but {} marginals and {}/{} conditional probabilities", v,
+        marginal.size(), givenParent0.size(), givenParent1.size()));
   }
   if (root >= v || parent[root] != root) {
     throw Error(fmt::format("Chow-Liu tree: root {} is not its own parent", root));
@@ -175,8 +175,8 @@ ChowLiuTree learnChowLiuTree(const std::vector<Observation>& observations,
   return tree;
 }
 
-double pairwiseMutualInformation(const std::vector<Observation>& observations, WordId a,
-                                 WordId b, double smoothing) {
+double pairwiseMutualInformation(const std::vector<Observation>& observations, WordId a, WordId b,
+                                 double smoothing) {
   double cell[2][2] = {{smoothing, smoothing}, {smoothing, smoothing}};
   for (const auto& z : observations) {
     const bool za = std::binary_search(z.begin(), z.end(), a);

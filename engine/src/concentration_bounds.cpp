@@ -1,12 +1,14 @@
 #include "fabmap/concentration_bounds.hpp"
 
-#include <cmath>
 #include <algorithm>
+#include <cmath>
 #include <limits>
 
 namespace fabmap {
 
-double bennettG(double u) { return std::sqrt(1.0 + u * u) - 1.0 - u * std::asinh(u); }
+double bennettG(double u) {
+  return std::sqrt(1.0 + u * u) - 1.0 - u * std::asinh(u);
+}
 
 double inverseBennettG(double target) {
   if (!(target < 0.0)) return 0.0;

@@ -16,8 +16,8 @@ double bayesUpdate(double existence, bool present, const DetectorModel& d) {
 
 }  // namespace
 
-double denseLogLikelihood(const ChowLiuTree& tree, const DetectorModel& detector,
-                          PlacePrior prior, const PlaceModel& place, const Observation& z) {
+double denseLogLikelihood(const ChowLiuTree& tree, const DetectorModel& detector, PlacePrior prior,
+                          const PlaceModel& place, const Observation& z) {
   const std::uint32_t v = tree.size();
   std::vector<std::uint8_t> present(v, 0);
   for (WordId q : z) present[q] = 1;

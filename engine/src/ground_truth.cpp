@@ -1,8 +1,8 @@
+#include <fmt/format.h>
+#include <matio.h>
 #include <algorithm>
 #include <cctype>
-#include <fmt/format.h>
 #include <fstream>
-#include <matio.h>
 #include <memory>
 #include <opencv2/imgcodecs.hpp>
 #include <sstream>
@@ -29,7 +29,8 @@ namespace {
 
 void checkSize(std::size_t found, std::size_t expected, const std::string& where) {
   if (expected > 0 && found != expected) {
-    throw Error(fmt::format("{} covers {} images, but the sequence has {}", where, found, expected));
+    throw Error(
+        fmt::format("{} covers {} images, but the sequence has {}", where, found, expected));
   }
 }
 
@@ -37,7 +38,8 @@ GroundTruth fromImage(const std::filesystem::path& path, std::size_t images) {
   const std::string where = fmt::format("ground truth '{}'", path.string());
   cv::Mat m = cv::imread(path.string(), cv::IMREAD_GRAYSCALE);
   if (m.empty()) throw Error(fmt::format("cannot read {} as an image", where));
-  if (m.rows != m.cols) throw Error(fmt::format("{} is {} x {}, not square", where, m.rows, m.cols));
+  if (m.rows != m.cols)
+    throw Error(fmt::format("{} is {} x {}, not square", where, m.rows, m.cols));
   checkSize(static_cast<std::size_t>(m.rows), images, where);
   GroundTruth gt(m.rows);
   for (int i = 0; i < m.rows; ++i)
@@ -65,18 +67,28 @@ GroundTruth fromMat(const std::filesystem::path& path, std::size_t images) {
   GroundTruth gt(n);
   auto value = [&](std::size_t idx) -> double {
     switch (var->data_type) {
-      case MAT_T_DOUBLE: return static_cast<const double*>(var->data)[idx];
-      case MAT_T_SINGLE: return static_cast<const float*>(var->data)[idx];
-      case MAT_T_UINT8: return static_cast<const std::uint8_t*>(var->data)[idx];
-      case MAT_T_INT8: return static_cast<const std::int8_t*>(var->data)[idx];
-      case MAT_T_UINT16: return static_cast<const std::uint16_t*>(var->data)[idx];
-      case MAT_T_INT16: return static_cast<const std::int16_t*>(var->data)[idx];
-      case MAT_T_UINT32: return static_cast<const std::uint32_t*>(var->data)[idx];
-      case MAT_T_INT32: return static_cast<const std::int32_t*>(var->data)[idx];
-      default: throw Error(fmt::format("{}: unsupported element type of 'truth'", where));
+      case MAT_T_DOUBLE:
+        return static_cast<const double*>(var->data)[idx];
+      case MAT_T_SINGLE:
+        return static_cast<const float*>(var->data)[idx];
+      case MAT_T_UINT8:
+        return static_cast<const std::uint8_t*>(var->data)[idx];
+      case MAT_T_INT8:
+        return static_cast<const std::int8_t*>(var->data)[idx];
+      case MAT_T_UINT16:
+        return static_cast<const std::uint16_t*>(var->data)[idx];
+      case MAT_T_INT16:
+        return static_cast<const std::int16_t*>(var->data)[idx];
+      case MAT_T_UINT32:
+        return static_cast<const std::uint32_t*>(var->data)[idx];
+      case MAT_T_INT32:
+        return static_cast<const std::int32_t*>(var->data)[idx];
+      default:
+        throw Error(fmt::format("{}: unsupported element type of 'truth'", where));
     }
   };
-  if (var->class_type == MAT_C_SPARSE) throw Error(fmt::format("{}: sparse 'truth' is not supported", where));
+  if (var->class_type == MAT_C_SPARSE)
+    throw Error(fmt::format("{}: sparse 'truth' is not supported", where));
   // MATLAB stores column-major: element (i, j) at j * n + i.
   for (std::size_t j = 0; j < n; ++j)
     for (std::size_t i = 0; i < n; ++i)
@@ -100,9 +112,9 @@ GroundTruth fromCsv(const std::filesystem::path& path, std::size_t images) {
     long long i = -1, j = -1;
     std::string rest;
     if (!(fields >> i >> j) || (fields >> rest) || i < 0 || j < 0) {
-      const bool header = lineNo == 1 && std::none_of(line.begin(), line.end(), [](unsigned char c) {
-                            return std::isdigit(c);
-                          });
+      const bool header =
+          lineNo == 1 &&
+          std::none_of(line.begin(), line.end(), [](unsigned char c) { return std::isdigit(c); });
       if (header) continue;
       throw Error(fmt::format("ground truth {}:{}: expected 'i,j' with two 0-based image indices",
                               path.string(), lineNo));
@@ -114,7 +126,8 @@ GroundTruth fromCsv(const std::filesystem::path& path, std::size_t images) {
   GroundTruth gt(n);
   for (auto [i, j] : pairs) {
     if (i >= n || j >= n) {
-      throw Error(fmt::format("{}: pair ({}, {}) is beyond the {} images of the sequence", where, i, j, n));
+      throw Error(
+          fmt::format("{}: pair ({}, {}) is beyond the {} images of the sequence", where, i, j, n));
     }
     if (i != j) gt.mark(i, j);
   }
@@ -133,8 +146,10 @@ GroundTruth loadGroundTruth(const std::filesystem::path& path, std::size_t image
   if (ext == ".bmp" || ext == ".png" || ext == ".pgm") return fromImage(path, images);
   if (ext == ".mat") return fromMat(path, images);
   if (ext == ".csv" || ext == ".txt") return fromCsv(path, images);
-  throw Error(fmt::format("ground truth '{}': unknown format '{}' (expected .bmp/.png image, "
-                          ".mat or .csv)", path.string(), ext));
+  throw Error(
+      fmt::format("ground truth '{}': unknown format '{}' (expected .bmp/.png image, "
+                  ".mat or .csv)",
+                  path.string(), ext));
 }
 
 }  // namespace fabmap

@@ -1,8 +1,8 @@
 #include "fabmap/image_folder.hpp"
 
+#include <fmt/format.h>
 #include <algorithm>
 #include <cctype>
-#include <fmt/format.h>
 #include <opencv2/imgcodecs.hpp>
 
 #include "fabmap/types.hpp"
@@ -43,7 +43,7 @@ std::vector<std::filesystem::path> listImages(const std::string& dir,
   namespace fs = std::filesystem;
   std::error_code ec;
   if (!fs::is_directory(dir, ec)) throw Error(fmt::format("'{}' is not a folder", dir));
-  static const std::vector<std::string> defaults = {"jpg", "jpeg", "png", "bmp", "pgm",
+  static const std::vector<std::string> defaults = {"jpg", "jpeg", "png",  "bmp", "pgm",
                                                     "ppm", "tif",  "tiff", "webp"};
   const auto& wanted = extensions.empty() ? defaults : extensions;
   std::vector<fs::path> skip;
@@ -79,8 +79,8 @@ cv::Mat loadGreyImage(const std::filesystem::path& path) {
     throw Error(fmt::format("cannot read image '{}': {}", path.string(), e.what()));
   }
   if (image.empty()) {
-    throw Error(fmt::format("cannot read image '{}': not a decodable image, or empty",
-                            path.string()));
+    throw Error(
+        fmt::format("cannot read image '{}': not a decodable image, or empty", path.string()));
   }
   return image;
 }

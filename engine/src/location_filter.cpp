@@ -1,9 +1,9 @@
 #include "fabmap/location_filter.hpp"
 
+#include <fmt/format.h>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <fmt/format.h>
 #include <limits>
 
 namespace fabmap {
@@ -22,14 +22,18 @@ LikelihoodMethod parseLikelihoodMethod(const std::string& name) {
   if (name == "dense") return LikelihoodMethod::Dense;
   if (name == "full") return LikelihoodMethod::Full;
   if (name == "bailout") return LikelihoodMethod::Bailout;
-  throw Error(fmt::format("unknown likelihood method '{}' (expected dense, full or bailout)", name));
+  throw Error(
+      fmt::format("unknown likelihood method '{}' (expected dense, full or bailout)", name));
 }
 
 std::string toString(LikelihoodMethod method) {
   switch (method) {
-    case LikelihoodMethod::Dense: return "dense";
-    case LikelihoodMethod::Full: return "full";
-    case LikelihoodMethod::Bailout: return "bailout";
+    case LikelihoodMethod::Dense:
+      return "dense";
+    case LikelihoodMethod::Full:
+      return "full";
+    case LikelihoodMethod::Bailout:
+      return "bailout";
   }
   return "?";
 }
@@ -44,18 +48,24 @@ Association parseAssociation(const std::string& name) {
 
 std::string toString(Association mode) {
   switch (mode) {
-    case Association::LoopClosure: return "loop-closure";
-    case Association::AlwaysNewPlace: return "new-place";
-    case Association::LocalizeOnly: return "localize";
+    case Association::LoopClosure:
+      return "loop-closure";
+    case Association::AlwaysNewPlace:
+      return "new-place";
+    case Association::LocalizeOnly:
+      return "localize";
   }
   return "?";
 }
 
 std::string toString(Decision decision) {
   switch (decision) {
-    case Decision::NewPlace: return "new-place";
-    case Decision::LoopClosure: return "loop-closure";
-    case Decision::None: return "none";
+    case Decision::NewPlace:
+      return "new-place";
+    case Decision::LoopClosure:
+      return "loop-closure";
+    case Decision::None:
+      return "none";
   }
   return "?";
 }
@@ -194,7 +204,8 @@ void LocationFilter::score(const Observation& z, const std::vector<double>& mapL
       const auto present = dense_.presence(z);
       r.logLikelihood.assign(k, -inf);
       for (PlaceId j = 0; j < k; ++j)
-        if (mapLogPrior[j] > -inf) r.logLikelihood[j] = dense_.logLikelihood(places_.place(j), present);
+        if (mapLogPrior[j] > -inf)
+          r.logLikelihood[j] = dense_.logLikelihood(places_.place(j), present);
       newLogLikelihood.resize(newPlaces.size());
       for (PlaceId j = 0; j < newPlaces.size(); ++j)
         newLogLikelihood[j] = dense_.logLikelihood(newPlaces.place(j), present);
@@ -214,7 +225,8 @@ void LocationFilter::score(const Observation& z, const std::vector<double>& mapL
   }
   // p(Z | L_new): the mean over the sampling set (discarded samples count as 0), or the
   // mean-field place's.
-  r.newPlaceLogLikelihood = logSumExp(newLogLikelihood) - std::log(static_cast<double>(newLogLikelihood.size()));
+  r.newPlaceLogLikelihood =
+      logSumExp(newLogLikelihood) - std::log(static_cast<double>(newLogLikelihood.size()));
   if (parameters_.method != LikelihoodMethod::Bailout) {
     r.statistics.hypotheses = r.statistics.survivors = hypotheses;
     r.statistics.meanFeatures = model_.vocabularySize();

@@ -1,7 +1,7 @@
 #include "fabmap/model_io.hpp"
 
-#include <cstring>
 #include <fmt/format.h>
+#include <cstring>
 #include <fstream>
 #include <sstream>
 
@@ -23,7 +23,8 @@ void putU32(std::string& out, std::uint32_t v) {
 }
 std::uint64_t getLE(const char* p, int bytes) {
   std::uint64_t v = 0;
-  for (int i = 0; i < bytes; ++i) v |= static_cast<std::uint64_t>(static_cast<unsigned char>(p[i])) << (8 * i);
+  for (int i = 0; i < bytes; ++i)
+    v |= static_cast<std::uint64_t>(static_cast<unsigned char>(p[i])) << (8 * i);
   return v;
 }
 
@@ -51,7 +52,8 @@ proto::Model toProto(const Model& model) {
   *t->mutable_given_parent_1() = {model.tree.givenParent1.begin(), model.tree.givenParent1.end()};
   t->set_training_observations(model.tree.trainingObservations);
   t->set_smoothing(model.tree.smoothing);
-  for (const auto& z : model.samplingSet) *m.add_sampling_set()->mutable_words() = {z.begin(), z.end()};
+  for (const auto& z : model.samplingSet)
+    *m.add_sampling_set()->mutable_words() = {z.begin(), z.end()};
   auto* p = m.mutable_parameters();
   const auto& mp = model.parameters;
   p->set_p_true_positive(mp.detector.truePositive);
@@ -103,9 +105,10 @@ Model fromProto(const proto::Model& m, const std::string& where) {
     if (pv.size() != v) {
       throw Error(fmt::format("{}: vocabulary has {} words but the tree {}", where, pv.size(), v));
     }
-    if (pv.centers().size() != static_cast<std::size_t>(pv.size()) * pv.dimension() * sizeof(float)) {
-      throw Error(fmt::format("{}: vocabulary centres have {} bytes, expected {} x {} floats", where,
-                              pv.centers().size(), pv.size(), pv.dimension()));
+    if (pv.centers().size() !=
+        static_cast<std::size_t>(pv.size()) * pv.dimension() * sizeof(float)) {
+      throw Error(fmt::format("{}: vocabulary centres have {} bytes, expected {} x {} floats",
+                              where, pv.centers().size(), pv.size(), pv.dimension()));
     }
     FeatureOptions features;
     features.type = parseFeatureType(pv.detector());
@@ -179,7 +182,9 @@ void saveModel(const Model& model, const std::filesystem::path& path) {
   }
   std::error_code ec;
   std::filesystem::rename(tmp, path, ec);
-  if (ec) throw Error(fmt::format("cannot move '{}' to '{}': {}", tmp.string(), path.string(), ec.message()));
+  if (ec)
+    throw Error(
+        fmt::format("cannot move '{}' to '{}': {}", tmp.string(), path.string(), ec.message()));
 }
 
 Model loadModel(const std::filesystem::path& path) {
@@ -190,8 +195,10 @@ Model loadModel(const std::filesystem::path& path) {
   buffer << in.rdbuf();
   const std::string bytes = buffer.str();
   if (bytes.size() < kHeaderSize || std::memcmp(bytes.data(), kMagic, sizeof kMagic) != 0) {
-    throw Error(fmt::format("{} is not a fabmap model (no FABMAPMD header: was it written by "
-                            "'fabmap train'?)", where));
+    throw Error(
+        fmt::format("{} is not a fabmap model (no FABMAPMD header: was it written by "
+                    "'fabmap train'?)",
+                    where));
   }
   const auto version = static_cast<std::uint32_t>(getLE(bytes.data() + 8, 4));
   if (version != kEnvelopeVersion) {
@@ -201,8 +208,10 @@ Model loadModel(const std::filesystem::path& path) {
   const std::uint64_t length = getLE(bytes.data() + 16, 8);
   const std::uint64_t checksum = getLE(bytes.data() + 24, 8);
   if (bytes.size() - kHeaderSize != length) {
-    throw Error(fmt::format("{} is truncated or padded: the header announces {} payload bytes, "
-                            "the file has {}", where, length, bytes.size() - kHeaderSize));
+    throw Error(
+        fmt::format("{} is truncated or padded: the header announces {} payload bytes, "
+                    "the file has {}",
+                    where, length, bytes.size() - kHeaderSize));
   }
   const char* payload = bytes.data() + kHeaderSize;
   if (fnv1a64(payload, length) != checksum) {

@@ -1,7 +1,7 @@
 #include "fabmap/observation_model.hpp"
 
-#include <algorithm>
 #include <fmt/format.h>
+#include <algorithm>
 #include <limits>
 
 namespace fabmap {

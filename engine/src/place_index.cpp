@@ -64,7 +64,9 @@ void PlaceIndex::enterGroup(std::uint32_t m) {
   ++it->second.places;
 }
 
-void PlaceIndex::leaveGroup(std::uint32_t m) { --groups_.at(m).places; }
+void PlaceIndex::leaveGroup(std::uint32_t m) {
+  --groups_.at(m).places;
+}
 
 void PlaceIndex::changeBin(WordId q, std::uint32_t m, std::uint32_t n, int delta) {
   auto& bins = histogram_[q];
@@ -178,7 +180,8 @@ void PlaceIndex::logLikelihoods(std::span<const ActiveWord> active,
   };
 
   out.resize(places_.size());
-  for (PlaceId i = 0; i < places_.size(); ++i) out[i] = baseOf(observations_[i]) + placeCorrection_[i];
+  for (PlaceId i = 0; i < places_.size(); ++i)
+    out[i] = baseOf(observations_[i]) + placeCorrection_[i];
 
   // Per active word, a correction for each place that saw the word. The correction depends
   // on (m, n) only, and nearly all postings share a few pairs: remember the last ones.

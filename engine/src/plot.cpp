@@ -1,8 +1,8 @@
 #include "fabmap/plot.hpp"
 
+#include <fmt/format.h>
 #include <algorithm>
 #include <cmath>
-#include <fmt/format.h>
 #include <limits>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -40,8 +40,12 @@ void plotLines(const std::filesystem::path& png, const ChartOptions& o,
     y0 -= pad;
     y1 += pad;
   }
-  auto px = [&](double v) { return left + static_cast<int>((tx(v) - x0) / (x1 - x0) * plotW + 0.5); };
-  auto py = [&](double v) { return top + static_cast<int>((1.0 - (ty(v) - y0) / (y1 - y0)) * plotH + 0.5); };
+  auto px = [&](double v) {
+    return left + static_cast<int>((tx(v) - x0) / (x1 - x0) * plotW + 0.5);
+  };
+  auto py = [&](double v) {
+    return top + static_cast<int>((1.0 - (ty(v) - y0) / (y1 - y0)) * plotH + 0.5);
+  };
 
   cv::Mat img(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
   const auto font = cv::FONT_HERSHEY_SIMPLEX;
@@ -56,7 +60,8 @@ void plotLines(const std::filesystem::path& png, const ChartOptions& o,
     const double xv = x0 + (x1 - x0) * k / ticksX;
     const int gx = left + plotW * k / ticksX;
     cv::line(img, {gx, top}, {gx, top + plotH}, grid, 1);
-    cv::putText(img, tickLabel(xv, o.logX), {gx - 18, top + plotH + 22}, font, 0.45, black, 1, cv::LINE_AA);
+    cv::putText(img, tickLabel(xv, o.logX), {gx - 18, top + plotH + 22}, font, 0.45, black, 1,
+                cv::LINE_AA);
   }
   for (int k = 0; k <= ticksY; ++k) {
     const double yv = y0 + (y1 - y0) * k / ticksY;
@@ -66,13 +71,16 @@ void plotLines(const std::filesystem::path& png, const ChartOptions& o,
   }
   cv::rectangle(img, {left, top}, {left + plotW, top + plotH}, black, 1);
   cv::putText(img, o.title, {left, 35}, font, 0.65, black, 1, cv::LINE_AA);
-  cv::putText(img, o.xLabel, {left + plotW / 2 - 60, height - 20}, font, 0.55, black, 1, cv::LINE_AA);
+  cv::putText(img, o.xLabel, {left + plotW / 2 - 60, height - 20}, font, 0.55, black, 1,
+              cv::LINE_AA);
   cv::Mat ylabel(26, 320, CV_8UC3, cv::Scalar(255, 255, 255));
   cv::putText(ylabel, o.yLabel, {4, 19}, font, 0.55, black, 1, cv::LINE_AA);
   cv::rotate(ylabel, ylabel, cv::ROTATE_90_COUNTERCLOCKWISE);
-  if (top + plotH / 2 - 160 >= 0) ylabel.copyTo(img(cv::Rect(60, top + plotH / 2 - 160, ylabel.cols, ylabel.rows)));
+  if (top + plotH / 2 - 160 >= 0)
+    ylabel.copyTo(img(cv::Rect(60, top + plotH / 2 - 160, ylabel.cols, ylabel.rows)));
 
-  const cv::Scalar colours[] = {{200, 80, 0}, {0, 120, 230}, {40, 160, 40}, {160, 0, 160}, {0, 0, 200}, {120, 120, 0}};
+  const cv::Scalar colours[] = {{200, 80, 0},  {0, 120, 230}, {40, 160, 40},
+                                {160, 0, 160}, {0, 0, 200},   {120, 120, 0}};
   for (std::size_t s = 0; s < series.size(); ++s) {
     const auto& line = series[s];
     const cv::Scalar c = line.dashed ? cv::Scalar(30, 30, 30) : colours[s % std::size(colours)];
@@ -89,12 +97,15 @@ void plotLines(const std::filesystem::path& png, const ChartOptions& o,
       }
     }
     if (line.x.size() <= 40)
-      for (std::size_t i = 0; i < line.x.size(); ++i) cv::circle(img, {px(line.x[i]), py(line.y[i])}, 4, c, cv::FILLED, cv::LINE_AA);
-    const cv::Point legend(o.legendRight ? left + plotW - 470 : left + 15, top + 20 + 24 * static_cast<int>(s));
+      for (std::size_t i = 0; i < line.x.size(); ++i)
+        cv::circle(img, {px(line.x[i]), py(line.y[i])}, 4, c, cv::FILLED, cv::LINE_AA);
+    const cv::Point legend(o.legendRight ? left + plotW - 520 : left + 15,
+                           top + 20 + 24 * static_cast<int>(s));
     cv::line(img, legend, legend + cv::Point(30, 0), c, 3, cv::LINE_AA);
     cv::putText(img, line.label, legend + cv::Point(40, 5), font, 0.5, black, 1, cv::LINE_AA);
   }
-  if (!cv::imwrite(png.string(), img)) throw Error(fmt::format("cannot write plot '{}'", png.string()));
+  if (!cv::imwrite(png.string(), img))
+    throw Error(fmt::format("cannot write plot '{}'", png.string()));
 }
 
 }  // namespace fabmap

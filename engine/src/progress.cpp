@@ -1,8 +1,8 @@
 #include "fabmap/progress.hpp"
 
-#include <cstdio>
 #include <fmt/format.h>
 #include <unistd.h>
+#include <cstdio>
 
 namespace fabmap {
 
@@ -12,7 +12,9 @@ ProgressBar::ProgressBar(std::string label, std::uint64_t total)
       enabled_(isatty(STDERR_FILENO) != 0),
       start_(std::chrono::steady_clock::now()) {}
 
-ProgressBar::~ProgressBar() { finish(); }
+ProgressBar::~ProgressBar() {
+  finish();
+}
 
 void ProgressBar::update(std::uint64_t done) {
   if (!enabled_ || finished_) return;

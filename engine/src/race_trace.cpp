@@ -22,8 +22,10 @@ RaceTrace traceRace(const ObservationModel& model, const std::vector<PlaceModel>
   if (options.order == FeatureOrder::InformationGain) {
     std::vector<double> gain(v);
     for (WordId q = 0; q < v; ++q)
-      gain[q] = model.commonTerms(q).informationGain[(present[q] ? 2 : 0) + (parentPresent(q) ? 1 : 0)];
-    std::stable_sort(t.order.begin(), t.order.end(), [&](WordId a, WordId b) { return gain[a] > gain[b]; });
+      gain[q] =
+          model.commonTerms(q).informationGain[(present[q] ? 2 : 0) + (parentPresent(q) ? 1 : 0)];
+    std::stable_sort(t.order.begin(), t.order.end(),
+                     [&](WordId a, WordId b) { return gain[a] > gain[b]; });
   } else {
     std::mt19937_64 rng(options.seed);
     std::shuffle(t.order.begin(), t.order.end(), rng);
@@ -42,7 +44,8 @@ RaceTrace traceRace(const ObservationModel& model, const std::vector<PlaceModel>
     double sum = 0, sum2 = 0, lo = INFINITY, hi = -INFINITY;
     values[n].resize(h);
     for (std::size_t i = 0; i < h; ++i) {
-      const double x = model.termLog(q, present[q] != 0, parentPresent(q), hypotheses[i].observations, counts[i][q]);
+      const double x = model.termLog(q, present[q] != 0, parentPresent(q),
+                                     hypotheses[i].observations, counts[i][q]);
       values[n][i] = x;
       sum += x;
       sum2 += x * x;
@@ -50,7 +53,8 @@ RaceTrace traceRace(const ObservationModel& model, const std::vector<PlaceModel>
       hi = std::max(hi, x);
     }
     const double mean = sum / static_cast<double>(std::max<std::size_t>(h, 1));
-    variance[n] = 2.0 * std::max(0.0, sum2 / static_cast<double>(std::max<std::size_t>(h, 1)) - mean * mean);
+    variance[n] =
+        2.0 * std::max(0.0, sum2 / static_cast<double>(std::max<std::size_t>(h, 1)) - mean * mean);
     range[n] = h ? hi - lo : 0.0;
   }
   std::vector<double> sufV(v + 1, 0), sufM(v + 1, 0), sufR(v + 1, 0);
@@ -68,11 +72,13 @@ RaceTrace traceRace(const ObservationModel& model, const std::vector<PlaceModel>
     if (n > 0)
       for (std::size_t i = 0; i < h; ++i) partial[i] += values[n - 1][i];
     const double leader = h ? *std::max_element(partial.begin(), partial.end()) : 0.0;
-    const double delta = bailoutThreshold(options.policy, options.epsilon, h, sufM[n], sufV[n], sufR[n]);
+    const double delta =
+        bailoutThreshold(options.policy, options.epsilon, h, sufM[n], sufV[n], sufR[n]);
     t.threshold[n] = leader - delta - options.margin;
     for (std::size_t k = 0; k < traced.size(); ++k) {
       t.partial[k][n] = partial[traced[k]];
-      if (t.discardedAt[k] == v && n < v && partial[traced[k]] < t.threshold[n]) t.discardedAt[k] = n;
+      if (t.discardedAt[k] == v && n < v && partial[traced[k]] < t.threshold[n])
+        t.discardedAt[k] = n;
     }
   }
   t.finalLogLikelihood = partial;

@@ -94,7 +94,8 @@ namespace fabmap {
 World makeWorld(const WorldOptions& o) {
   std::mt19937_64 rng(o.seed);
   const ChowLiuTree generator = randomChowLiuTree(
-      o.vocabularySize, rng, optionsForWordsPerObservation(o.vocabularySize, o.wordsPerObservation / o.detection));
+      o.vocabularySize, rng,
+      optionsForWordsPerObservation(o.vocabularySize, o.wordsPerObservation / o.detection));
   std::bernoulli_distribution detect(o.detection), revisit(o.revisitShare);
   auto observe = [&](const Observation& appearance) {
     Observation z;

@@ -1,7 +1,7 @@
 #include "fabmap/types.hpp"
 
-#include <algorithm>
 #include <fmt/format.h>
+#include <algorithm>
 
 namespace fabmap {
 

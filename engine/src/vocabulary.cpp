@@ -1,14 +1,14 @@
 #include "fabmap/vocabulary.hpp"
 
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
 #include <algorithm>
 #include <cstdlib>
-#include <fmt/format.h>
 #include <numeric>
 #include <opencv2/features2d.hpp>
 #include <opencv2/flann.hpp>
 #include <opencv2/imgproc.hpp>
 #include <random>
-#include <spdlog/spdlog.h>
 
 #include "fabmap/image_folder.hpp"
 #include "fabmap/progress.hpp"
@@ -21,7 +21,9 @@ FeatureType parseFeatureType(const std::string& name) {
   throw Error(fmt::format("unknown feature detector '{}' (expected sift or orb)", name));
 }
 
-std::string toString(FeatureType type) { return type == FeatureType::Sift ? "sift" : "orb"; }
+std::string toString(FeatureType type) {
+  return type == FeatureType::Sift ? "sift" : "orb";
+}
 
 Quantizer parseQuantizer(const std::string& name) {
   if (name == "exact") return Quantizer::Exact;
@@ -133,8 +135,10 @@ cv::Mat kmeansCenters(const cv::Mat& data, const KMeansOptions& options) {
   const int k = static_cast<int>(options.clusters);
   if (k < 1) throw Error("k-means: need at least one cluster");
   if (n < k) {
-    throw Error(fmt::format("k-means: {} descriptors cannot make {} words: use a smaller "
-                            "vocabulary or more training images", n, k));
+    throw Error(
+        fmt::format("k-means: {} descriptors cannot make {} words: use a smaller "
+                    "vocabulary or more training images",
+                    n, k));
   }
   std::mt19937_64 rng(options.seed);
   cv::Mat centers(k, d, CV_32F);
@@ -173,7 +177,8 @@ cv::Mat kmeansCenters(const cv::Mat& data, const KMeansOptions& options) {
         pick = c % sampleSize;
       }
       data.row(rows[pick]).copyTo(centers.row(c));
-      if (options.progress) options.progress(c, static_cast<std::uint64_t>(k) + options.iterations * k);
+      if (options.progress)
+        options.progress(c, static_cast<std::uint64_t>(k) + options.iterations * k);
     }
   } else {
     for (int c = 0; c < k; ++c) data.row(rows[c]).copyTo(centers.row(c));
@@ -182,7 +187,8 @@ cv::Mat kmeansCenters(const cv::Mat& data, const KMeansOptions& options) {
   std::vector<WordId> assignment(n, 0), previous;
   for (int it = 0; it < options.iterations; ++it) {
     std::shared_ptr<cv::flann::Index> index;
-    if (options.assignment == Quantizer::Flann && k > 64) index = buildIndex(centers, options.seed + it);
+    if (options.assignment == Quantizer::Flann && k > 64)
+      index = buildIndex(centers, options.seed + it);
     previous = assignment;
     assignment = nearest(data, centers, index.get());
     std::size_t changed = 0;
@@ -208,8 +214,9 @@ cv::Mat kmeansCenters(const cv::Mat& data, const KMeansOptions& options) {
     }
     spdlog::debug("k-means iteration {}: {} assignments changed, {} empty clusters re-seeded",
                   it + 1, it == 0 ? n : changed, empty);
-    if (options.progress) options.progress(static_cast<std::uint64_t>(k) * (it + 2),
-                                           static_cast<std::uint64_t>(k) * (options.iterations + 1));
+    if (options.progress)
+      options.progress(static_cast<std::uint64_t>(k) * (it + 2),
+                       static_cast<std::uint64_t>(k) * (options.iterations + 1));
     if (it > 0 && changed <= static_cast<std::size_t>(n) / 1000 && empty == 0) break;
   }
   return centers;
@@ -244,7 +251,8 @@ ImageTrainingResult trainFromImages(const std::vector<std::filesystem::path>& im
   const int dim = options.features.type == FeatureType::Sift ? 128 : 256;
   cv::Mat data(static_cast<int>(refs.size()), dim, CV_32F);
   for (std::size_t r = 0; r < refs.size(); ++r)
-    features[refs[r].first].descriptors.row(static_cast<int>(refs[r].second))
+    features[refs[r].first]
+        .descriptors.row(static_cast<int>(refs[r].second))
         .copyTo(data.row(static_cast<int>(r)));
 
   KMeansOptions km;
@@ -271,8 +279,8 @@ ImageTrainingResult trainFromImages(const std::vector<std::filesystem::path>& im
       z.erase(std::unique(z.begin(), z.end()), z.end());
       return z;
     };
-    result.observations.push_back(
-        observationOf(cv::Rect2f(0, 0, static_cast<float>(f.size.width), static_cast<float>(f.size.height))));
+    result.observations.push_back(observationOf(
+        cv::Rect2f(0, 0, static_cast<float>(f.size.width), static_cast<float>(f.size.height))));
     for (int c = 0; c < options.cropsPerImage; ++c) {
       float w = static_cast<float>(f.size.width * (0.4 + 0.4 * unit(rng)));
       float h = w * 0.75f;

@@ -1,7 +1,7 @@
 #include "fabmap/word_file.hpp"
 
-#include <charconv>
 #include <fmt/format.h>
+#include <charconv>
 #include <fstream>
 
 namespace fabmap {
@@ -55,12 +55,13 @@ WordData readWordFile(const std::string& path) {
     words.reserve(values.size());
     for (std::uint64_t v : values) {
       if (v >= data.vocabularySize) {
-        throw Error(fmt::format("{}: word id {} is out of range (V = {})", where, v,
-                                data.vocabularySize));
+        throw Error(
+            fmt::format("{}: word id {} is out of range (V = {})", where, v, data.vocabularySize));
       }
       words.push_back(static_cast<WordId>(v));
     }
-    data.observations.push_back(normalizedObservation(std::move(words), data.vocabularySize, where));
+    data.observations.push_back(
+        normalizedObservation(std::move(words), data.vocabularySize, where));
   }
   if (data.observations.size() < n) {
     throw Error(fmt::format("word file '{}' is truncated: header says {} observations, found {}",

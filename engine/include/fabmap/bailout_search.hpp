@@ -56,9 +56,9 @@ struct BailoutOptions {
   double margin = 15.0;   // C, nats: keep all that may end within C of the best
   BoundPolicy policy = BoundPolicy::Auto;
   FeatureOrder order = FeatureOrder::InformationGain;
-  std::uint64_t seed = 1;  // of the random order
-  bool alwaysRace = false; // race even when the exact path would be cheaper (tests, studies)
-  void validate() const;   // throws Error
+  std::uint64_t seed = 1;   // of the random order
+  bool alwaysRace = false;  // race even when the exact path would be cheaper (tests, studies)
+  void validate() const;    // throws Error
 };
 
 // A set of hypotheses: the places of an index, each with its log prior (-inf: not a
@@ -69,9 +69,9 @@ struct HypothesisSet {
 };
 
 struct SearchStatistics {
-  std::size_t hypotheses = 0;    // with a finite prior
-  std::size_t survivors = 0;     // not discarded
-  double meanFeatures = 0.0;     // features evaluated per hypothesis (survivors count V)
+  std::size_t hypotheses = 0;       // with a finite prior
+  std::size_t survivors = 0;        // not discarded
+  double meanFeatures = 0.0;        // features evaluated per hypothesis (survivors count V)
   double meanActiveFeatures = 0.0;  // of the active words, evaluated per hypothesis
   std::size_t activeWords = 0;
   bool raced = false;  // false: the race could not pay for itself, the exact path ran
@@ -85,8 +85,8 @@ struct SearchResult {
 };
 
 // The threshold Delta for the remaining features under `policy`.
-double bailoutThreshold(BoundPolicy policy, double epsilon, std::size_t hypotheses,
-                        double maxAbs, double variance, double sumSquaredRanges);
+double bailoutThreshold(BoundPolicy policy, double epsilon, std::size_t hypotheses, double maxAbs,
+                        double variance, double sumSquaredRanges);
 
 class BailoutSearch {
  public:
@@ -108,8 +108,8 @@ class BailoutSearch {
 
   const ObservationModel& model_;
   BailoutOptions options_;
-  mutable std::uint64_t queries_ = 0;       // varies the random order between queries
-  mutable std::vector<SetState> scratch_;   // per set, reused so large maps do not page-fault
+  mutable std::uint64_t queries_ = 0;      // varies the random order between queries
+  mutable std::vector<SetState> scratch_;  // per set, reused so large maps do not page-fault
 };
 
 }  // namespace fabmap

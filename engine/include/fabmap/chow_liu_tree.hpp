@@ -14,10 +14,10 @@ namespace fabmap {
 // strictly inside (0, 1).
 struct ChowLiuTree {
   WordId root = 0;
-  std::vector<WordId> parent;         // parent[root] == root
-  std::vector<double> marginal;       // p(z_q = 1)
-  std::vector<double> givenParent0;   // p(z_q = 1 | z_parent = 0)
-  std::vector<double> givenParent1;   // p(z_q = 1 | z_parent = 1)
+  std::vector<WordId> parent;        // parent[root] == root
+  std::vector<double> marginal;      // p(z_q = 1)
+  std::vector<double> givenParent0;  // p(z_q = 1 | z_parent = 0)
+  std::vector<double> givenParent1;  // p(z_q = 1 | z_parent = 1)
   std::uint32_t trainingObservations = 0;
   double smoothing = 0.0;
 
@@ -64,7 +64,7 @@ ChowLiuTree learnChowLiuTree(const std::vector<Observation>& observations,
 
 // Mutual information (nats) between words a and b under the same smoothed estimate the
 // learner uses, computed directly; for tests and diagnostics (O(N)).
-double pairwiseMutualInformation(const std::vector<Observation>& observations, WordId a,
-                                 WordId b, double smoothing);
+double pairwiseMutualInformation(const std::vector<Observation>& observations, WordId a, WordId b,
+                                 double smoothing);
 
 }  // namespace fabmap

@@ -11,8 +11,8 @@
 namespace fabmap {
 
 // ln p(Z | L) for the place `place`.
-double denseLogLikelihood(const ChowLiuTree& tree, const DetectorModel& detector,
-                          PlacePrior prior, const PlaceModel& place, const Observation& z);
+double denseLogLikelihood(const ChowLiuTree& tree, const DetectorModel& detector, PlacePrior prior,
+                          const PlaceModel& place, const Observation& z);
 
 }  // namespace fabmap
 

@@ -17,9 +17,9 @@ bool naturalLess(const std::string& a, const std::string& b);
 // (lower case, without the dot) is in `extensions`, by default jpg, jpeg, png, bmp, pgm,
 // ppm, tif, tiff and webp; files in `exclude` (e.g. a ground-truth picture kept beside the
 // images) are skipped. Throws Error when `dir` is not a folder or has no image.
-std::vector<std::filesystem::path> listImages(const std::string& dir,
-                                              const std::vector<std::string>& extensions = {},
-                                              const std::vector<std::filesystem::path>& exclude = {});
+std::vector<std::filesystem::path> listImages(
+    const std::string& dir, const std::vector<std::string>& extensions = {},
+    const std::vector<std::filesystem::path>& exclude = {});
 
 // Loads an image as 8-bit grey. Throws Error naming the file when it cannot be decoded or
 // is empty.

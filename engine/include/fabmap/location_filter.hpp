@@ -77,8 +77,8 @@ struct FilterResult {
   std::vector<double> logLikelihood;
   double newPlaceLogLikelihood = 0.0;
   SearchStatistics statistics;  // hypotheses, survivors, features evaluated, time
-  bool hasBest = false;  // false when no place was eligible
-  PlaceId best = 0;      // the eligible place with the highest posterior
+  bool hasBest = false;         // false when no place was eligible
+  PlaceId best = 0;             // the eligible place with the highest posterior
   double bestPosterior = 0.0;
   Decision decision = Decision::None;
   PlaceId place = 0;  // the place created or updated by the decision

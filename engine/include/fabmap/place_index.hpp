@@ -65,19 +65,19 @@ class PlaceIndex {
     std::uint32_t m, n, places;
   };
   struct Group {
-    std::uint32_t m;        // observations of its places
-    std::uint32_t places;   // how many places have m observations
-    double allAbsent;       // A(m) = sum_q ln p(z_q = 0 | z_p = 0, theta_q(m, 0))
-    double squaredShift;    // sum_q (b_q(m) - b_q(1))^2, b_q(m) = ln p(z_q=0|z_p=0, theta_q(m, 0))
-    double maxShift;        // max_q |b_q(m) - b_q(1)|
+    std::uint32_t m;       // observations of its places
+    std::uint32_t places;  // how many places have m observations
+    double allAbsent;      // A(m) = sum_q ln p(z_q = 0 | z_p = 0, theta_q(m, 0))
+    double squaredShift;   // sum_q (b_q(m) - b_q(1))^2, b_q(m) = ln p(z_q=0|z_p=0, theta_q(m, 0))
+    double maxShift;       // max_q |b_q(m) - b_q(1)|
   };
   // Bounds on the spread of the all-absent factors d_q = ln p(z_q=0 | z_p=0, L_i) over the
   // places, for the remainder of a bail-out race; r_q(i) = d_q(i) - b_q(1).
   struct AbsentStatistics {
-    double sumSquaredDeviation = 0;    // sum_i sum_q r_q(i)^2
-    double maxAbsCorrection = 0;       // >= max |d_q(i) - b_q(m_i)| over words the place saw
+    double sumSquaredDeviation = 0;      // sum_i sum_q r_q(i)^2
+    double maxAbsCorrection = 0;         // >= max |d_q(i) - b_q(m_i)| over words the place saw
     double sumSquaredMaxCorrection = 0;  // sum_q (max_i |d_q(i) - b_q(m_i)|)^2
-    double maxShift = 0;               // max over groups of Group::maxShift
+    double maxShift = 0;                 // max over groups of Group::maxShift
   };
 
   std::span<const Posting> postings(WordId q) const { return postings_[q]; }
@@ -108,8 +108,8 @@ class PlaceIndex {
   const ObservationModel& model_;
   std::vector<PlaceModel> places_;
   std::vector<std::uint32_t> observations_;  // places_[i].observations
-  std::vector<double> placeCorrection_;  // C_i
-  std::vector<double> placeDeviation_;   // sum_{q in i} (shift_q + c_q)^2 - shift_q^2
+  std::vector<double> placeCorrection_;      // C_i
+  std::vector<double> placeDeviation_;       // sum_{q in i} (shift_q + c_q)^2 - shift_q^2
   double sumPlaceDeviation_ = 0;
   std::vector<std::vector<Posting>> postings_;
   std::size_t postingsVolume_ = 0;

@@ -14,11 +14,11 @@
 namespace fabmap {
 
 struct RaceTrace {
-  std::vector<WordId> order;                  // features in the order considered
-  std::vector<std::vector<double>> partial;   // per traced hypothesis: D_n for n = 0..V
-  std::vector<double> threshold;              // leader_n - Delta_n - C, n = 0..V
-  std::vector<std::size_t> discardedAt;       // per traced hypothesis: first n below it, or V
-  std::vector<double> finalLogLikelihood;     // of every hypothesis
+  std::vector<WordId> order;                 // features in the order considered
+  std::vector<std::vector<double>> partial;  // per traced hypothesis: D_n for n = 0..V
+  std::vector<double> threshold;             // leader_n - Delta_n - C, n = 0..V
+  std::vector<std::size_t> discardedAt;      // per traced hypothesis: first n below it, or V
+  std::vector<double> finalLogLikelihood;    // of every hypothesis
 };
 
 // `traced`: indices into `hypotheses` to record.

@@ -47,12 +47,12 @@ namespace fabmap {
 struct WorldOptions {
   std::uint32_t vocabularySize = 10000;
   double wordsPerObservation = 300;
-  double detection = 0.39;           // D_t of the simulated detector (D_f = 0)
-  std::uint32_t training = 5000;     // observations of other places: tree and sampling set
-  std::uint32_t places = 1000;       // mapped places, observed once each
+  double detection = 0.39;        // D_t of the simulated detector (D_f = 0)
+  std::uint32_t training = 5000;  // observations of other places: tree and sampling set
+  std::uint32_t places = 1000;    // mapped places, observed once each
   std::uint32_t queries = 200;
-  double revisitShare = 0.5;         // of the queries, revisits of a mapped place
-  bool sequence = false;             // no map: queries revisit earlier queries' places
+  double revisitShare = 0.5;  // of the queries, revisits of a mapped place
+  bool sequence = false;      // no map: queries revisit earlier queries' places
   std::uint64_t seed = 1;
 };
 
