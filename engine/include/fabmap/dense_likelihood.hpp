@@ -4,6 +4,10 @@
 // the Bayes update once per observation. O(V * m) per place: the paper's baseline and the
 // check for every faster calculation. Shares no tables with ObservationModel on purpose.
 
+#include <cstdint>
+#include <map>
+#include <vector>
+
 #include "fabmap/chow_liu_tree.hpp"
 #include "fabmap/observation_model.hpp"
 #include "fabmap/place_model.hpp"
@@ -14,12 +18,6 @@ namespace fabmap {
 double denseLogLikelihood(const ChowLiuTree& tree, const DetectorModel& detector, PlacePrior prior,
                           const PlaceModel& place, const Observation& z);
 
-}  // namespace fabmap
-
-#include <map>
-#include <vector>
-
-namespace fabmap {
 
 // The paper's dense baseline at production speed: every word of every hypothesis, each
 // factor from ObservationModel's tables (one log per word and place), O(V) per place.
