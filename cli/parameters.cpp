@@ -11,6 +11,7 @@ void ParameterOptions::addTo(CLI::App& c) {
   g->add_option("--new-place", newPlace, "new-place likelihood: sampling or mean-field [sampling]")
       ->check(CLI::IsMember({"sampling", "mean-field"}));
   g->add_option("--samples", samples, "n_s: sampling-set places used, 0 = all [0]");
+  g->add_option("--samples-seed", samplesSeed, "seed drawing the n_s sampling-set places [1]");
   g->add_option("--p-new", pNew, "prior probability of a new place [0.9]");
   g->add_option("--motion-weight", motionWeight,
                 "share of the mapped-place prior following the motion model [0.5]");
@@ -37,6 +38,7 @@ ModelParameters ParameterOptions::applyTo(ModelParameters p) const {
   if (placePrior) p.placePrior = parsePlacePrior(*placePrior);
   if (newPlace) p.filter.newPlace = parseNewPlaceMethod(*newPlace);
   if (samples) p.filter.samples = *samples;
+  if (samplesSeed) p.filter.samplesSeed = *samplesSeed;
   if (pNew) p.filter.pNew = *pNew;
   if (motionWeight) p.filter.motionWeight = *motionWeight;
   if (neighbourBias) p.filter.neighbourBias = *neighbourBias;

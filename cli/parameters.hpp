@@ -15,6 +15,7 @@ struct ParameterOptions {
       loopThreshold, epsilon, margin;
   std::optional<std::string> placePrior, newPlace, method, bound, order;
   std::optional<std::uint32_t> excludeRecent, samples;
+  std::optional<std::uint64_t> samplesSeed;
   bool alwaysRace = false;
 
   void addTo(CLI::App& command);

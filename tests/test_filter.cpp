@@ -4,6 +4,8 @@
 
 #include <cmath>
 #include <numeric>
+#include <random>
+#include <algorithm>
 
 #include "fabmap/dense_likelihood.hpp"
 #include "fabmap/location_filter.hpp"
@@ -134,6 +136,38 @@ TEST(Filter, RejectsBadParametersAndObservations) {
   EXPECT_THROW(filter.process("a", {3, 50}, Association::LoopClosure), Error);
   EXPECT_THROW(filter.process("a", {4, 3}, Association::LoopClosure), Error);
   EXPECT_EQ(filter.places().size(), 0u);
+}
+
+}  // namespace
+}  // namespace fabmap
+
+namespace fabmap {
+namespace {
+
+TEST(Filter, SamplingSetSubsetIsSeeded) {
+  World w = makeWorld(8, 200);
+  const ObservationModel model(w.tree, DetectorModel{0.39, 0.01}, PlacePrior::Marginal);
+  FilterParameters p;
+  p.samples = 10;
+  auto newPlace = [&](std::uint64_t seed) {
+    p.samplesSeed = seed;
+    LocationFilter f(model, w.training, p);
+    return f.newPlaceLogLikelihood(activeWords(model, w.sequence[0]));
+  };
+  EXPECT_EQ(newPlace(3), newPlace(3));
+  EXPECT_NE(newPlace(3), newPlace(4));
+  // The mean over the drawn subset, checked against the dense reference.
+  p.samplesSeed = 3;
+  std::vector<std::size_t> chosen(w.training.size());
+  std::iota(chosen.begin(), chosen.end(), 0);
+  std::mt19937_64 rng(3);
+  std::shuffle(chosen.begin(), chosen.end(), rng);
+  chosen.resize(10);
+  double mean = 0;
+  for (std::size_t i : chosen)
+    mean += std::exp(denseLogLikelihood(w.tree, model.detector(), PlacePrior::Marginal,
+                                        placeFromObservation(w.training[i]), w.sequence[0]));
+  EXPECT_NEAR(newPlace(3), std::log(mean / 10), 1e-9 * std::abs(std::log(mean / 10)));
 }
 
 }  // namespace

@@ -5,6 +5,8 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <numeric>
+#include <random>
 
 namespace fabmap {
 
@@ -124,7 +126,16 @@ LocationFilter::LocationFilter(const ObservationModel& model,
         "sampling observations or use the mean-field new place");
   }
   if (parameters_.newPlace == NewPlaceMethod::Sampling) {
-    for (std::size_t i = 0; i < n; ++i) {
+    // n_s of the sampling set, drawn without replacement with the seed (all when n_s = 0).
+    std::vector<std::size_t> chosen(samplingSet.size());
+    std::iota(chosen.begin(), chosen.end(), 0);
+    if (n < samplingSet.size()) {
+      std::mt19937_64 rng(parameters_.samplesSeed);
+      std::shuffle(chosen.begin(), chosen.end(), rng);
+      chosen.resize(n);
+      std::sort(chosen.begin(), chosen.end());
+    }
+    for (std::size_t i : chosen) {
       validateObservation(samplingSet[i], model.vocabularySize(),
                           fmt::format("sampling-set observation {}", i));
       samples_.add(placeFromObservation(samplingSet[i]));

@@ -66,6 +66,7 @@ proto::Model toProto(const Model& model) {
   p->set_loop_threshold(mp.filter.loopThreshold);
   p->set_exclude_recent(mp.filter.excludeRecent);
   p->set_samples(mp.filter.samples);
+  p->set_samples_seed(mp.filter.samplesSeed);
   p->set_method(toString(mp.filter.method));
   p->set_bailout_epsilon(mp.filter.bailout.epsilon);
   p->set_bailout_margin(mp.filter.bailout.margin);
@@ -135,6 +136,7 @@ Model fromProto(const proto::Model& m, const std::string& where) {
   mp.filter.loopThreshold = p.loop_threshold();
   mp.filter.excludeRecent = p.exclude_recent();
   mp.filter.samples = p.samples();
+  mp.filter.samplesSeed = p.samples_seed();
   mp.filter.method = parseLikelihoodMethod(p.method());
   mp.filter.bailout.epsilon = p.bailout_epsilon();
   mp.filter.bailout.margin = p.bailout_margin();

@@ -58,8 +58,9 @@ struct FilterParameters {
   // loop for it: consecutive images look alike without being a revisit.
   std::uint32_t excludeRecent = 10;
   NewPlaceMethod newPlace = NewPlaceMethod::Sampling;
-  // n_s: the first `samples` observations of the sampling set are used (0 = all).
+  // n_s: this many observations of the sampling set, drawn with `samplesSeed` (0 = all).
   std::uint32_t samples = 0;
+  std::uint64_t samplesSeed = 1;
   LikelihoodMethod method = LikelihoodMethod::Full;
   BailoutOptions bailout;  // used with LikelihoodMethod::Bailout
 
