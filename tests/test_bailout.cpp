@@ -85,6 +85,10 @@ TEST(ConcentrationBounds, ThresholdInvertsTheBound) {
   EXPECT_EQ(bennettThreshold(1e-5, 2.0, 0.0), 0.0);
   EXPECT_EQ(bennettTailBound(1.0, 0.0, 0.0), 0.0);
   EXPECT_NEAR(inverseBennettG(bennettG(7.25)), 7.25, 1e-9);
+  // Near 0, g(u) = -u^2/2 + u^4/24 - ...: no cancellation, and the inverse still converges.
+  EXPECT_NEAR(bennettG(1e-9), -0.5e-18, 1e-30);
+  EXPECT_NEAR(inverseBennettG(bennettG(1e-6)), 1e-6, 1e-15);
+  EXPECT_TRUE(std::isinf(bennettThreshold(1e-5, 1e200, 1e-200)));
 }
 
 struct Race {

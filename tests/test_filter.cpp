@@ -2,10 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <numeric>
 #include <random>
-#include <algorithm>
 
 #include "fabmap/dense_likelihood.hpp"
 #include "fabmap/location_filter.hpp"

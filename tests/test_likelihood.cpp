@@ -182,3 +182,25 @@ TEST(ObservationModel, RejectsBadDetector) {
 
 }  // namespace
 }  // namespace fabmap
+
+namespace fabmap {
+namespace {
+
+TEST(PlaceIndex, RejectsMalformedPlacesAndObservations) {
+  std::mt19937_64 rng(2);
+  const ObservationModel model(testing::randomTree(20, rng), DetectorModel{}, PlacePrior::Marginal);
+  PlaceIndex index(model);
+  PlaceModel unsorted{2, {{5, 1}, {3, 1}}};
+  PlaceModel tooMany{1, {{3, 2}}};
+  PlaceModel outOfRange{1, {{20, 1}}};
+  EXPECT_THROW(index.add(unsorted), Error);
+  EXPECT_THROW(index.add(tooMany), Error);
+  EXPECT_THROW(index.add(outOfRange), Error);
+  EXPECT_EQ(index.size(), 0u);
+  const PlaceId id = index.add(placeFromObservation({1, 2}));
+  EXPECT_THROW(index.addObservation(id, {3, 25}), Error);
+  EXPECT_EQ(index.place(id).observations, 1u);  // unchanged by the rejected update
+}
+
+}  // namespace
+}  // namespace fabmap

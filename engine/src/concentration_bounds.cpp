@@ -7,14 +7,16 @@
 namespace fabmap {
 
 double bennettG(double u) {
-  return std::sqrt(1.0 + u * u) - 1.0 - u * std::asinh(u);
+  const double root = std::sqrt(1.0 + u * u);
+  return u * u / (root + 1.0) - u * std::asinh(u);  // sqrt(1+u^2) - 1 without cancellation
 }
 
 double inverseBennettG(double target) {
   if (!(target < 0.0)) return 0.0;
-  // Bracket the root on the right: g(u) <= -u^2/2 + u^4/24 near 0 and ~ -u ln(2u) far out,
-  // so doubling from sqrt(-2 target) reaches g(hi) <= target quickly.
-  double hi = std::max(1.0, std::sqrt(-2.0 * target));
+  if (!std::isfinite(target)) return std::numeric_limits<double>::infinity();
+  // Bracket the root on the right: g(u) ~ -u^2/2 near 0 (the root lies above sqrt(-2t))
+  // and ~ -u ln(2u) far out, so doubling from 2 sqrt(-2t) reaches g(hi) <= t quickly.
+  double hi = 2.0 * std::sqrt(-2.0 * target);
   while (bennettG(hi) > target) hi *= 2.0;
   // Newton from the right converges monotonically down to the root (g concave, g' = -asinh).
   double u = hi;
@@ -36,7 +38,10 @@ double bennettTailBound(double delta, double maxAbs, double variance) {
 double bennettThreshold(double epsilon, double maxAbs, double variance) {
   if (maxAbs <= 0.0 || variance <= 0.0) return 0.0;
   if (epsilon >= 1.0) return 0.0;
+  if (!std::isfinite(maxAbs) || !std::isfinite(variance))
+    return std::numeric_limits<double>::infinity();
   const double target = std::log(epsilon) * maxAbs * maxAbs / variance;
+  if (!std::isfinite(target)) return std::numeric_limits<double>::infinity();  // keep everyone
   return inverseBennettG(target) * variance / maxAbs;
 }
 

@@ -84,6 +84,8 @@ void FilterParameters::validate() const {
   probability(motionWeight, "motion_weight", false);
   probability(neighbourBias, "neighbour_bias", false);
   probability(loopThreshold, "loop_threshold", false);
+  if (loopThreshold <= 0.0)
+    throw Error("filter parameter loop_threshold must be in (0, 1] (got 0)");
   bailout.validate();
 }
 
@@ -313,7 +315,7 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
   r.newPlacePosterior = std::exp(logPosterior[k] - norm);
 
   if (!changesMap) return r;
-  if (mode == Association::LoopClosure && r.hasBest &&
+  if (mode == Association::LoopClosure && r.hasBest && r.bestPosterior > 0.0 &&
       r.bestPosterior >= parameters_.loopThreshold) {
     r.decision = Decision::LoopClosure;
     r.place = r.best;

@@ -76,7 +76,7 @@ ObservationModel::ObservationModel(ChowLiuTree tree, DetectorModel detector, Pla
 
 double ObservationModel::existence(WordId q, std::uint32_t m, std::uint32_t n) const {
   if (n > 0 && detector_.falsePositive == 0.0) return 1.0;
-  double logit = priorLogit_[q] + (m - n) * logitAbsent_;
+  double logit = priorLogit_[q] + (static_cast<double>(m) - static_cast<double>(n)) * logitAbsent_;
   if (n > 0) logit += n * logitPresent_;
   // Beyond +-700 the probability is 0 or 1 to double precision; clamping keeps it a normal
   // number so that no factor becomes exactly 0.

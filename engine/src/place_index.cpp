@@ -1,5 +1,6 @@
 #include "fabmap/place_index.hpp"
 
+#include <fmt/format.h>
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -21,45 +22,41 @@ std::vector<ActiveWord> activeWords(const ObservationModel& model, const Observa
 }
 
 PlaceIndex::PlaceIndex(const ObservationModel& model)
-    : model_(model),
-      postings_(model.vocabularySize()),
-      histogram_(model.vocabularySize()),
-      maxCorrection_(model.vocabularySize(), 0.0) {}
+    : model_(model), postings_(model.vocabularySize()), histogram_(model.vocabularySize()) {}
 
-double PlaceIndex::absentCorrection(WordId q, std::uint32_t m, std::uint32_t n) const {
-  return model_.termLog(q, false, false, m, n) - model_.termLog(q, false, false, m, 0);
+double PlaceIndex::allAbsentCorrection(const PlaceModel& place) const {
+  const std::uint32_t m = place.observations;
+  double sum = 0.0;
+  for (const auto& [q, n] : place.counts) {
+    sum += model_.termLog(q, false, false, m, n) - model_.termLog(q, false, false, m, 0);
+  }
+  return sum;
 }
 
-std::pair<double, double> PlaceIndex::placeSums(const PlaceModel& place) const {
-  const std::uint32_t m = place.observations;
-  double correction = 0.0, deviation = 0.0;
-  for (const auto& [q, n] : place.counts) {
-    const double c = absentCorrection(q, m, n);
-    correction += c;
-    const double shift = m == 1 ? 0.0
-                                : model_.termLog(q, false, false, model_.existence(q, m, 0)) -
-                                      model_.termLog(q, false, false, model_.existence(q, 1, 0));
-    deviation += (shift + c) * (shift + c) - shift * shift;
+void PlaceIndex::checkPlace(const PlaceModel& place) const {
+  for (std::size_t i = 0; i < place.counts.size(); ++i) {
+    const auto& c = place.counts[i];
+    if (c.word >= model_.vocabularySize()) {
+      throw Error(fmt::format("place model: word id {} is out of range (V = {})", c.word,
+                              model_.vocabularySize()));
+    }
+    if (i > 0 && c.word <= place.counts[i - 1].word) {
+      throw Error(fmt::format("place model: words are not sorted and unique (at {})", c.word));
+    }
+    if (c.count == 0 || c.count > place.observations) {
+      throw Error(fmt::format("place model: word {} has count {} with {} observations", c.word,
+                              c.count, place.observations));
+    }
   }
-  return {correction, deviation};
 }
 
 void PlaceIndex::enterGroup(std::uint32_t m) {
   auto [it, inserted] = groups_.try_emplace(m);
   if (inserted) {
-    double sum = 0.0, squaredShift = 0.0, maxShift = 0.0;
-    for (WordId q = 0; q < model_.vocabularySize(); ++q) {
-      const double b = model_.termLog(q, false, false, model_.existence(q, m, 0));
-      sum += b;
-      if (m != 1) {
-        const double shift = b - model_.termLog(q, false, false, model_.existence(q, 1, 0));
-        squaredShift += shift * shift;
-        maxShift = std::max(maxShift, std::abs(shift));
-      }
-    }
+    double sum = 0.0;
+    for (WordId q = 0; q < model_.vocabularySize(); ++q)
+      sum += model_.termLog(q, false, false, model_.existence(q, m, 0));
     it->second.allAbsent = sum;
-    it->second.squaredShift = squaredShift;
-    it->second.maxShift = maxShift;
   }
   ++it->second.places;
 }
@@ -77,34 +74,14 @@ void PlaceIndex::changeBin(WordId q, std::uint32_t m, std::uint32_t n, int delta
     it = bins.end() - 1;
   }
   it->places = static_cast<std::uint32_t>(static_cast<int>(it->places) + delta);
-  const bool binsChanged = it->places == 0 || it->places == static_cast<std::uint32_t>(delta);
   if (it->places == 0) bins.erase(it);
-  if (!binsChanged) return;
-  double largest = 0.0;
-  for (const auto& b : bins) largest = std::max(largest, std::abs(absentCorrection(q, b.m, b.n)));
-  sumSquaredMaxCorrection_ += largest * largest - maxCorrection_[q] * maxCorrection_[q];
-  maxCorrection_[q] = largest;
-  maxAbsCorrection_ = std::max(maxAbsCorrection_, largest);
 }
 
 std::vector<PlaceIndex::Group> PlaceIndex::groups() const {
   std::vector<Group> out;
   for (const auto& [m, g] : groups_)
-    if (g.places > 0) out.push_back({m, g.places, g.allAbsent, g.squaredShift, g.maxShift});
+    if (g.places > 0) out.push_back({m, g.places, g.allAbsent});
   return out;
-}
-
-PlaceIndex::AbsentStatistics PlaceIndex::absentStatistics() const {
-  AbsentStatistics s;
-  s.sumSquaredDeviation = sumPlaceDeviation_;
-  for (const auto& [m, g] : groups_) {
-    s.sumSquaredDeviation += g.places * g.squaredShift;
-    if (g.places > 0) s.maxShift = std::max(s.maxShift, g.maxShift);
-  }
-  s.sumSquaredDeviation = std::max(0.0, s.sumSquaredDeviation);
-  s.maxAbsCorrection = maxAbsCorrection_;
-  s.sumSquaredMaxCorrection = std::max(0.0, sumSquaredMaxCorrection_);
-  return s;
 }
 
 void PlaceIndex::insertPosting(WordId q, PlaceId id, std::uint32_t count) {
@@ -121,24 +98,20 @@ void PlaceIndex::insertPosting(WordId q, PlaceId id, std::uint32_t count) {
 
 PlaceId PlaceIndex::add(PlaceModel place) {
   const PlaceId id = static_cast<PlaceId>(places_.size());
-  for (const auto& c : place.counts) {
-    if (c.word >= model_.vocabularySize()) throw Error("place model: word id out of range");
-  }
+  checkPlace(place);
   for (const auto& c : place.counts) {
     insertPosting(c.word, id, c.count);
     changeBin(c.word, place.observations, c.count, +1);
   }
   enterGroup(place.observations);
-  const auto [correction, deviation] = placeSums(place);
-  placeCorrection_.push_back(correction);
-  placeDeviation_.push_back(deviation);
-  sumPlaceDeviation_ += deviation;
+  placeCorrection_.push_back(allAbsentCorrection(place));
   observations_.push_back(place.observations);
   places_.push_back(std::move(place));
   return id;
 }
 
 void PlaceIndex::addObservation(PlaceId id, const Observation& z) {
+  validateObservation(z, model_.vocabularySize(), "observation folded into a place");
   PlaceModel& place = places_.at(id);
   for (const auto& c : place.counts) changeBin(c.word, place.observations, c.count, -1);
   leaveGroup(place.observations);
@@ -147,10 +120,7 @@ void PlaceIndex::addObservation(PlaceId id, const Observation& z) {
   enterGroup(place.observations);
   for (WordId q : z) insertPosting(q, id, place.countOf(q));
   for (const auto& c : place.counts) changeBin(c.word, place.observations, c.count, +1);
-  const auto [correction, deviation] = placeSums(place);
-  placeCorrection_[id] = correction;
-  sumPlaceDeviation_ += deviation - placeDeviation_[id];
-  placeDeviation_[id] = deviation;
+  placeCorrection_[id] = allAbsentCorrection(place);
 }
 
 void PlaceIndex::logLikelihoods(const Observation& z, std::vector<double>& out) const {
@@ -218,7 +188,8 @@ void PlaceIndex::logLikelihoods(std::span<const ActiveWord> active,
 }
 
 std::size_t PlaceIndex::memoryBytes() const {
-  std::size_t bytes = places_.size() * (sizeof(PlaceModel) + 2 * sizeof(double));
+  std::size_t bytes =
+      places_.size() * (sizeof(PlaceModel) + sizeof(double) + sizeof(std::uint32_t));
   for (const auto& p : places_) bytes += p.counts.capacity() * sizeof(WordCount);
   for (const auto& list : postings_) bytes += list.capacity() * sizeof(Posting);
   for (const auto& bins : histogram_) bytes += bins.capacity() * sizeof(WordBin);

@@ -5,29 +5,33 @@
 // most epsilon (Bennett's inequality for sums of symmetric variables, or Hoeffding's).
 //
 // How it sits on the exact sparse calculation (PlaceIndex):
-// - The race runs over the active words of the observation (present words and the absent
-//   children of present words) in information-gain order, Eq. 13. Every other word has its
-//   all-absent factor, whose sum per hypothesis is known in closed form (A(m) + C_i minus
-//   the active words' all-absent terms), so survivors are finished exactly in O(1) and the
-//   inactive words only enter the race as part of the remainder bound. This places all
-//   active words before the inactive ones; an inactive word's information gain,
-//   -ln p(z_q=0 | z_p=0), is small, so only low-information features move, and the bound
-//   holds for any order fixed before the hypotheses' values are seen.
-// - Per active word, places that saw it get a correction: through its postings list while
-//   many hypotheses are alive, by looking the word up in each survivor once few are.
-// - M and v over the remaining features come from the per-word (m, n) histograms of the
-//   indexes (exact distribution of d_q over the hypotheses) for the active words, and from
-//   per-index sums kept up to date as places change for the inactive ones (upper bounds:
-//   the variance is bounded by the mean squared deviation from b_q(1), which is tight when
-//   most places have one observation). Over-estimating M or v only makes the search more
-//   cautious.
+// - The inactive words (absent, with an absent parent) come first in the order, and are
+//   evaluated exactly and for free: per hypothesis their sum is A(m) minus the active
+//   words' all-absent terms, plus C_i minus the all-absent corrections of the active words
+//   the place holds (folded into each active word's correction). On real images the tail of
+//   absent words moves together with how many words a place holds, which breaks the
+//   independence Bennett's bound assumes when that tail is still to come (docs/RESULTS.md,
+//   Fig. 2); summing it exactly first removes it from the race.
+// - The active words (present words and the absent children of present words) then race
+//   in information-gain order (Eq. 13), or random order for the ablation. The bound holds
+//   for any order fixed before the hypotheses' values are seen.
+// - Per active word, places that saw it get a correction through its postings list,
+//   skipping discarded places; once so few survive that merging their word lists with the
+//   remaining active words is cheaper than the remaining postings, they are finished that
+//   way, exactly, with no further checks.
+// - M and v over the remaining active words come from the per-word (m, n) histograms of the
+//   indexes: the exact distribution of d_q over all places of the indexes (including the
+//   few a robot's exclusion window takes out of this query), computed once per query and
+//   not narrowed as hypotheses are dropped.
 // - Each hypothesis starts with its log prior, so the race is for the posterior.
 // - When the postings of the active words are too few to pay for the race's set-up (its
 //   per-word statistics and per-hypothesis state), the exact sparse calculation runs
 //   instead: the answer is then exact and SearchStatistics::raced is false.
 // - Discarded hypotheses get likelihood 0 (log -inf): with probability >= 1 - epsilon each
 //   would have ended more than C nats below the leader, so each discarded mass is at most
-//   e^-C of the leader's. The PDF is normalised over the survivors.
+//   e^-C of the leader's. The PDF is normalised over the survivors. Discarded sampling-set
+//   places count as 0 in the new-place mean, which lowers p(Z | L_new) by at most
+//   n_s e^-C of the leader's likelihood (4e-4 relative for 2,000 samples at C = 15).
 
 #include <cstdint>
 #include <limits>

@@ -18,7 +18,6 @@ namespace fabmap {
 double denseLogLikelihood(const ChowLiuTree& tree, const DetectorModel& detector, PlacePrior prior,
                           const PlaceModel& place, const Observation& z);
 
-
 // The paper's dense baseline at production speed: every word of every hypothesis, each
 // factor from ObservationModel's tables (one log per word and place), O(V) per place.
 class DenseScorer {

@@ -52,7 +52,7 @@ struct FilterParameters {
   // (half to the place made just before it by the same robot, half to the one made just
   // after), the rest stays (anchor's neighbour bias: 0.5).
   double neighbourBias = 0.5;
-  // Data association: a loop closes when the best place's posterior is at least this.
+  // Data association: a loop closes when the best place's posterior is at least this, in (0, 1].
   double loopThreshold = 0.99;
   // Places a robot made or updated in its last `excludeRecent` observations cannot close a
   // loop for it: consecutive images look alike without being a revisit.
@@ -74,7 +74,8 @@ struct FilterResult {
   // p(L_i | Z^k) for every place in the map at query time; 0 for excluded places.
   std::vector<double> posterior;
   double newPlacePosterior = 1.0;
-  // ln p(Z_k | L_i) for every place (excluded ones too) and for the new place.
+  // ln p(Z_k | L_i) per place (-inf where not computed: excluded places with the dense and
+  // bail-out methods, discarded ones with the bail-out) and for the new place.
   std::vector<double> logLikelihood;
   double newPlaceLogLikelihood = 0.0;
   SearchStatistics statistics;  // hypotheses, survivors, features evaluated, time

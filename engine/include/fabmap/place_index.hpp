@@ -68,16 +68,6 @@ class PlaceIndex {
     std::uint32_t m;       // observations of its places
     std::uint32_t places;  // how many places have m observations
     double allAbsent;      // A(m) = sum_q ln p(z_q = 0 | z_p = 0, theta_q(m, 0))
-    double squaredShift;   // sum_q (b_q(m) - b_q(1))^2, b_q(m) = ln p(z_q=0|z_p=0, theta_q(m, 0))
-    double maxShift;       // max_q |b_q(m) - b_q(1)|
-  };
-  // Bounds on the spread of the all-absent factors d_q = ln p(z_q=0 | z_p=0, L_i) over the
-  // places, for the remainder of a bail-out race; r_q(i) = d_q(i) - b_q(1).
-  struct AbsentStatistics {
-    double sumSquaredDeviation = 0;      // sum_i sum_q r_q(i)^2
-    double maxAbsCorrection = 0;         // >= max |d_q(i) - b_q(m_i)| over words the place saw
-    double sumSquaredMaxCorrection = 0;  // sum_q (max_i |d_q(i) - b_q(m_i)|)^2
-    double maxShift = 0;                 // max over groups of Group::maxShift
   };
 
   std::span<const Posting> postings(WordId q) const { return postings_[q]; }
@@ -87,23 +77,20 @@ class PlaceIndex {
   std::span<const WordBin> histogram(WordId q) const { return histogram_[q]; }
   double placeCorrection(PlaceId id) const { return placeCorrection_[id]; }
   std::vector<Group> groups() const;  // groups with at least one place, by m
-  AbsentStatistics absentStatistics() const;
 
  private:
   struct ObservationGroup {  // the places seen exactly m times
     double allAbsent = 0.0;
-    double squaredShift = 0.0;
-    double maxShift = 0.0;
     std::uint32_t places = 0;
   };
 
-  // C_i and the place's share of AbsentStatistics::sumSquaredDeviation beyond its group's.
-  std::pair<double, double> placeSums(const PlaceModel& place) const;
+  // C_i: the place's correction of the all-absent sum for the words it saw.
+  double allAbsentCorrection(const PlaceModel& place) const;
+  void checkPlace(const PlaceModel& place) const;  // throws Error
   void enterGroup(std::uint32_t m);
   void leaveGroup(std::uint32_t m);
   void insertPosting(WordId q, PlaceId id, std::uint32_t count);
   void changeBin(WordId q, std::uint32_t m, std::uint32_t n, int delta);
-  double absentCorrection(WordId q, std::uint32_t m, std::uint32_t n) const;
 
   const ObservationModel& model_;
   std::vector<PlaceModel> places_;
@@ -114,9 +101,6 @@ class PlaceIndex {
   std::vector<std::vector<Posting>> postings_;
   std::size_t postingsVolume_ = 0;
   std::vector<std::vector<WordBin>> histogram_;
-  std::vector<double> maxCorrection_;  // per word, max |c_q(m, n)| over its bins
-  double sumSquaredMaxCorrection_ = 0;
-  double maxAbsCorrection_ = 0;  // never decreases: an upper bound
   std::map<std::uint32_t, ObservationGroup> groups_;
 };
 
