@@ -308,8 +308,9 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
         static_cast<double>(postingsAfter[k + 1])) {
       break;
     }
-    // Check when the work since the last check pays for a pass over the survivors.
-    if (work < 2 * aliveTotal) continue;
+    // Check when the work since the last check pays several times for a pass over the
+    // survivors (an early check, with Delta still large, discards little).
+    if (work < 4 * aliveTotal) continue;
     work = 0;
     const double delta =
         bailoutThreshold(options_.policy, options_.epsilon, aliveTotal, suffixMax[k + 1],
