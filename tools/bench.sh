@@ -23,3 +23,7 @@ done
 
 echo "== Likelihood over a map, dense reference vs exact sparse"
 "$build/bench/likelihood_bench" --benchmark_counters_tabular=true
+
+echo "== Filter update: dense, full and bail-out (scale and anchor settings)"
+"$fabmap" --log-level warn bench --places 1000,2000,10000,100000 --queries 300 --dense-queries 3 \
+  --anchor --plot "$root/docs/images/update-time-vs-map-size.png"

@@ -11,6 +11,7 @@ PACKAGES=(
   libspdlog-dev libfmt-dev liblmdb-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev libyaml-cpp-dev libmatio-dev
+  time  # /usr/bin/time, for tools/bench.sh
   # Real photographs used to train the vocabulary (disjoint from the test sequence).
   opencv-doc
 )
