@@ -106,6 +106,12 @@ double logSumExp(const std::vector<double>& values) {
   return top + std::log(sum);
 }
 
+// ln of the mean of exp(values): p(Z | L_new) over the new-place hypotheses (one for the
+// mean-field place, n_s for sampling).
+double meanLogLikelihood(const std::vector<double>& values) {
+  return logSumExp(values) - std::log(static_cast<double>(values.size()));
+}
+
 }  // namespace
 
 LocationFilter::LocationFilter(const ObservationModel& model,
@@ -157,12 +163,8 @@ LocationFilter::RobotState& LocationFilter::robotState(const std::string& robot)
 
 double LocationFilter::newPlaceLogLikelihood(const std::vector<ActiveWord>& active) const {
   std::vector<double> ll;
-  if (parameters_.newPlace == NewPlaceMethod::MeanField) {
-    meanField_.logLikelihoods(active, ll);
-    return ll[0];
-  }
-  samples_.logLikelihoods(active, ll);
-  return logSumExp(ll) - std::log(static_cast<double>(ll.size()));
+  newPlaceIndex().logLikelihoods(active, ll);
+  return meanLogLikelihood(ll);
 }
 
 void LocationFilter::motionPrior(const RobotState& state) {
@@ -238,8 +240,7 @@ void LocationFilter::score(const Observation& z, const std::vector<double>& mapL
   }
   // p(Z | L_new): the mean over the sampling set (discarded samples count as 0), or the
   // mean-field place's.
-  r.newPlaceLogLikelihood =
-      logSumExp(newLogLikelihood) - std::log(static_cast<double>(newLogLikelihood.size()));
+  r.newPlaceLogLikelihood = meanLogLikelihood(newLogLikelihood);
   if (parameters_.method != LikelihoodMethod::Bailout) {
     r.statistics.hypotheses = r.statistics.survivors = hypotheses;
     r.statistics.meanFeatures = model_.vocabularySize();
