@@ -176,9 +176,8 @@ void LocationFilter::motionPrior(const RobotState& state) {
   // Motion model: spread the previous belief over each place and its temporal neighbours.
   moved_.assign(k, 0.0);
   const double stay = 1.0 - parameters_.neighbourBias, step = parameters_.neighbourBias / 2.0;
-  for (std::size_t j = 0; j < state.belief.size() && j < k; ++j) {
-    const double mass = state.belief[j];
-    if (mass <= 0.0) continue;
+  for (const auto& [j, mass] : state.belief) {
+    if (j >= k) continue;
     moved_[j] += stay * mass;
     moved_[meta_[j].previous] += step * mass;
     moved_[meta_[j].next] += step * mass;
@@ -249,8 +248,8 @@ void LocationFilter::score(const Observation& z, const std::vector<double>& mapL
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
 }
 
-PlaceId LocationFilter::appendPlace(RobotState& state, const Observation& z) {
-  const PlaceId id = places_.add(placeFromObservation(z));
+PlaceId LocationFilter::appendPlace(RobotState& state, PlaceModel place) {
+  const PlaceId id = places_.add(std::move(place));
   const PlaceId previous = state.hasCreated ? state.lastCreated : id;
   meta_.push_back({state.index, previous, id});
   if (state.hasCreated) meta_[previous].next = id;
@@ -261,7 +260,70 @@ PlaceId LocationFilter::appendPlace(RobotState& state, const Observation& z) {
 
 PlaceId LocationFilter::addPlace(const std::string& robot, const Observation& z) {
   validateObservation(z, model_.vocabularySize(), "observation");
-  return appendPlace(robotState(robot), z);
+  return appendPlace(robotState(robot), placeFromObservation(z));
+}
+
+PlaceId LocationFilter::restorePlace(const std::string& creator, PlaceModel place) {
+  return appendPlace(robotState(creator), std::move(place));  // the index checks the model
+}
+
+void LocationFilter::restoreRobot(const std::string& robot, const RobotSnapshot& snapshot) {
+  const std::size_t k = places_.size();
+  auto bad = [&](const std::string& what) {
+    return Error(fmt::format("state of robot '{}': {} (the map has {} places)", robot, what, k));
+  };
+  if (snapshot.belief.size() > kBeliefEntries)
+    throw bad(fmt::format("{} belief entries, at most {}", snapshot.belief.size(), kBeliefEntries));
+  for (std::size_t i = 0; i < snapshot.belief.size(); ++i) {
+    const auto [place, mass] = snapshot.belief[i];
+    if (place >= k) throw bad(fmt::format("belief on place {}", place));
+    if (i > 0 && place <= snapshot.belief[i - 1].first)
+      throw bad("belief places are not ascending and unique");
+    if (!(mass > 0.0 && mass <= 1.0)) throw bad(fmt::format("belief mass {}", mass));
+  }
+  if (snapshot.recent.size() > parameters_.excludeRecent)
+    throw bad(fmt::format("{} recent places, more than exclude_recent = {}",
+                          snapshot.recent.size(), parameters_.excludeRecent));
+  for (PlaceId id : snapshot.recent)
+    if (id >= k) throw bad(fmt::format("recent place {}", id));
+  if (snapshot.hasCreated && snapshot.lastCreated >= k)
+    throw bad(fmt::format("last created place {}", snapshot.lastCreated));
+  if (snapshot.hasCreated && robotNames_[meta_[snapshot.lastCreated].creator] != robot)
+    throw bad(fmt::format("last created place {} was made by another robot", snapshot.lastCreated));
+  RobotState& state = robotState(robot);
+  state.belief = snapshot.belief;
+  state.recent.assign(snapshot.recent.begin(), snapshot.recent.end());
+  state.hasCreated = snapshot.hasCreated;
+  state.lastCreated = snapshot.lastCreated;
+}
+
+std::optional<RobotSnapshot> LocationFilter::robot(const std::string& robot) const {
+  const auto it = robots_.find(robot);
+  if (it == robots_.end()) return std::nullopt;
+  const RobotState& state = it->second;
+  return RobotSnapshot{state.belief, {state.recent.begin(), state.recent.end()},
+                       state.hasCreated, state.lastCreated};
+}
+
+void LocationFilter::keepBelief(RobotState& state, const std::vector<double>& posterior,
+                                double newPlace) {
+  state.belief.clear();
+  const std::size_t k = posterior.size();
+  for (std::size_t j = 0; j <= k; ++j) {
+    const double mass = j < k ? posterior[j] : newPlace;
+    if (mass >= kBeliefFloor) state.belief.emplace_back(static_cast<PlaceId>(j), mass);
+  }
+  if (state.belief.size() > kBeliefEntries) {
+    // Largest masses first, ties by place id so that the choice is deterministic.
+    auto larger = [](const auto& a, const auto& b) {
+      return a.second != b.second ? a.second > b.second : a.first < b.first;
+    };
+    std::nth_element(state.belief.begin(),
+                     state.belief.begin() + static_cast<std::ptrdiff_t>(kBeliefEntries),
+                     state.belief.end(), larger);
+    state.belief.resize(kBeliefEntries);
+    std::sort(state.belief.begin(), state.belief.end());
+  }
 }
 
 FilterResult LocationFilter::process(const std::string& robot, const Observation& z,
@@ -321,12 +383,12 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
     r.decision = Decision::LoopClosure;
     r.place = r.best;
     places_.addObservation(r.best, z);
-    state->belief = r.posterior;
+    keepBelief(*state, r.posterior, 0.0);
   } else {
     r.decision = Decision::NewPlace;
-    r.place = appendPlace(*state, z);
-    state->belief = r.posterior;
-    state->belief.push_back(r.newPlacePosterior);  // the new place is where the robot is
+    r.place = appendPlace(*state, placeFromObservation(z));
+    // The new place (id k) is where the robot is.
+    keepBelief(*state, r.posterior, r.newPlacePosterior);
   }
   state->recent.push_back(r.place);
   while (state->recent.size() > parameters_.excludeRecent) state->recent.pop_front();

@@ -163,11 +163,29 @@ std::uint64_t fnv1a64(const void* data, std::size_t size) {
   return h;
 }
 
-void saveModel(const Model& model, const std::filesystem::path& path) {
+std::string serializeModel(const Model& model) {
   std::string payload;
-  if (!toProto(model).SerializeToString(&payload)) {
-    throw Error(fmt::format("cannot serialize the model for '{}'", path.string()));
+  if (!toProto(model).SerializeToString(&payload)) throw Error("cannot serialize the model");
+  return payload;
+}
+
+Model parseModel(std::string_view payload, const std::string& where) {
+  proto::Model m;
+  if (!m.ParseFromArray(payload.data(), static_cast<int>(payload.size()))) {
+    throw Error(fmt::format("{}: the payload is not a valid model record", where));
   }
+  return fromProto(m, where);
+}
+
+std::uint64_t modelId(const Model& model) {
+  const std::string payload = serializeModel(model);
+  return fnv1a64(payload.data(), payload.size());
+}
+
+std::string formatModelId(std::uint64_t id) { return fmt::format("{:016x}", id); }
+
+void saveModel(const Model& model, const std::filesystem::path& path) {
+  const std::string payload = serializeModel(model);
   std::string header(kMagic, sizeof kMagic);
   putU32(header, kEnvelopeVersion);
   putU32(header, 0);
@@ -219,11 +237,7 @@ Model loadModel(const std::filesystem::path& path) {
   if (fnv1a64(payload, length) != checksum) {
     throw Error(fmt::format("{} is corrupted: its checksum does not match its contents", where));
   }
-  proto::Model m;
-  if (!m.ParseFromArray(payload, static_cast<int>(length))) {
-    throw Error(fmt::format("{}: the payload is not a valid model record", where));
-  }
-  return fromProto(m, where);
+  return parseModel(std::string_view(payload, length), where);
 }
 
 }  // namespace fabmap

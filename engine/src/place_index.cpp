@@ -66,13 +66,15 @@ void PlaceIndex::leaveGroup(std::uint32_t m) {
 }
 
 void PlaceIndex::changeBin(WordId q, std::uint32_t m, std::uint32_t n, int delta) {
+  // Bins stay sorted by (m, n) so that the index is the same whatever order the places were
+  // built in: a map reloaded from storage then sums its bail-out statistics in the same
+  // order, and answers bit for bit like the map that was never closed.
   auto& bins = histogram_[q];
-  auto it = std::find_if(bins.begin(), bins.end(),
-                         [&](const WordBin& b) { return b.m == m && b.n == n; });
-  if (it == bins.end()) {
-    bins.push_back({m, n, 0});
-    it = bins.end() - 1;
-  }
+  auto it = std::lower_bound(bins.begin(), bins.end(), std::pair{m, n},
+                             [](const WordBin& b, std::pair<std::uint32_t, std::uint32_t> key) {
+                               return std::pair{b.m, b.n} < key;
+                             });
+  if (it == bins.end() || it->m != m || it->n != n) it = bins.insert(it, {m, n, 0});
   it->places = static_cast<std::uint32_t>(static_cast<int>(it->places) + delta);
   if (it->places == 0) bins.erase(it);
 }

@@ -4,8 +4,10 @@
 
 #include <cstdint>
 #include <deque>
+#include <optional>
 #include <string>
 #include <unordered_map>
+#include <utility>
 #include <vector>
 
 #include "fabmap/bailout_search.hpp"
@@ -86,6 +88,22 @@ struct FilterResult {
   PlaceId place = 0;  // the place created or updated by the decision
 };
 
+// A robot's filter state between observations: what a restarted map server needs to answer
+// the robot's next query exactly as if it had never stopped.
+struct RobotSnapshot {
+  // The robot's posterior after its last observation, sparse: ascending place ids, masses in
+  // (0, 1]. The filter keeps at most kBeliefEntries of the largest masses, none below
+  // kBeliefFloor; the mass left out joins the uniform share of the next prior (as the mass
+  // on excluded places does), so a diffuse belief costs neither memory nor storage.
+  std::vector<std::pair<PlaceId, double>> belief;
+  std::vector<PlaceId> recent;  // places made or updated by its last observations, oldest first
+  bool hasCreated = false;
+  PlaceId lastCreated = 0;  // the last place this robot made
+  bool operator==(const RobotSnapshot&) const = default;
+};
+inline constexpr std::size_t kBeliefEntries = 1024;
+inline constexpr double kBeliefFloor = 1e-12;
+
 class LocationFilter {
  public:
   // `model` must outlive the filter. Sampling-set observations must be valid for it.
@@ -97,6 +115,15 @@ class LocationFilter {
 
   // Adds `z` as a new place made by `robot` without scoring it (bulk loading, benchmarks).
   PlaceId addPlace(const std::string& robot, const Observation& z);
+  // Appends a place with its whole model, made by `creator` (reloading a stored map: call in
+  // place-id order, then restoreRobot for each robot). Throws Error on an invalid model.
+  PlaceId restorePlace(const std::string& creator, PlaceModel place);
+  // Replaces a robot's state; throws Error when it names places the map does not have.
+  void restoreRobot(const std::string& robot, const RobotSnapshot& snapshot);
+  // The state of a robot that changed the map; nullopt for one that never did.
+  std::optional<RobotSnapshot> robot(const std::string& robot) const;
+  std::vector<std::string> robotNames() const { return robotNames_; }
+
   // Switches how likelihoods are computed; the map and the robots' states stay.
   void setLikelihoodMethod(LikelihoodMethod method) { parameters_.method = method; }
 
@@ -115,14 +142,16 @@ class LocationFilter {
   };
   struct RobotState {
     std::uint32_t index = 0;
-    std::vector<double> belief;  // posterior over places after its last observation
+    std::vector<std::pair<PlaceId, double>> belief;  // see RobotSnapshot::belief
     std::deque<PlaceId> recent;  // places made or updated by its last observations
     bool hasCreated = false;
     PlaceId lastCreated = 0;  // the last place this robot made
   };
 
   RobotState& robotState(const std::string& robot);
-  PlaceId appendPlace(RobotState& state, const Observation& z);
+  PlaceId appendPlace(RobotState& state, PlaceModel place);
+  // Keeps the largest masses of a posterior over k places (+ the new place's at index k).
+  void keepBelief(RobotState& state, const std::vector<double>& posterior, double newPlace);
   // Fills prior_ (over places, summing to 1 over the eligible ones) from eligible_.
   void motionPrior(const RobotState& state);
   // Fills r.logLikelihood, r.newPlaceLogLikelihood and r.statistics.

@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "fabmap/chow_liu_tree.hpp"
@@ -40,5 +41,14 @@ void saveModel(const Model& model, const std::filesystem::path& path);
 Model loadModel(const std::filesystem::path& path);
 
 std::uint64_t fnv1a64(const void* data, std::size_t size);
+
+// The model as a fabmap.proto.Model payload (what a model file and a database hold), and back.
+std::string serializeModel(const Model& model);
+Model parseModel(std::string_view payload, const std::string& where);  // throws Error
+
+// The model's content hash (FNV-1a 64 of its payload): the vocabulary id by which clients,
+// servers and databases check that word ids mean the same thing to all of them.
+std::uint64_t modelId(const Model& model);
+std::string formatModelId(std::uint64_t id);  // 16 hex digits
 
 }  // namespace fabmap

@@ -60,7 +60,7 @@ class PlaceIndex {
     PlaceId place;
     std::uint32_t count;  // n_q of that place
   };
-  // How many places saw word q exactly n times in m observations.
+  // How many places saw word q exactly n times in m observations (sorted by m, then n).
   struct WordBin {
     std::uint32_t m, n, places;
   };
@@ -96,8 +96,6 @@ class PlaceIndex {
   std::vector<PlaceModel> places_;
   std::vector<std::uint32_t> observations_;  // places_[i].observations
   std::vector<double> placeCorrection_;      // C_i
-  std::vector<double> placeDeviation_;       // sum_{q in i} (shift_q + c_q)^2 - shift_q^2
-  double sumPlaceDeviation_ = 0;
   std::vector<std::vector<Posting>> postings_;
   std::size_t postingsVolume_ = 0;
   std::vector<std::vector<WordBin>> histogram_;
