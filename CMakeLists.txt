@@ -24,6 +24,7 @@ enable_testing()
 
 add_subdirectory(idl)
 add_subdirectory(engine)
+add_subdirectory(storage)
 add_subdirectory(cli)
 add_subdirectory(bench)
 add_subdirectory(tests)

@@ -12,5 +12,6 @@ void addRunCommands(CLI::App& app);  // run and eval
 void addSimulateCommand(CLI::App& app);
 void addBenchCommand(CLI::App& app);
 void addExplainCommand(CLI::App& app);
+void addDbCommand(CLI::App& app);  // db stats|check|export|import|backup
 
 }  // namespace fabmap::cli

@@ -25,6 +25,7 @@ int main(int argc, char** argv) {
   fabmap::cli::addSimulateCommand(app);
   fabmap::cli::addBenchCommand(app);
   fabmap::cli::addExplainCommand(app);
+  fabmap::cli::addDbCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

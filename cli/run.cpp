@@ -11,6 +11,7 @@
 #include "commands.hpp"
 #include "fabmap/evaluation.hpp"
 #include "fabmap/location_filter.hpp"
+#include "fabmap/persistent_map.hpp"
 #include "fabmap/progress.hpp"
 #include "parameters.hpp"
 #include "sequence.hpp"
@@ -22,6 +23,11 @@ namespace {
 struct RunOptions {
   std::string model, images, words, out, decisions, mode = "loop-closure", robot = "robot";
   std::size_t top = 0;
+  // Persistence: the map lives in this database; observation k of the sequence is the
+  // robot's sequence number k, so a second run over the same sequence resumes it.
+  std::string db, durability = "synced";
+  std::size_t start = 0;
+  std::optional<std::size_t> stop;
   std::vector<std::string> extensions;
   // eval only
   std::string groundTruth, report, plot, label, compare;
@@ -40,19 +46,56 @@ struct SequenceRun {
   std::vector<QueryRecord> queries;
   std::vector<std::vector<std::size_t>> placeImages;  // images folded into each place
   std::vector<double> updateMs;
+  std::shared_ptr<PersistentMap> map;  // with --db
+  std::size_t first = 0;               // sequence index of queries[0] (--start)
 };
 
 SequenceRun loadSequence(const RunOptions& o) {
   SequenceRun run;
-  run.model = loadModel(o.model);
+  std::unique_ptr<PlaceStore> store;
+  if (!o.db.empty()) {
+    StoreOptions options;
+    options.durability = parseDurability(o.durability);
+    std::optional<Model> given;
+    if (!o.model.empty()) given = loadModel(o.model);
+    store = openOrCreateStore(o.db, given, options);
+    run.model = store->model();
+  } else {
+    if (o.model.empty()) throw Error("give the model as --model FILE (or a database as --db)");
+    run.model = loadModel(o.model);
+  }
   run.parameters = o.parameters.applyTo(run.model.parameters);
+  if (store) run.map = std::make_shared<PersistentMap>(std::move(store), run.parameters);
   run.sequence = o.images.empty() ? readWordSequence(run.model, o.words)
                                   : quantizeImages(run.model, o.images, o.extensions,
                                                    {std::filesystem::path(o.groundTruth)});
   return run;
 }
 
-// Runs run.sequence through a new filter; fills the queries and places of `run`.
+// A stored answer as a filter result: the top places only (what a repeat request gets).
+FilterResult storedResult(const StoredResult& s) {
+  FilterResult r;
+  r.decision = s.decision;
+  r.place = s.place;
+  r.hasBest = s.hasBest;
+  r.best = s.best;
+  r.bestPosterior = s.bestPosterior;
+  r.newPlacePosterior = s.newPlacePosterior;
+  for (const auto& [place, p] : s.top) {
+    if (place >= r.posterior.size()) r.posterior.resize(place + 1, 0.0);
+    r.posterior[place] = p;
+  }
+  r.statistics.hypotheses = s.hypotheses;
+  r.statistics.survivors = s.survivors;
+  r.statistics.meanFeatures = s.meanFeatures;
+  r.statistics.raced = s.raced;
+  r.statistics.milliseconds = s.milliseconds;
+  return r;
+}
+
+// Runs run.sequence through a new filter, or through run.map (then observations before
+// --start are skipped, those already stored give their stored answers); fills the queries
+// and places of `run`.
 void runFilter(const RunOptions& o, SequenceRun& run) {
   run.queries.clear();
   run.placeImages.clear();
@@ -60,27 +103,54 @@ void runFilter(const RunOptions& o, SequenceRun& run) {
   const Association mode = parseAssociation(o.mode);
   const ObservationModel observationModel(run.model.tree, run.parameters.detector,
                                           run.parameters.placePrior);
-  LocationFilter filter(observationModel, run.model.samplingSet, run.parameters.filter);
-  spdlog::info("running {} observations, mode {}, new place by {}",
-               run.sequence.observations.size(), toString(mode),
-               toString(run.parameters.filter.newPlace));
-  ProgressBar bar("filter", run.sequence.observations.size());
-  for (std::size_t k = 0; k < run.sequence.observations.size(); ++k) {
+  std::optional<LocationFilter> filter;
+  if (run.map) {
+    // Images of this robot already in the map: its sequence numbers are image indexes.
+    const auto& map = *run.map;
+    run.placeImages.resize(map.filter().places().size());
+    map.store().forEachObservation([&](const StoredObservation& s) {
+      if (s.robot == o.robot && s.result.place < run.placeImages.size())
+        run.placeImages[s.result.place].push_back(s.sequence);
+    });
+  } else {
+    filter.emplace(observationModel, run.model.samplingSet, run.parameters.filter);
+  }
+  const std::size_t n = run.sequence.observations.size();
+  const std::size_t stop = std::min(n, o.stop.value_or(n));
+  if (o.start > stop) throw Error(fmt::format("--start {} is after --stop {}", o.start, stop));
+  spdlog::info("running observations {}..{} of {}, mode {}, new place by {}{}", o.start, stop, n,
+               toString(mode), toString(run.parameters.filter.newPlace),
+               run.map ? fmt::format(", map in '{}'", o.db) : "");
+  run.first = o.start;
+  ProgressBar bar("filter", stop - o.start);
+  for (std::size_t k = o.start; k < stop; ++k) {
     const auto start = std::chrono::steady_clock::now();
-    FilterResult r = filter.process(o.robot, run.sequence.observations[k], mode);
+    FilterResult r;
+    bool repeated = false;
+    if (run.map) {
+      MapAnswer a = run.map->process(o.robot, k, run.sequence.observations[k], mode);
+      repeated = a.repeated;
+      r = repeated ? storedResult(a.observation.result) : std::move(*a.result);
+    } else {
+      r = filter->process(o.robot, run.sequence.observations[k], mode);
+    }
     const double ms =
         std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
-    if (r.decision == Decision::NewPlace) run.placeImages.push_back({k});
-    if (r.decision == Decision::LoopClosure) {
-      run.placeImages[r.place].push_back(k);
+    if (r.place >= run.placeImages.size()) run.placeImages.resize(r.place + 1);
+    auto& images = run.placeImages[r.place];
+    if (!repeated) images.push_back(k);
+    if (r.decision == Decision::LoopClosure && !repeated) {
       spdlog::info("{}: loop closure with place {} (image {}), p = {:.4f}", run.sequence.names[k],
-                   r.place, run.sequence.names[run.placeImages[r.place].front()], r.bestPosterior);
+                   r.place, images.front() < n ? run.sequence.names[images.front()] : "?",
+                   r.bestPosterior);
     }
     run.updateMs.push_back(ms);
     run.queries.push_back({std::move(r), ms});
-    bar.update(k + 1);
+    bar.update(k + 1 - o.start);
   }
   bar.finish();
+  if (run.map && run.map->store().options().durability == Durability::Batched)
+    run.map->store().sync();
 }
 
 SequenceRun runSequence(const RunOptions& o) {
@@ -103,8 +173,9 @@ void writePdf(const SequenceRun& run, const std::string& path, std::size_t top) 
       ids.resize(top);
       std::sort(ids.begin(), ids.end());
     }
-    for (PlaceId i : ids) out.print("{},{},{:.9g}\n", k, i, r.posterior[i]);
-    out.print("{},new,{:.9g}\n", k, r.newPlacePosterior);
+    // Shortest exact form: PDFs of two runs compare equal only when they are bit for bit.
+    for (PlaceId i : ids) out.print("{},{},{}\n", k + run.first, i, r.posterior[i]);
+    out.print("{},new,{}\n", k + run.first, r.newPlacePosterior);
   }
 }
 
@@ -113,7 +184,8 @@ void writeDecisions(const SequenceRun& run, const std::string& path) {
   out.print("query,image,decision,place,best_place,best_posterior,new_place_posterior,update_ms\n");
   for (std::size_t k = 0; k < run.queries.size(); ++k) {
     const FilterResult& r = run.queries[k].result;
-    out.print("{},{},{},{},{},{:.9g},{:.9g},{:.4f}\n", k, run.sequence.names[k],
+    out.print("{},{},{},{},{},{:.9g},{:.9g},{:.4f}\n", k + run.first,
+              run.sequence.names[k + run.first],
               toString(r.decision), r.place, r.hasBest ? std::to_string(r.best) : "",
               r.hasBest ? r.bestPosterior : 0.0, r.newPlacePosterior, run.queries[k].updateMs);
   }
@@ -277,7 +349,15 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
 }
 
 void addSequenceOptions(CLI::App* c, RunOptions& o, bool requireOut) {
-  c->add_option("--model", o.model, "model file")->required();
+  c->add_option("--model", o.model,
+                "model file (with --db: needed to create the database; checked against it)");
+  c->add_option("--db", o.db,
+                "place database folder: the map is stored there and resumed from it "
+                "(observation k is sequence number k of --robot)");
+  c->add_option("--durability", o.durability,
+                "with --db: synced (each commit on disk before the next query) or batched")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"synced", "batched"}));
   auto* images = c->add_option("--images", o.images, "folder of images (natural file-name order)");
   auto* words = c->add_option("--words", o.words, "word file of the sequence");
   c->add_option("--ext", o.extensions,
@@ -311,6 +391,8 @@ void addRunCommands(CLI::App& app) {
   auto run = std::make_shared<RunOptions>();
   auto* r = app.add_subcommand("run", "run a sequence through the filter and write its PDFs");
   addSequenceOptions(r, *run, true);
+  r->add_option("--start", run->start, "first observation to run (0-based)");
+  r->add_option("--stop", run->stop, "run observations before this index only");
   r->callback([run] {
     checkSequenceSource(*run);
     const SequenceRun result = runSequence(*run);
@@ -336,6 +418,8 @@ void addRunCommands(CLI::App& app) {
       ->check(CLI::IsMember({"dense", "full", "bailout"}));
   e->callback([ev] {
     checkSequenceSource(*ev);
+    if (!ev->db.empty() && !ev->compare.empty())
+      throw Error("--compare runs the sequence twice and cannot share one --db");
     SequenceRun result = runSequence(*ev);
     if (!ev->out.empty()) writePdf(result, ev->out, ev->top);
     if (!ev->decisions.empty()) writeDecisions(result, ev->decisions);

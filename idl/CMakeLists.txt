@@ -1,5 +1,5 @@
-# Protobuf schemas of the files the engine writes (model files).
-add_library(fabmap_proto STATIC model.proto)
+# Protobuf schemas of the files the engine writes (model files) and of the place database.
+add_library(fabmap_proto STATIC model.proto store.proto)
 protobuf_generate(TARGET fabmap_proto LANGUAGE cpp)
 target_include_directories(fabmap_proto PUBLIC ${CMAKE_CURRENT_BINARY_DIR})
 target_link_libraries(fabmap_proto PUBLIC protobuf::libprotobuf)

@@ -1,0 +1,124 @@
+// fabmap db stats|check|export|import|backup: the place database without a server.
+
+#include <fmt/chrono.h>
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include "commands.hpp"
+#include "fabmap/place_store.hpp"
+
+namespace fabmap::cli {
+
+namespace {
+
+StoreOptions readOnly() {
+  StoreOptions options;
+  options.readOnly = true;
+  return options;
+}
+
+std::string formatTime(std::uint64_t ns) {
+  const std::time_t seconds = static_cast<std::time_t>(ns / 1000000000ull);
+  return fmt::format("{:%Y-%m-%d %H:%M:%S} UTC", fmt::gmtime(seconds));
+}
+
+void printStats(const std::string& path, bool json) {
+  const auto store = PlaceStore::open(path, readOnly());
+  const StoreStats s = store->stats();
+  if (json) {
+    fmt::print(
+        "{{\"path\": \"{}\", \"schema_version\": {}, \"model_id\": \"{}\", "
+        "\"created_unix_ns\": {}, \"vocabulary_size\": {}, \"places\": {}, "
+        "\"place_observations\": {}, \"observations\": {}, \"robots\": {}, \"file_bytes\": {}, "
+        "\"used_bytes\": {}, \"transaction\": {}}}\n",
+        path, s.schemaVersion, formatModelId(s.modelId), s.createdNs, s.vocabularySize, s.places,
+        s.placeObservations, s.observations, s.robots, s.fileBytes, s.usedBytes,
+        s.transactionId);
+    return;
+  }
+  fmt::print("database        {}\n", path);
+  fmt::print("schema version  {}\n", s.schemaVersion);
+  fmt::print("model id        {} (V = {})\n", formatModelId(s.modelId), s.vocabularySize);
+  fmt::print("created         {} by {}\n", formatTime(s.createdNs), s.createdBy);
+  fmt::print("places          {} ({} observations folded in)\n", s.places, s.placeObservations);
+  fmt::print("observations    {}\n", s.observations);
+  fmt::print("robots          {}\n", s.robots);
+  store->forEachRobot([](const StoredRobot& r) {
+    fmt::print("  {:<14}{} observations, last sequence {}\n", r.name, r.observations,
+               r.lastSequence);
+  });
+  fmt::print("size            {:.1f} MiB used of a {:.1f} MiB file, transaction {}\n",
+             static_cast<double>(s.usedBytes) / (1 << 20),
+             static_cast<double>(s.fileBytes) / (1 << 20), s.transactionId);
+}
+
+void runCheck(const std::string& path) {
+  const auto store = PlaceStore::open(path, readOnly());
+  const CheckReport report = store->check();
+  for (const auto& problem : report.problems) fmt::print("problem: {}\n", problem);
+  if (!report.ok()) {
+    throw Error(fmt::format("database '{}' failed its check: {} problem(s){}", path,
+                            report.problems.size(),
+                            report.problems.size() >= 100 ? " (first 100 shown)" : ""));
+  }
+  fmt::print("ok: {} places, {} observations, {} robots; every place equals the fold of its "
+             "observations\n",
+             report.counts.places, report.counts.observations, report.counts.robots);
+}
+
+}  // namespace
+
+void addDbCommand(CLI::App& app) {
+  auto* db = app.add_subcommand("db", "inspect, check, export, import or back up a place database");
+  db->require_subcommand(1);
+
+  auto path = std::make_shared<std::string>();
+  auto json = std::make_shared<bool>(false);
+  auto* stats = db->add_subcommand("stats", "what the database holds");
+  stats->add_option("DB", *path, "database folder")->required();
+  stats->add_flag("--json", *json, "one JSON object");
+  stats->callback([path, json] { printStats(*path, *json); });
+
+  auto* check = db->add_subcommand(
+      "check", "parse every record and cross-check them (exit status 1 on any problem)");
+  check->add_option("DB", *path, "database folder")->required();
+  check->callback([path] { runCheck(*path); });
+
+  auto file = std::make_shared<std::string>();
+  auto format = std::make_shared<std::string>("binary");
+  auto* exp = db->add_subcommand("export", "write every record to a portable file");
+  exp->add_option("DB", *path, "database folder")->required();
+  exp->add_option("FILE", *file, "export file to write")->required();
+  exp->add_option("--format", *format, "binary (what import reads) or jsonl (for people and jq)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"binary", "jsonl"}));
+  exp->callback([path, file, format] {
+    const auto store = PlaceStore::open(*path, readOnly());
+    const RecordCounts n = exportStore(*store, *file, parseExportFormat(*format));
+    spdlog::info("exported {} places, {} observations, {} robots to '{}'", n.places,
+                 n.observations, n.robots, *file);
+  });
+
+  auto* imp = db->add_subcommand("import", "build a new database from an export file");
+  imp->add_option("FILE", *file, "binary export file")->required();
+  imp->add_option("DB", *path, "database folder to create (must not hold a database)")
+      ->required();
+  imp->callback([path, file] {
+    const RecordCounts n = importStore(*file, *path);
+    spdlog::info("imported {} places, {} observations, {} robots into '{}' (checked)", n.places,
+                 n.observations, n.robots, *path);
+  });
+
+  auto target = std::make_shared<std::string>();
+  auto* backup = db->add_subcommand(
+      "backup", "consistent hot copy (safe while a server writes), compacted");
+  backup->add_option("DB", *path, "database folder")->required();
+  backup->add_option("FOLDER", *target, "empty or new folder for the copy")->required();
+  backup->callback([path, target] {
+    const auto store = PlaceStore::open(*path, readOnly());
+    store->backup(*target);
+    spdlog::info("backed up '{}' to '{}'", *path, *target);
+  });
+}
+
+}  // namespace fabmap::cli

@@ -1,0 +1,76 @@
+#pragma once
+// The engine's map kept in a PlaceStore: every map-changing observation is committed before
+// its answer is returned, and opening the store rebuilds the filter (places, robot states)
+// so that the next query is answered exactly as by a map that was never closed.
+//
+// Sequence rule: a robot's map-changing observations carry increasing sequence numbers.
+// A repeated (robot, sequence) returns the stored answer and changes nothing (so clients
+// may retry); a sequence number at or below the robot's last that was never stored is an
+// Error. Localize-only queries are neither stored nor sequence-checked.
+// Not thread-safe: one caller at a time (the server serialises requests).
+
+#include <filesystem>
+#include <memory>
+#include <optional>
+#include <string>
+#include <unordered_map>
+
+#include "fabmap/place_store.hpp"
+
+namespace fabmap {
+
+struct MapAnswer {
+  StoredObservation observation;  // as stored (localize-only: as it would have been)
+  bool repeated = false;          // the stored answer of an earlier identical request
+  std::optional<FilterResult> result;  // the whole PDF, when computed by this call
+};
+
+struct MapLoadStatistics {
+  std::size_t places = 0, robots = 0;
+  double milliseconds = 0.0;
+};
+
+// Opens the database in `folder`; creates it for `model` when there is none. When both
+// exist, the database's model must be `model` (same id).
+std::unique_ptr<PlaceStore> openOrCreateStore(const std::filesystem::path& folder,
+                                              const std::optional<Model>& model,
+                                              const StoreOptions& options = {});
+
+class PersistentMap {
+ public:
+  // The filter uses `parameters` (usually the stored model's, with overrides applied).
+  PersistentMap(std::unique_ptr<PlaceStore> store, const ModelParameters& parameters,
+                std::size_t topPlaces = 10);
+
+  MapAnswer process(const std::string& robot, std::uint64_t sequence, const Observation& z,
+                    Association mode, std::uint64_t stampNs = 0);
+
+  const LocationFilter& filter() const { return *filter_; }
+  LocationFilter& filter() { return *filter_; }
+  PlaceStore& store() { return *store_; }
+  const PlaceStore& store() const { return *store_; }
+  const ModelParameters& parameters() const { return parameters_; }
+  const MapLoadStatistics& loadStatistics() const { return load_; }
+  // The last stored sequence number of `robot`, if it has stored any.
+  std::optional<std::uint64_t> lastSequence(const std::string& robot) const;
+
+ private:
+  struct RobotProgress {
+    std::uint64_t lastSequence = 0;
+    std::uint64_t observations = 0;
+  };
+  // Builds the filter from the store (at open, and after a failed commit so that memory
+  // never holds what the disk does not).
+  void load();
+
+  std::unique_ptr<PlaceStore> store_;
+  ModelParameters parameters_;
+  std::size_t topPlaces_;
+  std::unique_ptr<ObservationModel> model_;
+  std::unique_ptr<LocationFilter> filter_;
+  std::vector<std::uint64_t> placeCreatedNs_;
+  std::unordered_map<std::string, RobotProgress> robots_;
+  MapLoadStatistics load_;
+};
+
+}  // namespace fabmap

@@ -1,0 +1,166 @@
+#include "fabmap/persistent_map.hpp"
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+#include <algorithm>
+#include <chrono>
+
+#include "records.hpp"
+
+namespace fabmap {
+
+std::unique_ptr<PlaceStore> openOrCreateStore(const std::filesystem::path& folder,
+                                              const std::optional<Model>& model,
+                                              const StoreOptions& options) {
+  if (PlaceStore::exists(folder)) {
+    std::optional<std::uint64_t> expected;
+    if (model) expected = modelId(*model);
+    return PlaceStore::open(folder, options, expected);
+  }
+  if (!model)
+    throw StoreError(fmt::format(
+        "no place database in '{}', and no model to create one with (give --model)",
+        folder.string()));
+  return PlaceStore::create(folder, *model, options);
+}
+
+PersistentMap::PersistentMap(std::unique_ptr<PlaceStore> store, const ModelParameters& parameters,
+                             std::size_t topPlaces)
+    : store_(std::move(store)), parameters_(parameters), topPlaces_(topPlaces) {
+  model_ = std::make_unique<ObservationModel>(store_->model().tree, parameters_.detector,
+                                              parameters_.placePrior);
+  load();
+}
+
+void PersistentMap::load() {
+  const auto start = std::chrono::steady_clock::now();
+  filter_.reset();
+  auto filter = std::make_unique<LocationFilter>(*model_, store_->model().samplingSet,
+                                                 parameters_.filter);
+  std::vector<std::uint64_t> created;
+  store_->forEachPlace([&](const StoredPlace& p) {
+    if (p.id != created.size())
+      throw StoreError(fmt::format("place database '{}': place {} is missing (next is {})",
+                                   store_->path().string(), created.size(), p.id));
+    try {
+      filter->restorePlace(p.creator, p.model);
+    } catch (const Error& e) {
+      throw StoreError(fmt::format("place database '{}', place {}: {}", store_->path().string(),
+                                   p.id, e.what()));
+    }
+    created.push_back(p.createdNs);
+  });
+  std::unordered_map<std::string, RobotProgress> robots;
+  store_->forEachRobot([&](const StoredRobot& r) {
+    try {
+      filter->restoreRobot(r.name, r.state);
+    } catch (const Error& e) {
+      throw StoreError(fmt::format("place database '{}': {}", store_->path().string(), e.what()));
+    }
+    robots[r.name] = {r.lastSequence, r.observations};
+  });
+  filter_ = std::move(filter);
+  placeCreatedNs_ = std::move(created);
+  robots_ = std::move(robots);
+  load_.places = placeCreatedNs_.size();
+  load_.robots = robots_.size();
+  load_.milliseconds =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  spdlog::info("loaded {} places and {} robots from '{}' in {:.0f} ms", load_.places,
+               load_.robots, store_->path().string(), load_.milliseconds);
+}
+
+std::optional<std::uint64_t> PersistentMap::lastSequence(const std::string& robot) const {
+  const auto it = robots_.find(robot);
+  if (it == robots_.end()) return std::nullopt;
+  return it->second.lastSequence;
+}
+
+MapAnswer PersistentMap::process(const std::string& robot, std::uint64_t sequence,
+                                 const Observation& z, Association mode, std::uint64_t stampNs) {
+  records::validateRobotName(robot);
+  validateObservation(z, store_->model().vocabularySize(), "observation");
+  MapAnswer answer;
+  const bool changesMap = mode != Association::LocalizeOnly;
+  const auto known = robots_.find(robot);
+  if (changesMap && known != robots_.end() && sequence <= known->second.lastSequence) {
+    if (auto stored = store_->findObservation(robot, sequence)) {
+      if (stored->words != z)
+        spdlog::warn("robot '{}' repeated sequence {} with different words: the stored answer "
+                     "stands", robot, sequence);
+      answer.observation = std::move(*stored);
+      answer.repeated = true;
+      return answer;
+    }
+    throw Error(fmt::format(
+        "robot '{}': sequence number {} is not after its last ({}) and was never stored",
+        robot, sequence, known->second.lastSequence));
+  }
+
+  FilterResult r = filter_->process(robot, z, mode);
+  StoredObservation& o = answer.observation;
+  o.robot = robot;
+  o.sequence = sequence;
+  o.mode = mode;
+  o.words = z;
+  o.stampNs = stampNs;
+  o.receivedNs = unixNowNs();
+  StoredResult& s = o.result;
+  s.decision = r.decision;
+  s.place = r.place;
+  s.hasBest = r.hasBest;
+  s.best = r.best;
+  s.bestPosterior = r.bestPosterior;
+  s.newPlacePosterior = r.newPlacePosterior;
+  s.hypotheses = r.statistics.hypotheses;
+  s.survivors = r.statistics.survivors;
+  s.meanFeatures = r.statistics.meanFeatures;
+  s.milliseconds = r.statistics.milliseconds;
+  s.raced = r.statistics.raced;
+  {
+    std::vector<PlaceId> ids;
+    for (PlaceId j = 0; j < r.posterior.size(); ++j)
+      if (r.posterior[j] > 0.0) ids.push_back(j);
+    const std::size_t n = std::min(topPlaces_, ids.size());
+    std::partial_sort(ids.begin(), ids.begin() + static_cast<std::ptrdiff_t>(n), ids.end(),
+                      [&](PlaceId a, PlaceId b) {
+                        return r.posterior[a] != r.posterior[b] ? r.posterior[a] > r.posterior[b]
+                                                                : a < b;
+                      });
+    for (std::size_t i = 0; i < n; ++i) s.top.emplace_back(ids[i], r.posterior[ids[i]]);
+  }
+  if (r.decision != Decision::None) s.placeCreator = filter_->creatorOf(r.place);
+
+  if (changesMap) {
+    MapChange change;
+    change.observation = o;
+    change.place.id = r.place;
+    change.place.creator = s.placeCreator;
+    change.place.model = filter_->places().place(r.place);
+    change.place.updatedNs = o.receivedNs;
+    change.place.createdNs =
+        r.place < placeCreatedNs_.size() ? placeCreatedNs_[r.place] : o.receivedNs;
+    RobotProgress progress = known != robots_.end() ? known->second : RobotProgress{};
+    progress.lastSequence = sequence;
+    ++progress.observations;
+    change.robot.name = robot;
+    change.robot.lastSequence = progress.lastSequence;
+    change.robot.observations = progress.observations;
+    change.robot.state = filter_->robot(robot).value();
+    change.robot.updatedNs = o.receivedNs;
+    try {
+      store_->commit(change);
+    } catch (const Error& e) {
+      spdlog::error("commit of robot '{}' sequence {} failed ({}); reloading the map from '{}'",
+                    robot, sequence, e.what(), store_->path().string());
+      load();  // the filter already holds the change: take it back
+      throw;
+    }
+    if (r.place >= placeCreatedNs_.size()) placeCreatedNs_.push_back(o.receivedNs);
+    robots_[robot] = progress;
+  }
+  answer.result = std::move(r);
+  return answer;
+}
+
+}  // namespace fabmap

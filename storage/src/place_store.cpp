@@ -1,0 +1,401 @@
+#include "fabmap/place_store.hpp"
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+#include <map>
+
+#include "records.hpp"
+
+namespace fabmap {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr const char* kInfoKey = "info";
+constexpr const char* kModelKey = "model";
+
+std::size_t fileSize(const fs::path& file) {
+  std::error_code ec;
+  const auto size = fs::file_size(file, ec);
+  return ec ? 0 : static_cast<std::size_t>(size);
+}
+
+}  // namespace
+
+std::uint64_t unixNowNs() {
+  return static_cast<std::uint64_t>(std::chrono::duration_cast<std::chrono::nanoseconds>(
+                                        std::chrono::system_clock::now().time_since_epoch())
+                                        .count());
+}
+
+Durability parseDurability(const std::string& name) {
+  if (name == "synced") return Durability::Synced;
+  if (name == "batched") return Durability::Batched;
+  throw Error(fmt::format("unknown durability '{}' (expected synced or batched)", name));
+}
+
+std::string toString(Durability durability) {
+  return durability == Durability::Synced ? "synced" : "batched";
+}
+
+bool PlaceStore::exists(const fs::path& folder) { return fs::exists(folder / "data.mdb"); }
+
+PlaceStore::PlaceStore(const fs::path& folder, const StoreOptions& options)
+    : path_(folder), options_(options) {
+  if (options.readOnly && !exists(folder))
+    throw StoreError(fmt::format("no place database in '{}' (no data.mdb)", folder.string()));
+  lmdb::EnvOptions env;
+  env.readOnly = options.readOnly;
+  env.noSync = options.durability == Durability::Batched;
+  env.mapSize = options.mapSize;
+  try {
+    env_ = std::make_unique<lmdb::Env>(folder, env);
+  } catch (const lmdb::LmdbError& e) {
+    if (e.code() == MDB_INVALID || e.code() == MDB_VERSION_MISMATCH || e.code() == MDB_CORRUPTED)
+      throw StoreError(fmt::format("'{}' is not a usable place database: {}", folder.string(),
+                                   e.what()));
+    throw;
+  }
+  // LMDB trusts its file: a copy cut short would be read past its end (SIGBUS). Refuse it.
+  const MDB_envinfo info = env_->info();
+  const MDB_stat stat = env_->stat();
+  const std::size_t needed = (info.me_last_pgno + 1) * static_cast<std::size_t>(stat.ms_psize);
+  const std::size_t have = fileSize(folder / "data.mdb");
+  if (have < needed) {
+    throw StoreError(fmt::format(
+        "place database '{}' is truncated: data.mdb has {} bytes, its last page ends at {}; "
+        "restore it from a backup (fabmap db backup) or an export",
+        folder.string(), have, needed));
+  }
+}
+
+PlaceStore::~PlaceStore() {
+  if (flusher_.joinable()) {
+    {
+      std::lock_guard lock(flushMutex_);
+      stopping_ = true;
+    }
+    flushWake_.notify_all();
+    flusher_.join();
+  }
+  if (env_ && !options_.readOnly && options_.durability == Durability::Batched) {
+    try {
+      env_->sync();
+    } catch (const Error& e) {
+      spdlog::error("place database '{}': last sync failed: {}", path_.string(), e.what());
+    }
+  }
+}
+
+void PlaceStore::openTables(bool create) {
+  lmdb::Txn txn(*env_, !create);
+  try {
+    meta_ = txn.open("meta", create);
+    places_ = txn.open("places", create);
+    observations_ = txn.open("observations", create);
+    robots_ = txn.open("robots", create);
+  } catch (const lmdb::LmdbError& e) {
+    if (e.code() == MDB_NOTFOUND)
+      throw StoreError(fmt::format("'{}' is an LMDB database but not a place database ({})",
+                                   path_.string(), e.what()));
+    throw;
+  }
+  txn.commit();
+}
+
+std::unique_ptr<PlaceStore> PlaceStore::create(const fs::path& folder, const Model& model,
+                                               const StoreOptions& options) {
+  if (options.readOnly) throw Error("cannot create a database read-only");
+  if (exists(folder))
+    throw StoreError(fmt::format("'{}' already holds a place database", folder.string()));
+  std::error_code ec;
+  fs::create_directories(folder, ec);
+  if (ec)
+    throw StoreError(fmt::format("cannot create folder '{}': {}", folder.string(), ec.message()));
+  std::unique_ptr<PlaceStore> store(new PlaceStore(folder, options));
+  store->openTables(true);
+  store->model_ = model;
+  const std::string payload = serializeModel(model);
+  store->modelId_ = fnv1a64(payload.data(), payload.size());
+  proto::StoreInfo info;
+  info.set_schema_version(kStoreSchemaVersion);
+  info.set_model_id(store->modelId_);
+  info.set_created_unix_ns(unixNowNs());
+  info.set_created_by(kCreatedBy);
+  lmdb::Txn txn(*store->env_, false);
+  txn.put(store->meta_, kModelKey, payload);
+  txn.put(store->meta_, kInfoKey, records::seal(info));
+  txn.commit();
+  store->env_->sync();
+  store->startFlusher();
+  spdlog::info("created place database '{}' for model {}", folder.string(),
+               formatModelId(store->modelId_));
+  return store;
+}
+
+std::unique_ptr<PlaceStore> PlaceStore::open(const fs::path& folder, const StoreOptions& options,
+                                             std::optional<std::uint64_t> expectedModelId) {
+  if (!exists(folder))
+    throw StoreError(fmt::format("no place database in '{}' (no data.mdb)", folder.string()));
+  std::unique_ptr<PlaceStore> store(new PlaceStore(folder, options));
+  store->openTables(false);
+  lmdb::Txn txn(*store->env_, true);
+  const auto infoBytes = txn.get(store->meta_, kInfoKey);
+  if (!infoBytes)
+    throw StoreError(fmt::format("place database '{}' has no info record", folder.string()));
+  proto::StoreInfo info;
+  records::unseal("meta", kInfoKey, *infoBytes, info);
+  if (info.schema_version() > kStoreSchemaVersion) {
+    throw StoreError(fmt::format(
+        "place database '{}' has schema version {}, newer than this build's {}: use the "
+        "fabmap that wrote it, or export with it and import here",
+        folder.string(), info.schema_version(), kStoreSchemaVersion));
+  }
+  if (info.schema_version() < 1)
+    throw StoreError(fmt::format("place database '{}' has no schema version", folder.string()));
+  const auto payload = txn.get(store->meta_, kModelKey);
+  if (!payload)
+    throw StoreError(fmt::format("place database '{}' has no model record", folder.string()));
+  const std::uint64_t id = fnv1a64(payload->data(), payload->size());
+  if (id != info.model_id()) {
+    throw StoreError(fmt::format(
+        "place database '{}': the model record is damaged (hash {} but the info says {})",
+        folder.string(), formatModelId(id), formatModelId(info.model_id())));
+  }
+  if (expectedModelId && *expectedModelId != id) {
+    throw StoreError(fmt::format(
+        "place database '{}' was built with model {}, not the given model {}: word ids would "
+        "mean different things; use that model or another database",
+        folder.string(), formatModelId(id), formatModelId(*expectedModelId)));
+  }
+  store->model_ = parseModel(*payload, fmt::format("model in database '{}'", folder.string()));
+  store->modelId_ = id;
+  txn.abort();
+  store->startFlusher();
+  return store;
+}
+
+void PlaceStore::startFlusher() {
+  if (options_.readOnly || options_.durability != Durability::Batched) return;
+  flusher_ = std::thread([this] {
+    std::unique_lock lock(flushMutex_);
+    while (!stopping_) {
+      flushWake_.wait_for(lock, options_.batchInterval, [this] { return stopping_; });
+      if (dirty_.exchange(false)) {
+        try {
+          env_->sync();
+        } catch (const Error& e) {
+          spdlog::error("place database '{}': background sync failed: {}", path_.string(),
+                        e.what());
+        }
+      }
+    }
+  });
+}
+
+void PlaceStore::commit(std::span<const MapChange> changes) {
+  if (options_.readOnly) throw Error("the place database is open read-only");
+  std::lock_guard lock(writeMutex_);
+  lmdb::Txn txn(*env_, false);
+  for (const MapChange& c : changes) {
+    txn.put(places_, records::placeKey(c.place.id), records::seal(records::toProto(c.place)));
+    txn.put(observations_, records::observationKey(c.observation.robot, c.observation.sequence),
+            records::seal(records::toProto(c.observation)));
+    txn.put(robots_, c.robot.name, records::seal(records::toProto(c.robot)));
+  }
+  txn.commit();  // with MDB_NOSYNC off, this fsyncs before returning
+  if (options_.durability == Durability::Batched) dirty_ = true;
+}
+
+void PlaceStore::importRecords(const std::vector<StoredPlace>& places,
+                               const std::vector<StoredObservation>& observations,
+                               const std::vector<StoredRobot>& robots) {
+  std::lock_guard lock(writeMutex_);
+  lmdb::Txn txn(*env_, false);
+  for (const auto& p : places)
+    txn.put(places_, records::placeKey(p.id), records::seal(records::toProto(p)));
+  for (const auto& o : observations)
+    txn.put(observations_, records::observationKey(o.robot, o.sequence),
+            records::seal(records::toProto(o)));
+  for (const auto& r : robots) txn.put(robots_, r.name, records::seal(records::toProto(r)));
+  txn.commit();
+  env_->sync();
+}
+
+void PlaceStore::sync() {
+  if (!options_.readOnly) env_->sync();
+}
+
+std::optional<StoredObservation> PlaceStore::findObservation(const std::string& robot,
+                                                             std::uint64_t sequence) const {
+  lmdb::Txn txn(*env_, true);
+  const std::string key = records::observationKey(robot, sequence);
+  const auto value = txn.get(observations_, key);
+  if (!value) return std::nullopt;
+  proto::ObservationRecord r;
+  records::unseal("observations", key, *value, r);
+  return records::fromProto(r, model_.vocabularySize(), records::describeKey("observations", key));
+}
+
+std::optional<StoredRobot> PlaceStore::findRobot(const std::string& robot) const {
+  lmdb::Txn txn(*env_, true);
+  const auto value = txn.get(robots_, robot);
+  if (!value) return std::nullopt;
+  proto::RobotRecord r;
+  records::unseal("robots", robot, *value, r);
+  return records::fromProto(r, records::describeKey("robots", robot));
+}
+
+void PlaceStore::forEachPlace(const std::function<void(const StoredPlace&)>& visit) const {
+  lmdb::Txn txn(*env_, true);
+  proto::PlaceRecord r;
+  for (lmdb::Cursor c(txn, places_); c.valid(); c.next()) {
+    records::unseal("places", c.key(), c.value(), r);
+    const std::string where = records::describeKey("places", c.key());
+    if (c.key() != records::placeKey(r.id()))
+      throw StoreError(fmt::format("{}: the record says it is place {}", where, r.id()));
+    visit(records::fromProto(r, model_.vocabularySize(), where));
+  }
+}
+
+void PlaceStore::forEachObservation(
+    const std::function<void(const StoredObservation&)>& visit) const {
+  lmdb::Txn txn(*env_, true);
+  proto::ObservationRecord r;
+  for (lmdb::Cursor c(txn, observations_); c.valid(); c.next()) {
+    records::unseal("observations", c.key(), c.value(), r);
+    const std::string where = records::describeKey("observations", c.key());
+    if (c.key() != records::observationKey(r.robot(), r.sequence()))
+      throw StoreError(fmt::format("{}: the record says robot '{}', sequence {}", where,
+                                   r.robot(), r.sequence()));
+    visit(records::fromProto(r, model_.vocabularySize(), where));
+  }
+}
+
+void PlaceStore::forEachRobot(const std::function<void(const StoredRobot&)>& visit) const {
+  lmdb::Txn txn(*env_, true);
+  proto::RobotRecord r;
+  for (lmdb::Cursor c(txn, robots_); c.valid(); c.next()) {
+    records::unseal("robots", c.key(), c.value(), r);
+    const std::string where = records::describeKey("robots", c.key());
+    if (c.key() != r.name())
+      throw StoreError(fmt::format("{}: the record says robot '{}'", where, r.name()));
+    visit(records::fromProto(r, where));
+  }
+}
+
+StoreStats PlaceStore::stats() const {
+  StoreStats s;
+  s.path = path_;
+  s.modelId = modelId_;
+  s.vocabularySize = model_.vocabularySize();
+  lmdb::Txn txn(*env_, true);
+  proto::StoreInfo info;
+  records::unseal("meta", kInfoKey, txn.get(meta_, kInfoKey).value(), info);
+  s.schemaVersion = info.schema_version();
+  s.createdNs = info.created_unix_ns();
+  s.createdBy = info.created_by();
+  s.places = txn.entries(places_);
+  s.observations = txn.entries(observations_);
+  s.robots = txn.entries(robots_);
+  txn.abort();
+  forEachPlace([&](const StoredPlace& p) { s.placeObservations += p.model.observations; });
+  const MDB_envinfo info2 = env_->info();
+  const MDB_stat stat = env_->stat();
+  s.fileBytes = fileSize(path_ / "data.mdb");
+  s.usedBytes = (info2.me_last_pgno + 1) * static_cast<std::size_t>(stat.ms_psize);
+  s.transactionId = info2.me_last_txnid;
+  return s;
+}
+
+CheckReport PlaceStore::check() const {
+  CheckReport report;
+  auto problem = [&](std::string text) {
+    if (report.problems.size() < 100) report.problems.push_back(std::move(text));
+  };
+  // Each place as stored, and as rebuilt from the observations that made and updated it.
+  std::vector<StoredPlace> places;
+  std::vector<PlaceModel> rebuilt;
+  std::vector<std::uint32_t> made;
+  std::map<std::string, std::pair<std::uint64_t, std::uint64_t>> robotSeen;  // count, last seq
+  try {
+    forEachPlace([&](const StoredPlace& p) {
+      if (p.id != places.size()) {
+        problem(fmt::format("place {} follows place {}: ids must be contiguous from 0", p.id,
+                            places.empty() ? -1 : static_cast<long>(places.back().id)));
+      }
+      places.push_back(p);
+    });
+    report.counts.places = places.size();
+    rebuilt.resize(places.size());
+    made.resize(places.size(), 0);
+    forEachObservation([&](const StoredObservation& o) {
+      ++report.counts.observations;
+      auto& [count, last] = robotSeen[o.robot];
+      ++count;
+      last = std::max(last, o.sequence);
+      const std::string where =
+          fmt::format("observation (robot '{}', sequence {})", o.robot, o.sequence);
+      const PlaceId id = o.result.place;
+      if (id >= places.size()) {
+        problem(fmt::format("{}: names place {}, which does not exist", where, id));
+        return;
+      }
+      if (o.result.decision == Decision::NewPlace) {
+        ++made[id];
+        if (places[id].creator != o.robot)
+          problem(fmt::format("{}: made place {}, whose record says robot '{}' made it", where,
+                              id, places[id].creator));
+      }
+      rebuilt[id].add(o.words);
+    });
+    for (std::size_t i = 0; i < places.size(); ++i) {
+      if (made[i] != 1)
+        problem(fmt::format("place {} was made by {} observations (expected 1)", i, made[i]));
+      else if (!(rebuilt[i] == places[i].model))
+        problem(fmt::format(
+            "place {} (m = {}) differs from the fold of its {} stored observations", i,
+            places[i].model.observations, rebuilt[i].observations));
+    }
+    forEachRobot([&](const StoredRobot& r) {
+      ++report.counts.robots;
+      const auto it = robotSeen.find(r.name);
+      const std::uint64_t count = it == robotSeen.end() ? 0 : it->second.first;
+      const std::uint64_t last = it == robotSeen.end() ? 0 : it->second.second;
+      if (count != r.observations || (count > 0 && last != r.lastSequence)) {
+        problem(fmt::format(
+            "robot '{}': its record says {} observations up to sequence {}, the table has {} "
+            "up to {}",
+            r.name, r.observations, r.lastSequence, count, last));
+      }
+      const std::size_t k = places.size();
+      for (const auto& [place, mass] : r.state.belief)
+        if (place >= k) problem(fmt::format("robot '{}': belief on missing place {}", r.name, place));
+      for (PlaceId place : r.state.recent)
+        if (place >= k) problem(fmt::format("robot '{}': recent place {} is missing", r.name, place));
+      if (r.state.hasCreated &&
+          (r.state.lastCreated >= k || places[r.state.lastCreated].creator != r.name))
+        problem(fmt::format("robot '{}': last created place {} is missing or not its own",
+                            r.name, r.state.lastCreated));
+      if (it != robotSeen.end()) robotSeen.erase(it);
+    });
+    for (const auto& [name, seen] : robotSeen)
+      problem(fmt::format("robot '{}' has {} observations but no robot record", name, seen.first));
+  } catch (const Error& e) {
+    problem(e.what());
+  }
+  return report;
+}
+
+void PlaceStore::backup(const fs::path& folder) const {
+  std::error_code ec;
+  fs::create_directories(folder, ec);
+  if (ec)
+    throw StoreError(fmt::format("cannot create folder '{}': {}", folder.string(), ec.message()));
+  if (!fs::is_empty(folder))
+    throw StoreError(fmt::format("backup folder '{}' is not empty", folder.string()));
+  env_->copyTo(folder);
+}
+
+}  // namespace fabmap
