@@ -20,3 +20,8 @@ add_test(NAME eval.rtabmap_samples
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/real_sequence_eval.sh $<TARGET_FILE:fabmap>
           ${CMAKE_SOURCE_DIR}/../shared/data ${CMAKE_CURRENT_BINARY_DIR}/real-eval)
 set_tests_properties(eval.rtabmap_samples PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600)
+
+# Storage on a real LMDB database.
+add_executable(test_store test_store.cpp)
+target_link_libraries(test_store PRIVATE fabmap_test_support fabmap_storage fabmap_proto)
+gtest_discover_tests(test_store DISCOVERY_TIMEOUT 60)

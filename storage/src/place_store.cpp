@@ -45,6 +45,14 @@ PlaceStore::PlaceStore(const fs::path& folder, const StoreOptions& options)
     : path_(folder), options_(options) {
   if (options.readOnly && !exists(folder))
     throw StoreError(fmt::format("no place database in '{}' (no data.mdb)", folder.string()));
+  // LMDB starts every file with two meta pages; anything shorter is no database (and LMDB
+  // would try to initialise it as a new one).
+  if (exists(folder) && fileSize(folder / "data.mdb") < 2 * 4096) {
+    throw StoreError(fmt::format(
+        "place database '{}' is truncated: data.mdb has {} bytes, less than LMDB's two meta "
+        "pages; restore it from a backup (fabmap db backup) or an export",
+        folder.string(), fileSize(folder / "data.mdb")));
+  }
   lmdb::EnvOptions env;
   env.readOnly = options.readOnly;
   env.noSync = options.durability == Durability::Batched;

@@ -1,0 +1,269 @@
+// PlaceStore and PersistentMap on a real LMDB database in a temporary folder.
+
+#include <gtest/gtest.h>
+
+#include <fstream>
+
+#include "fabmap/lmdb.hpp"
+#include "fabmap/persistent_map.hpp"
+#include "store.pb.h"
+#include "store_support.hpp"
+
+namespace fabmap {
+namespace {
+
+using testing::freshFolder;
+using testing::StoreWorld;
+using testing::storeWorld;
+
+const char* kRobots[] = {"alpha", "beta"};
+
+// Feeds `count` observations per robot, alternating robots, from sequence `first`.
+template <typename Process>
+void feed(const StoreWorld& world, std::uint64_t first, std::uint64_t count, Process&& process) {
+  for (std::uint64_t s = first; s < first + count; ++s)
+    for (int robot = 0; robot < 2; ++robot) process(robot, s, world.observation(robot, s));
+}
+
+std::unique_ptr<PersistentMap> openMap(const std::filesystem::path& db, const Model& model) {
+  return std::make_unique<PersistentMap>(openOrCreateStore(db, model), model.parameters);
+}
+
+// Writes a value as PlaceStore would (record bytes + FNV-1a 64), or raw bytes when !sealed.
+void writeRaw(const std::filesystem::path& db, const char* table, const std::string& key,
+              const std::string& bytes, bool sealed) {
+  lmdb::EnvOptions options;
+  lmdb::Env env(db, options);
+  lmdb::Txn txn(env, false);
+  const MDB_dbi dbi = txn.open(table, false);
+  std::string value = bytes;
+  if (sealed) {
+    const std::uint64_t sum = fnv1a64(bytes.data(), bytes.size());
+    for (int i = 0; i < 8; ++i) value.push_back(static_cast<char>((sum >> (8 * i)) & 0xff));
+  }
+  txn.put(dbi, key, value);
+  txn.commit();
+}
+
+std::string placeKey(std::uint32_t id) {
+  return {static_cast<char>(id >> 24), static_cast<char>(id >> 16), static_cast<char>(id >> 8),
+          static_cast<char>(id)};
+}
+
+class StoreTest : public ::testing::TestWithParam<LikelihoodMethod> {};
+
+// The requirement behind the whole design: a map closed and reopened answers the next
+// queries bit for bit like the map that never closed, loop closures and both robots included.
+TEST_P(StoreTest, ReopenedMapAnswersLikeTheMapThatNeverClosed) {
+  const StoreWorld world = storeWorld(7, GetParam());
+  const auto db = freshFolder("reopen");
+  const ObservationModel model(world.model.tree, world.model.parameters.detector,
+                               world.model.parameters.placePrior);
+  LocationFilter never(model, world.model.samplingSet, world.model.parameters.filter);
+  std::size_t loops = 0, crossRobot = 0;
+  {
+    auto map = openMap(db, world.model);
+    feed(world, 0, 120, [&](int robot, std::uint64_t s, const Observation& z) {
+      const MapAnswer a = map->process(kRobots[robot], s, z, Association::LoopClosure);
+      const FilterResult r = never.process(kRobots[robot], z, Association::LoopClosure);
+      ASSERT_EQ(a.result->posterior, r.posterior);
+      loops += r.decision == Decision::LoopClosure;
+      crossRobot += r.decision == Decision::LoopClosure &&
+                    a.observation.result.placeCreator != kRobots[robot];
+    });
+  }
+  EXPECT_GT(loops, 10u);
+  EXPECT_GT(crossRobot, 0u) << "the world should make robots close loops on each other's places";
+  auto reopened = openMap(db, world.model);
+  ASSERT_EQ(reopened->filter().places().size(), never.places().size());
+  for (PlaceId i = 0; i < never.places().size(); ++i)
+    ASSERT_EQ(reopened->filter().places().place(i), never.places().place(i));
+  for (const char* robot : kRobots) EXPECT_EQ(reopened->filter().robot(robot), never.robot(robot));
+  feed(world, 120, 60, [&](int robot, std::uint64_t s, const Observation& z) {
+    const MapAnswer a = reopened->process(kRobots[robot], s, z, Association::LoopClosure);
+    const FilterResult r = never.process(kRobots[robot], z, Association::LoopClosure);
+    ASSERT_EQ(a.result->posterior, r.posterior) << "robot " << robot << " sequence " << s;
+    ASSERT_EQ(a.result->newPlacePosterior, r.newPlacePosterior);
+    ASSERT_EQ(a.result->decision, r.decision);
+  });
+  EXPECT_TRUE(reopened->store().check().ok());
+}
+
+INSTANTIATE_TEST_SUITE_P(Methods, StoreTest,
+                         ::testing::Values(LikelihoodMethod::Full, LikelihoodMethod::Bailout),
+                         [](const auto& info) { return toString(info.param); });
+
+TEST(Store, RepeatedSequenceReturnsTheStoredAnswerAndChangesNothing) {
+  const StoreWorld world = storeWorld();
+  const auto db = freshFolder("repeat");
+  auto map = openMap(db, world.model);
+  feed(world, 0, 30, [&](int robot, std::uint64_t s, const Observation& z) {
+    map->process(kRobots[robot], s, z, Association::LoopClosure);
+  });
+  const auto before = map->store().stats();
+  const auto snapshot = map->filter().robot("alpha");
+  const MapAnswer again =
+      map->process("alpha", 12, world.observation(0, 12), Association::LoopClosure);
+  EXPECT_TRUE(again.repeated);
+  EXPECT_FALSE(again.result.has_value());
+  EXPECT_EQ(again.observation, *map->store().findObservation("alpha", 12));
+  EXPECT_EQ(map->store().stats().transactionId, before.transactionId);
+  EXPECT_EQ(map->filter().robot("alpha"), snapshot);
+  // A sequence number below the last that was never stored is refused.
+  map->process("gamma", 10, world.observation(0, 1), Association::LoopClosure);
+  EXPECT_THROW(map->process("gamma", 5, world.observation(0, 2), Association::LoopClosure), Error);
+}
+
+TEST(Store, LocalizeOnlyNeverChangesTheMapOrTheDatabase) {
+  const StoreWorld world = storeWorld();
+  const auto db = freshFolder("localize");
+  auto map = openMap(db, world.model);
+  feed(world, 0, 20, [&](int robot, std::uint64_t s, const Observation& z) {
+    map->process(kRobots[robot], s, z, Association::LoopClosure);
+  });
+  const auto before = map->store().stats();
+  const std::size_t places = map->filter().places().size();
+  const MapAnswer a = map->process("visitor", 0, world.observation(0, 5), Association::LocalizeOnly);
+  ASSERT_TRUE(a.result.has_value());
+  EXPECT_TRUE(a.result->hasBest);
+  EXPECT_EQ(map->filter().places().size(), places);
+  EXPECT_EQ(map->store().stats().transactionId, before.transactionId);
+  EXPECT_FALSE(map->filter().robot("visitor").has_value());
+}
+
+TEST(Store, BadObservationsAreRefusedBeforeAnythingChanges) {
+  const StoreWorld world = storeWorld();
+  const auto db = freshFolder("bad-input");
+  auto map = openMap(db, world.model);
+  map->process("alpha", 0, world.observation(0, 0), Association::LoopClosure);
+  const auto tx = map->store().stats().transactionId;
+  EXPECT_THROW(map->process("alpha", 1, {3, 400}, Association::LoopClosure), Error);  // id >= V
+  EXPECT_THROW(map->process("alpha", 1, {5, 3}, Association::LoopClosure), Error);    // unsorted
+  EXPECT_THROW(map->process("", 1, {3}, Association::LoopClosure), Error);
+  EXPECT_THROW(map->process(std::string("a\0b", 3), 1, {3}, Association::LoopClosure), Error);
+  EXPECT_EQ(map->store().stats().transactionId, tx);
+  EXPECT_EQ(map->filter().places().size(), 1u);
+}
+
+TEST(Store, RefusesAnotherModelANewerSchemaAndMissingDatabases) {
+  const StoreWorld world = storeWorld(7);
+  const StoreWorld other = storeWorld(8);
+  const auto db = freshFolder("refuse");
+  { openMap(db, world.model); }
+  try {
+    PlaceStore::open(db, {}, modelId(other.model));
+    FAIL() << "opened with another model";
+  } catch (const StoreError& e) {
+    EXPECT_NE(std::string(e.what()).find("was built with model"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(PlaceStore::create(db, world.model), StoreError);  // already there
+  EXPECT_THROW(PlaceStore::open(freshFolder("missing")), StoreError);
+
+  proto::StoreInfo info;
+  info.set_schema_version(kStoreSchemaVersion + 1);
+  info.set_model_id(modelId(world.model));
+  writeRaw(db, "meta", "info", info.SerializeAsString(), true);
+  try {
+    PlaceStore::open(db);
+    FAIL() << "opened a newer schema";
+  } catch (const StoreError& e) {
+    EXPECT_NE(std::string(e.what()).find("newer than this build"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Store, DamagedRecordIsReportedWithItsKey) {
+  const StoreWorld world = storeWorld();
+  const auto db = freshFolder("damaged");
+  {
+    auto map = openMap(db, world.model);
+    feed(world, 0, 10, [&](int robot, std::uint64_t s, const Observation& z) {
+      map->process(kRobots[robot], s, z, Association::LoopClosure);
+    });
+  }
+  writeRaw(db, "places", placeKey(3), "not a place record at all", false);
+  try {
+    openMap(db, world.model);
+    FAIL() << "loaded a damaged place";
+  } catch (const StoreError& e) {
+    EXPECT_NE(std::string(e.what()).find("place 3"), std::string::npos) << e.what();
+  }
+  const CheckReport report = PlaceStore::open(db)->check();
+  ASSERT_FALSE(report.ok());
+  EXPECT_NE(report.problems.front().find("place 3"), std::string::npos);
+}
+
+TEST(Store, CheckFindsAPlaceThatDisagreesWithItsObservations) {
+  const StoreWorld world = storeWorld();
+  const auto db = freshFolder("inconsistent");
+  {
+    auto map = openMap(db, world.model);
+    feed(world, 0, 10, [&](int robot, std::uint64_t s, const Observation& z) {
+      map->process(kRobots[robot], s, z, Association::LoopClosure);
+    });
+    EXPECT_TRUE(map->store().check().ok());
+  }
+  proto::PlaceRecord place;
+  place.set_id(2);
+  place.set_creator("alpha");
+  place.set_observations(1);
+  place.add_words(1);
+  place.add_counts(1);
+  writeRaw(db, "places", placeKey(2), place.SerializeAsString(), true);
+  const CheckReport report = PlaceStore::open(db)->check();
+  ASSERT_FALSE(report.ok());
+  EXPECT_NE(report.problems.front().find("place 2"), std::string::npos) << report.problems.front();
+}
+
+TEST(Store, ExportImportAndBackupKeepEveryRecord) {
+  const StoreWorld world = storeWorld();
+  const auto db = freshFolder("export");
+  auto map = openMap(db, world.model);
+  feed(world, 0, 40, [&](int robot, std::uint64_t s, const Observation& z) {
+    map->process(kRobots[robot], s, z, Association::LoopClosure);
+  });
+  const auto file = freshFolder("export-file");
+  const RecordCounts n = exportStore(map->store(), file, ExportFormat::Binary);
+  EXPECT_EQ(n.observations, 80u);
+  const auto imported = freshFolder("imported");
+  importStore(file, imported);
+  const auto backup = freshFolder("backup");
+  map->store().backup(backup);
+  for (const auto& copy : {imported, backup}) {
+    auto other = PlaceStore::open(copy, {}, map->store().modelId());
+    std::vector<StoredPlace> a, b;
+    map->store().forEachPlace([&](const StoredPlace& p) { a.push_back(p); });
+    other->forEachPlace([&](const StoredPlace& p) { b.push_back(p); });
+    EXPECT_EQ(a, b);
+    std::vector<StoredObservation> c, d;
+    map->store().forEachObservation([&](const StoredObservation& o) { c.push_back(o); });
+    other->forEachObservation([&](const StoredObservation& o) { d.push_back(o); });
+    EXPECT_EQ(c, d);
+    EXPECT_EQ(other->findRobot("beta"), map->store().findRobot("beta"));
+    EXPECT_TRUE(other->check().ok());
+  }
+  // A cut export is refused, and leaves no database behind.
+  std::filesystem::resize_file(file, std::filesystem::file_size(file) - 30);
+  const auto cut = freshFolder("cut");
+  EXPECT_THROW(importStore(file, cut), Error);
+  EXPECT_FALSE(PlaceStore::exists(cut));
+}
+
+TEST(Store, BatchedCommitsSurviveReopening) {
+  const StoreWorld world = storeWorld();
+  const auto db = freshFolder("batched");
+  StoreOptions options;
+  options.durability = Durability::Batched;
+  options.batchInterval = std::chrono::milliseconds(20);
+  {
+    PersistentMap map(openOrCreateStore(db, world.model, options), world.model.parameters);
+    feed(world, 0, 25, [&](int robot, std::uint64_t s, const Observation& z) {
+      map.process(kRobots[robot], s, z, Association::LoopClosure);
+    });
+  }
+  auto reopened = openMap(db, world.model);
+  EXPECT_EQ(reopened->store().stats().observations, 50u);
+  EXPECT_TRUE(reopened->store().check().ok());
+}
+
+}  // namespace
+}  // namespace fabmap
