@@ -5,7 +5,9 @@
 #include <spdlog/spdlog.h>
 
 #include "commands.hpp"
+#include "fabmap/persistent_map.hpp"
 #include "fabmap/place_store.hpp"
+#include "parameters.hpp"
 
 namespace fabmap::cli {
 
@@ -17,13 +19,19 @@ StoreOptions readOnly() {
   return options;
 }
 
+// Every record is read once in a child process first: damaged pages are an error, not a crash.
+std::unique_ptr<PlaceStore> openVerified(const std::string& path) {
+  verifyReadable(path);
+  return PlaceStore::open(path, readOnly());
+}
+
 std::string formatTime(std::uint64_t ns) {
   const std::time_t seconds = static_cast<std::time_t>(ns / 1000000000ull);
   return fmt::format("{:%Y-%m-%d %H:%M:%S} UTC", fmt::gmtime(seconds));
 }
 
 void printStats(const std::string& path, bool json) {
-  const auto store = PlaceStore::open(path, readOnly());
+  const auto store = openVerified(path);
   const StoreStats s = store->stats();
   if (json) {
     fmt::print(
@@ -52,9 +60,16 @@ void printStats(const std::string& path, bool json) {
              static_cast<double>(s.fileBytes) / (1 << 20), s.transactionId);
 }
 
-void runCheck(const std::string& path) {
-  const auto store = PlaceStore::open(path, readOnly());
-  const CheckReport report = store->check();
+void runCheck(const std::string& path, bool replay, const ParameterOptions& parameters) {
+  CheckReport report = checkInChildProcess(path, true);
+  if (replay && report.ok()) {
+    const auto store = PlaceStore::open(path, readOnly());
+    const CheckReport replayed = replayStore(*store, parameters.applyTo(store->model().parameters));
+    report.problems = replayed.problems;
+    if (report.ok())
+      fmt::print("replay: {} observations give the stored decisions and places\n",
+                 replayed.counts.observations);
+  }
   for (const auto& problem : report.problems) fmt::print("problem: {}\n", problem);
   if (!report.ok()) {
     throw Error(fmt::format("database '{}' failed its check: {} problem(s){}", path,
@@ -82,7 +97,13 @@ void addDbCommand(CLI::App& app) {
   auto* check = db->add_subcommand(
       "check", "parse every record and cross-check them (exit status 1 on any problem)");
   check->add_option("DB", *path, "database folder")->required();
-  check->callback([path] { runCheck(*path); });
+  auto replay = std::make_shared<bool>(false);
+  auto parameters = std::make_shared<ParameterOptions>();
+  check->add_flag("--replay", *replay,
+                  "also re-run every observation in history order through a fresh filter (with "
+                  "the model's parameters and the options below) and compare the decisions");
+  parameters->addTo(*check);
+  check->callback([path, replay, parameters] { runCheck(*path, *replay, *parameters); });
 
   auto file = std::make_shared<std::string>();
   auto format = std::make_shared<std::string>("binary");
@@ -93,7 +114,7 @@ void addDbCommand(CLI::App& app) {
       ->capture_default_str()
       ->check(CLI::IsMember({"binary", "jsonl"}));
   exp->callback([path, file, format] {
-    const auto store = PlaceStore::open(*path, readOnly());
+    const auto store = openVerified(*path);
     const RecordCounts n = exportStore(*store, *file, parseExportFormat(*format));
     spdlog::info("exported {} places, {} observations, {} robots to '{}'", n.places,
                  n.observations, n.robots, *file);
@@ -115,7 +136,7 @@ void addDbCommand(CLI::App& app) {
   backup->add_option("DB", *path, "database folder")->required();
   backup->add_option("FOLDER", *target, "empty or new folder for the copy")->required();
   backup->callback([path, target] {
-    const auto store = PlaceStore::open(*path, readOnly());
+    const auto store = openVerified(*path);
     store->backup(*target);
     spdlog::info("backed up '{}' to '{}'", *path, *target);
   });

@@ -8,6 +8,7 @@ add_library(fabmap_storage STATIC
   src/records.cpp
   src/place_store.cpp
   src/export.cpp
+  src/isolated_check.cpp
   src/persistent_map.cpp
 )
 target_include_directories(fabmap_storage PUBLIC include ${LMDB_INCLUDE_DIR})

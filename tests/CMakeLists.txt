@@ -25,3 +25,14 @@ set_tests_properties(eval.rtabmap_samples PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT
 add_executable(test_store test_store.cpp)
 target_link_libraries(test_store PRIVATE fabmap_test_support fabmap_storage fabmap_proto)
 gtest_discover_tests(test_store DISCOVERY_TIMEOUT 60)
+
+# Crash safety with real processes: store_writer is killed with SIGKILL, the test checks.
+add_executable(store_writer store_writer.cpp)
+target_link_libraries(store_writer PRIVATE fabmap_storage spdlog::spdlog)
+target_include_directories(store_writer PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+add_executable(test_store_crash test_store_crash.cpp)
+target_link_libraries(test_store_crash PRIVATE fabmap_test_support fabmap_storage)
+target_compile_definitions(test_store_crash PRIVATE
+  FABMAP_STORE_WRITER="$<TARGET_FILE:store_writer>" FABMAP_CLI="$<TARGET_FILE:fabmap>")
+add_dependencies(test_store_crash store_writer fabmap)
+gtest_discover_tests(test_store_crash DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)

@@ -13,6 +13,7 @@ std::unique_ptr<PlaceStore> openOrCreateStore(const std::filesystem::path& folde
                                               const std::optional<Model>& model,
                                               const StoreOptions& options) {
   if (PlaceStore::exists(folder)) {
+    if (options.verifyInChild) verifyReadable(folder);
     std::optional<std::uint64_t> expected;
     if (model) expected = modelId(*model);
     return PlaceStore::open(folder, options, expected);
@@ -22,6 +23,35 @@ std::unique_ptr<PlaceStore> openOrCreateStore(const std::filesystem::path& folde
         "no place database in '{}', and no model to create one with (give --model)",
         folder.string()));
   return PlaceStore::create(folder, *model, options);
+}
+
+CheckReport replayStore(const PlaceStore& store, const ModelParameters& parameters) {
+  std::vector<StoredObservation> history;
+  store.forEachObservation([&](const StoredObservation& o) { history.push_back(o); });
+  std::sort(history.begin(), history.end(),
+            [](const auto& a, const auto& b) { return a.index < b.index; });
+  const ObservationModel model(store.model().tree, parameters.detector, parameters.placePrior);
+  LocationFilter filter(model, store.model().samplingSet, parameters.filter);
+  CheckReport report;
+  for (std::size_t i = 0; i < history.size(); ++i) {
+    const StoredObservation& o = history[i];
+    const std::string where =
+        fmt::format("observation (robot '{}', sequence {})", o.robot, o.sequence);
+    if (o.index != i) {
+      report.problems.push_back(
+          fmt::format("{} has history index {}, expected {}", where, o.index, i));
+      break;
+    }
+    const FilterResult r = filter.process(o.robot, o.words, o.mode);
+    if (r.decision != o.result.decision || r.place != o.result.place) {
+      report.problems.push_back(fmt::format("{}: replay gives {} {}, the stored answer is {} {}",
+                                            where, toString(r.decision), r.place,
+                                            toString(o.result.decision), o.result.place));
+      if (report.problems.size() >= 100) break;
+    }
+  }
+  report.counts = {filter.places().size(), history.size(), filter.robotNames().size()};
+  return report;
 }
 
 PersistentMap::PersistentMap(std::unique_ptr<PlaceStore> store, const ModelParameters& parameters,
@@ -51,6 +81,7 @@ void PersistentMap::load() {
     created.push_back(p.createdNs);
   });
   std::unordered_map<std::string, RobotProgress> robots;
+  std::uint64_t total = 0;
   store_->forEachRobot([&](const StoredRobot& r) {
     try {
       filter->restoreRobot(r.name, r.state);
@@ -58,10 +89,12 @@ void PersistentMap::load() {
       throw StoreError(fmt::format("place database '{}': {}", store_->path().string(), e.what()));
     }
     robots[r.name] = {r.lastSequence, r.observations};
+    total += r.observations;
   });
   filter_ = std::move(filter);
   placeCreatedNs_ = std::move(created);
   robots_ = std::move(robots);
+  observations_ = total;
   load_.places = placeCreatedNs_.size();
   load_.robots = robots_.size();
   load_.milliseconds =
@@ -105,6 +138,7 @@ MapAnswer PersistentMap::process(const std::string& robot, std::uint64_t sequenc
   o.words = z;
   o.stampNs = stampNs;
   o.receivedNs = unixNowNs();
+  o.index = observations_;
   StoredResult& s = o.result;
   s.decision = r.decision;
   s.place = r.place;
@@ -158,6 +192,7 @@ MapAnswer PersistentMap::process(const std::string& robot, std::uint64_t sequenc
     }
     if (r.place >= placeCreatedNs_.size()) placeCreatedNs_.push_back(o.receivedNs);
     robots_[robot] = progress;
+    ++observations_;
   }
   answer.result = std::move(r);
   return answer;

@@ -2,7 +2,11 @@
 
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
+#include <algorithm>
 #include <map>
+
+#include <fcntl.h>
+#include <unistd.h>
 
 #include "records.hpp"
 
@@ -118,28 +122,51 @@ std::unique_ptr<PlaceStore> PlaceStore::create(const fs::path& folder, const Mod
   if (exists(folder))
     throw StoreError(fmt::format("'{}' already holds a place database", folder.string()));
   std::error_code ec;
-  fs::create_directories(folder, ec);
+  if (fs::exists(folder) && !fs::is_empty(folder, ec))
+    throw StoreError(fmt::format("'{}' is not empty and holds no place database: choose an empty "
+                                 "or new folder",
+                                 folder.string()));
+  // Built beside its final place and renamed into it, so that a crash while creating leaves
+  // either no database or a complete one (never one without its model).
+  const fs::path absolute = fs::absolute(folder).lexically_normal();
+  const fs::path staging =
+      absolute.parent_path() / fmt::format(".{}.creating-{}", absolute.filename().string(),
+                                           static_cast<long>(::getpid()));
+  fs::remove_all(staging, ec);
+  fs::create_directories(staging, ec);
   if (ec)
-    throw StoreError(fmt::format("cannot create folder '{}': {}", folder.string(), ec.message()));
-  std::unique_ptr<PlaceStore> store(new PlaceStore(folder, options));
-  store->openTables(true);
-  store->model_ = model;
+    throw StoreError(fmt::format("cannot create folder '{}': {}", staging.string(), ec.message()));
   const std::string payload = serializeModel(model);
-  store->modelId_ = fnv1a64(payload.data(), payload.size());
-  proto::StoreInfo info;
-  info.set_schema_version(kStoreSchemaVersion);
-  info.set_model_id(store->modelId_);
-  info.set_created_unix_ns(unixNowNs());
-  info.set_created_by(kCreatedBy);
-  lmdb::Txn txn(*store->env_, false);
-  txn.put(store->meta_, kModelKey, payload);
-  txn.put(store->meta_, kInfoKey, records::seal(info));
-  txn.commit();
-  store->env_->sync();
-  store->startFlusher();
-  spdlog::info("created place database '{}' for model {}", folder.string(),
-               formatModelId(store->modelId_));
-  return store;
+  const std::uint64_t id = fnv1a64(payload.data(), payload.size());
+  {
+    StoreOptions synced = options;
+    synced.durability = Durability::Synced;
+    PlaceStore store(staging, synced);
+    store.openTables(true);
+    proto::StoreInfo info;
+    info.set_schema_version(kStoreSchemaVersion);
+    info.set_model_id(id);
+    info.set_created_unix_ns(unixNowNs());
+    info.set_created_by(kCreatedBy);
+    lmdb::Txn txn(*store.env_, false);
+    txn.put(store.meta_, kModelKey, payload);
+    txn.put(store.meta_, kInfoKey, records::seal(info));
+    txn.commit();
+  }
+  fs::remove(staging / "lock.mdb", ec);
+  fs::rename(staging, absolute, ec);  // replaces an empty folder
+  if (ec) {
+    fs::remove_all(staging);
+    throw StoreError(fmt::format("cannot move the new database into '{}': {}", folder.string(),
+                                 ec.message()));
+  }
+  // The rename itself is durable once the parent folder is synced.
+  if (const int dir = ::open(absolute.parent_path().c_str(), O_RDONLY | O_DIRECTORY); dir >= 0) {
+    ::fsync(dir);
+    ::close(dir);
+  }
+  spdlog::info("created place database '{}' for model {}", folder.string(), formatModelId(id));
+  return open(folder, options, id);
 }
 
 std::unique_ptr<PlaceStore> PlaceStore::open(const fs::path& folder, const StoreOptions& options,
@@ -327,6 +354,7 @@ CheckReport PlaceStore::check() const {
   std::vector<PlaceModel> rebuilt;
   std::vector<std::uint32_t> made;
   std::map<std::string, std::pair<std::uint64_t, std::uint64_t>> robotSeen;  // count, last seq
+  std::vector<std::uint64_t> indexes;
   try {
     forEachPlace([&](const StoredPlace& p) {
       if (p.id != places.size()) {
@@ -345,6 +373,7 @@ CheckReport PlaceStore::check() const {
       last = std::max(last, o.sequence);
       const std::string where =
           fmt::format("observation (robot '{}', sequence {})", o.robot, o.sequence);
+      indexes.push_back(o.index);
       const PlaceId id = o.result.place;
       if (id >= places.size()) {
         problem(fmt::format("{}: names place {}, which does not exist", where, id));
@@ -358,6 +387,14 @@ CheckReport PlaceStore::check() const {
       }
       rebuilt[id].add(o.words);
     });
+    std::sort(indexes.begin(), indexes.end());
+    for (std::size_t i = 0; i < indexes.size(); ++i) {
+      if (indexes[i] != i) {
+        problem(fmt::format("history indexes of the observations are not 0..{} (found {} at {})",
+                            indexes.size() - 1, indexes[i], i));
+        break;
+      }
+    }
     for (std::size_t i = 0; i < places.size(); ++i) {
       if (made[i] != 1)
         problem(fmt::format("place {} was made by {} observations (expected 1)", i, made[i]));

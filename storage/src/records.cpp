@@ -140,6 +140,7 @@ proto::ObservationRecord toProto(const StoredObservation& o) {
   r.mutable_words()->Add(o.words.begin(), o.words.end());
   r.set_stamp_unix_ns(o.stampNs);
   r.set_received_unix_ns(o.receivedNs);
+  r.set_index(o.index);
   proto::ResultRecord& res = *r.mutable_result();
   const StoredResult& s = o.result;
   res.set_decision(toProto(s.decision));
@@ -222,6 +223,7 @@ StoredObservation fromProto(const proto::ObservationRecord& r, std::uint32_t voc
   o.words = readWords(r.words(), vocabularySize, where);
   o.stampNs = r.stamp_unix_ns();
   o.receivedNs = r.received_unix_ns();
+  o.index = r.index();
   const proto::ResultRecord& res = r.result();
   StoredResult& s = o.result;
   switch (res.decision()) {

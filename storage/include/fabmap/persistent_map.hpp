@@ -36,6 +36,11 @@ std::unique_ptr<PlaceStore> openOrCreateStore(const std::filesystem::path& folde
                                               const std::optional<Model>& model,
                                               const StoreOptions& options = {});
 
+// Re-runs every stored observation, in history order, through a fresh filter with
+// `parameters` and reports each one whose decision or place differs from the stored answer
+// (a map built without faults from the same observations must be the stored one).
+CheckReport replayStore(const PlaceStore& store, const ModelParameters& parameters);
+
 class PersistentMap {
  public:
   // The filter uses `parameters` (usually the stored model's, with overrides applied).
@@ -70,6 +75,7 @@ class PersistentMap {
   std::unique_ptr<LocationFilter> filter_;
   std::vector<std::uint64_t> placeCreatedNs_;
   std::unordered_map<std::string, RobotProgress> robots_;
+  std::uint64_t observations_ = 0;  // map-changing observations stored
   MapLoadStatistics load_;
 };
 

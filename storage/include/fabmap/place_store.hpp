@@ -54,6 +54,9 @@ struct StoreOptions {
   std::chrono::milliseconds batchInterval{100};
   bool readOnly = false;
   std::size_t mapSize = std::size_t{1} << 36;  // most the database may grow to: 64 GiB
+  // openOrCreateStore: read every record in a child process before opening (see
+  // checkInChildProcess), so that damaged pages are an error rather than a crash.
+  bool verifyInChild = true;
 };
 
 struct StoredPlace {
@@ -86,6 +89,7 @@ struct StoredObservation {
   Observation words;
   std::uint64_t stampNs = 0, receivedNs = 0;
   StoredResult result;
+  std::uint64_t index = 0;  // position among all map-changing observations: replay order
   bool operator==(const StoredObservation&) const = default;
 };
 
@@ -208,5 +212,19 @@ RecordCounts importStore(const std::filesystem::path& file, const std::filesyste
                          const StoreOptions& options = {});
 
 std::uint64_t unixNowNs();
+
+}  // namespace fabmap
+
+namespace fabmap {
+
+// LMDB trusts its pages: a database whose B-tree pages are damaged (a bad disk, a flipped
+// bit in a copy) can make it read outside its map and fault, which no error code reports.
+// These run the reading in a child process, so that such a database yields a report naming
+// the signal instead of taking the caller down. Call them before this process opens the
+// database (fork is taken while no other thread of the caller touches it).
+//   full = true:  PlaceStore::check();  full = false: parse every record (what loading does).
+CheckReport checkInChildProcess(const std::filesystem::path& folder, bool full);
+// Throws StoreError with the first problem when checkInChildProcess(folder, false) finds any.
+void verifyReadable(const std::filesystem::path& folder);
 
 }  // namespace fabmap
