@@ -13,5 +13,6 @@ void addSimulateCommand(CLI::App& app);
 void addBenchCommand(CLI::App& app);
 void addExplainCommand(CLI::App& app);
 void addDbCommand(CLI::App& app);  // db stats|check|export|import|backup
+void addBenchStoreCommand(CLI::App& app);
 
 }  // namespace fabmap::cli

@@ -40,8 +40,7 @@ void printStats(const std::string& path, bool json) {
         "\"place_observations\": {}, \"observations\": {}, \"robots\": {}, \"file_bytes\": {}, "
         "\"used_bytes\": {}, \"transaction\": {}}}\n",
         path, s.schemaVersion, formatModelId(s.modelId), s.createdNs, s.vocabularySize, s.places,
-        s.placeObservations, s.observations, s.robots, s.fileBytes, s.usedBytes,
-        s.transactionId);
+        s.placeObservations, s.observations, s.robots, s.fileBytes, s.usedBytes, s.transactionId);
     return;
   }
   fmt::print("database        {}\n", path);
@@ -76,9 +75,10 @@ void runCheck(const std::string& path, bool replay, const ParameterOptions& para
                             report.problems.size(),
                             report.problems.size() >= 100 ? " (first 100 shown)" : ""));
   }
-  fmt::print("ok: {} places, {} observations, {} robots; every place equals the fold of its "
-             "observations\n",
-             report.counts.places, report.counts.observations, report.counts.robots);
+  fmt::print(
+      "ok: {} places, {} observations, {} robots; every place equals the fold of its "
+      "observations\n",
+      report.counts.places, report.counts.observations, report.counts.robots);
 }
 
 }  // namespace
@@ -116,14 +116,13 @@ void addDbCommand(CLI::App& app) {
   exp->callback([path, file, format] {
     const auto store = openVerified(*path);
     const RecordCounts n = exportStore(*store, *file, parseExportFormat(*format));
-    spdlog::info("exported {} places, {} observations, {} robots to '{}'", n.places,
-                 n.observations, n.robots, *file);
+    spdlog::info("exported {} places, {} observations, {} robots to '{}'", n.places, n.observations,
+                 n.robots, *file);
   });
 
   auto* imp = db->add_subcommand("import", "build a new database from an export file");
   imp->add_option("FILE", *file, "binary export file")->required();
-  imp->add_option("DB", *path, "database folder to create (must not hold a database)")
-      ->required();
+  imp->add_option("DB", *path, "database folder to create (must not hold a database)")->required();
   imp->callback([path, file] {
     const RecordCounts n = importStore(*file, *path);
     spdlog::info("imported {} places, {} observations, {} robots into '{}' (checked)", n.places,
@@ -131,8 +130,8 @@ void addDbCommand(CLI::App& app) {
   });
 
   auto target = std::make_shared<std::string>();
-  auto* backup = db->add_subcommand(
-      "backup", "consistent hot copy (safe while a server writes), compacted");
+  auto* backup =
+      db->add_subcommand("backup", "consistent hot copy (safe while a server writes), compacted");
   backup->add_option("DB", *path, "database folder")->required();
   backup->add_option("FOLDER", *target, "empty or new folder for the copy")->required();
   backup->callback([path, target] {

@@ -26,6 +26,7 @@ int main(int argc, char** argv) {
   fabmap::cli::addBenchCommand(app);
   fabmap::cli::addExplainCommand(app);
   fabmap::cli::addDbCommand(app);
+  fabmap::cli::addBenchStoreCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

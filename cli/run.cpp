@@ -185,9 +185,9 @@ void writeDecisions(const SequenceRun& run, const std::string& path) {
   for (std::size_t k = 0; k < run.queries.size(); ++k) {
     const FilterResult& r = run.queries[k].result;
     out.print("{},{},{},{},{},{:.9g},{:.9g},{:.4f}\n", k + run.first,
-              run.sequence.names[k + run.first],
-              toString(r.decision), r.place, r.hasBest ? std::to_string(r.best) : "",
-              r.hasBest ? r.bestPosterior : 0.0, r.newPlacePosterior, run.queries[k].updateMs);
+              run.sequence.names[k + run.first], toString(r.decision), r.place,
+              r.hasBest ? std::to_string(r.best) : "", r.hasBest ? r.bestPosterior : 0.0,
+              r.newPlacePosterior, run.queries[k].updateMs);
   }
 }
 

@@ -36,3 +36,7 @@ target_compile_definitions(test_store_crash PRIVATE
   FABMAP_STORE_WRITER="$<TARGET_FILE:store_writer>" FABMAP_CLI="$<TARGET_FILE:fabmap>")
 add_dependencies(test_store_crash store_writer fabmap)
 gtest_discover_tests(test_store_crash DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+add_test(NAME store.real_sequence_roundtrip
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/real_sequence_roundtrip.sh $<TARGET_FILE:fabmap>
+          ${CMAKE_SOURCE_DIR}/../shared/data ${CMAKE_CURRENT_BINARY_DIR}/real-roundtrip)
+set_tests_properties(store.real_sequence_roundtrip PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600)

@@ -26,8 +26,8 @@ struct StoreWorld {
   }
 };
 
-inline StoreWorld storeWorld(std::uint64_t seed = 7, LikelihoodMethod method =
-                                                         LikelihoodMethod::Bailout) {
+inline StoreWorld storeWorld(std::uint64_t seed = 7,
+                             LikelihoodMethod method = LikelihoodMethod::Bailout) {
   WorldOptions w;
   w.vocabularySize = 400;
   w.wordsPerObservation = 12;

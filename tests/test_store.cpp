@@ -123,7 +123,8 @@ TEST(Store, LocalizeOnlyNeverChangesTheMapOrTheDatabase) {
   });
   const auto before = map->store().stats();
   const std::size_t places = map->filter().places().size();
-  const MapAnswer a = map->process("visitor", 0, world.observation(0, 5), Association::LocalizeOnly);
+  const MapAnswer a =
+      map->process("visitor", 0, world.observation(0, 5), Association::LocalizeOnly);
   ASSERT_TRUE(a.result.has_value());
   EXPECT_TRUE(a.result->hasBest);
   EXPECT_EQ(map->filter().places().size(), places);

@@ -60,7 +60,9 @@ CommandResult run(const std::vector<std::string>& argv) {
   return r;
 }
 
-bool exitedWith(int status, int code) { return WIFEXITED(status) && WEXITSTATUS(status) == code; }
+bool exitedWith(int status, int code) {
+  return WIFEXITED(status) && WEXITSTATUS(status) == code;
+}
 
 // Starts the writer, kills it after `delay`, and returns what it reported committed
 // (including lines still in the pipe when it died).

@@ -282,8 +282,8 @@ void LocationFilter::restoreRobot(const std::string& robot, const RobotSnapshot&
     if (!(mass > 0.0 && mass <= 1.0)) throw bad(fmt::format("belief mass {}", mass));
   }
   if (snapshot.recent.size() > parameters_.excludeRecent)
-    throw bad(fmt::format("{} recent places, more than exclude_recent = {}",
-                          snapshot.recent.size(), parameters_.excludeRecent));
+    throw bad(fmt::format("{} recent places, more than exclude_recent = {}", snapshot.recent.size(),
+                          parameters_.excludeRecent));
   for (PlaceId id : snapshot.recent)
     if (id >= k) throw bad(fmt::format("recent place {}", id));
   if (snapshot.hasCreated && snapshot.lastCreated >= k)
@@ -301,8 +301,10 @@ std::optional<RobotSnapshot> LocationFilter::robot(const std::string& robot) con
   const auto it = robots_.find(robot);
   if (it == robots_.end()) return std::nullopt;
   const RobotState& state = it->second;
-  return RobotSnapshot{state.belief, {state.recent.begin(), state.recent.end()},
-                       state.hasCreated, state.lastCreated};
+  return RobotSnapshot{state.belief,
+                       {state.recent.begin(), state.recent.end()},
+                       state.hasCreated,
+                       state.lastCreated};
 }
 
 void LocationFilter::keepBelief(RobotState& state, const std::vector<double>& posterior,

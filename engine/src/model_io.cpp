@@ -182,7 +182,9 @@ std::uint64_t modelId(const Model& model) {
   return fnv1a64(payload.data(), payload.size());
 }
 
-std::string formatModelId(std::uint64_t id) { return fmt::format("{:016x}", id); }
+std::string formatModelId(std::uint64_t id) {
+  return fmt::format("{:016x}", id);
+}
 
 void saveModel(const Model& model, const std::filesystem::path& path) {
   const std::string payload = serializeModel(model);

@@ -35,7 +35,9 @@ Env::~Env() {
   if (env_ != nullptr) mdb_env_close(env_);
 }
 
-void Env::sync(bool force) { check(mdb_env_sync(env_, force ? 1 : 0), "cannot sync the database"); }
+void Env::sync(bool force) {
+  check(mdb_env_sync(env_, force ? 1 : 0), "cannot sync the database");
+}
 
 void Env::copyTo(const std::filesystem::path& folder) const {
   check(mdb_env_copy2(env_, folder.c_str(), MDB_CP_COMPACT),
@@ -121,7 +123,9 @@ void Cursor::step(MDB_cursor_op op) {
   valid_ = true;
 }
 
-void Cursor::next() { step(MDB_NEXT); }
+void Cursor::next() {
+  step(MDB_NEXT);
+}
 
 void Cursor::seek(std::string_view key) {
   key_ = MDB_val{key.size(), const_cast<char*>(key.data())};

@@ -19,9 +19,9 @@ std::unique_ptr<PlaceStore> openOrCreateStore(const std::filesystem::path& folde
     return PlaceStore::open(folder, options, expected);
   }
   if (!model)
-    throw StoreError(fmt::format(
-        "no place database in '{}', and no model to create one with (give --model)",
-        folder.string()));
+    throw StoreError(
+        fmt::format("no place database in '{}', and no model to create one with (give --model)",
+                    folder.string()));
   return PlaceStore::create(folder, *model, options);
 }
 
@@ -65,15 +65,17 @@ PersistentMap::PersistentMap(std::unique_ptr<PlaceStore> store, const ModelParam
 void PersistentMap::load() {
   const auto start = std::chrono::steady_clock::now();
   filter_.reset();
-  auto filter = std::make_unique<LocationFilter>(*model_, store_->model().samplingSet,
-                                                 parameters_.filter);
+  auto filter =
+      std::make_unique<LocationFilter>(*model_, store_->model().samplingSet, parameters_.filter);
+  const double filterMs =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   std::vector<std::uint64_t> created;
-  store_->forEachPlace([&](const StoredPlace& p) {
+  store_->forEachPlace([&](StoredPlace& p) {
     if (p.id != created.size())
       throw StoreError(fmt::format("place database '{}': place {} is missing (next is {})",
                                    store_->path().string(), created.size(), p.id));
     try {
-      filter->restorePlace(p.creator, p.model);
+      filter->restorePlace(p.creator, std::move(p.model));
     } catch (const Error& e) {
       throw StoreError(fmt::format("place database '{}', place {}: {}", store_->path().string(),
                                    p.id, e.what()));
@@ -99,8 +101,10 @@ void PersistentMap::load() {
   load_.robots = robots_.size();
   load_.milliseconds =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
-  spdlog::info("loaded {} places and {} robots from '{}' in {:.0f} ms", load_.places,
-               load_.robots, store_->path().string(), load_.milliseconds);
+  spdlog::info(
+      "loaded {} places and {} robots from '{}' in {:.0f} ms ({:.0f} ms of it making "
+      "the filter and its new-place models)",
+      load_.places, load_.robots, store_->path().string(), load_.milliseconds, filterMs);
 }
 
 std::optional<std::uint64_t> PersistentMap::lastSequence(const std::string& robot) const {
@@ -119,15 +123,17 @@ MapAnswer PersistentMap::process(const std::string& robot, std::uint64_t sequenc
   if (changesMap && known != robots_.end() && sequence <= known->second.lastSequence) {
     if (auto stored = store_->findObservation(robot, sequence)) {
       if (stored->words != z)
-        spdlog::warn("robot '{}' repeated sequence {} with different words: the stored answer "
-                     "stands", robot, sequence);
+        spdlog::warn(
+            "robot '{}' repeated sequence {} with different words: the stored answer "
+            "stands",
+            robot, sequence);
       answer.observation = std::move(*stored);
       answer.repeated = true;
       return answer;
     }
     throw Error(fmt::format(
-        "robot '{}': sequence number {} is not after its last ({}) and was never stored",
-        robot, sequence, known->second.lastSequence));
+        "robot '{}': sequence number {} is not after its last ({}) and was never stored", robot,
+        sequence, known->second.lastSequence));
   }
 
   FilterResult r = filter_->process(robot, z, mode);

@@ -43,7 +43,9 @@ std::string toString(Durability durability) {
   return durability == Durability::Synced ? "synced" : "batched";
 }
 
-bool PlaceStore::exists(const fs::path& folder) { return fs::exists(folder / "data.mdb"); }
+bool PlaceStore::exists(const fs::path& folder) {
+  return fs::exists(folder / "data.mdb");
+}
 
 PlaceStore::PlaceStore(const fs::path& folder, const StoreOptions& options)
     : path_(folder), options_(options) {
@@ -65,8 +67,8 @@ PlaceStore::PlaceStore(const fs::path& folder, const StoreOptions& options)
     env_ = std::make_unique<lmdb::Env>(folder, env);
   } catch (const lmdb::LmdbError& e) {
     if (e.code() == MDB_INVALID || e.code() == MDB_VERSION_MISMATCH || e.code() == MDB_CORRUPTED)
-      throw StoreError(fmt::format("'{}' is not a usable place database: {}", folder.string(),
-                                   e.what()));
+      throw StoreError(
+          fmt::format("'{}' is not a usable place database: {}", folder.string(), e.what()));
     throw;
   }
   // LMDB trusts its file: a copy cut short would be read past its end (SIGBUS). Refuse it.
@@ -123,15 +125,16 @@ std::unique_ptr<PlaceStore> PlaceStore::create(const fs::path& folder, const Mod
     throw StoreError(fmt::format("'{}' already holds a place database", folder.string()));
   std::error_code ec;
   if (fs::exists(folder) && !fs::is_empty(folder, ec))
-    throw StoreError(fmt::format("'{}' is not empty and holds no place database: choose an empty "
-                                 "or new folder",
-                                 folder.string()));
+    throw StoreError(
+        fmt::format("'{}' is not empty and holds no place database: choose an empty "
+                    "or new folder",
+                    folder.string()));
   // Built beside its final place and renamed into it, so that a crash while creating leaves
   // either no database or a complete one (never one without its model).
   const fs::path absolute = fs::absolute(folder).lexically_normal();
   const fs::path staging =
-      absolute.parent_path() / fmt::format(".{}.creating-{}", absolute.filename().string(),
-                                           static_cast<long>(::getpid()));
+      absolute.parent_path() /
+      fmt::format(".{}.creating-{}", absolute.filename().string(), static_cast<long>(::getpid()));
   fs::remove_all(staging, ec);
   fs::create_directories(staging, ec);
   if (ec)
@@ -157,8 +160,8 @@ std::unique_ptr<PlaceStore> PlaceStore::create(const fs::path& folder, const Mod
   fs::rename(staging, absolute, ec);  // replaces an empty folder
   if (ec) {
     fs::remove_all(staging);
-    throw StoreError(fmt::format("cannot move the new database into '{}': {}", folder.string(),
-                                 ec.message()));
+    throw StoreError(
+        fmt::format("cannot move the new database into '{}': {}", folder.string(), ec.message()));
   }
   // The rename itself is durable once the parent folder is synced.
   if (const int dir = ::open(absolute.parent_path().c_str(), O_RDONLY | O_DIRECTORY); dir >= 0) {
@@ -282,7 +285,7 @@ std::optional<StoredRobot> PlaceStore::findRobot(const std::string& robot) const
   return records::fromProto(r, records::describeKey("robots", robot));
 }
 
-void PlaceStore::forEachPlace(const std::function<void(const StoredPlace&)>& visit) const {
+void PlaceStore::forEachPlace(const std::function<void(StoredPlace&)>& visit) const {
   lmdb::Txn txn(*env_, true);
   proto::PlaceRecord r;
   for (lmdb::Cursor c(txn, places_); c.valid(); c.next()) {
@@ -290,7 +293,8 @@ void PlaceStore::forEachPlace(const std::function<void(const StoredPlace&)>& vis
     const std::string where = records::describeKey("places", c.key());
     if (c.key() != records::placeKey(r.id()))
       throw StoreError(fmt::format("{}: the record says it is place {}", where, r.id()));
-    visit(records::fromProto(r, model_.vocabularySize(), where));
+    StoredPlace place = records::fromProto(r, model_.vocabularySize(), where);
+    visit(place);
   }
 }
 
@@ -302,8 +306,8 @@ void PlaceStore::forEachObservation(
     records::unseal("observations", c.key(), c.value(), r);
     const std::string where = records::describeKey("observations", c.key());
     if (c.key() != records::observationKey(r.robot(), r.sequence()))
-      throw StoreError(fmt::format("{}: the record says robot '{}', sequence {}", where,
-                                   r.robot(), r.sequence()));
+      throw StoreError(fmt::format("{}: the record says robot '{}', sequence {}", where, r.robot(),
+                                   r.sequence()));
     visit(records::fromProto(r, model_.vocabularySize(), where));
   }
 }
@@ -382,8 +386,8 @@ CheckReport PlaceStore::check() const {
       if (o.result.decision == Decision::NewPlace) {
         ++made[id];
         if (places[id].creator != o.robot)
-          problem(fmt::format("{}: made place {}, whose record says robot '{}' made it", where,
-                              id, places[id].creator));
+          problem(fmt::format("{}: made place {}, whose record says robot '{}' made it", where, id,
+                              places[id].creator));
       }
       rebuilt[id].add(o.words);
     });
@@ -399,9 +403,8 @@ CheckReport PlaceStore::check() const {
       if (made[i] != 1)
         problem(fmt::format("place {} was made by {} observations (expected 1)", i, made[i]));
       else if (!(rebuilt[i] == places[i].model))
-        problem(fmt::format(
-            "place {} (m = {}) differs from the fold of its {} stored observations", i,
-            places[i].model.observations, rebuilt[i].observations));
+        problem(fmt::format("place {} (m = {}) differs from the fold of its {} stored observations",
+                            i, places[i].model.observations, rebuilt[i].observations));
     }
     forEachRobot([&](const StoredRobot& r) {
       ++report.counts.robots;
@@ -416,13 +419,15 @@ CheckReport PlaceStore::check() const {
       }
       const std::size_t k = places.size();
       for (const auto& [place, mass] : r.state.belief)
-        if (place >= k) problem(fmt::format("robot '{}': belief on missing place {}", r.name, place));
+        if (place >= k)
+          problem(fmt::format("robot '{}': belief on missing place {}", r.name, place));
       for (PlaceId place : r.state.recent)
-        if (place >= k) problem(fmt::format("robot '{}': recent place {} is missing", r.name, place));
+        if (place >= k)
+          problem(fmt::format("robot '{}': recent place {} is missing", r.name, place));
       if (r.state.hasCreated &&
           (r.state.lastCreated >= k || places[r.state.lastCreated].creator != r.name))
-        problem(fmt::format("robot '{}': last created place {} is missing or not its own",
-                            r.name, r.state.lastCreated));
+        problem(fmt::format("robot '{}': last created place {} is missing or not its own", r.name,
+                            r.state.lastCreated));
       if (it != robotSeen.end()) robotSeen.erase(it);
     });
     for (const auto& [name, seen] : robotSeen)

@@ -38,8 +38,8 @@ Observation readWords(const google::protobuf::RepeatedField<std::uint32_t>& word
 void validateRobotName(const std::string& name) {
   if (name.empty()) throw Error("robot name is empty");
   if (name.size() > 64)
-    throw Error(fmt::format("robot name '{}...' is {} bytes, at most 64", name.substr(0, 16),
-                            name.size()));
+    throw Error(
+        fmt::format("robot name '{}...' is {} bytes, at most 64", name.substr(0, 16), name.size()));
   for (unsigned char c : name)
     if (c < 0x20 || c == 0x7f)
       throw Error(fmt::format("robot name '{}' has a control character", name));
@@ -51,7 +51,9 @@ std::string placeKey(PlaceId id) {
   return key;
 }
 
-std::string observationPrefix(const std::string& robot) { return robot + '\0'; }
+std::string observationPrefix(const std::string& robot) {
+  return robot + '\0';
+}
 
 std::string observationKey(const std::string& robot, std::uint64_t sequence) {
   std::string key = observationPrefix(robot);
@@ -261,7 +263,8 @@ StoredRobot fromProto(const proto::RobotRecord& r, const std::string& where) {
                            r.belief_mass_size()));
   for (int i = 0; i < r.belief_places_size(); ++i) {
     const double mass = r.belief_mass(i);
-    if (!(mass > 0.0 && mass <= 1.0)) bad(where, fmt::format("belief mass {} is not in (0, 1]", mass));
+    if (!(mass > 0.0 && mass <= 1.0))
+      bad(where, fmt::format("belief mass {} is not in (0, 1]", mass));
     robot.state.belief.emplace_back(r.belief_places(i), mass);
   }
   robot.state.recent.assign(r.recent().begin(), r.recent().end());

@@ -20,8 +20,8 @@
 namespace fabmap {
 
 struct MapAnswer {
-  StoredObservation observation;  // as stored (localize-only: as it would have been)
-  bool repeated = false;          // the stored answer of an earlier identical request
+  StoredObservation observation;       // as stored (localize-only: as it would have been)
+  bool repeated = false;               // the stored answer of an earlier identical request
   std::optional<FilterResult> result;  // the whole PDF, when computed by this call
 };
 

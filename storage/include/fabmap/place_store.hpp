@@ -137,8 +137,8 @@ class PlaceStore {
   static constexpr const char* kCreatedBy = "fabmap";
 
   // A new database in `folder` (made if missing; must not hold a database) for `model`.
-  static std::unique_ptr<PlaceStore> create(const std::filesystem::path& folder,
-                                            const Model& model, const StoreOptions& options = {});
+  static std::unique_ptr<PlaceStore> create(const std::filesystem::path& folder, const Model& model,
+                                            const StoreOptions& options = {});
   // An existing database. With `expectedModelId`, refuses one built for another model.
   static std::unique_ptr<PlaceStore> open(const std::filesystem::path& folder,
                                           const StoreOptions& options = {},
@@ -165,7 +165,8 @@ class PlaceStore {
   std::optional<StoredRobot> findRobot(const std::string& robot) const;
 
   // One snapshot each; places in id order, observations by (robot, sequence).
-  void forEachPlace(const std::function<void(const StoredPlace&)>& visit) const;
+  // Visitors may move from the record they are given.
+  void forEachPlace(const std::function<void(StoredPlace&)>& visit) const;
   void forEachObservation(const std::function<void(const StoredObservation&)>& visit) const;
   void forEachRobot(const std::function<void(const StoredRobot&)>& visit) const;
 
