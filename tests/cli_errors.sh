@@ -40,6 +40,32 @@ expect_error "p_new must be in (0, 1)" "$fabmap" run --model "$work/words.fabmap
 expect_error "p_false_positive < p_true_positive" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --p-false-positive 0.5
 expect_error "does not exist" "$fabmap" eval --model "$work/words.fabmap" --words "$work/train.txt" --gt "$work/none.csv"
 
+# The place database.
+printf '8 40\n' > "$work/train2.txt"
+for i in $(seq 1 40); do echo "$((i % 8)) $(((i + 5) % 8))" | tr ' ' '\n' | sort -un | tr '\n' ' ' >> "$work/train2.txt"; echo >> "$work/train2.txt"; done
+"$fabmap" --log-level warn train --words "$work/train2.txt" --out "$work/other.fabmap" || { echo "FAIL: training the other model"; exit 1; }
+"$fabmap" --log-level warn run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --db "$work/db" --stop 20 ||
+  { echo "FAIL: run into a database"; failures=$((failures + 1)); }
+expect_error "no place database" "$fabmap" db stats "$work/none-db"
+expect_error "no place database" "$fabmap" db check "$work/empty"
+expect_error "and no model to create one" "$fabmap" run --words "$work/train.txt" --out "$work/p.csv" --db "$work/new-db"
+expect_error "was built with model" "$fabmap" run --model "$work/other.fabmap" --words "$work/train.txt" --out "$work/p.csv" --db "$work/db"
+expect_error "V = 9 words, the model has V = 8" "$fabmap" run --words "$work/other-v.txt" --out "$work/p.csv" --db "$work/db"
+"$fabmap" --log-level warn db export "$work/db" "$work/db.export" || { echo "FAIL: db export"; failures=$((failures + 1)); }
+expect_error "already holds a place database" "$fabmap" db import "$work/db.export" "$work/db"
+head -c 3000 "$work/db.export" > "$work/cut.export"
+expect_error "is truncated" "$fabmap" db import "$work/cut.export" "$work/db-from-cut"
+expect_error "not a binary fabmap export" "$fabmap" db import "$work/p.csv" "$work/db-imported"
+expect_error "cannot share one --db" "$fabmap" eval --words "$work/train.txt" --gt "$work/d.csv" --db "$work/db" --compare bailout
+mkdir -p "$work/cut-db" && head -c 10000 "$work/db/data.mdb" > "$work/cut-db/data.mdb"
+expect_error "truncated" "$fabmap" db check "$work/cut-db"
+expect_error "truncated" "$fabmap" run --words "$work/train.txt" --out "$work/p.csv" --db "$work/cut-db"
+mkdir -p "$work/junk-db" && head -c 20000 /dev/urandom > "$work/junk-db/data.mdb"
+expect_error "not a usable place database" "$fabmap" db check "$work/junk-db"
+mkdir -p "$work/backup" && touch "$work/backup/x"
+expect_error "is not empty" "$fabmap" db backup "$work/db" "$work/backup"
+"$fabmap" --log-level warn db check "$work/db" --replay || { echo "FAIL: db check on a good database"; failures=$((failures + 1)); }
+
 # And the good path on the same files works.
 "$fabmap" --log-level warn run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" \
   --decisions "$work/d.csv" || { echo "FAIL: run on good input"; failures=$((failures + 1)); }

@@ -27,3 +27,9 @@ echo "== Likelihood over a map, dense reference vs exact sparse"
 echo "== Filter update: dense, full and bail-out (scale and anchor settings)"
 "$fabmap" --log-level warn bench --places 1000,2000,10000,100000 --queries 300 --dense-queries 3 \
   --anchor --plot "$root/docs/images/update-time-vs-map-size.png"
+
+echo "== Place database: reload time, size, commits/s synced and batched (on this disk)"
+/usr/bin/time -f "bench-store: peak RSS %M KiB" \
+  "$fabmap" --log-level warn bench-store --places 10000,100000 --commits 2000 \
+  --dir "$root/out/bench-store"
+rm -rf "$root/out/bench-store"
