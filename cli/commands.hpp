@@ -14,5 +14,7 @@ void addBenchCommand(CLI::App& app);
 void addExplainCommand(CLI::App& app);
 void addDbCommand(CLI::App& app);  // db stats|check|export|import|backup
 void addBenchStoreCommand(CLI::App& app);
+void addServeCommand(CLI::App& app);
+void addStreamCommand(CLI::App& app);
 
 }  // namespace fabmap::cli

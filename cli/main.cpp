@@ -27,6 +27,8 @@ int main(int argc, char** argv) {
   fabmap::cli::addExplainCommand(app);
   fabmap::cli::addDbCommand(app);
   fabmap::cli::addBenchStoreCommand(app);
+  fabmap::cli::addServeCommand(app);
+  fabmap::cli::addStreamCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -26,33 +26,16 @@ void ParameterOptions::addTo(CLI::App& c) {
   g->add_option("--margin", margin, "bail-out: C, keep hypotheses that may end within C nats [15]");
   g->add_option("--bound", bound, "bail-out: bennett, hoeffding or auto [auto]")
       ->check(CLI::IsMember({"bennett", "hoeffding", "auto"}));
-  g->add_flag("--always-race", alwaysRace, "bail-out: race even where the exact path is cheaper");
+  g->add_flag("--always-race", alwaysRaceFlag, "bail-out: race even where the exact path is cheaper");
   g->add_option("--order", order,
                 "bail-out feature order: information-gain or random [information-gain]")
       ->check(CLI::IsMember({"information-gain", "random"}));
 }
 
 ModelParameters ParameterOptions::applyTo(ModelParameters p) const {
-  if (pTruePositive) p.detector.truePositive = *pTruePositive;
-  if (pFalsePositive) p.detector.falsePositive = *pFalsePositive;
-  if (placePrior) p.placePrior = parsePlacePrior(*placePrior);
-  if (newPlace) p.filter.newPlace = parseNewPlaceMethod(*newPlace);
-  if (samples) p.filter.samples = *samples;
-  if (samplesSeed) p.filter.samplesSeed = *samplesSeed;
-  if (pNew) p.filter.pNew = *pNew;
-  if (motionWeight) p.filter.motionWeight = *motionWeight;
-  if (neighbourBias) p.filter.neighbourBias = *neighbourBias;
-  if (loopThreshold) p.filter.loopThreshold = *loopThreshold;
-  if (excludeRecent) p.filter.excludeRecent = *excludeRecent;
-  if (method) p.filter.method = parseLikelihoodMethod(*method);
-  if (epsilon) p.filter.bailout.epsilon = *epsilon;
-  if (margin) p.filter.bailout.margin = *margin;
-  if (bound) p.filter.bailout.policy = parseBoundPolicy(*bound);
-  if (order) p.filter.bailout.order = parseFeatureOrder(*order);
-  if (alwaysRace) p.filter.bailout.alwaysRace = true;
-  p.detector.validate();
-  p.filter.validate();
-  return p;
+  ParameterOverrides overrides = *this;
+  if (alwaysRaceFlag) overrides.alwaysRace = true;
+  return overrides.applyTo(p);
 }
 
 }  // namespace fabmap::cli

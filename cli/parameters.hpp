@@ -10,13 +10,8 @@
 
 namespace fabmap::cli {
 
-struct ParameterOptions {
-  std::optional<double> pTruePositive, pFalsePositive, pNew, motionWeight, neighbourBias,
-      loopThreshold, epsilon, margin;
-  std::optional<std::string> placePrior, newPlace, method, bound, order;
-  std::optional<std::uint32_t> excludeRecent, samples;
-  std::optional<std::uint64_t> samplesSeed;
-  bool alwaysRace = false;
+struct ParameterOptions : ParameterOverrides {
+  bool alwaysRaceFlag = false;
 
   void addTo(CLI::App& command);
   // Applies the options that were given; validates the result.

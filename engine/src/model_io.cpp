@@ -153,6 +153,29 @@ Model fromProto(const proto::Model& m, const std::string& where) {
 
 }  // namespace
 
+ModelParameters ParameterOverrides::applyTo(ModelParameters p) const {
+  if (pTruePositive) p.detector.truePositive = *pTruePositive;
+  if (pFalsePositive) p.detector.falsePositive = *pFalsePositive;
+  if (placePrior) p.placePrior = parsePlacePrior(*placePrior);
+  if (newPlace) p.filter.newPlace = parseNewPlaceMethod(*newPlace);
+  if (samples) p.filter.samples = *samples;
+  if (samplesSeed) p.filter.samplesSeed = *samplesSeed;
+  if (pNew) p.filter.pNew = *pNew;
+  if (motionWeight) p.filter.motionWeight = *motionWeight;
+  if (neighbourBias) p.filter.neighbourBias = *neighbourBias;
+  if (loopThreshold) p.filter.loopThreshold = *loopThreshold;
+  if (excludeRecent) p.filter.excludeRecent = *excludeRecent;
+  if (method) p.filter.method = parseLikelihoodMethod(*method);
+  if (epsilon) p.filter.bailout.epsilon = *epsilon;
+  if (margin) p.filter.bailout.margin = *margin;
+  if (bound) p.filter.bailout.policy = parseBoundPolicy(*bound);
+  if (order) p.filter.bailout.order = parseFeatureOrder(*order);
+  if (alwaysRace) p.filter.bailout.alwaysRace = *alwaysRace;
+  p.detector.validate();
+  p.filter.validate();
+  return p;
+}
+
 std::uint64_t fnv1a64(const void* data, std::size_t size) {
   const auto* p = static_cast<const unsigned char*>(data);
   std::uint64_t h = 1469598103934665603ull;

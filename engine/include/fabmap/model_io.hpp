@@ -25,6 +25,20 @@ struct ModelParameters {
   FilterParameters filter;
 };
 
+// Parameters given at run time (command line, server configuration) over a model's own:
+// each one set replaces the model's value.
+struct ParameterOverrides {
+  std::optional<double> pTruePositive, pFalsePositive, pNew, motionWeight, neighbourBias,
+      loopThreshold, epsilon, margin;
+  std::optional<std::string> placePrior, newPlace, method, bound, order;
+  std::optional<std::uint32_t> excludeRecent, samples;
+  std::optional<std::uint64_t> samplesSeed;
+  std::optional<bool> alwaysRace;
+
+  // `parameters` with the overrides applied; throws Error naming an invalid result.
+  ModelParameters applyTo(ModelParameters parameters) const;
+};
+
 struct Model {
   std::optional<Vocabulary> vocabulary;  // absent when trained from word files
   ChowLiuTree tree;

@@ -56,6 +56,7 @@ class PersistentMap {
   const PlaceStore& store() const { return *store_; }
   const ModelParameters& parameters() const { return parameters_; }
   const MapLoadStatistics& loadStatistics() const { return load_; }
+  std::uint64_t observations() const { return observations_; }  // map-changing ones stored
   // The last stored sequence number of `robot`, if it has stored any.
   std::optional<std::uint64_t> lastSequence(const std::string& robot) const;
 

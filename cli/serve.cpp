@@ -1,0 +1,39 @@
+// fabmap serve --config FILE: the map server, until SIGINT or SIGTERM.
+
+#include <spdlog/spdlog.h>
+
+#include <atomic>
+#include <csignal>
+
+#include "commands.hpp"
+#include "fabmap/map_server.hpp"
+
+namespace fabmap::cli {
+
+namespace {
+
+std::atomic<bool> stopRequested{false};
+
+extern "C" void onStopSignal(int) { stopRequested.store(true); }
+
+}  // namespace
+
+void addServeCommand(CLI::App& app) {
+  auto config = std::make_shared<std::string>();
+  auto* c = app.add_subcommand(
+      "serve", "serve the map over DDS (loads or creates it in the configured database)");
+  c->add_option("--config", *config, "server configuration (YAML; see deploy/server.yaml)")
+      ->required();
+  c->callback([config] {
+    const ServerConfig cfg = loadServerConfig(*config);
+    struct sigaction action {};
+    action.sa_handler = onStopSignal;
+    sigemptyset(&action.sa_mask);
+    sigaction(SIGINT, &action, nullptr);
+    sigaction(SIGTERM, &action, nullptr);
+    MapServer server(cfg);
+    server.run(stopRequested);
+  });
+}
+
+}  // namespace fabmap::cli

@@ -1,0 +1,5 @@
+# The robot side: MapClient (connect, wait for the server, quantize locally, query with
+# timeout and retry).
+add_library(fabmap_client STATIC src/map_client.cpp)
+target_include_directories(fabmap_client PUBLIC include)
+target_link_libraries(fabmap_client PUBLIC fabmap_dds fabmap_engine)

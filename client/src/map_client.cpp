@@ -1,0 +1,169 @@
+#include "fabmap/map_client.hpp"
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+
+namespace fabmap {
+
+using Clock = std::chrono::steady_clock;
+
+MapClient::MapClient(ClientOptions options)
+    : options_(std::move(options)), endpoints_(options_.domain, options_.partition) {
+  if (options_.robot.empty() || options_.robot.size() > wire::kMaxName)
+    throw Error(fmt::format("robot name '{}' must have 1 to {} bytes", options_.robot,
+                            wire::kMaxName));
+  requestWriter_ = endpoints_.makeWriter(dds::TopicKind::Observation);
+  replyReader_ = endpoints_.makeReader(dds::TopicKind::Reply);
+  vocabularyReader_ = endpoints_.makeReader(dds::TopicKind::Vocabulary);
+  statusReader_ = endpoints_.makeReader(dds::TopicKind::Status);
+  waitset_ = dds::Entity(dds::check(dds_create_waitset(endpoints_.participant()), "waitset"));
+  repliesReady_ = dds::Entity(
+      dds::check(dds_create_readcondition(replyReader_.get(), DDS_ANY_STATE), "read condition"));
+  stopCondition_ = dds::Entity(
+      dds::check(dds_create_guardcondition(endpoints_.participant()), "guard condition"));
+  dds::check(dds_waitset_attach(waitset_.get(), repliesReady_.get(), 0), "waitset attach");
+  dds::check(dds_waitset_attach(waitset_.get(), stopCondition_.get(), 1), "waitset attach");
+  receiver_ = std::thread([this] { receive(); });
+}
+
+MapClient::~MapClient() {
+  dds_set_guardcondition(stopCondition_.get(), true);
+  receiver_.join();
+}
+
+void MapClient::receive() {
+  for (;;) {
+    dds_attach_t triggered[2];
+    const dds_return_t n = dds_waitset_wait(waitset_.get(), triggered, 2, DDS_MSECS(200));
+    if (n < 0) {
+      spdlog::error("client '{}': waitset failed: {}", options_.robot, dds_strretcode(n));
+      return;
+    }
+    for (dds_return_t i = 0; i < n; ++i)
+      if (triggered[i] == 1) return;
+    auto replies = wire::takeReplies(replyReader_.get());
+    if (replies.empty()) continue;
+    std::lock_guard lock(mutex_);
+    for (auto& r : replies) {
+      // Every client sees every robot's replies; keep ours that a query waits for.
+      if (r.robot != options_.robot || !waiting_.count(r.sequence)) continue;
+      replies_[r.sequence] = std::move(r);
+    }
+    arrived_.notify_all();
+  }
+}
+
+void MapClient::waitForServer(std::chrono::milliseconds timeout) {
+  const auto deadline = Clock::now() + timeout;
+  auto remaining = [&] {
+    return std::max(std::chrono::milliseconds(0),
+                    std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now()));
+  };
+  auto fail = [&](const char* what) {
+    return Error(fmt::format(
+        "no map server found on DDS domain {}, partition '{}' within {} ms ({}): is `fabmap "
+        "serve` running with the same domain and partition (and CYCLONEDDS_URI)?",
+        options_.domain, options_.partition, timeout.count(), what));
+  };
+  while (!vocabulary_) {
+    vocabulary_ = wire::readVocabulary(vocabularyReader_.get());
+    if (vocabulary_) break;
+    if (Clock::now() >= deadline) throw fail("no vocabulary received");
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  if (!dds::waitForPublicationMatch(requestWriter_.get(), 1, remaining()))
+    throw fail("nobody reads observations");
+  if (!dds::waitForSubscriptionMatch(replyReader_.get(), 1, remaining()))
+    throw fail("nobody writes replies");
+  spdlog::debug("client '{}': server found, vocabulary {} (V = {})", options_.robot,
+                formatModelId(vocabulary_->vocabularyId), vocabulary_->size);
+}
+
+Observation MapClient::wordsOfImage(const cv::Mat& grey) {
+  const wire::VocabularyMsg& v = vocabulary();
+  if (v.dimension == 0 || v.centers.empty())
+    throw Error("the server's model has no visual vocabulary (trained from word files): send "
+                "word ids");
+  if (!quantizer_) {
+    if (v.centers.size() != static_cast<std::size_t>(v.size) * v.dimension)
+      throw Error(fmt::format("the server's vocabulary has {} floats for {} x {}",
+                              v.centers.size(), v.size, v.dimension));
+    FeatureOptions features;
+    features.type = parseFeatureType(v.detector);
+    features.maxImageSize = static_cast<int>(v.maxImageSize);
+    features.maxFeatures = static_cast<int>(v.maxFeatures);
+    cv::Mat centers(static_cast<int>(v.size), static_cast<int>(v.dimension), CV_32F,
+                    const_cast<float*>(v.centers.data()));
+    quantizer_.emplace(features, centers.clone(), parseQuantizer(v.quantizer));
+  }
+  return quantizer_->wordsOfImage(grey);
+}
+
+wire::ReplyMsg MapClient::send(const wire::ObservationMsg& request) {
+  {
+    std::lock_guard lock(mutex_);
+    ++waiting_[request.sequence];
+  }
+  auto done = [&] {
+    std::lock_guard lock(mutex_);
+    if (--waiting_[request.sequence] == 0) waiting_.erase(request.sequence);
+  };
+  try {
+    for (int attempt = 0; attempt < options_.attempts; ++attempt) {
+      if (attempt > 0) ++resends_;
+      try {
+        wire::write(requestWriter_.get(), request);
+      } catch (const dds::DdsError& e) {
+        spdlog::warn("client '{}': send of sequence {} failed: {}", options_.robot,
+                     request.sequence, e.what());
+      }
+      std::unique_lock lock(mutex_);
+      if (arrived_.wait_for(lock, options_.timeout,
+                            [&] { return replies_.count(request.sequence) > 0; })) {
+        wire::ReplyMsg reply = replies_.at(request.sequence);
+        if (waiting_[request.sequence] == 1) replies_.erase(request.sequence);
+        lock.unlock();
+        done();
+        return reply;
+      }
+      spdlog::debug("client '{}': no reply to sequence {} within {} ms, sending again",
+                    options_.robot, request.sequence, options_.timeout.count());
+    }
+  } catch (...) {
+    done();
+    throw;
+  }
+  done();
+  throw Error(fmt::format("client '{}': no reply to sequence {} after {} attempts of {} ms",
+                          options_.robot, request.sequence, options_.attempts,
+                          options_.timeout.count()));
+}
+
+wire::ReplyMsg MapClient::query(std::uint64_t sequence, Observation words, std::uint8_t mode,
+                                std::uint64_t stampNs) {
+  std::sort(words.begin(), words.end());
+  words.erase(std::unique(words.begin(), words.end()), words.end());
+  wire::ObservationMsg m;
+  m.robot = options_.robot;
+  m.sequence = sequence;
+  m.vocabularyId = vocabularyId();
+  m.mode = mode;
+  m.stampNs = stampNs;
+  m.words = std::move(words);
+  return send(m);
+}
+
+std::future<wire::ReplyMsg> MapClient::queryAsync(std::uint64_t sequence, Observation words,
+                                                  std::uint8_t mode) {
+  return std::async(std::launch::async, [this, sequence, words = std::move(words), mode] {
+    return query(sequence, words, mode);
+  });
+}
+
+std::optional<wire::StatusMsg> MapClient::status() const {
+  return wire::readStatus(statusReader_.get());
+}
+
+}  // namespace fabmap

@@ -1,0 +1,101 @@
+#pragma once
+// The service's messages as C++ values, and their writing to and taking from DDS (the wire
+// types are generated from idl/fabmap.idl; nothing outside dds/ sees the C structs).
+
+#include <dds/dds.h>
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace fabmap::wire {
+
+// Mirrors of the IDL constants (checked against the generated ones in wire.cpp).
+inline constexpr std::uint32_t kMaxWords = 16384;
+inline constexpr std::uint32_t kMaxTop = 32;
+inline constexpr std::size_t kMaxName = 64;
+inline constexpr std::size_t kMaxMessage = 256;
+
+enum Mode : std::uint8_t { kLocalizeAndAdd = 0, kLocalizeOnly = 1 };
+enum Status : std::int32_t {
+  kOk = 0,
+  kWrongVocabulary = 1,
+  kBadWords = 2,
+  kBadMode = 3,
+  kBadSequence = 4,
+  kBadRobot = 5,
+  kBusy = 6,
+  kInternal = 7,
+};
+enum WireDecision : std::uint8_t { kNone = 0, kNewPlace = 1, kLoopClosure = 2 };
+std::string statusName(std::int32_t status);  // "ok", "wrong-vocabulary", ...
+
+struct ObservationMsg {
+  std::string robot;
+  std::uint64_t sequence = 0;
+  std::uint64_t vocabularyId = 0;
+  std::uint8_t mode = kLocalizeAndAdd;
+  std::uint64_t stampNs = 0;
+  std::vector<std::uint32_t> words;
+};
+
+struct PlaceScoreMsg {
+  std::uint32_t place = 0;
+  double posterior = 0.0;
+  bool operator==(const PlaceScoreMsg&) const = default;
+};
+
+struct ReplyMsg {
+  std::string robot;
+  std::uint64_t sequence = 0;
+  std::int32_t status = kOk;
+  std::string message;
+  bool repeated = false;
+  std::uint8_t decision = kNone;
+  std::uint32_t place = 0;
+  std::string placeCreator;
+  double newPlaceProbability = 0.0;
+  bool hasBest = false;
+  std::uint32_t bestPlace = 0;
+  double bestPosterior = 0.0;
+  std::vector<PlaceScoreMsg> top;
+  std::uint32_t hypotheses = 0, survivors = 0;
+  double meanFeatures = 0.0, computeMs = 0.0;
+  bool raced = false;
+  std::uint32_t mapPlaces = 0;
+  double serverMs = 0.0;
+};
+
+struct VocabularyMsg {
+  std::uint64_t vocabularyId = 0;
+  std::uint32_t size = 0, dimension = 0;
+  std::string detector, quantizer;
+  std::uint32_t maxImageSize = 0, maxFeatures = 0;
+  std::vector<float> centers;  // size x dimension
+};
+
+struct StatusMsg {
+  std::string server;
+  std::uint64_t vocabularyId = 0;
+  std::uint32_t vocabularySize = 0, places = 0, robots = 0;
+  std::uint64_t observations = 0, requests = 0, errors = 0, databaseBytes = 0;
+  std::string database, version;
+  std::uint64_t uptimeMs = 0;
+};
+
+// Throw dds::DdsError when the write fails (bounds are the caller's to respect: a message
+// over them is refused by the serializer).
+void write(dds_entity_t writer, const ObservationMsg& m);
+void write(dds_entity_t writer, const ReplyMsg& m);
+void write(dds_entity_t writer, const VocabularyMsg& m);
+void write(dds_entity_t writer, const StatusMsg& m);
+
+// Every sample with data available now, removed from the reader.
+std::vector<ObservationMsg> takeObservations(dds_entity_t reader);
+std::vector<ReplyMsg> takeReplies(dds_entity_t reader);
+// The latest sample (left in the reader), if any.
+std::optional<VocabularyMsg> readVocabulary(dds_entity_t reader);
+std::optional<StatusMsg> readStatus(dds_entity_t reader);
+
+}  // namespace fabmap::wire

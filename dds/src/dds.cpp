@@ -1,0 +1,125 @@
+#include "fabmap/dds.hpp"
+
+#include <fmt/format.h>
+
+#include <thread>
+
+#include "fabmap.h"
+
+namespace fabmap::dds {
+
+dds_entity_t check(dds_entity_t rc, const std::string& what) {
+  if (rc < 0) throw DdsError(fmt::format("{}: {}", what, dds_strretcode(rc)));
+  return rc;
+}
+
+namespace {
+
+void setTopicQos(const Qos& qos, TopicKind kind) {
+  dds_qset_reliability(qos.get(), DDS_RELIABILITY_RELIABLE, DDS_SECS(1));
+  switch (kind) {
+    case TopicKind::Observation:
+    case TopicKind::Reply:
+      dds_qset_durability(qos.get(), DDS_DURABILITY_VOLATILE);
+      dds_qset_history(qos.get(), DDS_HISTORY_KEEP_LAST, 64);
+      break;
+    case TopicKind::Vocabulary:
+    case TopicKind::Status:
+      dds_qset_durability(qos.get(), DDS_DURABILITY_TRANSIENT_LOCAL);
+      dds_qset_history(qos.get(), DDS_HISTORY_KEEP_LAST, 1);
+      break;
+  }
+}
+
+const char* topicName(TopicKind kind) {
+  switch (kind) {
+    case TopicKind::Observation:
+      return "fabmap_observation";
+    case TopicKind::Reply:
+      return "fabmap_reply";
+    case TopicKind::Vocabulary:
+      return "fabmap_vocabulary";
+    case TopicKind::Status:
+      return "fabmap_status";
+  }
+  return "?";
+}
+
+}  // namespace
+
+Endpoints::Endpoints(dds_domainid_t domain, const std::string& partition) {
+  participant_ = Entity(check(dds_create_participant(domain, nullptr, nullptr),
+                              fmt::format("cannot join DDS domain {}", domain)));
+  Qos partitionQos;
+  dds_qset_partition1(partitionQos.get(), partition.c_str());
+  publisher_ = Entity(check(dds_create_publisher(participant_.get(), partitionQos.get(), nullptr),
+                            "cannot create a DDS publisher"));
+  subscriber_ =
+      Entity(check(dds_create_subscriber(participant_.get(), partitionQos.get(), nullptr),
+                   "cannot create a DDS subscriber"));
+  auto makeTopic = [&](TopicKind kind, const dds_topic_descriptor_t* descriptor) {
+    Qos qos;
+    setTopicQos(qos, kind);
+    return Entity(check(dds_create_topic(participant_.get(), descriptor, topicName(kind),
+                                         qos.get(), nullptr),
+                        fmt::format("cannot create topic {}", topicName(kind))));
+  };
+  observation_ = makeTopic(TopicKind::Observation, &fabmap_wire_Observation_desc);
+  reply_ = makeTopic(TopicKind::Reply, &fabmap_wire_Reply_desc);
+  vocabulary_ = makeTopic(TopicKind::Vocabulary, &fabmap_wire_Vocabulary_desc);
+  status_ = makeTopic(TopicKind::Status, &fabmap_wire_MapStatus_desc);
+}
+
+dds_entity_t Endpoints::topic(TopicKind kind) const {
+  switch (kind) {
+    case TopicKind::Observation:
+      return observation_.get();
+    case TopicKind::Reply:
+      return reply_.get();
+    case TopicKind::Vocabulary:
+      return vocabulary_.get();
+    case TopicKind::Status:
+      return status_.get();
+  }
+  return 0;
+}
+
+Entity Endpoints::makeWriter(TopicKind kind) const {
+  Qos qos;
+  setTopicQos(qos, kind);
+  return Entity(check(dds_create_writer(publisher_.get(), topic(kind), qos.get(), nullptr),
+                      fmt::format("cannot create a writer for {}", topicName(kind))));
+}
+
+Entity Endpoints::makeReader(TopicKind kind) const {
+  Qos qos;
+  setTopicQos(qos, kind);
+  return Entity(check(dds_create_reader(subscriber_.get(), topic(kind), qos.get(), nullptr),
+                      fmt::format("cannot create a reader for {}", topicName(kind))));
+}
+
+bool waitForPublicationMatch(dds_entity_t writer, std::uint32_t count,
+                             std::chrono::milliseconds timeout) {
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  for (;;) {
+    dds_publication_matched_status_t status{};
+    check(dds_get_publication_matched_status(writer, &status), "publication matched status");
+    if (status.current_count >= count) return true;
+    if (std::chrono::steady_clock::now() >= deadline) return false;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+}
+
+bool waitForSubscriptionMatch(dds_entity_t reader, std::uint32_t count,
+                              std::chrono::milliseconds timeout) {
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  for (;;) {
+    dds_subscription_matched_status_t status{};
+    check(dds_get_subscription_matched_status(reader, &status), "subscription matched status");
+    if (status.current_count >= count) return true;
+    if (std::chrono::steady_clock::now() >= deadline) return false;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+}
+
+}  // namespace fabmap::dds

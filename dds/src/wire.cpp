@@ -1,0 +1,228 @@
+#include "fabmap/wire.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+
+#include "fabmap.h"
+#include "fabmap/dds.hpp"
+
+namespace fabmap::wire {
+
+static_assert(kMaxWords == fabmap_wire_MAX_WORDS);
+static_assert(kMaxTop == fabmap_wire_MAX_TOP);
+static_assert(kLocalizeOnly == fabmap_wire_MODE_LOCALIZE_ONLY);
+static_assert(kInternal == fabmap_wire_STATUS_INTERNAL);
+static_assert(kLoopClosure == fabmap_wire_DECISION_LOOP_CLOSURE);
+static_assert(sizeof(fabmap_wire_Observation::robot) == kMaxName + 1);
+static_assert(sizeof(fabmap_wire_Reply::message) == kMaxMessage + 1);
+
+using dds::copyString;
+using dds::readString;
+
+std::string statusName(std::int32_t status) {
+  switch (status) {
+    case kOk:
+      return "ok";
+    case kWrongVocabulary:
+      return "wrong-vocabulary";
+    case kBadWords:
+      return "bad-words";
+    case kBadMode:
+      return "bad-mode";
+    case kBadSequence:
+      return "bad-sequence";
+    case kBadRobot:
+      return "bad-robot";
+    case kBusy:
+      return "busy";
+    case kInternal:
+      return "internal";
+  }
+  return fmt::format("status-{}", status);
+}
+
+namespace {
+
+void writeSample(dds_entity_t writer, const void* sample, const char* what) {
+  dds::check(dds_write(writer, sample), fmt::format("cannot publish the {}", what));
+}
+
+// Takes (or reads) up to everything available, converting valid samples with `convert`.
+template <typename Wire, typename Convert>
+void drain(dds_entity_t reader, bool take, Convert&& convert) {
+  constexpr int kBatch = 64;
+  for (;;) {
+    void* samples[kBatch] = {};
+    dds_sample_info_t infos[kBatch];
+    const int n = take ? dds_take(reader, samples, infos, kBatch, kBatch)
+                       : dds_read(reader, samples, infos, kBatch, kBatch);
+    dds::check(n, "cannot read from DDS");
+    for (int i = 0; i < n; ++i)
+      if (infos[i].valid_data) convert(*static_cast<const Wire*>(samples[i]));
+    dds_return_loan(reader, samples, n);
+    if (n < kBatch || !take) return;
+  }
+}
+
+}  // namespace
+
+void write(dds_entity_t writer, const ObservationMsg& m) {
+  fabmap_wire_Observation s{};
+  copyString(s.robot, m.robot);
+  s.sequence_number = m.sequence;
+  s.vocabulary_id = m.vocabularyId;
+  s.mode = m.mode;
+  s.stamp_ns = m.stampNs;
+  s.words._length = s.words._maximum = static_cast<std::uint32_t>(m.words.size());
+  s.words._buffer = const_cast<std::uint32_t*>(m.words.data());
+  s.words._release = false;
+  writeSample(writer, &s, "observation");
+}
+
+void write(dds_entity_t writer, const ReplyMsg& m) {
+  fabmap_wire_Reply s{};
+  copyString(s.robot, m.robot);
+  s.sequence_number = m.sequence;
+  s.status = m.status;
+  copyString(s.message, m.message);
+  s.repeated = m.repeated;
+  s.decision = m.decision;
+  s.place = m.place;
+  copyString(s.place_creator, m.placeCreator);
+  s.new_place_probability = m.newPlaceProbability;
+  s.has_best = m.hasBest;
+  s.best_place = m.bestPlace;
+  s.best_posterior = m.bestPosterior;
+  std::vector<fabmap_wire_PlaceScore> top;
+  for (std::size_t i = 0; i < std::min<std::size_t>(m.top.size(), kMaxTop); ++i)
+    top.push_back({m.top[i].place, m.top[i].posterior});
+  s.top._length = s.top._maximum = static_cast<std::uint32_t>(top.size());
+  s.top._buffer = top.data();
+  s.top._release = false;
+  s.statistics.hypotheses = m.hypotheses;
+  s.statistics.survivors = m.survivors;
+  s.statistics.mean_features = m.meanFeatures;
+  s.statistics.compute_ms = m.computeMs;
+  s.statistics.raced = m.raced;
+  s.map_places = m.mapPlaces;
+  s.server_ms = m.serverMs;
+  writeSample(writer, &s, "reply");
+}
+
+void write(dds_entity_t writer, const VocabularyMsg& m) {
+  fabmap_wire_Vocabulary s{};
+  s.vocabulary_id = m.vocabularyId;
+  s.size = m.size;
+  s.dimension = m.dimension;
+  copyString(s.detector, m.detector);
+  copyString(s.quantizer, m.quantizer);
+  s.max_image_size = m.maxImageSize;
+  s.max_features = m.maxFeatures;
+  s.centers._length = s.centers._maximum = static_cast<std::uint32_t>(m.centers.size());
+  s.centers._buffer = const_cast<float*>(m.centers.data());
+  s.centers._release = false;
+  writeSample(writer, &s, "vocabulary");
+}
+
+void write(dds_entity_t writer, const StatusMsg& m) {
+  fabmap_wire_MapStatus s{};
+  copyString(s.server, m.server);
+  s.vocabulary_id = m.vocabularyId;
+  s.vocabulary_size = m.vocabularySize;
+  s.places = m.places;
+  s.robots = m.robots;
+  s.observations = m.observations;
+  s.requests = m.requests;
+  s.errors = m.errors;
+  s.database_bytes = m.databaseBytes;
+  copyString(s.database, m.database);
+  copyString(s.version, m.version);
+  s.uptime_ms = m.uptimeMs;
+  writeSample(writer, &s, "map status");
+}
+
+std::vector<ObservationMsg> takeObservations(dds_entity_t reader) {
+  std::vector<ObservationMsg> out;
+  drain<fabmap_wire_Observation>(reader, true, [&](const fabmap_wire_Observation& s) {
+    ObservationMsg m;
+    m.robot = readString(s.robot);
+    m.sequence = s.sequence_number;
+    m.vocabularyId = s.vocabulary_id;
+    m.mode = s.mode;
+    m.stampNs = s.stamp_ns;
+    m.words.assign(s.words._buffer, s.words._buffer + s.words._length);
+    out.push_back(std::move(m));
+  });
+  return out;
+}
+
+std::vector<ReplyMsg> takeReplies(dds_entity_t reader) {
+  std::vector<ReplyMsg> out;
+  drain<fabmap_wire_Reply>(reader, true, [&](const fabmap_wire_Reply& s) {
+    ReplyMsg m;
+    m.robot = readString(s.robot);
+    m.sequence = s.sequence_number;
+    m.status = s.status;
+    m.message = readString(s.message);
+    m.repeated = s.repeated;
+    m.decision = s.decision;
+    m.place = s.place;
+    m.placeCreator = readString(s.place_creator);
+    m.newPlaceProbability = s.new_place_probability;
+    m.hasBest = s.has_best;
+    m.bestPlace = s.best_place;
+    m.bestPosterior = s.best_posterior;
+    for (std::uint32_t i = 0; i < s.top._length; ++i)
+      m.top.push_back({s.top._buffer[i].place, s.top._buffer[i].posterior});
+    m.hypotheses = s.statistics.hypotheses;
+    m.survivors = s.statistics.survivors;
+    m.meanFeatures = s.statistics.mean_features;
+    m.computeMs = s.statistics.compute_ms;
+    m.raced = s.statistics.raced;
+    m.mapPlaces = s.map_places;
+    m.serverMs = s.server_ms;
+    out.push_back(std::move(m));
+  });
+  return out;
+}
+
+std::optional<VocabularyMsg> readVocabulary(dds_entity_t reader) {
+  std::optional<VocabularyMsg> out;
+  drain<fabmap_wire_Vocabulary>(reader, false, [&](const fabmap_wire_Vocabulary& s) {
+    VocabularyMsg m;
+    m.vocabularyId = s.vocabulary_id;
+    m.size = s.size;
+    m.dimension = s.dimension;
+    m.detector = readString(s.detector);
+    m.quantizer = readString(s.quantizer);
+    m.maxImageSize = s.max_image_size;
+    m.maxFeatures = s.max_features;
+    m.centers.assign(s.centers._buffer, s.centers._buffer + s.centers._length);
+    out = std::move(m);
+  });
+  return out;
+}
+
+std::optional<StatusMsg> readStatus(dds_entity_t reader) {
+  std::optional<StatusMsg> out;
+  drain<fabmap_wire_MapStatus>(reader, false, [&](const fabmap_wire_MapStatus& s) {
+    StatusMsg m;
+    m.server = readString(s.server);
+    m.vocabularyId = s.vocabulary_id;
+    m.vocabularySize = s.vocabulary_size;
+    m.places = s.places;
+    m.robots = s.robots;
+    m.observations = s.observations;
+    m.requests = s.requests;
+    m.errors = s.errors;
+    m.databaseBytes = s.database_bytes;
+    m.database = readString(s.database);
+    m.version = readString(s.version);
+    m.uptimeMs = s.uptime_ms;
+    out = std::move(m);
+  });
+  return out;
+}
+
+}  // namespace fabmap::wire

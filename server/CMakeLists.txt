@@ -1,0 +1,4 @@
+# The map server: configuration (YAML) and MapServer (PersistentMap served over DDS).
+add_library(fabmap_server STATIC src/server_config.cpp src/map_server.cpp)
+target_include_directories(fabmap_server PUBLIC include)
+target_link_libraries(fabmap_server PUBLIC fabmap_storage fabmap_dds PRIVATE yaml-cpp)

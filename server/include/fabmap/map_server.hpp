@@ -1,0 +1,72 @@
+#pragma once
+// The map server: one PersistentMap (storage/) served over DDS (dds/).
+//
+// - Requests of each robot are answered in the order they arrive; every map-changing one is
+//   committed to the database before its reply is written (PersistentMap).
+// - Fairness: arriving requests go to a queue per robot (limits.queue_per_robot; a full
+//   queue gets a `busy` reply), and the worker takes one request per robot in turn. A robot
+//   that floods the server therefore delays each other robot by at most one of its own
+//   requests per round. One thread suffices: the map is one shared state that every update
+//   writes, and an update takes about a millisecond at 10,000 places (docs/BENCHMARKS.md),
+//   against the 160 requests/s of 16 robots at 10 Hz.
+// - Every malformed request gets a reply with an error status naming the problem (wrong
+//   vocabulary id, word id >= V, unsorted or repeated ids, more than limits.max_words,
+//   unknown mode, a sequence number going back, a bad robot name); nothing is changed.
+
+#include <atomic>
+#include <chrono>
+#include <deque>
+#include <memory>
+#include <string>
+#include <unordered_map>
+
+#include "fabmap/dds.hpp"
+#include "fabmap/persistent_map.hpp"
+#include "fabmap/server_config.hpp"
+#include "fabmap/wire.hpp"
+
+namespace fabmap {
+
+struct ServerCounters {
+  std::uint64_t requests = 0, errors = 0, repeats = 0;
+};
+
+class MapServer {
+ public:
+  // Opens (or creates) the map, joins the DDS domain, publishes the vocabulary and status.
+  explicit MapServer(const ServerConfig& config);
+
+  // Serves until `stop` becomes true (checked at least every 100 ms).
+  void run(const std::atomic<bool>& stop);
+
+  // Validates and answers one request now (what run() does for each).
+  wire::ReplyMsg handle(const wire::ObservationMsg& request);
+
+  const PersistentMap& map() const { return *map_; }
+  const ServerCounters& counters() const { return counters_; }
+
+ private:
+  struct Pending {
+    wire::ObservationMsg request;
+    std::chrono::steady_clock::time_point received;
+  };
+  // Error status and message of a request that must not reach the map, or kOk.
+  std::pair<std::int32_t, std::string> validate(const wire::ObservationMsg& request) const;
+  void enqueue(wire::ObservationMsg request);
+  void serveRound();
+  void reply(wire::ReplyMsg reply, std::chrono::steady_clock::time_point received);
+  void publishStatus();
+
+  ServerConfig config_;
+  std::unique_ptr<PersistentMap> map_;
+  std::uint64_t vocabularyId_ = 0;
+  dds::Endpoints endpoints_;
+  dds::Entity requestReader_, replyWriter_, vocabularyWriter_, statusWriter_;
+  dds::Entity waitset_, requestsReady_;
+  std::unordered_map<std::string, std::deque<Pending>> queues_;
+  std::deque<std::string> turn_;  // robots with queued requests, in serving order
+  ServerCounters counters_;
+  std::chrono::steady_clock::time_point started_, lastStatus_;
+};
+
+}  // namespace fabmap

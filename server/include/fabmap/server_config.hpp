@@ -1,0 +1,51 @@
+#pragma once
+// The map server's configuration file (YAML; deploy/server.yaml is a commented example).
+//
+//   domain: 0                  # DDS domain id
+//   partition: fabmap          # DDS partition of all four topics
+//   name: fabmap-server        # in the map status
+//   model: model.fabmap        # needed to create the database; checked against it otherwise
+//   database: map.db           # the place database folder (required)
+//   durability: synced         # synced | batched
+//   batch_interval_ms: 100
+//   status_period_ms: 1000
+//   top_places: 10             # places per reply, at most 32
+//   limits: {max_words: 8192, queue_per_robot: 64}
+//   detector: {p_true_positive: 0.39, p_false_positive: 0}
+//   filter: {method: bailout, p_new: 0.9, motion_weight: 0.5, neighbour_bias: 0.5,
+//            loop_threshold: 0.99, exclude_recent: 10, new_place: sampling, samples: 0,
+//            samples_seed: 1}
+//   bailout: {epsilon: 1e-5, margin: 15, bound: auto, order: information-gain}
+// Every key is optional but `database`; absent filter keys keep the model's values. An
+// unknown key, a value of the wrong type or out of range is an Error naming the file and key.
+
+#include <dds/dds.h>
+
+#include <chrono>
+#include <filesystem>
+#include <optional>
+#include <string>
+
+#include "fabmap/model_io.hpp"
+#include "fabmap/place_store.hpp"
+
+namespace fabmap {
+
+struct ServerConfig {
+  dds_domainid_t domain = 0;
+  std::string partition = "fabmap";
+  std::string name = "fabmap-server";
+  std::filesystem::path model;     // empty: the database must exist
+  std::filesystem::path database;  // required
+  StoreOptions store;
+  std::chrono::milliseconds statusPeriod{1000};
+  std::size_t topPlaces = 10;
+  std::uint32_t maxWords = 8192;
+  std::size_t queuePerRobot = 64;
+  ParameterOverrides parameters;
+};
+
+// Relative paths in the file are taken relative to the file's folder.
+ServerConfig loadServerConfig(const std::filesystem::path& file);
+
+}  // namespace fabmap

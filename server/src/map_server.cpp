@@ -1,0 +1,250 @@
+#include "fabmap/map_server.hpp"
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <filesystem>
+
+namespace fabmap {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+std::unique_ptr<PersistentMap> openMap(const ServerConfig& config, std::uint64_t& id) {
+  std::optional<Model> model;
+  if (!config.model.empty()) model = loadModel(config.model);
+  auto store = openOrCreateStore(config.database, model, config.store);
+  id = store->modelId();
+  const ModelParameters parameters = config.parameters.applyTo(store->model().parameters);
+  return std::make_unique<PersistentMap>(std::move(store), parameters, config.topPlaces);
+}
+
+wire::VocabularyMsg vocabularyMessage(const Model& model, std::uint64_t id) {
+  wire::VocabularyMsg m;
+  m.vocabularyId = id;
+  m.size = model.vocabularySize();
+  if (model.vocabulary) {
+    const Vocabulary& v = *model.vocabulary;
+    m.dimension = static_cast<std::uint32_t>(v.dimension());
+    m.detector = toString(v.features().type);
+    m.quantizer = toString(v.quantizer());
+    m.maxImageSize = static_cast<std::uint32_t>(v.features().maxImageSize);
+    m.maxFeatures = static_cast<std::uint32_t>(v.features().maxFeatures);
+    const cv::Mat centers = v.centers().isContinuous() ? v.centers() : v.centers().clone();
+    const auto* data = centers.ptr<float>(0);
+    m.centers.assign(data, data + centers.total());
+  }
+  return m;
+}
+
+wire::ReplyMsg errorReply(const wire::ObservationMsg& request, std::int32_t status,
+                          std::string message) {
+  wire::ReplyMsg r;
+  r.robot = request.robot.substr(0, wire::kMaxName);
+  r.sequence = request.sequence;
+  r.status = status;
+  r.message = std::move(message);
+  if (r.message.size() > wire::kMaxMessage) r.message.resize(wire::kMaxMessage);
+  return r;
+}
+
+wire::ReplyMsg okReply(const MapAnswer& a, std::size_t mapPlaces) {
+  const StoredObservation& o = a.observation;
+  const StoredResult& s = o.result;
+  wire::ReplyMsg r;
+  r.robot = o.robot;
+  r.sequence = o.sequence;
+  r.status = wire::kOk;
+  r.repeated = a.repeated;
+  r.decision = s.decision == Decision::NewPlace      ? wire::kNewPlace
+               : s.decision == Decision::LoopClosure ? wire::kLoopClosure
+                                                     : wire::kNone;
+  r.place = s.place;
+  r.placeCreator = s.placeCreator;
+  r.newPlaceProbability = s.newPlacePosterior;
+  r.hasBest = s.hasBest;
+  r.bestPlace = s.best;
+  r.bestPosterior = s.bestPosterior;
+  for (const auto& [place, p] : s.top) r.top.push_back({place, p});
+  r.hypotheses = static_cast<std::uint32_t>(s.hypotheses);
+  r.survivors = static_cast<std::uint32_t>(s.survivors);
+  r.meanFeatures = s.meanFeatures;
+  r.computeMs = s.milliseconds;
+  r.raced = s.raced;
+  r.mapPlaces = static_cast<std::uint32_t>(mapPlaces);
+  return r;
+}
+
+}  // namespace
+
+MapServer::MapServer(const ServerConfig& config)
+    : config_(config),
+      map_(openMap(config, vocabularyId_)),
+      endpoints_(config.domain, config.partition) {
+  requestReader_ = endpoints_.makeReader(dds::TopicKind::Observation);
+  replyWriter_ = endpoints_.makeWriter(dds::TopicKind::Reply);
+  vocabularyWriter_ = endpoints_.makeWriter(dds::TopicKind::Vocabulary);
+  statusWriter_ = endpoints_.makeWriter(dds::TopicKind::Status);
+  waitset_ = dds::Entity(dds::check(dds_create_waitset(endpoints_.participant()), "waitset"));
+  requestsReady_ = dds::Entity(dds::check(
+      dds_create_readcondition(requestReader_.get(), DDS_ANY_STATE), "read condition"));
+  dds::check(dds_waitset_attach(waitset_.get(), requestsReady_.get(), 0), "waitset attach");
+  wire::write(vocabularyWriter_.get(), vocabularyMessage(map_->store().model(), vocabularyId_));
+  started_ = Clock::now();
+  publishStatus();
+  spdlog::info(
+      "serving map '{}' ({} places, model {}, V = {}) on DDS domain {}, partition '{}'",
+      config_.database.string(), map_->filter().places().size(), formatModelId(vocabularyId_),
+      map_->store().model().vocabularySize(), config_.domain, config_.partition);
+}
+
+std::pair<std::int32_t, std::string> MapServer::validate(const wire::ObservationMsg& m) const {
+  if (m.robot.empty()) return {wire::kBadRobot, "robot name is empty"};
+  for (unsigned char c : m.robot)
+    if (c < 0x20 || c == 0x7f) return {wire::kBadRobot, "robot name has a control character"};
+  if (m.vocabularyId != vocabularyId_) {
+    return {wire::kWrongVocabulary,
+            fmt::format("vocabulary id {} is not the server's {}: quantize with the vocabulary "
+                        "published on fabmap_vocabulary",
+                        formatModelId(m.vocabularyId), formatModelId(vocabularyId_))};
+  }
+  if (m.mode != wire::kLocalizeAndAdd && m.mode != wire::kLocalizeOnly) {
+    return {wire::kBadMode, fmt::format("unknown mode {} (0 = localize and add, 1 = localize only)",
+                                        static_cast<int>(m.mode))};
+  }
+  if (m.words.size() > config_.maxWords) {
+    return {wire::kBadWords, fmt::format("{} words, more than the server's limit of {}",
+                                         m.words.size(), config_.maxWords)};
+  }
+  const std::uint32_t v = map_->store().model().vocabularySize();
+  for (std::size_t i = 0; i < m.words.size(); ++i) {
+    if (m.words[i] >= v)
+      return {wire::kBadWords,
+              fmt::format("word id {} (position {}) is out of range (V = {})", m.words[i], i, v)};
+    if (i > 0 && m.words[i] == m.words[i - 1])
+      return {wire::kBadWords, fmt::format("word id {} appears twice", m.words[i])};
+    if (i > 0 && m.words[i] < m.words[i - 1])
+      return {wire::kBadWords,
+              fmt::format("word ids are not ascending ({} after {})", m.words[i], m.words[i - 1])};
+  }
+  return {wire::kOk, {}};
+}
+
+wire::ReplyMsg MapServer::handle(const wire::ObservationMsg& m) {
+  ++counters_.requests;
+  if (auto [status, message] = validate(m); status != wire::kOk) {
+    ++counters_.errors;
+    return errorReply(m, status, std::move(message));
+  }
+  const Association mode =
+      m.mode == wire::kLocalizeOnly ? Association::LocalizeOnly : Association::LoopClosure;
+  try {
+    const MapAnswer a = map_->process(m.robot, m.sequence, m.words, mode, m.stampNs);
+    counters_.repeats += a.repeated;
+    return okReply(a, map_->filter().places().size());
+  } catch (const StoreError& e) {
+    ++counters_.errors;
+    spdlog::error("robot '{}' sequence {}: {}", m.robot, m.sequence, e.what());
+    return errorReply(m, wire::kInternal, fmt::format("storage failed, nothing changed: {}",
+                                                      e.what()));
+  } catch (const lmdb::LmdbError& e) {
+    ++counters_.errors;
+    spdlog::error("robot '{}' sequence {}: {}", m.robot, m.sequence, e.what());
+    return errorReply(m, wire::kInternal, fmt::format("storage failed, nothing changed: {}",
+                                                      e.what()));
+  } catch (const Error& e) {
+    // The remaining refusals of PersistentMap are about the sequence number.
+    ++counters_.errors;
+    return errorReply(m, wire::kBadSequence, e.what());
+  }
+}
+
+void MapServer::reply(wire::ReplyMsg r, Clock::time_point received) {
+  r.serverMs = std::chrono::duration<double, std::milli>(Clock::now() - received).count();
+  try {
+    wire::write(replyWriter_.get(), r);
+  } catch (const dds::DdsError& e) {
+    spdlog::warn("reply to robot '{}' sequence {} not sent: {}", r.robot, r.sequence, e.what());
+  }
+  if (r.status != wire::kOk) {
+    spdlog::info("robot '{}' sequence {}: {} ({})", r.robot, r.sequence,
+                 wire::statusName(r.status), r.message);
+  } else if (r.decision == wire::kLoopClosure && !r.repeated) {
+    spdlog::info("robot '{}' sequence {}: loop closure with place {} of robot '{}', p = {:.4f}",
+                 r.robot, r.sequence, r.place, r.placeCreator, r.bestPosterior);
+  }
+}
+
+void MapServer::enqueue(wire::ObservationMsg request) {
+  auto& queue = queues_[request.robot];
+  if (queue.size() >= config_.queuePerRobot) {
+    ++counters_.requests;
+    ++counters_.errors;
+    reply(errorReply(request, wire::kBusy,
+                     fmt::format("robot '{}' has {} requests queued, the limit: retry later",
+                                 request.robot, queue.size())),
+          Clock::now());
+    return;
+  }
+  if (queue.empty()) turn_.push_back(request.robot);
+  queue.push_back({std::move(request), Clock::now()});
+}
+
+void MapServer::serveRound() {
+  // One request of each robot that has one, in turn; robots with more go to the back.
+  for (std::size_t n = turn_.size(); n > 0; --n) {
+    const std::string robot = std::move(turn_.front());
+    turn_.pop_front();
+    auto it = queues_.find(robot);
+    Pending p = std::move(it->second.front());
+    it->second.pop_front();
+    if (it->second.empty()) {
+      queues_.erase(it);
+    } else {
+      turn_.push_back(robot);
+    }
+    reply(handle(p.request), p.received);
+  }
+}
+
+void MapServer::publishStatus() {
+  wire::StatusMsg s;
+  s.server = config_.name;
+  s.vocabularyId = vocabularyId_;
+  s.vocabularySize = map_->store().model().vocabularySize();
+  s.places = static_cast<std::uint32_t>(map_->filter().places().size());
+  s.robots = static_cast<std::uint32_t>(map_->filter().robotNames().size());
+  s.observations = map_->observations();
+  s.requests = counters_.requests;
+  s.errors = counters_.errors;
+  std::error_code ec;
+  s.databaseBytes = std::filesystem::file_size(config_.database / "data.mdb", ec);
+  s.database = config_.database.string();
+  s.version = "fabmap 0.1.0";
+  s.uptimeMs = static_cast<std::uint64_t>(
+      std::chrono::duration_cast<std::chrono::milliseconds>(Clock::now() - started_).count());
+  try {
+    wire::write(statusWriter_.get(), s);
+  } catch (const dds::DdsError& e) {
+    spdlog::warn("map status not published: {}", e.what());
+  }
+  lastStatus_ = Clock::now();
+}
+
+void MapServer::run(const std::atomic<bool>& stop) {
+  while (!stop.load()) {
+    const dds_duration_t timeout = turn_.empty() ? DDS_MSECS(100) : 0;
+    dds::check(dds_waitset_wait(waitset_.get(), nullptr, 0, timeout), "waitset wait");
+    for (auto& request : wire::takeObservations(requestReader_.get()))
+      enqueue(std::move(request));
+    serveRound();
+    if (Clock::now() - lastStatus_ >= config_.statusPeriod) publishStatus();
+  }
+  publishStatus();
+  spdlog::info("stopping: {} requests answered ({} errors, {} repeats), {} places", counters_.requests,
+               counters_.errors, counters_.repeats, map_->filter().places().size());
+}
+
+}  // namespace fabmap

@@ -1,0 +1,175 @@
+#include "fabmap/server_config.hpp"
+
+#include <fmt/format.h>
+#include <yaml-cpp/yaml.h>
+
+#include <cmath>
+#include <set>
+
+namespace fabmap {
+
+namespace {
+
+namespace fs = std::filesystem;
+
+class Reader {
+ public:
+  Reader(const fs::path& file) : file_(file) {}
+
+  [[noreturn]] void fail(const std::string& key, const std::string& what) const {
+    throw Error(fmt::format("server configuration '{}': {}: {}", file_.string(), key, what));
+  }
+
+  void allowOnly(const YAML::Node& map, const std::string& prefix,
+                 const std::set<std::string>& keys) const {
+    if (!map.IsMap()) fail(prefix.empty() ? "(top level)" : prefix, "must be a mapping");
+    for (const auto& entry : map) {
+      const std::string key = entry.first.as<std::string>();
+      if (!keys.count(key))
+        fail(prefix.empty() ? key : prefix + "." + key, "unknown key (misspelt?)");
+    }
+  }
+
+  template <typename T>
+  std::optional<T> get(const YAML::Node& map, const std::string& prefix,
+                       const std::string& key) const {
+    const YAML::Node node = map[key];
+    if (!node) return std::nullopt;
+    const std::string name = prefix.empty() ? key : prefix + "." + key;
+    try {
+      if constexpr (std::is_unsigned_v<T>) {
+        // yaml-cpp reads "-1" into an unsigned as a huge value: refuse it here.
+        const auto value = node.as<long long>();
+        if (value < 0) fail(name, fmt::format("must not be negative (got {})", value));
+        if (static_cast<unsigned long long>(value) > std::numeric_limits<T>::max())
+          fail(name, fmt::format("is too large (got {})", value));
+        return static_cast<T>(value);
+      } else {
+        const T value = node.as<T>();
+        if constexpr (std::is_floating_point_v<T>)
+          if (!std::isfinite(value)) fail(name, "must be a finite number");
+        return value;
+      }
+    } catch (const YAML::Exception&) {
+      fail(name, fmt::format("'{}' is not a valid {}", node.Scalar(), typeName<T>()));
+    }
+  }
+
+ private:
+  template <typename T>
+  static const char* typeName() {
+    if constexpr (std::is_same_v<T, std::string>) return "string";
+    if constexpr (std::is_floating_point_v<T>) return "number";
+    if constexpr (std::is_same_v<T, bool>) return "boolean";
+    return "integer";
+  }
+  fs::path file_;
+};
+
+}  // namespace
+
+ServerConfig loadServerConfig(const fs::path& file) {
+  YAML::Node root;
+  try {
+    root = YAML::LoadFile(file.string());
+  } catch (const YAML::BadFile&) {
+    throw Error(fmt::format("cannot read server configuration '{}'", file.string()));
+  } catch (const YAML::Exception& e) {
+    throw Error(fmt::format("server configuration '{}' is not valid YAML: {}", file.string(),
+                            e.what()));
+  }
+  const Reader r(file);
+  r.allowOnly(root, "",
+              {"domain", "partition", "name", "model", "database", "durability",
+               "batch_interval_ms", "status_period_ms", "top_places", "limits", "detector",
+               "filter", "bailout"});
+  ServerConfig c;
+  const fs::path base = fs::absolute(file).parent_path();
+  auto path = [&](const std::string& value) {
+    const fs::path p(value);
+    return p.is_absolute() ? p : base / p;
+  };
+  if (auto v = r.get<std::uint32_t>(root, "", "domain")) {
+    if (*v > 232) r.fail("domain", fmt::format("must be in [0, 232] (got {})", *v));
+    c.domain = static_cast<dds_domainid_t>(*v);
+  }
+  if (auto v = r.get<std::string>(root, "", "partition")) {
+    if (v->empty()) r.fail("partition", "must not be empty");
+    c.partition = *v;
+  }
+  if (auto v = r.get<std::string>(root, "", "name")) c.name = *v;
+  if (auto v = r.get<std::string>(root, "", "model")) c.model = path(*v);
+  const auto database = r.get<std::string>(root, "", "database");
+  if (!database || database->empty()) r.fail("database", "is required (the place database folder)");
+  c.database = path(*database);
+  if (auto v = r.get<std::string>(root, "", "durability")) {
+    try {
+      c.store.durability = parseDurability(*v);
+    } catch (const Error& e) {
+      r.fail("durability", e.what());
+    }
+  }
+  if (auto v = r.get<std::uint32_t>(root, "", "batch_interval_ms")) {
+    if (*v == 0) r.fail("batch_interval_ms", "must be at least 1");
+    c.store.batchInterval = std::chrono::milliseconds(*v);
+  }
+  if (auto v = r.get<std::uint32_t>(root, "", "status_period_ms")) {
+    if (*v < 10) r.fail("status_period_ms", fmt::format("must be at least 10 (got {})", *v));
+    c.statusPeriod = std::chrono::milliseconds(*v);
+  }
+  if (auto v = r.get<std::uint32_t>(root, "", "top_places")) {
+    if (*v > 32) r.fail("top_places", fmt::format("must be at most 32 (got {})", *v));
+    c.topPlaces = *v;
+  }
+  if (const YAML::Node limits = root["limits"]) {
+    r.allowOnly(limits, "limits", {"max_words", "queue_per_robot"});
+    if (auto v = r.get<std::uint32_t>(limits, "limits", "max_words")) {
+      if (*v == 0 || *v > 16384)
+        r.fail("limits.max_words", fmt::format("must be in [1, 16384] (got {})", *v));
+      c.maxWords = *v;
+    }
+    if (auto v = r.get<std::uint32_t>(limits, "limits", "queue_per_robot")) {
+      if (*v == 0) r.fail("limits.queue_per_robot", "must be at least 1");
+      c.queuePerRobot = *v;
+    }
+  }
+  ParameterOverrides& p = c.parameters;
+  if (const YAML::Node d = root["detector"]) {
+    r.allowOnly(d, "detector", {"p_true_positive", "p_false_positive", "place_prior"});
+    p.pTruePositive = r.get<double>(d, "detector", "p_true_positive");
+    p.pFalsePositive = r.get<double>(d, "detector", "p_false_positive");
+    p.placePrior = r.get<std::string>(d, "detector", "place_prior");
+  }
+  if (const YAML::Node f = root["filter"]) {
+    r.allowOnly(f, "filter",
+                {"method", "p_new", "motion_weight", "neighbour_bias", "loop_threshold",
+                 "exclude_recent", "new_place", "samples", "samples_seed"});
+    p.method = r.get<std::string>(f, "filter", "method");
+    p.pNew = r.get<double>(f, "filter", "p_new");
+    p.motionWeight = r.get<double>(f, "filter", "motion_weight");
+    p.neighbourBias = r.get<double>(f, "filter", "neighbour_bias");
+    p.loopThreshold = r.get<double>(f, "filter", "loop_threshold");
+    p.excludeRecent = r.get<std::uint32_t>(f, "filter", "exclude_recent");
+    p.newPlace = r.get<std::string>(f, "filter", "new_place");
+    p.samples = r.get<std::uint32_t>(f, "filter", "samples");
+    p.samplesSeed = r.get<std::uint64_t>(f, "filter", "samples_seed");
+  }
+  if (const YAML::Node b = root["bailout"]) {
+    r.allowOnly(b, "bailout", {"epsilon", "margin", "bound", "order", "always_race"});
+    p.epsilon = r.get<double>(b, "bailout", "epsilon");
+    p.margin = r.get<double>(b, "bailout", "margin");
+    p.bound = r.get<std::string>(b, "bailout", "bound");
+    p.order = r.get<std::string>(b, "bailout", "order");
+    p.alwaysRace = r.get<bool>(b, "bailout", "always_race");
+  }
+  // The parameters are checked again against the model's when the server starts; checking
+  // them here on defaults names a bad value before anything is opened.
+  try {
+    p.applyTo(ModelParameters{});
+  } catch (const Error& e) {
+    throw Error(fmt::format("server configuration '{}': {}", file.string(), e.what()));
+  }
+  return c;
+}
+
+}  // namespace fabmap
