@@ -40,3 +40,9 @@ add_test(NAME store.real_sequence_roundtrip
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/real_sequence_roundtrip.sh $<TARGET_FILE:fabmap>
           ${CMAKE_SOURCE_DIR}/../shared/data ${CMAKE_CURRENT_BINARY_DIR}/real-roundtrip)
 set_tests_properties(store.real_sequence_roundtrip PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600)
+
+# The DDS service with real processes over loopback (distinct DDS domain per test).
+add_test(NAME service.real_sequence
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service_real_sequence.sh $<TARGET_FILE:fabmap>
+          ${CMAKE_SOURCE_DIR}/../shared/data ${CMAKE_CURRENT_BINARY_DIR}/service-real 20)
+set_tests_properties(service.real_sequence PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600)
