@@ -46,3 +46,9 @@ add_test(NAME service.real_sequence
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service_real_sequence.sh $<TARGET_FILE:fabmap>
           ${CMAKE_SOURCE_DIR}/../shared/data ${CMAKE_CURRENT_BINARY_DIR}/service-real 20)
 set_tests_properties(service.real_sequence PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600)
+add_executable(test_service test_service.cpp)
+target_link_libraries(test_service PRIVATE fabmap_test_support fabmap_client fabmap_storage)
+target_compile_definitions(test_service PRIVATE FABMAP_CLI="$<TARGET_FILE:fabmap>")
+add_dependencies(test_service fabmap)
+gtest_discover_tests(test_service DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300
+  ENVIRONMENT "CYCLONEDDS_URI=file://${CMAKE_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")

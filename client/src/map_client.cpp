@@ -47,9 +47,10 @@ void MapClient::receive() {
     if (replies.empty()) continue;
     std::lock_guard lock(mutex_);
     for (auto& r : replies) {
-      // Every client sees every robot's replies; keep ours that a query waits for.
-      if (r.robot != options_.robot || !waiting_.count(r.sequence)) continue;
-      replies_[r.sequence] = std::move(r);
+      // Every client sees every robot's replies; keep those a query of ours waits for.
+      Key key{r.robot, r.sequence};
+      if (!waiting_.count(key)) continue;
+      replies_[key] = std::move(r);
     }
     arrived_.notify_all();
   }
@@ -102,13 +103,18 @@ Observation MapClient::wordsOfImage(const cv::Mat& grey) {
 }
 
 wire::ReplyMsg MapClient::send(const wire::ObservationMsg& request) {
+  // The server replies under the name it received, truncated to the bound.
+  const Key key{request.robot.substr(0, wire::kMaxName), request.sequence};
   {
     std::lock_guard lock(mutex_);
-    ++waiting_[request.sequence];
+    ++waiting_[key];
   }
   auto done = [&] {
     std::lock_guard lock(mutex_);
-    if (--waiting_[request.sequence] == 0) waiting_.erase(request.sequence);
+    if (--waiting_[key] == 0) {
+      waiting_.erase(key);
+      replies_.erase(key);
+    }
   };
   try {
     for (int attempt = 0; attempt < options_.attempts; ++attempt) {
@@ -120,10 +126,8 @@ wire::ReplyMsg MapClient::send(const wire::ObservationMsg& request) {
                      request.sequence, e.what());
       }
       std::unique_lock lock(mutex_);
-      if (arrived_.wait_for(lock, options_.timeout,
-                            [&] { return replies_.count(request.sequence) > 0; })) {
-        wire::ReplyMsg reply = replies_.at(request.sequence);
-        if (waiting_[request.sequence] == 1) replies_.erase(request.sequence);
+      if (arrived_.wait_for(lock, options_.timeout, [&] { return replies_.count(key) > 0; })) {
+        wire::ReplyMsg reply = replies_.at(key);
         lock.unlock();
         done();
         return reply;

@@ -12,11 +12,10 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-std::unique_ptr<PersistentMap> openMap(const ServerConfig& config, std::uint64_t& id) {
+std::unique_ptr<PersistentMap> openMap(const ServerConfig& config) {
   std::optional<Model> model;
   if (!config.model.empty()) model = loadModel(config.model);
   auto store = openOrCreateStore(config.database, model, config.store);
-  id = store->modelId();
   const ModelParameters parameters = config.parameters.applyTo(store->model().parameters);
   return std::make_unique<PersistentMap>(std::move(store), parameters, config.topPlaces);
 }
@@ -81,7 +80,8 @@ wire::ReplyMsg okReply(const MapAnswer& a, std::size_t mapPlaces) {
 
 MapServer::MapServer(const ServerConfig& config)
     : config_(config),
-      map_(openMap(config, vocabularyId_)),
+      map_(openMap(config)),
+      vocabularyId_(map_->store().modelId()),
       endpoints_(config.domain, config.partition) {
   requestReader_ = endpoints_.makeReader(dds::TopicKind::Observation);
   replyWriter_ = endpoints_.makeWriter(dds::TopicKind::Reply);

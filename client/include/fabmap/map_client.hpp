@@ -74,8 +74,9 @@ class MapClient {
   std::optional<Vocabulary> quantizer_;
   std::mutex mutex_;
   std::condition_variable arrived_;
-  std::map<std::uint64_t, wire::ReplyMsg> replies_;  // of this robot, not yet collected
-  std::map<std::uint64_t, int> waiting_;             // sequences a query waits for
+  using Key = std::pair<std::string, std::uint64_t>;  // robot, sequence
+  std::map<Key, wire::ReplyMsg> replies_;  // arrived, not yet collected
+  std::map<Key, int> waiting_;             // requests a query waits for
   std::atomic<std::uint64_t> resends_{0};
   std::thread receiver_;
 };

@@ -1,0 +1,171 @@
+// The real `fabmap serve` process over Cyclone DDS on loopback (CYCLONEDDS_URI is set by
+// CTest to deploy/cyclonedds-loopback.xml), driven by MapClient: malformed requests get an
+// error reply naming the problem, change nothing, and the server goes on serving.
+
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <fstream>
+#include <numeric>
+#include <thread>
+
+#include "fabmap/map_client.hpp"
+#include "fabmap/place_store.hpp"
+#include "store_support.hpp"
+
+namespace fabmap {
+namespace {
+
+constexpr dds_domainid_t kDomain = 21;
+
+class ServiceTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    world_ = new testing::StoreWorld(testing::storeWorld());
+    dir_ = testing::freshFolder("service");
+    std::filesystem::create_directories(dir_);
+    saveModel(world_->model, dir_ / "model.fabmap");
+    std::ofstream(dir_ / "server.yaml") << "domain: " << kDomain << "\n"
+                                        << "model: model.fabmap\n"
+                                        << "database: map.db\n"
+                                        << "limits: {max_words: 50}\n"
+                                        << "status_period_ms: 100\n";
+    server_ = ::fork();
+    if (server_ == 0) {
+      const std::string config = (dir_ / "server.yaml").string();
+      ::execl(FABMAP_CLI, FABMAP_CLI, "--log-level", "warn", "serve", "--config", config.c_str(),
+              nullptr);
+      ::_exit(127);
+    }
+  }
+  static void TearDownTestSuite() {
+    ::kill(server_, SIGTERM);
+    int status = 0;
+    ::waitpid(server_, &status, 0);
+    EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0)
+        << "the server did not stop cleanly on SIGTERM (status " << status << ")";
+    delete world_;
+  }
+
+  static MapClient& client() {
+    static MapClient* c = [] {
+      ClientOptions o;
+      o.domain = kDomain;
+      o.robot = "probe";
+      o.timeout = std::chrono::milliseconds(2000);
+      o.attempts = 5;
+      auto* made = new MapClient(o);
+      made->waitForServer(std::chrono::seconds(30));
+      return made;
+    }();
+    return *c;
+  }
+
+  wire::ObservationMsg request(std::string robot, std::uint64_t sequence,
+                               std::vector<std::uint32_t> words) {
+    wire::ObservationMsg m;
+    m.robot = std::move(robot);
+    m.sequence = sequence;
+    m.vocabularyId = client().vocabularyId();
+    m.words = std::move(words);
+    return m;
+  }
+
+  void expectRefused(const wire::ObservationMsg& m, std::int32_t status, const std::string& text) {
+    const wire::ReplyMsg r = client().send(m);
+    EXPECT_EQ(r.status, status) << wire::statusName(r.status) << ": " << r.message;
+    EXPECT_NE(r.message.find(text), std::string::npos) << r.message;
+    EXPECT_EQ(r.decision, wire::kNone);
+  }
+
+  static testing::StoreWorld* world_;
+  static std::filesystem::path dir_;
+  static pid_t server_;
+};
+
+testing::StoreWorld* ServiceTest::world_ = nullptr;
+std::filesystem::path ServiceTest::dir_;
+pid_t ServiceTest::server_ = 0;
+
+TEST_F(ServiceTest, PublishesItsVocabularyAndStatus) {
+  EXPECT_EQ(client().vocabularyId(), modelId(world_->model));
+  EXPECT_EQ(client().vocabulary().size, 400u);
+  EXPECT_EQ(client().vocabulary().dimension, 0u);  // trained from words: no visual vocabulary
+  std::optional<wire::StatusMsg> status;
+  for (int i = 0; i < 100 && !status; ++i) {
+    status = client().status();
+    if (!status) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  ASSERT_TRUE(status.has_value());
+  EXPECT_EQ(status->vocabularyId, modelId(world_->model));
+  EXPECT_EQ(status->server, "fabmap-server");
+}
+
+TEST_F(ServiceTest, MalformedRequestsGetAnErrorReplyAndChangeNothing) {
+  auto z = world_->observation(0, 0);
+  ASSERT_GE(z.size(), 2u);
+  ASSERT_EQ(client().send(request("alpha", 0, z)).status, wire::kOk);
+
+  auto wrongVocabulary = request("alpha", 1, z);
+  wrongVocabulary.vocabularyId ^= 1;
+  expectRefused(wrongVocabulary, wire::kWrongVocabulary, "is not the server's");
+  expectRefused(request("alpha", 1, {3, 400}), wire::kBadWords, "word id 400");
+  expectRefused(request("alpha", 1, {3, 3, 7}), wire::kBadWords, "appears twice");
+  expectRefused(request("alpha", 1, {7, 3}), wire::kBadWords, "not ascending");
+  std::vector<std::uint32_t> many(60);
+  std::iota(many.begin(), many.end(), 0);
+  expectRefused(request("alpha", 1, many), wire::kBadWords, "more than the server's limit of 50");
+  auto badMode = request("alpha", 1, z);
+  badMode.mode = 7;
+  expectRefused(badMode, wire::kBadMode, "unknown mode 7");
+  expectRefused(request("", 1, z), wire::kBadRobot, "empty");
+  expectRefused(request("bad\x01name", 1, z), wire::kBadRobot, "control character");
+
+  // Sequence numbers: a repeat gets the stored reply, going back is refused.
+  ASSERT_EQ(client().send(request("alpha", 10, world_->observation(0, 1))).status, wire::kOk);
+  const wire::ReplyMsg repeat = client().send(request("alpha", 10, world_->observation(0, 1)));
+  EXPECT_EQ(repeat.status, wire::kOk);
+  EXPECT_TRUE(repeat.repeated);
+  expectRefused(request("alpha", 5, world_->observation(0, 2)), wire::kBadSequence,
+                "is not after its last (10)");
+
+  // Localize-only from a robot the map has never seen: an answer, no change.
+  auto localize = request("visitor", 0, world_->observation(0, 1));
+  localize.mode = wire::kLocalizeOnly;
+  const wire::ReplyMsg l = client().send(localize);
+  EXPECT_EQ(l.status, wire::kOk);
+  EXPECT_EQ(l.decision, wire::kNone);
+  EXPECT_TRUE(l.hasBest);
+  EXPECT_EQ(l.mapPlaces, 2u);  // alpha's two observations, each a new place (recent excluded)
+
+  // After all of that the server serves others as before.
+  const wire::ReplyMsg other = client().query(0, world_->observation(1, 0));
+  EXPECT_EQ(other.status, wire::kOk);
+  EXPECT_NE(other.decision, wire::kNone);
+}
+
+TEST_F(ServiceTest, RobotsShareOneMap) {
+  // Two robots walking the same world: the second closes loops on the first one's places,
+  // and each reply names the robot whose place it is.
+  ClientOptions o;
+  o.domain = kDomain;
+  o.robot = "walker-a";
+  MapClient a(o);
+  o.robot = "walker-b";
+  MapClient b(o);
+  a.waitForServer(std::chrono::seconds(30));
+  b.waitForServer(std::chrono::seconds(30));
+  for (std::uint64_t s = 0; s < 150; ++s) ASSERT_EQ(a.query(s, world_->stream[s]).status, wire::kOk);
+  std::size_t onA = 0;
+  for (std::uint64_t s = 0; s < 150; ++s) {
+    const wire::ReplyMsg r = b.query(s, world_->stream[s]);
+    ASSERT_EQ(r.status, wire::kOk) << r.message;
+    onA += r.decision == wire::kLoopClosure && r.placeCreator == "walker-a";
+  }
+  EXPECT_GT(onA, 50u) << "walker-b should recognise most of walker-a's places";
+}
+
+}  // namespace
+}  // namespace fabmap
