@@ -16,5 +16,6 @@ void addDbCommand(CLI::App& app);  // db stats|check|export|import|backup
 void addBenchStoreCommand(CLI::App& app);
 void addServeCommand(CLI::App& app);
 void addStreamCommand(CLI::App& app);
+void addBenchServiceCommand(CLI::App& app);
 
 }  // namespace fabmap::cli

@@ -29,6 +29,7 @@ int main(int argc, char** argv) {
   fabmap::cli::addBenchStoreCommand(app);
   fabmap::cli::addServeCommand(app);
   fabmap::cli::addStreamCommand(app);
+  fabmap::cli::addBenchServiceCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

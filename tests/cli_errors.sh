@@ -66,6 +66,25 @@ mkdir -p "$work/backup" && touch "$work/backup/x"
 expect_error "is not empty" "$fabmap" db backup "$work/db" "$work/backup"
 "$fabmap" --log-level warn db check "$work/db" --replay || { echo "FAIL: db check on a good database"; failures=$((failures + 1)); }
 
+# Server configurations (refused before anything is opened or joined).
+printf 'database: db\nfilter: {p_nwe: 0.5}\n' > "$work/typo.yaml"
+expect_error "filter.p_nwe: unknown key" "$fabmap" serve --config "$work/typo.yaml"
+printf 'model: m.fabmap\n' > "$work/no-db.yaml"
+expect_error "database: is required" "$fabmap" serve --config "$work/no-db.yaml"
+printf 'database: db\nfilter: {p_new: 1.5}\n' > "$work/bad-p.yaml"
+expect_error "p_new must be in (0, 1)" "$fabmap" serve --config "$work/bad-p.yaml"
+printf 'database: db\nfilter: {p_new: .nan}\n' > "$work/nan.yaml"
+expect_error "filter.p_new: must be a finite number" "$fabmap" serve --config "$work/nan.yaml"
+printf 'database: db\nlimits: {max_words: -3}\n' > "$work/negative.yaml"
+expect_error "limits.max_words: must not be negative" "$fabmap" serve --config "$work/negative.yaml"
+printf 'database: db\ndomain: lots\n' > "$work/type.yaml"
+expect_error "domain: 'lots' is not a valid integer" "$fabmap" serve --config "$work/type.yaml"
+printf 'database: [unclosed\n' > "$work/broken.yaml"
+expect_error "is not valid YAML" "$fabmap" serve --config "$work/broken.yaml"
+expect_error "cannot read server configuration" "$fabmap" serve --config "$work/none.yaml"
+printf 'database: %s\n' "$work/missing-db" > "$work/no-model.yaml"
+expect_error "no model to create one" "$fabmap" serve --config "$work/no-model.yaml"
+
 # And the good path on the same files works.
 "$fabmap" --log-level warn run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" \
   --decisions "$work/d.csv" || { echo "FAIL: run on good input"; failures=$((failures + 1)); }

@@ -33,3 +33,9 @@ echo "== Place database: reload time, size, commits/s synced and batched (on thi
   "$fabmap" --log-level warn bench-store --places 10000,100000 --commits 2000 \
   --dir "$root/out/bench-store"
 rm -rf "$root/out/bench-store"
+
+echo "== The service under load: 1, 4 and 16 robots at 10 Hz against 10,000 places (loopback)"
+CYCLONEDDS_URI="file://$root/deploy/cyclonedds-loopback.xml" \
+  "$fabmap" --log-level warn bench-service --places 10000 --robots 1,4,16 --seconds 20 \
+  --dir "$root/out/bench-service"
+rm -rf "$root/out/bench-service"

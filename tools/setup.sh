@@ -12,6 +12,8 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev libyaml-cpp-dev libmatio-dev
   time  # /usr/bin/time, for tools/bench.sh
+  # The interoperability test: a client on eProsima Fast DDS, types from fastddsgen.
+  libfastrtps-dev libfastcdr-dev fastddsgen fastdds-tools
   # Real photographs used to train the vocabulary (disjoint from the test sequence).
   opencv-doc
 )

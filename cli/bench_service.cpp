@@ -1,0 +1,224 @@
+// fabmap bench-service: the service under load. Builds a map of K places (seeded synthetic
+// world), starts the real `fabmap serve` on it as a child process, then for each robot count
+// runs that many clients (each its own DDS participant) at a fixed rate and measures the
+// round trip, the server's time, the filter's compute time, and the DDS overhead alone
+// (round trip minus the server's time). Needs CYCLONEDDS_URI (loopback only).
+
+#include <fmt/format.h>
+#include <signal.h>
+#include <spdlog/spdlog.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cstdlib>
+#include <fstream>
+#include <mutex>
+#include <thread>
+
+#include "commands.hpp"
+#include "fabmap/chow_liu_tree.hpp"
+#include "fabmap/map_client.hpp"
+#include "fabmap/persistent_map.hpp"
+#include "fabmap/synthetic.hpp"
+
+namespace fabmap::cli {
+
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+struct ServiceBenchOptions {
+  std::vector<std::uint32_t> robots = {1, 4, 16};
+  std::uint32_t places = 10000, vocabularySize = 10000, training = 5000, samples = 2000;
+  double words = 300, rate = 10, seconds = 20;
+  std::uint32_t domain = 30;
+  std::string dir = "out/bench-service", method = "bailout";
+  std::uint64_t seed = 1;
+};
+
+double quantile(std::vector<double> v, double q) {
+  if (v.empty()) return NAN;
+  std::sort(v.begin(), v.end());
+  return v[static_cast<std::size_t>(q * static_cast<double>(v.size() - 1))];
+}
+
+void buildMap(const World& world, const Model& model, const fs::path& db) {
+  fs::remove_all(db);
+  StoreOptions batched;
+  batched.durability = Durability::Batched;
+  auto store = PlaceStore::create(db, model, batched);
+  std::vector<MapChange> batch;
+  for (PlaceId id = 0; id < world.map.size(); ++id) {
+    MapChange c;
+    c.observation.robot = c.place.creator = c.robot.name = "surveyor";
+    c.observation.sequence = c.robot.lastSequence = c.observation.index = id;
+    c.observation.words = world.map[id];
+    c.observation.result.decision = Decision::NewPlace;
+    c.observation.result.place = c.place.id = id;
+    c.observation.result.placeCreator = "surveyor";
+    c.place.model = placeFromObservation(world.map[id]);
+    c.robot.observations = id + 1;
+    c.robot.state.hasCreated = true;
+    c.robot.state.lastCreated = id;
+    c.robot.state.belief = {{id, 1.0}};
+    batch.push_back(std::move(c));
+    if (batch.size() == 1000 || id + 1 == world.map.size()) {
+      store->commit(batch);
+      batch.clear();
+    }
+  }
+}
+
+struct Sample {
+  double rtt, server, compute;
+};
+
+void run(const ServiceBenchOptions& o) {
+  const char* uri = std::getenv("CYCLONEDDS_URI");
+  if (uri == nullptr || std::string(uri).empty())
+    throw Error("set CYCLONEDDS_URI to a loopback configuration first (file://$PWD/deploy/"
+                "cyclonedds-loopback.xml): the benchmark must not send beyond this machine");
+  const std::uint32_t maxRobots = *std::max_element(o.robots.begin(), o.robots.end());
+  WorldOptions w;
+  w.vocabularySize = o.vocabularySize;
+  w.wordsPerObservation = o.words;
+  w.training = o.training;
+  w.places = o.places;
+  w.queries = static_cast<std::uint32_t>(std::max(1.0, o.rate * o.seconds * 2));
+  w.seed = o.seed;
+  spdlog::info("making the world and its map of {} places", o.places);
+  const World world = makeWorld(w);
+  Model model;
+  model.tree = learnChowLiuTree(world.training, o.vocabularySize);
+  model.samplingSet.assign(world.training.begin(),
+                           world.training.begin() + std::min<std::size_t>(o.samples,
+                                                                          world.training.size()));
+  model.parameters.detector = DetectorModel{0.39, 0.0};
+  model.parameters.filter.method = parseLikelihoodMethod(o.method);
+  model.description = "bench-service synthetic world";
+  const fs::path dir = fs::absolute(o.dir);
+  fs::create_directories(dir);
+  buildMap(world, model, dir / "map.db");
+  {
+    std::ofstream config(dir / "server.yaml");
+    config << "domain: " << o.domain << "\ndatabase: map.db\nname: bench-server\n";
+  }
+  const pid_t server = ::fork();
+  if (server == 0) {
+    const std::string config = (dir / "server.yaml").string();
+    ::execl("/proc/self/exe", "fabmap", "--log-level", "warn", "serve", "--config",
+            config.c_str(), nullptr);
+    ::_exit(127);
+  }
+  auto stopServer = [&] {
+    ::kill(server, SIGTERM);
+    int status = 0;
+    ::waitpid(server, &status, 0);
+  };
+  try {
+    fmt::print(
+        "## Service under load: map of {} places (V = {}, ~{} words, {} sampling places, "
+        "method {}), {} Hz per robot, {} s per setting, Cyclone DDS on loopback\n\n",
+        o.places, o.vocabularySize, o.words, o.samples, o.method, o.rate, o.seconds);
+    fmt::print(
+        "| robots | requests | lost | error replies | resends | round trip median ms | p99 ms | server median "
+        "ms | compute median ms | DDS overhead median ms | p99 ms | map places after |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    std::uint64_t sequenceBase = 0;
+    for (std::uint32_t n : o.robots) {
+      std::vector<std::unique_ptr<MapClient>> clients;
+      for (std::uint32_t i = 0; i < n; ++i) {
+        ClientOptions c;
+        c.domain = static_cast<dds_domainid_t>(o.domain);
+        c.robot = fmt::format("robot-{}", i);
+        c.timeout = std::chrono::milliseconds(2000);
+        c.attempts = 3;
+        clients.push_back(std::make_unique<MapClient>(c));
+      }
+      for (auto& c : clients) c->waitForServer(std::chrono::seconds(60));
+      std::mutex mutex;
+      std::vector<Sample> samples;
+      std::vector<double> overhead;
+      std::size_t lost = 0, errors = 0, sent = 0, resendsBefore = 0, places = 0;
+      for (auto& c : clients) resendsBefore += c->resends();
+      const auto count = static_cast<std::size_t>(o.rate * o.seconds);
+      const auto period = std::chrono::duration<double>(1.0 / o.rate);
+      std::vector<std::thread> threads;
+      const auto start = Clock::now() + std::chrono::milliseconds(200);
+      for (std::uint32_t i = 0; i < n; ++i) {
+        threads.emplace_back([&, i] {
+          // Robots are spread over the period so that they do not all arrive at once.
+          auto next = start + std::chrono::duration_cast<Clock::duration>(period * i / n);
+          for (std::size_t k = 0; k < count; ++k) {
+            std::this_thread::sleep_until(next);
+            next += std::chrono::duration_cast<Clock::duration>(period);
+            const Observation& z = world.queries[(k * maxRobots + i) % world.queries.size()];
+            const auto t0 = Clock::now();
+            try {
+              const wire::ReplyMsg r = clients[i]->query(sequenceBase + k, z);
+              const double rtt = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+              std::lock_guard lock(mutex);
+              ++sent;
+              if (r.status != wire::kOk) {
+                ++errors;
+                continue;
+              }
+              samples.push_back({rtt, r.serverMs, r.computeMs});
+              overhead.push_back(rtt - r.serverMs);
+              places = std::max<std::size_t>(places, r.mapPlaces);
+            } catch (const Error&) {
+              std::lock_guard lock(mutex);
+              ++sent;
+              ++lost;
+            }
+          }
+        });
+      }
+      for (auto& t : threads) t.join();
+      std::size_t resends = 0;
+      for (auto& c : clients) resends += c->resends();
+      std::vector<double> rtt, serverMs, compute;
+      for (const auto& s : samples) {
+        rtt.push_back(s.rtt);
+        serverMs.push_back(s.server);
+        compute.push_back(s.compute);
+      }
+      fmt::print("| {} | {} | {} | {} | {} | {:.3f} | {:.3f} | {:.3f} | {:.3f} | {:.3f} | {:.3f} | {} |\n",
+                 n, sent, lost, errors, resends - resendsBefore, quantile(rtt, 0.5), quantile(rtt, 0.99),
+                 quantile(serverMs, 0.5), quantile(compute, 0.5), quantile(overhead, 0.5),
+                 quantile(overhead, 0.99), places);
+      std::fflush(stdout);
+      sequenceBase += count;
+    }
+    fmt::print("\n");
+  } catch (...) {
+    stopServer();
+    throw;
+  }
+  stopServer();
+}
+
+}  // namespace
+
+void addBenchServiceCommand(CLI::App& app) {
+  auto o = std::make_shared<ServiceBenchOptions>();
+  auto* c = app.add_subcommand(
+      "bench-service", "the service under load: round trip with 1, 4, 16 robots at 10 Hz");
+  c->add_option("--robots", o->robots, "robot counts")->delimiter(',')->capture_default_str();
+  c->add_option("--places", o->places, "places in the map at start")->capture_default_str();
+  c->add_option("--rate", o->rate, "requests per second per robot")->capture_default_str();
+  c->add_option("--seconds", o->seconds, "duration of each setting")->capture_default_str();
+  c->add_option("--domain", o->domain, "DDS domain id")->capture_default_str();
+  c->add_option("--dir", o->dir, "folder for the map and the server configuration")
+      ->capture_default_str();
+  c->add_option("--method", o->method, "likelihood method of the server")
+      ->check(CLI::IsMember({"full", "bailout"}))
+      ->capture_default_str();
+  c->add_option("--vocab-size", o->vocabularySize, "V")->capture_default_str();
+  c->add_option("--words", o->words, "mean words per observation")->capture_default_str();
+  c->callback([o] { run(*o); });
+}
+
+}  // namespace fabmap::cli
