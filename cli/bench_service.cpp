@@ -78,8 +78,9 @@ struct Sample {
 void run(const ServiceBenchOptions& o) {
   const char* uri = std::getenv("CYCLONEDDS_URI");
   if (uri == nullptr || std::string(uri).empty())
-    throw Error("set CYCLONEDDS_URI to a loopback configuration first (file://$PWD/deploy/"
-                "cyclonedds-loopback.xml): the benchmark must not send beyond this machine");
+    throw Error(
+        "set CYCLONEDDS_URI to a loopback configuration first (file://$PWD/deploy/"
+        "cyclonedds-loopback.xml): the benchmark must not send beyond this machine");
   const std::uint32_t maxRobots = *std::max_element(o.robots.begin(), o.robots.end());
   WorldOptions w;
   w.vocabularySize = o.vocabularySize;
@@ -92,9 +93,9 @@ void run(const ServiceBenchOptions& o) {
   const World world = makeWorld(w);
   Model model;
   model.tree = learnChowLiuTree(world.training, o.vocabularySize);
-  model.samplingSet.assign(world.training.begin(),
-                           world.training.begin() + std::min<std::size_t>(o.samples,
-                                                                          world.training.size()));
+  model.samplingSet.assign(
+      world.training.begin(),
+      world.training.begin() + std::min<std::size_t>(o.samples, world.training.size()));
   model.parameters.detector = DetectorModel{0.39, 0.0};
   model.parameters.filter.method = parseLikelihoodMethod(o.method);
   model.description = "bench-service synthetic world";
@@ -108,8 +109,8 @@ void run(const ServiceBenchOptions& o) {
   const pid_t server = ::fork();
   if (server == 0) {
     const std::string config = (dir / "server.yaml").string();
-    ::execl("/proc/self/exe", "fabmap", "--log-level", "warn", "serve", "--config",
-            config.c_str(), nullptr);
+    ::execl("/proc/self/exe", "fabmap", "--log-level", "warn", "serve", "--config", config.c_str(),
+            nullptr);
     ::_exit(127);
   }
   auto stopServer = [&] {
@@ -123,7 +124,8 @@ void run(const ServiceBenchOptions& o) {
         "method {}), {} Hz per robot, {} s per setting, Cyclone DDS on loopback\n\n",
         o.places, o.vocabularySize, o.words, o.samples, o.method, o.rate, o.seconds);
     fmt::print(
-        "| robots | requests | lost | error replies | resends | round trip median ms | p99 ms | server median "
+        "| robots | requests | lost | error replies | resends | round trip median ms | p99 ms | "
+        "server median "
         "ms | compute median ms | DDS overhead median ms | p99 ms | map places after |\n"
         "|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     std::uint64_t sequenceBase = 0;
@@ -158,7 +160,8 @@ void run(const ServiceBenchOptions& o) {
             const auto t0 = Clock::now();
             try {
               const wire::ReplyMsg r = clients[i]->query(sequenceBase + k, z);
-              const double rtt = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+              const double rtt =
+                  std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
               std::lock_guard lock(mutex);
               ++sent;
               if (r.status != wire::kOk) {
@@ -185,10 +188,11 @@ void run(const ServiceBenchOptions& o) {
         serverMs.push_back(s.server);
         compute.push_back(s.compute);
       }
-      fmt::print("| {} | {} | {} | {} | {} | {:.3f} | {:.3f} | {:.3f} | {:.3f} | {:.3f} | {:.3f} | {} |\n",
-                 n, sent, lost, errors, resends - resendsBefore, quantile(rtt, 0.5), quantile(rtt, 0.99),
-                 quantile(serverMs, 0.5), quantile(compute, 0.5), quantile(overhead, 0.5),
-                 quantile(overhead, 0.99), places);
+      fmt::print(
+          "| {} | {} | {} | {} | {} | {:.3f} | {:.3f} | {:.3f} | {:.3f} | {:.3f} | {:.3f} | {} |\n",
+          n, sent, lost, errors, resends - resendsBefore, quantile(rtt, 0.5), quantile(rtt, 0.99),
+          quantile(serverMs, 0.5), quantile(compute, 0.5), quantile(overhead, 0.5),
+          quantile(overhead, 0.99), places);
       std::fflush(stdout);
       sequenceBase += count;
     }
@@ -204,8 +208,8 @@ void run(const ServiceBenchOptions& o) {
 
 void addBenchServiceCommand(CLI::App& app) {
   auto o = std::make_shared<ServiceBenchOptions>();
-  auto* c = app.add_subcommand(
-      "bench-service", "the service under load: round trip with 1, 4, 16 robots at 10 Hz");
+  auto* c = app.add_subcommand("bench-service",
+                               "the service under load: round trip with 1, 4, 16 robots at 10 Hz");
   c->add_option("--robots", o->robots, "robot counts")->delimiter(',')->capture_default_str();
   c->add_option("--places", o->places, "places in the map at start")->capture_default_str();
   c->add_option("--rate", o->rate, "requests per second per robot")->capture_default_str();

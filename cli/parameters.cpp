@@ -26,7 +26,8 @@ void ParameterOptions::addTo(CLI::App& c) {
   g->add_option("--margin", margin, "bail-out: C, keep hypotheses that may end within C nats [15]");
   g->add_option("--bound", bound, "bail-out: bennett, hoeffding or auto [auto]")
       ->check(CLI::IsMember({"bennett", "hoeffding", "auto"}));
-  g->add_flag("--always-race", alwaysRaceFlag, "bail-out: race even where the exact path is cheaper");
+  g->add_flag("--always-race", alwaysRaceFlag,
+              "bail-out: race even where the exact path is cheaper");
   g->add_option("--order", order,
                 "bail-out feature order: information-gain or random [information-gain]")
       ->check(CLI::IsMember({"information-gain", "random"}));

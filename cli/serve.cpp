@@ -14,7 +14,9 @@ namespace {
 
 std::atomic<bool> stopRequested{false};
 
-extern "C" void onStopSignal(int) { stopRequested.store(true); }
+extern "C" void onStopSignal(int) {
+  stopRequested.store(true);
+}
 
 }  // namespace
 

@@ -59,7 +59,8 @@ void stream(const StreamOptions& o) {
       throw Error(fmt::format("word file '{}' has V = {} words, the server's vocabulary V = {}",
                               o.words, data.vocabularySize, vocabulary.size));
     sequence = std::move(data.observations);
-    for (std::size_t k = 0; k < sequence.size(); ++k) names.push_back(fmt::format("line {}", k + 2));
+    for (std::size_t k = 0; k < sequence.size(); ++k)
+      names.push_back(fmt::format("line {}", k + 2));
   } else {
     files = listImages(o.images, o.extensions);
     for (const auto& f : files) names.push_back(f.filename().string());
@@ -73,14 +74,15 @@ void stream(const StreamOptions& o) {
         "query,image,status,decision,place,place_creator,best_place,best_posterior,"
         "new_place_probability,repeated,round_trip_ms,server_ms,compute_ms,message\n");
   }
-  const auto period = o.rate > 0 ? std::chrono::duration<double>(1.0 / o.rate)
-                                 : std::chrono::duration<double>(0);
+  const auto period =
+      o.rate > 0 ? std::chrono::duration<double>(1.0 / o.rate) : std::chrono::duration<double>(0);
   auto next = Clock::now();
   std::size_t loops = 0, errors = 0;
   for (std::size_t k = o.start; k < stop; ++k) {
     std::this_thread::sleep_until(next);
     next += std::chrono::duration_cast<Clock::duration>(period);
-    const Observation words = files.empty() ? sequence[k] : client.wordsOfImage(loadGreyImage(files[k]));
+    const Observation words =
+        files.empty() ? sequence[k] : client.wordsOfImage(loadGreyImage(files[k]));
     const auto sent = Clock::now();
     const wire::ReplyMsg r =
         client.query(k, words, o.localizeOnly ? wire::kLocalizeOnly : wire::kLocalizeAndAdd);
@@ -93,8 +95,8 @@ void stream(const StreamOptions& o) {
       spdlog::warn("{}: {}: {}", names[k], wire::statusName(r.status), r.message);
     } else if (r.decision == wire::kLoopClosure) {
       ++loops;
-      spdlog::info("{}: loop closure with place {} (made by '{}'), p = {:.4f}, {:.1f} ms",
-                   names[k], r.place, r.placeCreator, r.bestPosterior, rtt);
+      spdlog::info("{}: loop closure with place {} (made by '{}'), p = {:.4f}, {:.1f} ms", names[k],
+                   r.place, r.placeCreator, r.bestPosterior, rtt);
     } else if (o.localizeOnly && r.hasBest) {
       spdlog::info("{}: best place {} p = {:.4f}, new place {:.4f}", names[k], r.bestPlace,
                    r.bestPosterior, r.newPlaceProbability);
@@ -107,8 +109,8 @@ void stream(const StreamOptions& o) {
                  r.message);
     }
   }
-  spdlog::info("robot '{}': {} observations sent, {} loop closures, {} errors, {} resends",
-               o.robot, stop - std::min(o.start, stop), loops, errors, client.resends());
+  spdlog::info("robot '{}': {} observations sent, {} loop closures, {} errors, {} resends", o.robot,
+               stop - std::min(o.start, stop), loops, errors, client.resends());
 }
 
 }  // namespace

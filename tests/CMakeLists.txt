@@ -52,3 +52,25 @@ target_compile_definitions(test_service PRIVATE FABMAP_CLI="$<TARGET_FILE:fabmap
 add_dependencies(test_service fabmap)
 gtest_discover_tests(test_service DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300
   ENVIRONMENT "CYCLONEDDS_URI=file://${CMAKE_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
+
+# Interoperability: a Fast DDS client (types from fastddsgen, the same IDL) against the server.
+find_package(fastcdr REQUIRED)
+find_package(fastrtps REQUIRED)
+find_program(FASTDDSGEN fastddsgen REQUIRED)
+set(fastdds_types ${CMAKE_CURRENT_BINARY_DIR}/fastdds-types)
+add_custom_command(
+  OUTPUT ${fastdds_types}/fabmap.cxx ${fastdds_types}/fabmapPubSubTypes.cxx
+  COMMAND ${CMAKE_COMMAND} -E make_directory ${fastdds_types}
+  COMMAND ${FASTDDSGEN} -replace -d ${fastdds_types} ${CMAKE_SOURCE_DIR}/idl/fabmap.idl
+  DEPENDS ${CMAKE_SOURCE_DIR}/idl/fabmap.idl
+  COMMENT "fastddsgen idl/fabmap.idl")
+add_executable(fastdds_client interop/fastdds_client.cpp ${fastdds_types}/fabmap.cxx
+  ${fastdds_types}/fabmapPubSubTypes.cxx)
+set_source_files_properties(${fastdds_types}/fabmap.cxx ${fastdds_types}/fabmapPubSubTypes.cxx
+  PROPERTIES COMPILE_OPTIONS -w)
+target_include_directories(fastdds_client PRIVATE ${fastdds_types})
+target_link_libraries(fastdds_client PRIVATE fastrtps fastcdr)
+add_test(NAME service.fastdds_interop
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/interop_fastdds.sh $<TARGET_FILE:fabmap>
+          $<TARGET_FILE:fastdds_client> ${CMAKE_CURRENT_BINARY_DIR}/fastdds-interop 22)
+set_tests_properties(service.fastdds_interop PROPERTIES TIMEOUT 300)

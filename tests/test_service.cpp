@@ -157,7 +157,8 @@ TEST_F(ServiceTest, RobotsShareOneMap) {
   MapClient b(o);
   a.waitForServer(std::chrono::seconds(30));
   b.waitForServer(std::chrono::seconds(30));
-  for (std::uint64_t s = 0; s < 150; ++s) ASSERT_EQ(a.query(s, world_->stream[s]).status, wire::kOk);
+  for (std::uint64_t s = 0; s < 150; ++s)
+    ASSERT_EQ(a.query(s, world_->stream[s]).status, wire::kOk);
   std::size_t onA = 0;
   for (std::uint64_t s = 0; s < 150; ++s) {
     const wire::ReplyMsg r = b.query(s, world_->stream[s]);

@@ -12,8 +12,8 @@ using Clock = std::chrono::steady_clock;
 MapClient::MapClient(ClientOptions options)
     : options_(std::move(options)), endpoints_(options_.domain, options_.partition) {
   if (options_.robot.empty() || options_.robot.size() > wire::kMaxName)
-    throw Error(fmt::format("robot name '{}' must have 1 to {} bytes", options_.robot,
-                            wire::kMaxName));
+    throw Error(
+        fmt::format("robot name '{}' must have 1 to {} bytes", options_.robot, wire::kMaxName));
   requestWriter_ = endpoints_.makeWriter(dds::TopicKind::Observation);
   replyReader_ = endpoints_.makeReader(dds::TopicKind::Reply);
   vocabularyReader_ = endpoints_.makeReader(dds::TopicKind::Vocabulary);
@@ -85,12 +85,13 @@ void MapClient::waitForServer(std::chrono::milliseconds timeout) {
 Observation MapClient::wordsOfImage(const cv::Mat& grey) {
   const wire::VocabularyMsg& v = vocabulary();
   if (v.dimension == 0 || v.centers.empty())
-    throw Error("the server's model has no visual vocabulary (trained from word files): send "
-                "word ids");
+    throw Error(
+        "the server's model has no visual vocabulary (trained from word files): send "
+        "word ids");
   if (!quantizer_) {
     if (v.centers.size() != static_cast<std::size_t>(v.size) * v.dimension)
-      throw Error(fmt::format("the server's vocabulary has {} floats for {} x {}",
-                              v.centers.size(), v.size, v.dimension));
+      throw Error(fmt::format("the server's vocabulary has {} floats for {} x {}", v.centers.size(),
+                              v.size, v.dimension));
     FeatureOptions features;
     features.type = parseFeatureType(v.detector);
     features.maxImageSize = static_cast<int>(v.maxImageSize);

@@ -54,15 +54,14 @@ Endpoints::Endpoints(dds_domainid_t domain, const std::string& partition) {
   dds_qset_partition1(partitionQos.get(), partition.c_str());
   publisher_ = Entity(check(dds_create_publisher(participant_.get(), partitionQos.get(), nullptr),
                             "cannot create a DDS publisher"));
-  subscriber_ =
-      Entity(check(dds_create_subscriber(participant_.get(), partitionQos.get(), nullptr),
-                   "cannot create a DDS subscriber"));
+  subscriber_ = Entity(check(dds_create_subscriber(participant_.get(), partitionQos.get(), nullptr),
+                             "cannot create a DDS subscriber"));
   auto makeTopic = [&](TopicKind kind, const dds_topic_descriptor_t* descriptor) {
     Qos qos;
     setTopicQos(qos, kind);
-    return Entity(check(dds_create_topic(participant_.get(), descriptor, topicName(kind),
-                                         qos.get(), nullptr),
-                        fmt::format("cannot create topic {}", topicName(kind))));
+    return Entity(
+        check(dds_create_topic(participant_.get(), descriptor, topicName(kind), qos.get(), nullptr),
+              fmt::format("cannot create topic {}", topicName(kind))));
   };
   observation_ = makeTopic(TopicKind::Observation, &fabmap_wire_Observation_desc);
   reply_ = makeTopic(TopicKind::Reply, &fabmap_wire_Reply_desc);

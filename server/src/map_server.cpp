@@ -88,16 +88,16 @@ MapServer::MapServer(const ServerConfig& config)
   vocabularyWriter_ = endpoints_.makeWriter(dds::TopicKind::Vocabulary);
   statusWriter_ = endpoints_.makeWriter(dds::TopicKind::Status);
   waitset_ = dds::Entity(dds::check(dds_create_waitset(endpoints_.participant()), "waitset"));
-  requestsReady_ = dds::Entity(dds::check(
-      dds_create_readcondition(requestReader_.get(), DDS_ANY_STATE), "read condition"));
+  requestsReady_ = dds::Entity(
+      dds::check(dds_create_readcondition(requestReader_.get(), DDS_ANY_STATE), "read condition"));
   dds::check(dds_waitset_attach(waitset_.get(), requestsReady_.get(), 0), "waitset attach");
   wire::write(vocabularyWriter_.get(), vocabularyMessage(map_->store().model(), vocabularyId_));
   started_ = Clock::now();
   publishStatus();
-  spdlog::info(
-      "serving map '{}' ({} places, model {}, V = {}) on DDS domain {}, partition '{}'",
-      config_.database.string(), map_->filter().places().size(), formatModelId(vocabularyId_),
-      map_->store().model().vocabularySize(), config_.domain, config_.partition);
+  spdlog::info("serving map '{}' ({} places, model {}, V = {}) on DDS domain {}, partition '{}'",
+               config_.database.string(), map_->filter().places().size(),
+               formatModelId(vocabularyId_), map_->store().model().vocabularySize(), config_.domain,
+               config_.partition);
 }
 
 std::pair<std::int32_t, std::string> MapServer::validate(const wire::ObservationMsg& m) const {
@@ -147,13 +147,13 @@ wire::ReplyMsg MapServer::handle(const wire::ObservationMsg& m) {
   } catch (const StoreError& e) {
     ++counters_.errors;
     spdlog::error("robot '{}' sequence {}: {}", m.robot, m.sequence, e.what());
-    return errorReply(m, wire::kInternal, fmt::format("storage failed, nothing changed: {}",
-                                                      e.what()));
+    return errorReply(m, wire::kInternal,
+                      fmt::format("storage failed, nothing changed: {}", e.what()));
   } catch (const lmdb::LmdbError& e) {
     ++counters_.errors;
     spdlog::error("robot '{}' sequence {}: {}", m.robot, m.sequence, e.what());
-    return errorReply(m, wire::kInternal, fmt::format("storage failed, nothing changed: {}",
-                                                      e.what()));
+    return errorReply(m, wire::kInternal,
+                      fmt::format("storage failed, nothing changed: {}", e.what()));
   } catch (const Error& e) {
     // The remaining refusals of PersistentMap are about the sequence number.
     ++counters_.errors;
@@ -169,8 +169,8 @@ void MapServer::reply(wire::ReplyMsg r, Clock::time_point received) {
     spdlog::warn("reply to robot '{}' sequence {} not sent: {}", r.robot, r.sequence, e.what());
   }
   if (r.status != wire::kOk) {
-    spdlog::info("robot '{}' sequence {}: {} ({})", r.robot, r.sequence,
-                 wire::statusName(r.status), r.message);
+    spdlog::info("robot '{}' sequence {}: {} ({})", r.robot, r.sequence, wire::statusName(r.status),
+                 r.message);
   } else if (r.decision == wire::kLoopClosure && !r.repeated) {
     spdlog::info("robot '{}' sequence {}: loop closure with place {} of robot '{}', p = {:.4f}",
                  r.robot, r.sequence, r.place, r.placeCreator, r.bestPosterior);
@@ -237,14 +237,14 @@ void MapServer::run(const std::atomic<bool>& stop) {
   while (!stop.load()) {
     const dds_duration_t timeout = turn_.empty() ? DDS_MSECS(100) : 0;
     dds::check(dds_waitset_wait(waitset_.get(), nullptr, 0, timeout), "waitset wait");
-    for (auto& request : wire::takeObservations(requestReader_.get()))
-      enqueue(std::move(request));
+    for (auto& request : wire::takeObservations(requestReader_.get())) enqueue(std::move(request));
     serveRound();
     if (Clock::now() - lastStatus_ >= config_.statusPeriod) publishStatus();
   }
   publishStatus();
-  spdlog::info("stopping: {} requests answered ({} errors, {} repeats), {} places", counters_.requests,
-               counters_.errors, counters_.repeats, map_->filter().places().size());
+  spdlog::info("stopping: {} requests answered ({} errors, {} repeats), {} places",
+               counters_.requests, counters_.errors, counters_.repeats,
+               map_->filter().places().size());
 }
 
 }  // namespace fabmap

@@ -75,14 +75,14 @@ ServerConfig loadServerConfig(const fs::path& file) {
   } catch (const YAML::BadFile&) {
     throw Error(fmt::format("cannot read server configuration '{}'", file.string()));
   } catch (const YAML::Exception& e) {
-    throw Error(fmt::format("server configuration '{}' is not valid YAML: {}", file.string(),
-                            e.what()));
+    throw Error(
+        fmt::format("server configuration '{}' is not valid YAML: {}", file.string(), e.what()));
   }
   const Reader r(file);
-  r.allowOnly(root, "",
-              {"domain", "partition", "name", "model", "database", "durability",
-               "batch_interval_ms", "status_period_ms", "top_places", "limits", "detector",
-               "filter", "bailout"});
+  r.allowOnly(
+      root, "",
+      {"domain", "partition", "name", "model", "database", "durability", "batch_interval_ms",
+       "status_period_ms", "top_places", "limits", "detector", "filter", "bailout"});
   ServerConfig c;
   const fs::path base = fs::absolute(file).parent_path();
   auto path = [&](const std::string& value) {

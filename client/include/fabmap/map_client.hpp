@@ -28,9 +28,9 @@ namespace fabmap {
 struct ClientOptions {
   dds_domainid_t domain = 0;
   std::string partition = "fabmap";
-  std::string robot;                           // required; at most 64 bytes
-  std::chrono::milliseconds timeout{1000};     // per attempt
-  int attempts = 30;                           // sends of one request before giving up
+  std::string robot;                        // required; at most 64 bytes
+  std::chrono::milliseconds timeout{1000};  // per attempt
+  int attempts = 30;                        // sends of one request before giving up
 };
 
 class MapClient {
@@ -75,8 +75,8 @@ class MapClient {
   std::mutex mutex_;
   std::condition_variable arrived_;
   using Key = std::pair<std::string, std::uint64_t>;  // robot, sequence
-  std::map<Key, wire::ReplyMsg> replies_;  // arrived, not yet collected
-  std::map<Key, int> waiting_;             // requests a query waits for
+  std::map<Key, wire::ReplyMsg> replies_;             // arrived, not yet collected
+  std::map<Key, int> waiting_;                        // requests a query waits for
   std::atomic<std::uint64_t> resends_{0};
   std::thread receiver_;
 };
