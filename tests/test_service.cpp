@@ -122,6 +122,7 @@ TEST_F(ServiceTest, MalformedRequestsGetAnErrorReplyAndChangeNothing) {
   expectRefused(badMode, wire::kBadMode, "unknown mode 7");
   expectRefused(request("", 1, z), wire::kBadRobot, "empty");
   expectRefused(request("bad\x01name", 1, z), wire::kBadRobot, "control character");
+  expectRefused(request("\xff\xfe", 1, z), wire::kBadRobot, "not valid UTF-8");
 
   // Sequence numbers: a repeat gets the stored reply, going back is refused.
   ASSERT_EQ(client().send(request("alpha", 10, world_->observation(0, 1))).status, wire::kOk);

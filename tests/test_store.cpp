@@ -142,8 +142,49 @@ TEST(Store, BadObservationsAreRefusedBeforeAnythingChanges) {
   EXPECT_THROW(map->process("alpha", 1, {5, 3}, Association::LoopClosure), Error);    // unsorted
   EXPECT_THROW(map->process("", 1, {3}, Association::LoopClosure), Error);
   EXPECT_THROW(map->process(std::string("a\0b", 3), 1, {3}, Association::LoopClosure), Error);
-  EXPECT_EQ(map->store().stats().transactionId, tx);
-  EXPECT_EQ(map->filter().places().size(), 1u);
+  EXPECT_THROW(map->process("\xff\xfe", 1, {3}, Association::LoopClosure), Error);  // not UTF-8
+  EXPECT_THROW(map->process("\xc0\x80", 1, {3}, Association::LoopClosure), Error);  // overlong
+  EXPECT_THROW(map->process(std::string(65, 'r'), 1, {3}, Association::LoopClosure), Error);
+  map->process("r\xc3\xb6" "bot", 1, {3}, Association::LoopClosure);  // UTF-8 is fine
+  EXPECT_EQ(map->store().stats().transactionId, tx + 1);  // only the good one
+  EXPECT_EQ(map->filter().places().size(), 2u);
+}
+
+TEST(Store, AFailedCommitLeavesMemoryEqualToTheDatabase) {
+  const StoreWorld world = storeWorld();
+  const auto db = freshFolder("full");
+  StoreOptions tiny;
+  tiny.mapSize = 256 * 1024;  // fills up after a few hundred observations
+  PersistentMap map(openOrCreateStore(db, world.model, tiny), world.model.parameters);
+  bool failed = false;
+  std::uint64_t s = 0;
+  for (; s < 5000 && !failed; ++s) {
+    try {
+      map.process("alpha", s, world.observation(0, s), Association::LoopClosure);
+    } catch (const Error& e) {
+      failed = true;
+      EXPECT_NE(std::string(e.what()).find("MDB_MAP_FULL"), std::string::npos) << e.what();
+    }
+  }
+  ASSERT_TRUE(failed) << "the database never filled up";
+  // What the map holds is what the database holds: the failed observation is in neither.
+  EXPECT_EQ(map.filter().places().size(), map.store().stats().places);
+  EXPECT_EQ(map.lastSequence("alpha"), s - 2);
+  EXPECT_FALSE(map.store().findObservation("alpha", s - 1).has_value());
+  EXPECT_TRUE(map.store().check().ok());
+}
+
+TEST(Store, ReopensWithASmallerExcludeRecent) {
+  const StoreWorld world = storeWorld();
+  const auto db = freshFolder("exclude");
+  { feed(world, 0, 20, [map = openMap(db, world.model)](int robot, std::uint64_t s,
+                                                       const Observation& z) {
+      map->process(kRobots[robot], s, z, Association::LoopClosure);
+    }); }
+  ModelParameters p = world.model.parameters;
+  p.filter.excludeRecent = 3;
+  PersistentMap map(openOrCreateStore(db, world.model), p);
+  EXPECT_EQ(map.filter().robot("alpha")->recent.size(), 3u);
 }
 
 TEST(Store, RefusesAnotherModelANewerSchemaAndMissingDatabases) {

@@ -43,7 +43,14 @@ void MapClient::receive() {
     }
     for (dds_return_t i = 0; i < n; ++i)
       if (triggered[i] == 1) return;
-    auto replies = wire::takeReplies(replyReader_.get());
+    std::vector<wire::ReplyMsg> replies;
+    try {
+      replies = wire::takeReplies(replyReader_.get());
+    } catch (const std::exception& e) {
+      // A failed take loses at most these replies: their queries time out and resend.
+      spdlog::warn("client '{}': reading replies failed: {}", options_.robot, e.what());
+      continue;
+    }
     if (replies.empty()) continue;
     std::lock_guard lock(mutex_);
     for (auto& r : replies) {
@@ -83,6 +90,8 @@ void MapClient::waitForServer(std::chrono::milliseconds timeout) {
 }
 
 Observation MapClient::wordsOfImage(const cv::Mat& grey) {
+  // FLANN is not safe to call concurrently, and the quantizer is made on first use.
+  std::lock_guard lock(quantizerMutex_);
   const wire::VocabularyMsg& v = vocabulary();
   if (v.dimension == 0 || v.centers.empty())
     throw Error(

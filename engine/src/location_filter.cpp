@@ -281,9 +281,6 @@ void LocationFilter::restoreRobot(const std::string& robot, const RobotSnapshot&
       throw bad("belief places are not ascending and unique");
     if (!(mass > 0.0 && mass <= 1.0)) throw bad(fmt::format("belief mass {}", mass));
   }
-  if (snapshot.recent.size() > parameters_.excludeRecent)
-    throw bad(fmt::format("{} recent places, more than exclude_recent = {}", snapshot.recent.size(),
-                          parameters_.excludeRecent));
   for (PlaceId id : snapshot.recent)
     if (id >= k) throw bad(fmt::format("recent place {}", id));
   if (snapshot.hasCreated && snapshot.lastCreated >= k)
@@ -292,7 +289,10 @@ void LocationFilter::restoreRobot(const std::string& robot, const RobotSnapshot&
     throw bad(fmt::format("last created place {} was made by another robot", snapshot.lastCreated));
   RobotState& state = robotState(robot);
   state.belief = snapshot.belief;
-  state.recent.assign(snapshot.recent.begin(), snapshot.recent.end());
+  // A map reopened with a smaller exclude_recent keeps the newest of the recent places.
+  const std::size_t keep = std::min<std::size_t>(snapshot.recent.size(), parameters_.excludeRecent);
+  state.recent.assign(snapshot.recent.end() - static_cast<std::ptrdiff_t>(keep),
+                      snapshot.recent.end());
   state.hasCreated = snapshot.hasCreated;
   state.lastCreated = snapshot.lastCreated;
 }

@@ -101,9 +101,11 @@ MapServer::MapServer(const ServerConfig& config)
 }
 
 std::pair<std::int32_t, std::string> MapServer::validate(const wire::ObservationMsg& m) const {
-  if (m.robot.empty()) return {wire::kBadRobot, "robot name is empty"};
-  for (unsigned char c : m.robot)
-    if (c < 0x20 || c == 0x7f) return {wire::kBadRobot, "robot name has a control character"};
+  try {
+    validateRobotName(m.robot);
+  } catch (const Error& e) {
+    return {wire::kBadRobot, e.what()};
+  }
   if (m.vocabularyId != vocabularyId_) {
     return {wire::kWrongVocabulary,
             fmt::format("vocabulary id {} is not the server's {}: quantize with the vocabulary "
@@ -154,10 +156,14 @@ wire::ReplyMsg MapServer::handle(const wire::ObservationMsg& m) {
     spdlog::error("robot '{}' sequence {}: {}", m.robot, m.sequence, e.what());
     return errorReply(m, wire::kInternal,
                       fmt::format("storage failed, nothing changed: {}", e.what()));
-  } catch (const Error& e) {
-    // The remaining refusals of PersistentMap are about the sequence number.
+  } catch (const SequenceError& e) {
     ++counters_.errors;
     return errorReply(m, wire::kBadSequence, e.what());
+  } catch (const std::exception& e) {
+    // Nothing a client sends may stop the server: whatever else fails is reported.
+    ++counters_.errors;
+    spdlog::error("robot '{}' sequence {}: {}", m.robot, m.sequence, e.what());
+    return errorReply(m, wire::kInternal, fmt::format("the request failed: {}", e.what()));
   }
 }
 

@@ -92,24 +92,24 @@ RecordCounts exportStore(const PlaceStore& store, const fs::path& file, ExportFo
     m.set_model(serializeModel(store.model()));
     writer.write(m);
   }
-  // Each table is read in its own snapshot; export from a database no server writes to (or a
-  // backup of it) for one consistent whole.
+  // One snapshot: consistent even while a server writes.
   proto::ExportRecord r;
-  store.forEachPlace([&](const StoredPlace& p) {
-    *r.mutable_place() = records::toProto(p);
-    writer.write(r);
-    ++counts.places;
-  });
-  store.forEachObservation([&](const StoredObservation& o) {
-    *r.mutable_observation() = records::toProto(o);
-    writer.write(r);
-    ++counts.observations;
-  });
-  store.forEachRobot([&](const StoredRobot& robot) {
-    *r.mutable_robot() = records::toProto(robot);
-    writer.write(r);
-    ++counts.robots;
-  });
+  store.forEachRecord(
+      [&](const StoredPlace& p) {
+        *r.mutable_place() = records::toProto(p);
+        writer.write(r);
+        ++counts.places;
+      },
+      [&](const StoredObservation& o) {
+        *r.mutable_observation() = records::toProto(o);
+        writer.write(r);
+        ++counts.observations;
+      },
+      [&](const StoredRobot& robot) {
+        *r.mutable_robot() = records::toProto(robot);
+        writer.write(r);
+        ++counts.robots;
+      });
   auto* trailer = r.mutable_trailer();
   trailer->set_places(counts.places);
   trailer->set_observations(counts.observations);
@@ -130,12 +130,18 @@ RecordCounts importStore(const fs::path& file, const fs::path& folder,
   if (getLE(header + 8, 4) != kExportVersion)
     throw Error(fmt::format("{} has export version {}; this build reads {}", where,
                             getLE(header + 8, 4), kExportVersion));
+  std::error_code ec;
+  const std::uint64_t fileBytes = std::filesystem::file_size(file, ec);
   std::size_t index = 0;
   auto next = [&](proto::ExportRecord& record) {
     char head[12];
     if (!in.read(head, sizeof head))
       throw Error(fmt::format("{} is truncated after record {} (no trailer)", where, index));
     const std::size_t length = getLE(head, 4);
+    const auto position = static_cast<std::uint64_t>(in.tellg());
+    if (length > fileBytes - std::min(fileBytes, position))
+      throw Error(fmt::format("{} is truncated in record {} ({} bytes announced, {} left)", where,
+                              index + 1, length, fileBytes - std::min(fileBytes, position)));
     std::string payload(length, '\0');
     if (!in.read(payload.data(), static_cast<std::streamsize>(length)))
       throw Error(fmt::format("{} is truncated in record {}", where, index + 1));

@@ -3,9 +3,11 @@
 #include <fmt/format.h>
 #include <signal.h>
 #include <string.h>
+#include <poll.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <chrono>
 #include <sstream>
 
 #include "fabmap/place_store.hpp"
@@ -13,6 +15,8 @@
 namespace fabmap {
 
 namespace {
+
+constexpr std::chrono::seconds kCheckTimeout{900};
 
 void writeAll(int fd, const std::string& text) {
   std::size_t done = 0;
@@ -35,9 +39,9 @@ void writeAll(int fd, const std::string& text) {
     if (full) {
       report = store->check();
     } else {
-      store->forEachPlace([&](const StoredPlace&) { ++report.counts.places; });
-      store->forEachObservation([&](const StoredObservation&) { ++report.counts.observations; });
-      store->forEachRobot([&](const StoredRobot&) { ++report.counts.robots; });
+      store->forEachRecord([&](const StoredPlace&) { ++report.counts.places; },
+                           [&](const StoredObservation&) { ++report.counts.observations; },
+                           [&](const StoredRobot&) { ++report.counts.robots; });
     }
     for (const auto& p : report.problems) out += "problem " + p + "\n";
     out += fmt::format("counts {} {} {}\n", report.counts.places, report.counts.observations,
@@ -65,11 +69,36 @@ CheckReport checkInChildProcess(const std::filesystem::path& folder, bool full) 
   ::close(fds[1]);
   std::string text;
   char buffer[4096];
-  for (ssize_t n; (n = ::read(fds[0], buffer, sizeof buffer)) > 0;)
+  // A damaged B-tree could also make LMDB walk in circles: give up after kCheckTimeout.
+  const auto deadline = std::chrono::steady_clock::now() + kCheckTimeout;
+  bool timedOut = false;
+  for (;;) {
+    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
+        deadline - std::chrono::steady_clock::now());
+    if (left.count() <= 0) {
+      timedOut = true;
+      break;
+    }
+    pollfd p{fds[0], POLLIN, 0};
+    const int ready = ::poll(&p, 1, static_cast<int>(std::min<long long>(left.count(), 1000)));
+    if (ready < 0 && errno != EINTR) break;
+    if (ready <= 0) continue;
+    const ssize_t n = ::read(fds[0], buffer, sizeof buffer);
+    if (n <= 0) break;
     text.append(buffer, static_cast<std::size_t>(n));
+  }
   ::close(fds[0]);
+  if (timedOut) ::kill(pid, SIGKILL);
   int status = 0;
   while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  }
+  if (timedOut) {
+    CheckReport report;
+    report.problems.push_back(fmt::format(
+        "reading place database '{}' did not finish within {} s: its pages may be damaged "
+        "(a cycle); restore it from a backup or an export",
+        folder.string(), kCheckTimeout.count()));
+    return report;
   }
   CheckReport report;
   std::istringstream lines(text);

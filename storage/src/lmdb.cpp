@@ -19,7 +19,7 @@ Env::Env(const std::filesystem::path& folder, const EnvOptions& options) {
     check(mdb_env_set_maxreaders(env_, 126), "mdb_env_set_maxreaders");
     unsigned flags = MDB_NOTLS;
     if (options.readOnly) flags |= MDB_RDONLY;
-    if (options.noSync) flags |= MDB_NOSYNC;
+    if (options.noMetaSync) flags |= MDB_NOMETASYNC;
     check(mdb_env_open(env_, folder.c_str(), flags, 0644),
           fmt::format("cannot open the database in '{}'", folder.string()));
     // Reader slots of processes that died (a crash, SIGKILL) would pin old pages forever.

@@ -64,7 +64,6 @@ PersistentMap::PersistentMap(std::unique_ptr<PlaceStore> store, const ModelParam
 
 void PersistentMap::load() {
   const auto start = std::chrono::steady_clock::now();
-  filter_.reset();
   auto filter =
       std::make_unique<LocationFilter>(*model_, store_->model().samplingSet, parameters_.filter);
   const double filterMs =
@@ -115,7 +114,8 @@ std::optional<std::uint64_t> PersistentMap::lastSequence(const std::string& robo
 
 MapAnswer PersistentMap::process(const std::string& robot, std::uint64_t sequence,
                                  const Observation& z, Association mode, std::uint64_t stampNs) {
-  records::validateRobotName(robot);
+  if (!failed_.empty()) throw StoreError(failed_);
+  validateRobotName(robot);
   validateObservation(z, store_->model().vocabularySize(), "observation");
   MapAnswer answer;
   const bool changesMap = mode != Association::LocalizeOnly;
@@ -131,7 +131,7 @@ MapAnswer PersistentMap::process(const std::string& robot, std::uint64_t sequenc
       answer.repeated = true;
       return answer;
     }
-    throw Error(fmt::format(
+    throw SequenceError(fmt::format(
         "robot '{}': sequence number {} is not after its last ({}) and was never stored", robot,
         sequence, known->second.lastSequence));
   }
@@ -193,7 +193,15 @@ MapAnswer PersistentMap::process(const std::string& robot, std::uint64_t sequenc
     } catch (const Error& e) {
       spdlog::error("commit of robot '{}' sequence {} failed ({}); reloading the map from '{}'",
                     robot, sequence, e.what(), store_->path().string());
-      load();  // the filter already holds the change: take it back
+      try {
+        load();  // the filter already holds the change: take it back
+      } catch (const std::exception& reload) {
+        failed_ = fmt::format(
+            "the map is out of step with database '{}' (a commit failed: {}; reloading failed: "
+            "{}): restart the server",
+            store_->path().string(), e.what(), reload.what());
+        spdlog::critical("{}", failed_);
+      }
       throw;
     }
     if (r.place >= placeCreatedNs_.size()) placeCreatedNs_.push_back(o.receivedNs);

@@ -33,6 +33,54 @@ std::uint64_t unixNowNs() {
                                         .count());
 }
 
+namespace {
+
+// Length of the UTF-8 sequence starting at s[i], or 0 when it is not well formed (overlong
+// forms, surrogates and code points above U+10FFFF included).
+std::size_t utf8Length(const std::string& s, std::size_t i) {
+  const auto byte = [&](std::size_t k) { return static_cast<unsigned char>(s[k]); };
+  const unsigned char c = byte(i);
+  if (c < 0x80) return 1;
+  std::size_t n = 0;
+  std::uint32_t cp = 0;
+  if ((c & 0xe0) == 0xc0) {
+    n = 2;
+    cp = c & 0x1f;
+  } else if ((c & 0xf0) == 0xe0) {
+    n = 3;
+    cp = c & 0x0f;
+  } else if ((c & 0xf8) == 0xf0) {
+    n = 4;
+    cp = c & 0x07;
+  } else {
+    return 0;
+  }
+  if (i + n > s.size()) return 0;
+  for (std::size_t k = 1; k < n; ++k) {
+    if ((byte(i + k) & 0xc0) != 0x80) return 0;
+    cp = (cp << 6) | (byte(i + k) & 0x3f);
+  }
+  static constexpr std::uint32_t kMinimum[] = {0, 0, 0x80, 0x800, 0x10000};
+  if (cp < kMinimum[n] || cp > 0x10ffff || (cp >= 0xd800 && cp <= 0xdfff)) return 0;
+  return n;
+}
+
+}  // namespace
+
+void validateRobotName(const std::string& name) {
+  if (name.empty()) throw Error("robot name is empty");
+  if (name.size() > kMaxRobotName)
+    throw Error(fmt::format("robot name of {} bytes is longer than {}", name.size(),
+                            kMaxRobotName));
+  for (std::size_t i = 0; i < name.size();) {
+    const std::size_t n = utf8Length(name, i);
+    if (n == 0) throw Error(fmt::format("robot name is not valid UTF-8 (at byte {})", i));
+    if (n == 1 && (static_cast<unsigned char>(name[i]) < 0x20 || name[i] == 0x7f))
+      throw Error(fmt::format("robot name has a control character (at byte {})", i));
+    i += n;
+  }
+}
+
 Durability parseDurability(const std::string& name) {
   if (name == "synced") return Durability::Synced;
   if (name == "batched") return Durability::Batched;
@@ -61,7 +109,7 @@ PlaceStore::PlaceStore(const fs::path& folder, const StoreOptions& options)
   }
   lmdb::EnvOptions env;
   env.readOnly = options.readOnly;
-  env.noSync = options.durability == Durability::Batched;
+  env.noMetaSync = options.durability == Durability::Batched;
   env.mapSize = options.mapSize;
   try {
     env_ = std::make_unique<lmdb::Env>(folder, env);
@@ -157,6 +205,11 @@ std::unique_ptr<PlaceStore> PlaceStore::create(const fs::path& folder, const Mod
     txn.commit();
   }
   fs::remove(staging / "lock.mdb", ec);
+  // The folder's entries (data.mdb) must be on disk before the rename makes them visible.
+  if (const int dir = ::open(staging.c_str(), O_RDONLY | O_DIRECTORY); dir >= 0) {
+    ::fsync(dir);
+    ::close(dir);
+  }
   fs::rename(staging, absolute, ec);  // replaces an empty folder
   if (ec) {
     fs::remove_all(staging);
@@ -285,8 +338,8 @@ std::optional<StoredRobot> PlaceStore::findRobot(const std::string& robot) const
   return records::fromProto(r, records::describeKey("robots", robot));
 }
 
-void PlaceStore::forEachPlace(const std::function<void(StoredPlace&)>& visit) const {
-  lmdb::Txn txn(*env_, true);
+void PlaceStore::visitPlaces(const lmdb::Txn& txn,
+                             const std::function<void(StoredPlace&)>& visit) const {
   proto::PlaceRecord r;
   for (lmdb::Cursor c(txn, places_); c.valid(); c.next()) {
     records::unseal("places", c.key(), c.value(), r);
@@ -298,22 +351,21 @@ void PlaceStore::forEachPlace(const std::function<void(StoredPlace&)>& visit) co
   }
 }
 
-void PlaceStore::forEachObservation(
-    const std::function<void(const StoredObservation&)>& visit) const {
-  lmdb::Txn txn(*env_, true);
+void PlaceStore::visitObservations(
+    const lmdb::Txn& txn, const std::function<void(const StoredObservation&)>& visit) const {
   proto::ObservationRecord r;
   for (lmdb::Cursor c(txn, observations_); c.valid(); c.next()) {
     records::unseal("observations", c.key(), c.value(), r);
     const std::string where = records::describeKey("observations", c.key());
     if (c.key() != records::observationKey(r.robot(), r.sequence()))
-      throw StoreError(fmt::format("{}: the record says robot '{}', sequence {}", where, r.robot(),
-                                   r.sequence()));
+      throw StoreError(fmt::format("{}: the record says robot '{}', sequence {}", where,
+                                   r.robot(), r.sequence()));
     visit(records::fromProto(r, model_.vocabularySize(), where));
   }
 }
 
-void PlaceStore::forEachRobot(const std::function<void(const StoredRobot&)>& visit) const {
-  lmdb::Txn txn(*env_, true);
+void PlaceStore::visitRobots(const lmdb::Txn& txn,
+                             const std::function<void(const StoredRobot&)>& visit) const {
   proto::RobotRecord r;
   for (lmdb::Cursor c(txn, robots_); c.valid(); c.next()) {
     records::unseal("robots", c.key(), c.value(), r);
@@ -324,22 +376,49 @@ void PlaceStore::forEachRobot(const std::function<void(const StoredRobot&)>& vis
   }
 }
 
+void PlaceStore::forEachPlace(const std::function<void(StoredPlace&)>& visit) const {
+  const lmdb::Txn txn(*env_, true);
+  visitPlaces(txn, visit);
+}
+
+void PlaceStore::forEachObservation(
+    const std::function<void(const StoredObservation&)>& visit) const {
+  const lmdb::Txn txn(*env_, true);
+  visitObservations(txn, visit);
+}
+
+void PlaceStore::forEachRobot(const std::function<void(const StoredRobot&)>& visit) const {
+  const lmdb::Txn txn(*env_, true);
+  visitRobots(txn, visit);
+}
+
+void PlaceStore::forEachRecord(const std::function<void(StoredPlace&)>& places,
+                               const std::function<void(const StoredObservation&)>& observations,
+                               const std::function<void(const StoredRobot&)>& robots) const {
+  const lmdb::Txn txn(*env_, true);
+  visitPlaces(txn, places);
+  visitObservations(txn, observations);
+  visitRobots(txn, robots);
+}
+
 StoreStats PlaceStore::stats() const {
   StoreStats s;
   s.path = path_;
   s.modelId = modelId_;
   s.vocabularySize = model_.vocabularySize();
-  lmdb::Txn txn(*env_, true);
+  const lmdb::Txn txn(*env_, true);
   proto::StoreInfo info;
-  records::unseal("meta", kInfoKey, txn.get(meta_, kInfoKey).value(), info);
+  const auto infoBytes = txn.get(meta_, kInfoKey);
+  if (!infoBytes)
+    throw StoreError(fmt::format("place database '{}' has no info record", path_.string()));
+  records::unseal("meta", kInfoKey, *infoBytes, info);
   s.schemaVersion = info.schema_version();
   s.createdNs = info.created_unix_ns();
   s.createdBy = info.created_by();
   s.places = txn.entries(places_);
   s.observations = txn.entries(observations_);
   s.robots = txn.entries(robots_);
-  txn.abort();
-  forEachPlace([&](const StoredPlace& p) { s.placeObservations += p.model.observations; });
+  visitPlaces(txn, [&](const StoredPlace& p) { s.placeObservations += p.model.observations; });
   const MDB_envinfo info2 = env_->info();
   const MDB_stat stat = env_->stat();
   s.fileBytes = fileSize(path_ / "data.mdb");
@@ -359,18 +438,21 @@ CheckReport PlaceStore::check() const {
   std::vector<std::uint32_t> made;
   std::map<std::string, std::pair<std::uint64_t, std::uint64_t>> robotSeen;  // count, last seq
   std::vector<std::uint64_t> indexes;
+  std::vector<StoredRobot> robots;
   try {
-    forEachPlace([&](const StoredPlace& p) {
+    // One snapshot; the cross-checks run once everything is read.
+    forEachRecord([&](StoredPlace& p) {
       if (p.id != places.size()) {
         problem(fmt::format("place {} follows place {}: ids must be contiguous from 0", p.id,
                             places.empty() ? -1 : static_cast<long>(places.back().id)));
       }
-      places.push_back(p);
-    });
-    report.counts.places = places.size();
-    rebuilt.resize(places.size());
-    made.resize(places.size(), 0);
-    forEachObservation([&](const StoredObservation& o) {
+      places.push_back(std::move(p));
+    },
+    [&](const StoredObservation& o) {
+      if (rebuilt.size() != places.size()) {
+        rebuilt.resize(places.size());
+        made.resize(places.size(), 0);
+      }
       ++report.counts.observations;
       auto& [count, last] = robotSeen[o.robot];
       ++count;
@@ -390,7 +472,11 @@ CheckReport PlaceStore::check() const {
                               places[id].creator));
       }
       rebuilt[id].add(o.words);
-    });
+    },
+    [&](const StoredRobot& r) { robots.push_back(r); });
+    report.counts.places = places.size();
+    rebuilt.resize(places.size());
+    made.resize(places.size(), 0);
     std::sort(indexes.begin(), indexes.end());
     for (std::size_t i = 0; i < indexes.size(); ++i) {
       if (indexes[i] != i) {
@@ -406,7 +492,7 @@ CheckReport PlaceStore::check() const {
         problem(fmt::format("place {} (m = {}) differs from the fold of its {} stored observations",
                             i, places[i].model.observations, rebuilt[i].observations));
     }
-    forEachRobot([&](const StoredRobot& r) {
+    for (const StoredRobot& r : robots) {
       ++report.counts.robots;
       const auto it = robotSeen.find(r.name);
       const std::uint64_t count = it == robotSeen.end() ? 0 : it->second.first;
@@ -429,7 +515,7 @@ CheckReport PlaceStore::check() const {
         problem(fmt::format("robot '{}': last created place {} is missing or not its own", r.name,
                             r.state.lastCreated));
       if (it != robotSeen.end()) robotSeen.erase(it);
-    });
+    }
     for (const auto& [name, seen] : robotSeen)
       problem(fmt::format("robot '{}' has {} observations but no robot record", name, seen.first));
   } catch (const Error& e) {

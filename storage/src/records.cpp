@@ -35,15 +35,7 @@ Observation readWords(const google::protobuf::RepeatedField<std::uint32_t>& word
 
 }  // namespace
 
-void validateRobotName(const std::string& name) {
-  if (name.empty()) throw Error("robot name is empty");
-  if (name.size() > 64)
-    throw Error(
-        fmt::format("robot name '{}...' is {} bytes, at most 64", name.substr(0, 16), name.size()));
-  for (unsigned char c : name)
-    if (c < 0x20 || c == 0x7f)
-      throw Error(fmt::format("robot name '{}' has a control character", name));
-}
+void validateRobotName(const std::string& name) { fabmap::validateRobotName(name); }
 
 std::string placeKey(PlaceId id) {
   std::string key;

@@ -5,7 +5,9 @@
 // query() sends and waits for the reply; when none comes within the timeout it sends the
 // same (robot, sequence) again, which is safe: the server answers a repeat with the stored
 // reply and changes nothing. That is what carries a robot through a server restart.
-// Thread-safe: queries may come from several threads (each waits for its own sequence).
+// Threads: call waitForServer() first, from one thread; after it, query(), queryAsync(),
+// wordsOfImage() and status() may be called from several threads (each query waits for its
+// own reply). Futures from queryAsync() must be waited for before the client is destroyed.
 
 #include <chrono>
 #include <condition_variable>
@@ -71,6 +73,7 @@ class MapClient {
   dds::Entity requestWriter_, replyReader_, vocabularyReader_, statusReader_;
   dds::Entity waitset_, repliesReady_, stopCondition_;
   std::optional<wire::VocabularyMsg> vocabulary_;
+  std::mutex quantizerMutex_;
   std::optional<Vocabulary> quantizer_;
   std::mutex mutex_;
   std::condition_variable arrived_;

@@ -28,7 +28,8 @@ void check(int rc, const std::string& what);
 
 struct EnvOptions {
   bool readOnly = false;
-  bool noSync = false;  // MDB_NOSYNC: commits reach the OS, not the disk (see PlaceStore)
+  // MDB_NOMETASYNC: a commit flushes its data pages but not the meta page (see PlaceStore).
+  bool noMetaSync = false;
   std::size_t mapSize = std::size_t{1} << 36;  // address space reserved: 64 GiB
   unsigned maxDatabases = 8;
 };

@@ -19,6 +19,12 @@
 
 namespace fabmap {
 
+// A sequence number at or below the robot's last that was never stored.
+class SequenceError : public Error {
+ public:
+  using Error::Error;
+};
+
 struct MapAnswer {
   StoredObservation observation;       // as stored (localize-only: as it would have been)
   bool repeated = false;               // the stored answer of an earlier identical request
@@ -77,6 +83,9 @@ class PersistentMap {
   std::vector<std::uint64_t> placeCreatedNs_;
   std::unordered_map<std::string, RobotProgress> robots_;
   std::uint64_t observations_ = 0;  // map-changing observations stored
+  // Set when a commit failed and the map could not be reloaded: memory may hold what the
+  // database does not, so every later call refuses until the map is opened again.
+  std::string failed_;
   MapLoadStatistics load_;
 };
 

@@ -9,10 +9,12 @@
 // - commit() writes one change (an observation, the place it made or updated, the robot's new
 //   state) in one write transaction: all of it is there after a crash, or none of it.
 //   Durability::Synced: commit() returns once the transaction is on disk (fsync).
-//   Durability::Batched: commit() returns once it is in the OS page cache, which survives the
-//   process being killed; a background flush makes it durable within `batchInterval`, so an
-//   OS crash or power loss can lose the last interval's commits (docs/BENCHMARKS.md measures
-//   the trade).
+//   Durability::Batched (LMDB's MDB_NOMETASYNC): commit() flushes the transaction's data
+//   pages but not the meta page that makes it current; a background mdb_env_sync does that
+//   every `batchInterval`. A killed process loses nothing; an OS crash or power loss keeps
+//   the database intact but may undo the commits of the last interval (docs/BENCHMARKS.md
+//   measures the trade). (MDB_NOSYNC, faster still, could corrupt the file on an OS crash,
+//   so it is not offered.)
 // - Readers (load, stats, check, export, backup) see one consistent snapshot, and may run in
 //   other processes while a server writes.
 // - A record that does not parse or fails its checksum is a StoreError naming its table and
@@ -44,6 +46,11 @@ class StoreError : public Error {
 };
 
 inline constexpr std::uint32_t kStoreSchemaVersion = 1;
+inline constexpr std::size_t kMaxRobotName = 64;
+
+// Robot names key the observations and robots tables and travel in Protobuf strings: 1 to
+// 64 bytes of well-formed UTF-8 without control characters. Throws Error naming the problem.
+void validateRobotName(const std::string& name);
 
 enum class Durability { Synced, Batched };
 Durability parseDurability(const std::string& name);  // "synced" | "batched"
@@ -169,6 +176,11 @@ class PlaceStore {
   void forEachPlace(const std::function<void(StoredPlace&)>& visit) const;
   void forEachObservation(const std::function<void(const StoredObservation&)>& visit) const;
   void forEachRobot(const std::function<void(const StoredRobot&)>& visit) const;
+  // All three tables, in that order, in one read transaction: one consistent snapshot even
+  // while a server writes (check, stats and export use it).
+  void forEachRecord(const std::function<void(StoredPlace&)>& places,
+                     const std::function<void(const StoredObservation&)>& observations,
+                     const std::function<void(const StoredRobot&)>& robots) const;
 
   StoreStats stats() const;
   // Parses every record and cross-checks them: ids contiguous, each place equal to the fold
@@ -185,6 +197,11 @@ class PlaceStore {
  private:
   PlaceStore(const std::filesystem::path& folder, const StoreOptions& options);
   void openTables(bool create);
+  void visitPlaces(const lmdb::Txn& txn, const std::function<void(StoredPlace&)>& visit) const;
+  void visitObservations(const lmdb::Txn& txn,
+                         const std::function<void(const StoredObservation&)>& visit) const;
+  void visitRobots(const lmdb::Txn& txn,
+                   const std::function<void(const StoredRobot&)>& visit) const;
   void startFlusher();
 
   std::filesystem::path path_;
