@@ -157,26 +157,35 @@ void run(const StoreBenchOptions& o) {
   // Commit throughput on the first (smallest) map: one observation per transaction, each
   // a new place with its observation and robot records, as the server writes them.
   fmt::print(
-      "\n| durability | commits | commits/s | median commit ms | p99 commit ms |\n"
+      "\n| durability | observations | observations/s | median commit ms | p99 commit ms |\n"
       "|---|---|---|---|---|\n");
-  for (Durability d : {Durability::Synced, Durability::Batched}) {
+  struct Setting {
+    Durability durability;
+    std::size_t group;  // observations per transaction
+  };
+  for (const Setting setting : {Setting{Durability::Synced, 1}, Setting{Durability::Batched, 1},
+                                Setting{Durability::Synced, 16}}) {
     StoreOptions options;
-    options.durability = d;
+    options.durability = setting.durability;
     options.verifyInChild = false;
     auto store = openOrCreateStore(commitDb, commitModel, options);
     const auto first = static_cast<PlaceId>(store->stats().places);
     std::vector<double> latency;
+    std::vector<MapChange> group;
     const auto start = Clock::now();
     for (std::uint32_t i = 0; i < o.commits; ++i) {
-      const MapChange c =
-          placeChange(first + i, commitObservations[i % commitObservations.size()], first + i);
+      group.push_back(
+          placeChange(first + i, commitObservations[i % commitObservations.size()], first + i));
+      if (group.size() < setting.group && i + 1 < o.commits) continue;
       const auto t0 = Clock::now();
-      store->commit(c);
+      store->commit(group);
       latency.push_back(ms(t0, Clock::now()));
+      group.clear();
     }
     const double seconds = ms(start, Clock::now()) / 1000.0;
-    fmt::print("| {} | {} | {:.0f} | {:.3f} | {:.3f} |\n", toString(d), o.commits,
-               o.commits / seconds, median(latency), quantile(latency, 0.99));
+    fmt::print("| {}{} | {} | {:.0f} | {:.3f} | {:.3f} |\n", toString(setting.durability),
+               setting.group > 1 ? fmt::format(", {} per transaction", setting.group) : "",
+               o.commits, o.commits / seconds, median(latency), quantile(latency, 0.99));
   }
   fmt::print("\n");
 }

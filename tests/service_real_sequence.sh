@@ -90,3 +90,24 @@ cmp <(decisions restart.csv) expected.txt || { echo "3: decisions after the rest
 observations=$("$fabmap" db stats restart.db --json | sed 's/.*"observations": \([0-9]*\).*/\1/')
 [ "$observations" = "$n" ] || { echo "3: the database holds $observations observations, expected $n"; exit 1; }
 echo "3. restart: server killed and restarted mid-stream; $n replies, each observation stored once, decisions identical to fabmap run"
+
+# 4. Images quantized on the robot with the vocabulary the server publishes: the same
+#    decisions as `fabmap run --images` quantizing with the model file; localize-only
+#    queries afterwards change nothing.
+config images.yaml images.db
+start_server images.yaml images.log
+"$fabmap" --log-level warn stream --robot camera --images "$data" --ext jpg --domain "$domain" \
+  --rate 0 --out images.csv
+"$fabmap" --log-level warn stream --robot visitor --images "$data" --ext jpg --domain "$domain" \
+  --rate 0 --stop 10 --localize-only --out visitor.csv
+stop_server
+"$fabmap" --log-level warn run --model model.fabmap --images "$data" --ext jpg --method bailout \
+  --out run-images.csv --decisions run-images-decisions.csv
+cmp <(decisions images.csv) <(awk -F, 'NR > 1 { print $1 "," $3 "," $4 }' run-images-decisions.csv) ||
+  { echo "4: decisions from client-side quantization differ from fabmap run --images"; exit 1; }
+[ "$(awk -F, 'NR > 1 && ($3 != "ok" || $4 != "none")' visitor.csv | wc -l)" = 0 ] ||
+  { echo "4: localize-only replies should be ok with no decision"; exit 1; }
+places=$("$fabmap" db stats images.db --json | sed 's/.*"places": \([0-9]*\).*/\1/')
+[ "$places" = "$(awk -F, 'NR > 1 && $4 == "new-place"' images.csv | wc -l)" ] ||
+  { echo "4: localize-only changed the map"; exit 1; }
+echo "4. images quantized on the robot: decisions identical to fabmap run --images; 10 localize-only queries left the $places places unchanged"

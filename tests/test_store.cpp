@@ -145,7 +145,10 @@ TEST(Store, BadObservationsAreRefusedBeforeAnythingChanges) {
   EXPECT_THROW(map->process("\xff\xfe", 1, {3}, Association::LoopClosure), Error);  // not UTF-8
   EXPECT_THROW(map->process("\xc0\x80", 1, {3}, Association::LoopClosure), Error);  // overlong
   EXPECT_THROW(map->process(std::string(65, 'r'), 1, {3}, Association::LoopClosure), Error);
-  map->process("r\xc3\xb6" "bot", 1, {3}, Association::LoopClosure);  // UTF-8 is fine
+  map->process(
+      "r\xc3\xb6"
+      "bot",
+      1, {3}, Association::LoopClosure);                  // UTF-8 is fine
   EXPECT_EQ(map->store().stats().transactionId, tx + 1);  // only the good one
   EXPECT_EQ(map->filter().places().size(), 2u);
 }
@@ -177,10 +180,12 @@ TEST(Store, AFailedCommitLeavesMemoryEqualToTheDatabase) {
 TEST(Store, ReopensWithASmallerExcludeRecent) {
   const StoreWorld world = storeWorld();
   const auto db = freshFolder("exclude");
-  { feed(world, 0, 20, [map = openMap(db, world.model)](int robot, std::uint64_t s,
-                                                       const Observation& z) {
-      map->process(kRobots[robot], s, z, Association::LoopClosure);
-    }); }
+  {
+    feed(world, 0, 20,
+         [map = openMap(db, world.model)](int robot, std::uint64_t s, const Observation& z) {
+           map->process(kRobots[robot], s, z, Association::LoopClosure);
+         });
+  }
   ModelParameters p = world.model.parameters;
   p.filter.excludeRecent = 3;
   PersistentMap map(openOrCreateStore(db, world.model), p);

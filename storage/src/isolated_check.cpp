@@ -1,9 +1,9 @@
 // Reading a database in a child process (see checkInChildProcess in place_store.hpp).
 
 #include <fmt/format.h>
+#include <poll.h>
 #include <signal.h>
 #include <string.h>
-#include <poll.h>
 #include <sys/wait.h>
 #include <unistd.h>
 

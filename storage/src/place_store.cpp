@@ -70,8 +70,8 @@ std::size_t utf8Length(const std::string& s, std::size_t i) {
 void validateRobotName(const std::string& name) {
   if (name.empty()) throw Error("robot name is empty");
   if (name.size() > kMaxRobotName)
-    throw Error(fmt::format("robot name of {} bytes is longer than {}", name.size(),
-                            kMaxRobotName));
+    throw Error(
+        fmt::format("robot name of {} bytes is longer than {}", name.size(), kMaxRobotName));
   for (std::size_t i = 0; i < name.size();) {
     const std::size_t n = utf8Length(name, i);
     if (n == 0) throw Error(fmt::format("robot name is not valid UTF-8 (at byte {})", i));
@@ -358,8 +358,8 @@ void PlaceStore::visitObservations(
     records::unseal("observations", c.key(), c.value(), r);
     const std::string where = records::describeKey("observations", c.key());
     if (c.key() != records::observationKey(r.robot(), r.sequence()))
-      throw StoreError(fmt::format("{}: the record says robot '{}', sequence {}", where,
-                                   r.robot(), r.sequence()));
+      throw StoreError(fmt::format("{}: the record says robot '{}', sequence {}", where, r.robot(),
+                                   r.sequence()));
     visit(records::fromProto(r, model_.vocabularySize(), where));
   }
 }
@@ -441,39 +441,40 @@ CheckReport PlaceStore::check() const {
   std::vector<StoredRobot> robots;
   try {
     // One snapshot; the cross-checks run once everything is read.
-    forEachRecord([&](StoredPlace& p) {
-      if (p.id != places.size()) {
-        problem(fmt::format("place {} follows place {}: ids must be contiguous from 0", p.id,
-                            places.empty() ? -1 : static_cast<long>(places.back().id)));
-      }
-      places.push_back(std::move(p));
-    },
-    [&](const StoredObservation& o) {
-      if (rebuilt.size() != places.size()) {
-        rebuilt.resize(places.size());
-        made.resize(places.size(), 0);
-      }
-      ++report.counts.observations;
-      auto& [count, last] = robotSeen[o.robot];
-      ++count;
-      last = std::max(last, o.sequence);
-      const std::string where =
-          fmt::format("observation (robot '{}', sequence {})", o.robot, o.sequence);
-      indexes.push_back(o.index);
-      const PlaceId id = o.result.place;
-      if (id >= places.size()) {
-        problem(fmt::format("{}: names place {}, which does not exist", where, id));
-        return;
-      }
-      if (o.result.decision == Decision::NewPlace) {
-        ++made[id];
-        if (places[id].creator != o.robot)
-          problem(fmt::format("{}: made place {}, whose record says robot '{}' made it", where, id,
-                              places[id].creator));
-      }
-      rebuilt[id].add(o.words);
-    },
-    [&](const StoredRobot& r) { robots.push_back(r); });
+    forEachRecord(
+        [&](StoredPlace& p) {
+          if (p.id != places.size()) {
+            problem(fmt::format("place {} follows place {}: ids must be contiguous from 0", p.id,
+                                places.empty() ? -1 : static_cast<long>(places.back().id)));
+          }
+          places.push_back(std::move(p));
+        },
+        [&](const StoredObservation& o) {
+          if (rebuilt.size() != places.size()) {
+            rebuilt.resize(places.size());
+            made.resize(places.size(), 0);
+          }
+          ++report.counts.observations;
+          auto& [count, last] = robotSeen[o.robot];
+          ++count;
+          last = std::max(last, o.sequence);
+          const std::string where =
+              fmt::format("observation (robot '{}', sequence {})", o.robot, o.sequence);
+          indexes.push_back(o.index);
+          const PlaceId id = o.result.place;
+          if (id >= places.size()) {
+            problem(fmt::format("{}: names place {}, which does not exist", where, id));
+            return;
+          }
+          if (o.result.decision == Decision::NewPlace) {
+            ++made[id];
+            if (places[id].creator != o.robot)
+              problem(fmt::format("{}: made place {}, whose record says robot '{}' made it", where,
+                                  id, places[id].creator));
+          }
+          rebuilt[id].add(o.words);
+        },
+        [&](const StoredRobot& r) { robots.push_back(r); });
     report.counts.places = places.size();
     rebuilt.resize(places.size());
     made.resize(places.size(), 0);

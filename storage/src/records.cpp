@@ -35,7 +35,9 @@ Observation readWords(const google::protobuf::RepeatedField<std::uint32_t>& word
 
 }  // namespace
 
-void validateRobotName(const std::string& name) { fabmap::validateRobotName(name); }
+void validateRobotName(const std::string& name) {
+  fabmap::validateRobotName(name);
+}
 
 std::string placeKey(PlaceId id) {
   std::string key;

@@ -15,8 +15,9 @@
 //   the database intact but may undo the commits of the last interval (docs/BENCHMARKS.md
 //   measures the trade). (MDB_NOSYNC, faster still, could corrupt the file on an OS crash,
 //   so it is not offered.)
-// - Readers (load, stats, check, export, backup) see one consistent snapshot, and may run in
-//   other processes while a server writes.
+// - check, stats, export and backup each read one consistent snapshot, and may run in other
+//   processes while a server writes (PersistentMap's load reads places, then robots: it is
+//   the writer itself).
 // - A record that does not parse or fails its checksum is a StoreError naming its table and
 //   key; nothing is silently skipped.
 
