@@ -16,6 +16,7 @@
 #include <mutex>
 #include <thread>
 
+#include "bench_world.hpp"
 #include "commands.hpp"
 #include "fabmap/chow_liu_tree.hpp"
 #include "fabmap/map_client.hpp"
@@ -51,19 +52,7 @@ void buildMap(const World& world, const Model& model, const fs::path& db) {
   auto store = PlaceStore::create(db, model, batched);
   std::vector<MapChange> batch;
   for (PlaceId id = 0; id < world.map.size(); ++id) {
-    MapChange c;
-    c.observation.robot = c.place.creator = c.robot.name = "surveyor";
-    c.observation.sequence = c.robot.lastSequence = c.observation.index = id;
-    c.observation.words = world.map[id];
-    c.observation.result.decision = Decision::NewPlace;
-    c.observation.result.place = c.place.id = id;
-    c.observation.result.placeCreator = "surveyor";
-    c.place.model = placeFromObservation(world.map[id]);
-    c.robot.observations = id + 1;
-    c.robot.state.hasCreated = true;
-    c.robot.state.lastCreated = id;
-    c.robot.state.belief = {{id, 1.0}};
-    batch.push_back(std::move(c));
+    batch.push_back(newPlaceChange("surveyor", id, world.map[id], id));
     if (batch.size() == 1000 || id + 1 == world.map.size()) {
       store->commit(batch);
       batch.clear();
@@ -91,14 +80,8 @@ void run(const ServiceBenchOptions& o) {
   w.seed = o.seed;
   spdlog::info("making the world and its map of {} places", o.places);
   const World world = makeWorld(w);
-  Model model;
-  model.tree = learnChowLiuTree(world.training, o.vocabularySize);
-  model.samplingSet.assign(
-      world.training.begin(),
-      world.training.begin() + std::min<std::size_t>(o.samples, world.training.size()));
-  model.parameters.detector = DetectorModel{0.39, 0.0};
-  model.parameters.filter.method = parseLikelihoodMethod(o.method);
-  model.description = "bench-service synthetic world";
+  const Model model = worldModel(world, o.vocabularySize, o.samples,
+                                 parseLikelihoodMethod(o.method), "bench-service synthetic world");
   const fs::path dir = fs::absolute(o.dir);
   fs::create_directories(dir);
   buildMap(world, model, dir / "map.db");

@@ -9,6 +9,7 @@
 #include <chrono>
 #include <filesystem>
 
+#include "bench_world.hpp"
 #include "commands.hpp"
 #include "fabmap/chow_liu_tree.hpp"
 #include "fabmap/persistent_map.hpp"
@@ -44,42 +45,6 @@ double quantile(std::vector<double> v, double q) {
   return v[static_cast<std::size_t>(q * static_cast<double>(v.size() - 1))];
 }
 
-MapChange placeChange(PlaceId id, const Observation& z, std::uint64_t sequence) {
-  MapChange c;
-  const std::uint64_t now = unixNowNs();
-  c.observation.robot = "mapper";
-  c.observation.sequence = sequence;
-  c.observation.words = z;
-  c.observation.receivedNs = now;
-  c.observation.index = sequence;
-  c.observation.result.decision = Decision::NewPlace;
-  c.observation.result.place = id;
-  c.observation.result.placeCreator = "mapper";
-  c.place.id = id;
-  c.place.creator = "mapper";
-  c.place.model = placeFromObservation(z);
-  c.place.createdNs = c.place.updatedNs = now;
-  c.robot.name = "mapper";
-  c.robot.lastSequence = sequence;
-  c.robot.observations = sequence + 1;
-  c.robot.state.hasCreated = true;
-  c.robot.state.lastCreated = id;
-  c.robot.state.belief = {{id, 1.0}};
-  return c;
-}
-
-Model worldModel(const World& world, const StoreBenchOptions& o) {
-  Model model;
-  model.tree = learnChowLiuTree(world.training, o.vocabularySize);
-  model.samplingSet.assign(
-      world.training.begin(),
-      world.training.begin() + std::min<std::size_t>(o.samples, world.training.size()));
-  model.parameters.detector = DetectorModel{0.39, 0.0};
-  model.parameters.filter.method = LikelihoodMethod::Bailout;
-  model.description = "bench-store synthetic world";
-  return model;
-}
-
 void run(const StoreBenchOptions& o) {
   fmt::print(
       "## Place database: V = {}, ~{} words per observation, sampling set {}, seed {}, "
@@ -100,7 +65,8 @@ void run(const StoreBenchOptions& o) {
     w.queries = std::max<std::uint32_t>(o.commits, 1);
     w.seed = o.seed;
     const World world = makeWorld(w);
-    const Model model = worldModel(world, o);
+    const Model model = worldModel(world, o.vocabularySize, o.samples, LikelihoodMethod::Bailout,
+                                   "bench-store synthetic world");
     const fs::path db = fs::path(o.dir) / fmt::format("map-{}", k);
     fs::remove_all(db);
     StoreOptions batched;
@@ -110,7 +76,7 @@ void run(const StoreBenchOptions& o) {
       auto store = PlaceStore::create(db, model, batched);
       std::vector<MapChange> batch;
       for (PlaceId id = 0; id < k; ++id) {
-        batch.push_back(placeChange(id, world.map[id], id));
+        batch.push_back(newPlaceChange("mapper", id, world.map[id], id));
         if (batch.size() == 1000 || id + 1 == k) {
           store->commit(batch);
           batch.clear();
@@ -174,8 +140,8 @@ void run(const StoreBenchOptions& o) {
     std::vector<MapChange> group;
     const auto start = Clock::now();
     for (std::uint32_t i = 0; i < o.commits; ++i) {
-      group.push_back(
-          placeChange(first + i, commitObservations[i % commitObservations.size()], first + i));
+      group.push_back(newPlaceChange("mapper", first + i,
+                                     commitObservations[i % commitObservations.size()], first + i));
       if (group.size() < setting.group && i + 1 < o.commits) continue;
       const auto t0 = Clock::now();
       store->commit(group);
