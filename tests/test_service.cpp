@@ -7,6 +7,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <cstdio>
 #include <fstream>
 #include <numeric>
 #include <thread>
@@ -30,7 +31,7 @@ class ServiceTest : public ::testing::Test {
     std::ofstream(dir_ / "server.yaml") << "domain: " << kDomain << "\n"
                                         << "model: model.fabmap\n"
                                         << "database: map.db\n"
-                                        << "limits: {max_words: 50}\n"
+                                        << "limits: {max_words: 50, queue_per_robot: 8}\n"
                                         << "status_period_ms: 100\n";
     server_ = ::fork();
     if (server_ == 0) {
@@ -145,6 +146,37 @@ TEST_F(ServiceTest, MalformedRequestsGetAnErrorReplyAndChangeNothing) {
   const wire::ReplyMsg other = client().query(0, world_->observation(1, 0));
   EXPECT_EQ(other.status, wire::kOk);
   EXPECT_NE(other.decision, wire::kNone);
+}
+
+TEST_F(ServiceTest, AFloodingRobotGetsBusyRepliesAndOthersAreStillServed) {
+  // A raw writer bursts 200 requests of one robot without waiting; its queue holds 8.
+  dds::Endpoints endpoints(kDomain, "fabmap");
+  dds::Entity writer = endpoints.makeWriter(dds::TopicKind::Observation);
+  dds::Entity reader = endpoints.makeReader(dds::TopicKind::Reply);
+  ASSERT_TRUE(dds::waitForPublicationMatch(writer.get(), 1, std::chrono::seconds(20)));
+  ASSERT_TRUE(dds::waitForSubscriptionMatch(reader.get(), 1, std::chrono::seconds(20)));
+  for (std::uint64_t k = 0; k < 200; ++k)
+    wire::write(writer.get(), request("flood", k, world_->observation(0, k)));
+  const wire::ReplyMsg calm = client().query(1, world_->observation(1, 7));
+  EXPECT_EQ(calm.status, wire::kOk) << calm.message;
+  std::size_t ok = 0, busy = 0;
+  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+  while (std::chrono::steady_clock::now() < until && ok + busy < 200) {
+    for (const auto& r : wire::takeReplies(reader.get())) {
+      if (r.robot != "flood") continue;
+      ok += r.status == wire::kOk;
+      busy += r.status == wire::kBusy;
+      if (r.status == wire::kBusy) {
+        EXPECT_NE(r.message.find("retry later"), std::string::npos);
+      }
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  // Replies of requests DDS's keep-last history overwrote before the server took them never
+  // come: a flooding robot loses its own requests, nobody else's.
+  std::printf("flood of 200: %zu answered, %zu busy, %zu not taken\n", ok, busy, 200 - ok - busy);
+  EXPECT_GT(busy, 0u) << ok << " ok";
+  EXPECT_GT(ok, 0u);
 }
 
 TEST_F(ServiceTest, RobotsShareOneMap) {
