@@ -33,3 +33,30 @@ add_subdirectory(client)
 add_subdirectory(cli)
 add_subdirectory(bench)
 add_subdirectory(tests)
+
+# Installation as a library: `cmake --install build --prefix DIR` puts the `fabmap` program,
+# the static libraries, their headers and a CMake package (find_package(fabmap)) under DIR.
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+install(TARGETS fabmap RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(TARGETS fabmap_engine fabmap_proto fabmap_storage fabmap_dds fabmap_client fabmap_server
+  EXPORT fabmapTargets
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+foreach(dir engine storage dds client server)
+  install(DIRECTORY ${dir}/include/fabmap DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+endforeach()
+install(FILES idl/fabmap.idl idl/model.proto idl/store.proto
+  DESTINATION ${CMAKE_INSTALL_DATADIR}/fabmap/idl)
+install(FILES deploy/cyclonedds-loopback.xml deploy/server.yaml
+  DESTINATION ${CMAKE_INSTALL_DATADIR}/fabmap/deploy)
+install(EXPORT fabmapTargets NAMESPACE fabmap::
+  DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/fabmap)
+configure_package_config_file(cmake/fabmapConfig.cmake.in
+  ${CMAKE_CURRENT_BINARY_DIR}/fabmapConfig.cmake
+  INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/fabmap)
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/fabmapConfigVersion.cmake
+  COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/fabmapConfig.cmake
+  ${CMAKE_CURRENT_BINARY_DIR}/fabmapConfigVersion.cmake
+  DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/fabmap)

@@ -21,7 +21,10 @@ add_library(fabmap_engine STATIC
   src/plot.cpp
   src/race_trace.cpp
 )
-target_include_directories(fabmap_engine PUBLIC include)
+target_include_directories(fabmap_engine
+  PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>)
+set_target_properties(fabmap_engine PROPERTIES EXPORT_NAME engine)
 target_link_libraries(fabmap_engine
   PUBLIC ${OpenCV_LIBS} fmt::fmt
   PUBLIC spdlog::spdlog PRIVATE fabmap_proto PkgConfig::MATIO)
+

@@ -11,5 +11,8 @@ add_library(fabmap_storage STATIC
   src/isolated_check.cpp
   src/persistent_map.cpp
 )
-target_include_directories(fabmap_storage PUBLIC include ${LMDB_INCLUDE_DIR})
+target_include_directories(fabmap_storage
+  PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>
+         $<BUILD_INTERFACE:${LMDB_INCLUDE_DIR}>)
+set_target_properties(fabmap_storage PROPERTIES EXPORT_NAME storage)
 target_link_libraries(fabmap_storage PUBLIC fabmap_engine ${LMDB_LIBRARY} PRIVATE fabmap_proto)

@@ -74,3 +74,9 @@ add_test(NAME service.fastdds_interop
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/interop_fastdds.sh $<TARGET_FILE:fabmap>
           $<TARGET_FILE:fastdds_client> ${CMAKE_CURRENT_BINARY_DIR}/fastdds-interop 22)
 set_tests_properties(service.fastdds_interop PROPERTIES TIMEOUT 300)
+
+# Installation: a project outside the tree uses the installed package.
+add_test(NAME install.find_package
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_consumer.sh ${CMAKE_BINARY_DIR}
+          ${CMAKE_CURRENT_BINARY_DIR}/install-consumer)
+set_tests_properties(install.find_package PROPERTIES TIMEOUT 600)
