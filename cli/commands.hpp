@@ -17,5 +17,6 @@ void addBenchStoreCommand(CLI::App& app);
 void addServeCommand(CLI::App& app);
 void addStreamCommand(CLI::App& app);
 void addBenchServiceCommand(CLI::App& app);
+void addRouteCommands(CLI::App& app);  // make-routes, route-report
 
 }  // namespace fabmap::cli

@@ -30,6 +30,7 @@ int main(int argc, char** argv) {
   fabmap::cli::addServeCommand(app);
   fabmap::cli::addStreamCommand(app);
   fabmap::cli::addBenchServiceCommand(app);
+  fabmap::cli::addRouteCommands(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

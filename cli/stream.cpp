@@ -72,7 +72,7 @@ void stream(const StreamOptions& o) {
     out.emplace(fmt::output_file(o.out));
     out->print(
         "query,image,status,decision,place,place_creator,best_place,best_posterior,"
-        "new_place_probability,repeated,round_trip_ms,server_ms,compute_ms,message\n");
+        "new_place_probability,repeated,round_trip_ms,server_ms,compute_ms,map_places,message\n");
   }
   const auto period =
       o.rate > 0 ? std::chrono::duration<double>(1.0 / o.rate) : std::chrono::duration<double>(0);
@@ -102,11 +102,11 @@ void stream(const StreamOptions& o) {
                    r.bestPosterior, r.newPlaceProbability);
     }
     if (out) {
-      out->print("{},{},{},{},{},{},{},{},{},{},{:.3f},{:.3f},{:.3f},\"{}\"\n", k, names[k],
+      out->print("{},{},{},{},{},{},{},{},{},{},{:.3f},{:.3f},{:.3f},{},\"{}\"\n", k, names[k],
                  wire::statusName(r.status), decision, r.place, r.placeCreator,
                  r.hasBest ? std::to_string(r.bestPlace) : "", r.bestPosterior,
                  r.newPlaceProbability, r.repeated ? 1 : 0, rtt, r.serverMs, r.computeMs,
-                 r.message);
+                 r.mapPlaces, r.message);
     }
   }
   spdlog::info("robot '{}': {} observations sent, {} loop closures, {} errors, {} resends", o.robot,

@@ -1,7 +1,11 @@
 #!/usr/bin/env bash
-# The main job: sets up, builds, trains a model on real photographs shipped by Debian
-# (opencv-doc), runs the real RTAB-Map image sequence through FAB-MAP, prints the loop
-# closures and a summary, and writes the reports and PR curves to out/demo/.
+# The main job. Sets up and builds; trains a vocabulary on real photographs Debian ships
+# (opencv-doc); makes two simulated robots whose camera images come from other photographs
+# of that package, cropped and warped along overlapping routes (exact ground truth); starts
+# the map server; streams both robots at once over DDS (loopback) and prints their loop
+# closures live; restarts the server to show the map reloads; ends with a summary and
+# pictures in out/demo/. With ../shared/data present it also scores the real RTAB-Map
+# sample sequence.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 bash "$root/tools/setup.sh"
@@ -10,39 +14,86 @@ cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo >/dev/null
 cmake --build "$build" -j"$(nproc)" --target fabmap
 fabmap="$build/cli/fabmap"
 out="$root/out/demo"
-mkdir -p "$out"
+rm -rf "$out" && mkdir -p "$out"
+export CYCLONEDDS_URI="file://$root/deploy/cyclonedds-loopback.xml"  # DDS stays on 127.0.0.1
+domain=42
+server_pid=
+trap '[ -n "$server_pid" ] && kill "$server_pid" 2>/dev/null || true' EXIT
+
+echo "== 1. photographs from Debian's opencv-doc: 31 to train on, 24 for the robots' world"
+bash "$root/tools/world-photos.sh" train "$out/train"
+bash "$root/tools/world-photos.sh" world "$out/world"
+echo "== 2. train: SIFT vocabulary (1000 words), Chow-Liu tree, sampling set"
+"$fabmap" --log-level warn train --images "$out/train" --out "$out/model.fabmap" \
+  --vocab-size 1000 --crops 8 --seed 1
+echo "== 3. two robots' routes: alpha drives a loop and part of it again; bravo drives the"
+echo "      second half of alpha's loop, then a branch road nobody has seen"
+"$fabmap" make-routes --photos "$out/world" --out "$out/routes"
+
+echo "== 4. the map server (database $out/map.db, DDS domain $domain, loopback only)"
+cat > "$out/server.yaml" <<EOF
+domain: $domain
+name: demo-server
+model: model.fabmap
+database: map.db
+filter: {method: bailout}
+EOF
+"$fabmap" serve --config "$out/server.yaml" 2> "$out/server.log" &
+server_pid=$!
+
+echo "== 5. both robots stream at 5 Hz; bravo starts 5 s after alpha, which is then ahead of"
+echo "      it on the shared half of the loop (loop closures live)"
+"$fabmap" stream --robot alpha --images "$out/routes/alpha" --domain $domain --rate 5 \
+  --out "$out/replies-alpha.csv" 2>&1 | sed -u 's/^/  [alpha] /' &
+alpha=$!
+sleep 5
+"$fabmap" stream --robot bravo --images "$out/routes/bravo" --domain $domain --rate 5 \
+  --out "$out/replies-bravo.csv" 2>&1 | sed -u 's/^/  [bravo] /'
+wait $alpha
+
+echo "== 6. restart: stop the server, start it again; the map reloads from the database"
+kill -TERM "$server_pid"; wait "$server_pid" || true
+"$fabmap" db stats "$out/map.db" | sed 's/^/  /'
+"$fabmap" serve --config "$out/server.yaml" 2>> "$out/server.log" &
+server_pid=$!
+sleep 1
+grep "loaded" "$out/server.log" | tail -1 | sed 's/^/  server: /'
+echo "   bravo asks where it is for its first 6 images again (localize only):"
+"$fabmap" stream --robot bravo --images "$out/routes/bravo" --domain $domain --rate 0 --stop 6 \
+  --localize-only --out "$out/replies-after-restart.csv" 2>&1 | sed -u 's/^/  [bravo] /'
+kill -TERM "$server_pid"; wait "$server_pid" || true
+server_pid=
+
+echo "== 7. scores and pictures"
+"$fabmap" route-report --routes "$out/routes" --replies alpha="$out/replies-alpha.csv" \
+  --replies bravo="$out/replies-bravo.csv" --model "$out/model.fabmap" --out "$out" |
+  tee "$out/summary.md"
+"$fabmap" --log-level warn eval --model "$out/model.fabmap" --images "$out/routes/combined" \
+  --gt "$out/routes/combined-gt.csv" --report "$out/report-routes.json" --plot "$out/pr-routes.png" \
+  --method full --compare bailout --label "full (exact sparse)"
+recall() { sed -n "s/^  \"recall_at_100_precision\": \([0-9.]*\),/\1/p" "$1"; }
+bail=$(sed -n 's/.*"comparison": .*"recall_at_100_precision": \([0-9.]*\).*/\1/p' "$out/report-routes.json")
+awk -v f="$(recall "$out/report-routes.json")" -v b="$bail" 'BEGIN {
+  printf "routes as one sequence: recall at 100%% precision %.1f%% (exact), %.1f%% (bail-out)\n", 100 * f, 100 * b }' |
+  tee -a "$out/summary.md"
+first_revisit=$(head -n 1 "$out/routes/combined-gt.csv" | cut -d, -f1)
+"$fabmap" --log-level warn explain --model "$out/model.fabmap" --images "$out/routes/combined" \
+  --query "$first_revisit" --out "$out/race"
 
 data="$root/../shared/data/rtabmap-samples"
-if [ ! -f "$data/samples_GT.bmp" ]; then
-  echo "demo: the image sequence is expected at $data (RTAB-Map's samples: 84 images and"
-  echo "      samples_GT.bmp). Put a sequence with ground truth there, or run by hand:"
-  echo "      $fabmap eval --model MODEL --images DIR --gt GT --report R.json --plot PR.png"
-  exit 1
+if [ -f "$data/samples_GT.bmp" ]; then
+  echo "== 8. the real RTAB-Map sample sequence (../shared/data)"
+  bash "$root/tools/training-images.sh" "$out/train-all" > /dev/null
+  "$fabmap" --log-level warn train --images "$out/train-all" --out "$out/model-all.fabmap" \
+    --vocab-size 1000 --crops 8 --seed 1
+  for mode in loop-closure new-place; do
+    "$fabmap" --log-level warn eval --model "$out/model-all.fabmap" --images "$data" \
+      --gt "$data/samples_GT.bmp" --mode "$mode" --report "$out/report-rtabmap-$mode.json" \
+      --plot "$out/pr-rtabmap-$mode.png" --method full --compare bailout
+    awk -v m="$mode" -v r="$(recall "$out/report-rtabmap-$mode.json")" \
+      'BEGIN { printf "rtabmap-samples, %s mode: recall at 100%% precision %.1f%%\n", m, 100 * r }' |
+      tee -a "$out/summary.md"
+  done
 fi
-
-echo "== 1. training images: real photographs from Debian's opencv-doc"
-bash "$root/tools/training-images.sh" "$out/train"
-echo "== 2. train: SIFT vocabulary (1000 words), Chow-Liu tree, sampling set"
-"$fabmap" train --images "$out/train" --out "$out/model.fabmap" --vocab-size 1000 --crops 8 --seed 1
-for mode in loop-closure new-place; do
-  echo "== 3. run and score the sequence ($mode mode)"
-  "$fabmap" eval --model "$out/model.fabmap" --images "$data" --gt "$data/samples_GT.bmp" \
-    --mode "$mode" --report "$out/report-$mode.json" --plot "$out/pr-$mode.png" \
-    --decisions "$out/decisions-$mode.csv" --out "$out/pdf-$mode.csv" --method full --compare bailout
-done
-echo "== summary"
-key() { sed -n "s/^  \"$1\": \([^,]*\),*$/\1/p" "$2"; }
-for mode in loop-closure new-place; do
-  r="$out/report-$mode.json"
-  bail=$(sed -n 's/.*"comparison": .*"recall_at_100_precision": \([0-9.]*\), "mean_update_ms": \([0-9.]*\).*/\1 \2/p' "$r")
-  awk -v mode="$mode" -v q="$(key queries "$r")" -v t="$(key queries_with_true_match "$r")" \
-      -v p="$(key places "$r")" -v l="$(key loop_closures "$r")" -v rec="$(key recall_at_100_precision "$r")" \
-      -v ms="$(key mean_update_ms "$r")" -v bail="$bail" 'BEGIN {
-    split(bail, b, " ");
-    printf "%-13s %s queries (%s with a true match), %s places, %s loop closures\n", mode, q, t, p, l;
-    printf "              recall at 100%% precision: full %.1f%% (%.3f ms/update), bail-out %.1f%% (%.3f ms/update)\n",
-           100 * rec, ms, 100 * b[1], b[2] }'
-done
-echo "== the bail-out race of one query (the paper's Fig. 2)"
-"$fabmap" explain --model "$out/model.fabmap" --images "$data" --ext jpg --query 44 --out "$out/race"
-echo "pictures and reports in $out"
+echo "== done: summary in $out/summary.md; pictures: routes.png (Fig. 3), matched-*.png"
+echo "   (Figs. 6/7), pr-routes.png (full vs bail-out), race-*.png (Fig. 2)"
