@@ -80,6 +80,7 @@ FilterResult storedResult(const StoredResult& s) {
   r.hasBest = s.hasBest;
   r.best = s.best;
   r.bestPosterior = s.bestPosterior;
+  r.bestLogOdds = s.bestLogOdds;
   r.newPlacePosterior = s.newPlacePosterior;
   for (const auto& [place, p] : s.top) {
     if (place >= r.posterior.size()) r.posterior.resize(place + 1, 0.0);
@@ -226,6 +227,7 @@ Score scoreRun(const SequenceRun& run, const GroundTruth& gt) {
     q.hasTrueMatch = gt.hasEarlierMatch(k);
     q.hasCandidate = r.hasBest;
     q.posterior = r.bestPosterior;
+    q.score = r.bestLogOdds;
     if (r.hasBest) {
       const auto& images = run.placeImages[r.best];
       q.correct = std::any_of(images.begin(), images.end(),
@@ -275,7 +277,8 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
     out.print("  \"queries\": {},\n", e.queries);
     out.print("  \"queries_with_true_match\": {},\n", e.queriesWithTrueMatch);
     out.print("  \"recall_at_100_precision\": {:.6f},\n", e.recallAt100Precision);
-    out.print("  \"threshold_at_100_precision\": {:.9g},\n", e.thresholdAt100Precision);
+    // Thresholds are on the best place's log-odds (ln p / (1 - p)).
+    out.print("  \"log_odds_threshold_at_100_precision\": {:.9g},\n", e.thresholdAt100Precision);
     out.print("  \"mean_update_ms\": {:.6f},\n", meanMs);
     out.print("  \"median_update_ms\": {:.6f},\n", median(run.updateMs));
     out.print("  \"mean_quantize_ms\": {:.6f},\n", run.sequence.meanQuantizeMs);
@@ -315,7 +318,7 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
     }
     out.print("  \"pr_curve\": [");
     for (std::size_t i = 0; i < e.curve.size(); ++i) {
-      out.print("{}\n    {{\"threshold\": {:.9g}, \"precision\": {:.6f}, \"recall\": {:.6f}}}",
+      out.print("{}\n    {{\"log_odds\": {:.9g}, \"precision\": {:.6f}, \"recall\": {:.6f}}}",
                 i ? "," : "", e.curve[i].threshold, e.curve[i].precision, e.curve[i].recall);
     }
     out.print("\n  ],\n  \"best_matches\": [");

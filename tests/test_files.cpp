@@ -235,6 +235,7 @@ TEST(Evaluation, PrecisionRecallByHand) {
                                  {false, 0.0, false, true}, {true, 0.95, false, false}};
   q[5].correct = false;
   q[5].posterior = 0.5;
+  for (auto& o : q) o.score = o.posterior;
   const PrEvaluation e = evaluatePrecisionRecall(q);
   EXPECT_EQ(e.queries, 6u);
   EXPECT_EQ(e.queriesWithTrueMatch, 5u);

@@ -9,6 +9,7 @@
 
 #include "fabmap/dense_likelihood.hpp"
 #include "fabmap/location_filter.hpp"
+#include "store_support.hpp"
 #include "test_support.hpp"
 
 namespace fabmap {
@@ -172,3 +173,30 @@ TEST(Filter, SamplingSetSubsetIsSeeded) {
 
 }  // namespace
 }  // namespace fabmap
+
+// The log-odds that rank queries in the PR curves: equal to ln p / (1 - p) wherever the
+// posterior does not round, and still finite and ordered where it rounds to 1.
+TEST(Filter, BestLogOddsMatchesThePosteriorAndKeepsRankingWhereItRoundsToOne) {
+  const auto world = fabmap::testing::storeWorld(7, fabmap::LikelihoodMethod::Full);
+  const fabmap::ObservationModel model(world.model.tree, world.model.parameters.detector,
+                                       world.model.parameters.placePrior);
+  fabmap::LocationFilter filter(model, world.model.samplingSet, world.model.parameters.filter);
+  std::size_t compared = 0, saturated = 0;
+  for (const auto& z : world.stream) {
+    const auto r = filter.process("robot", z, fabmap::Association::LoopClosure);
+    if (!r.hasBest) continue;
+    const double p = r.bestPosterior;
+    if (p > 1e-9 && p < 1 - 1e-9) {
+      EXPECT_NEAR(r.bestLogOdds, std::log(p / (1 - p)),
+                  1e-6 * std::max(1.0, std::abs(r.bestLogOdds)));
+      ++compared;
+    }
+    if (p == 1.0) {
+      EXPECT_TRUE(std::isfinite(r.bestLogOdds));
+      EXPECT_GT(r.bestLogOdds, 30.0);  // 1 - p below double resolution
+      ++saturated;
+    }
+  }
+  EXPECT_GT(compared, 20u);
+  EXPECT_GE(saturated, 3u);
+}

@@ -19,11 +19,11 @@ PrEvaluation evaluatePrecisionRecall(const std::vector<QueryOutcome>& outcomes) 
   }
   std::stable_sort(
       detections.begin(), detections.end(),
-      [](const QueryOutcome* a, const QueryOutcome* b) { return a->posterior > b->posterior; });
+      [](const QueryOutcome* a, const QueryOutcome* b) { return a->score > b->score; });
   std::size_t tp = 0, fp = 0;
   for (std::size_t i = 0; i < detections.size();) {
-    const double t = detections[i]->posterior;
-    for (; i < detections.size() && detections[i]->posterior == t; ++i)
+    const double t = detections[i]->score;
+    for (; i < detections.size() && detections[i]->score == t; ++i)
       (detections[i]->correct ? tp : fp) += 1;
     const double precision = static_cast<double>(tp) / static_cast<double>(tp + fp);
     const double recall =

@@ -378,6 +378,20 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
     }
   }
   r.newPlacePosterior = std::exp(logPosterior[k] - norm);
+  if (r.hasBest) {
+    double top = -inf;
+    for (double v : logPosterior) top = std::max(top, v);
+    std::vector<double> rivals;
+    for (std::size_t j = 0; j <= k; ++j)
+      if (j != r.best && logPosterior[j] > -inf) rivals.push_back(logPosterior[j]);
+    if (parameters_.method == LikelihoodMethod::Bailout &&
+        r.statistics.hypotheses > r.statistics.survivors) {
+      const double discarded =
+          static_cast<double>(r.statistics.hypotheses - r.statistics.survivors);
+      rivals.push_back(top - parameters_.bailout.margin + std::log(discarded));
+    }
+    r.bestLogOdds = rivals.empty() ? inf : logPosterior[r.best] - logSumExp(rivals);
+  }
 
   if (!changesMap) return r;
   if (mode == Association::LoopClosure && r.hasBest && r.bestPosterior > 0.0 &&

@@ -151,6 +151,7 @@ MapAnswer PersistentMap::process(const std::string& robot, std::uint64_t sequenc
   s.hasBest = r.hasBest;
   s.best = r.best;
   s.bestPosterior = r.bestPosterior;
+  s.bestLogOdds = r.bestLogOdds;
   s.newPlacePosterior = r.newPlacePosterior;
   s.hypotheses = r.statistics.hypotheses;
   s.survivors = r.statistics.survivors;

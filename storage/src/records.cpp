@@ -145,6 +145,7 @@ proto::ObservationRecord toProto(const StoredObservation& o) {
   res.set_has_best(s.hasBest);
   res.set_best_place(s.best);
   res.set_best_posterior(s.bestPosterior);
+  res.set_best_log_odds(s.bestLogOdds);
   res.set_new_place_posterior(s.newPlacePosterior);
   for (const auto& [place, p] : s.top) {
     auto* t = res.add_top();
@@ -237,6 +238,7 @@ StoredObservation fromProto(const proto::ObservationRecord& r, std::uint32_t voc
   s.hasBest = res.has_best();
   s.best = res.best_place();
   s.bestPosterior = res.best_posterior();
+  s.bestLogOdds = res.best_log_odds();
   s.newPlacePosterior = res.new_place_posterior();
   for (const auto& t : res.top()) s.top.emplace_back(t.place(), t.posterior());
   s.hypotheses = res.hypotheses();

@@ -40,10 +40,13 @@ struct QueryOutcome {
   double posterior = 0.0;     // of the best earlier place
   bool correct = false;       // ground truth marks it (any image of it) as the same place
   bool hasTrueMatch = false;  // the query has a true match among earlier images
+  // Ranks the queries for the curve: the best place's log-odds (FilterResult::bestLogOdds),
+  // which keeps the order where posteriors round to 1.
+  double score = 0.0;
 };
 
 struct PrPoint {
-  double threshold;
+  double threshold;  // on QueryOutcome::score
   double precision;
   double recall;
 };

@@ -4,6 +4,7 @@
 
 #include <cstdint>
 #include <deque>
+#include <limits>
 #include <optional>
 #include <string>
 #include <unordered_map>
@@ -84,6 +85,10 @@ struct FilterResult {
   bool hasBest = false;         // false when no place was eligible
   PlaceId best = 0;             // the eligible place with the highest posterior
   double bestPosterior = 0.0;
+  // ln p(best) / (1 - p(best)), computed in log space: it keeps ranking queries where the
+  // posterior rounds to 1. With the bail-out each discarded hypothesis counts at its bound,
+  // e^-C of the leader (ALGORITHM.md section 7), instead of 0.
+  double bestLogOdds = -std::numeric_limits<double>::infinity();
   Decision decision = Decision::None;
   PlaceId place = 0;  // the place created or updated by the decision
 };

@@ -82,6 +82,7 @@ struct StoredResult {
   bool hasBest = false;
   PlaceId best = 0;
   double bestPosterior = 0.0;
+  double bestLogOdds = 0.0;  // FilterResult::bestLogOdds
   double newPlacePosterior = 1.0;
   std::vector<std::pair<PlaceId, double>> top;  // descending posterior
   std::uint64_t hypotheses = 0, survivors = 0;
