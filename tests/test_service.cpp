@@ -142,6 +142,19 @@ TEST_F(ServiceTest, MalformedRequestsGetAnErrorReplyAndChangeNothing) {
   EXPECT_TRUE(l.hasBest);
   EXPECT_EQ(l.mapPlaces, 2u);  // alpha's two observations, each a new place (recent excluded)
 
+  // An observation without words is an observation: answered.
+  const wire::ReplyMsg empty = client().send(request("empty-robot", 0, {}));
+  EXPECT_EQ(empty.status, wire::kOk) << empty.message;
+
+  // Over the wire bound: the sender's DDS refuses to serialize it; nothing is sent.
+  {
+    dds::Endpoints endpoints(kDomain, "fabmap");
+    dds::Entity writer = endpoints.makeWriter(dds::TopicKind::Observation);
+    std::vector<std::uint32_t> tooMany(wire::kMaxWords + 1);
+    std::iota(tooMany.begin(), tooMany.end(), 0);
+    EXPECT_THROW(wire::write(writer.get(), request("alpha", 20, tooMany)), dds::DdsError);
+  }
+
   // After all of that the server serves others as before.
   const wire::ReplyMsg other = client().query(0, world_->observation(1, 0));
   EXPECT_EQ(other.status, wire::kOk);
