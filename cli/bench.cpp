@@ -16,6 +16,7 @@
 #include "fabmap/plot.hpp"
 #include "fabmap/synthetic.hpp"
 #include "fabmap/word_file.hpp"
+#include "statistics.hpp"
 
 namespace fabmap::cli {
 
@@ -31,14 +32,6 @@ struct BenchOptions {
   bool anchor = false, scale = true, fullQueries = true;
   double epsilon = 1e-5, margin = 15;
 };
-
-double quantile(std::vector<double> v, double q) {
-  if (v.empty()) return NAN;
-  std::sort(v.begin(), v.end());
-  const double pos = q * (v.size() - 1);
-  const std::size_t i = static_cast<std::size_t>(pos);
-  return i + 1 < v.size() ? v[i] + (pos - i) * (v[i + 1] - v[i]) : v[i];
-}
 
 struct Timed {
   std::vector<double> ms;

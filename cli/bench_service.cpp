@@ -22,6 +22,7 @@
 #include "fabmap/map_client.hpp"
 #include "fabmap/persistent_map.hpp"
 #include "fabmap/synthetic.hpp"
+#include "statistics.hpp"
 
 namespace fabmap::cli {
 
@@ -38,12 +39,6 @@ struct ServiceBenchOptions {
   std::string dir = "out/bench-service", method = "bailout";
   std::uint64_t seed = 1;
 };
-
-double quantile(std::vector<double> v, double q) {
-  if (v.empty()) return NAN;
-  std::sort(v.begin(), v.end());
-  return v[static_cast<std::size_t>(q * static_cast<double>(v.size() - 1))];
-}
 
 void buildMap(const World& world, const Model& model, const fs::path& db) {
   fs::remove_all(db);

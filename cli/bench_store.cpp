@@ -14,6 +14,7 @@
 #include "fabmap/chow_liu_tree.hpp"
 #include "fabmap/persistent_map.hpp"
 #include "fabmap/synthetic.hpp"
+#include "statistics.hpp"
 
 namespace fabmap::cli {
 
@@ -33,16 +34,6 @@ struct StoreBenchOptions {
 
 double ms(Clock::time_point a, Clock::time_point b) {
   return std::chrono::duration<double, std::milli>(b - a).count();
-}
-
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
-}
-
-double quantile(std::vector<double> v, double q) {
-  std::sort(v.begin(), v.end());
-  return v[static_cast<std::size_t>(q * static_cast<double>(v.size() - 1))];
 }
 
 void run(const StoreBenchOptions& o) {

@@ -24,6 +24,7 @@
 #include "commands.hpp"
 #include "fabmap/image_folder.hpp"
 #include "fabmap/model_io.hpp"
+#include "statistics.hpp"
 
 namespace fabmap::cli {
 
@@ -328,11 +329,6 @@ void routeReport(const std::string& routesDir, const std::vector<std::string>& r
       correct += ok;
       if (it != madeBy.end()) closures.push_back({q, it->second, r.posterior, ok});
     }
-    auto median = [](std::vector<double> v) {
-      if (v.empty()) return 0.0;
-      std::sort(v.begin(), v.end());
-      return v[v.size() / 2];
-    };
     fmt::print("| {} | {} | {} | {} | {} | {} | {:.0f}% ({} of {}) | {:.2f} | {:.2f} |\n", rr.robot,
                rr.replies.size(), made, loops, correct, loops - correct,
                revisits ? 100.0 * correct / revisits : 0.0, correct, revisits, median(rtt),

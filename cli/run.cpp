@@ -15,6 +15,7 @@
 #include "fabmap/progress.hpp"
 #include "parameters.hpp"
 #include "sequence.hpp"
+#include "statistics.hpp"
 
 namespace fabmap::cli {
 
@@ -190,12 +191,6 @@ void writeDecisions(const SequenceRun& run, const std::string& path) {
               r.hasBest ? std::to_string(r.best) : "", r.hasBest ? r.bestPosterior : 0.0,
               r.newPlacePosterior, run.queries[k].updateMs);
   }
-}
-
-double median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  std::sort(v.begin(), v.end());
-  return v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
 }
 
 std::string jsonString(const std::string& s) {
