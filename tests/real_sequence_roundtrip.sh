@@ -14,13 +14,7 @@ fi
 root=$(cd "$(dirname "$0")/.." && pwd)
 rm -rf "$work" && mkdir -p "$work"
 cd "$work"
-bash "$root/tools/training-images.sh" train
-"$fabmap" --log-level warn train --images train --out model.fabmap --vocab-size 500 --crops 2 \
-  --seed 3
-# Quantized once, so that the test is about the map, not about feature extraction.
-"$fabmap" --log-level warn words --model model.fabmap --images "$data" --ext jpg --out seq.words
-n=$(($(wc -l < seq.words) - 1))
-half=$((n / 2))
+source "$root/tests/real_sequence_words.sh" "$fabmap" "$data"
 rows() { awk -F, -v lo="$2" -v hi="$3" 'NR > 1 && $1 >= lo && $1 < hi' "$1"; }
 
 for method in full bailout; do

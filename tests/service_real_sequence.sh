@@ -19,12 +19,7 @@ server_pid=
 cleanup() { [ -n "$server_pid" ] && kill -9 "$server_pid" 2>/dev/null || true; }
 trap cleanup EXIT
 
-bash "$root/tools/training-images.sh" train
-"$fabmap" --log-level warn train --images train --out model.fabmap --vocab-size 500 --crops 2 \
-  --seed 3
-"$fabmap" --log-level warn words --model model.fabmap --images "$data" --ext jpg --out seq.words
-n=$(($(wc -l < seq.words) - 1))
-half=$((n / 2))
+source "$root/tests/real_sequence_words.sh" "$fabmap" "$data"
 "$fabmap" --log-level warn run --model model.fabmap --words seq.words --method bailout \
   --out run.csv --decisions run-decisions.csv
 # query, decision, place of `fabmap run` and of the replies

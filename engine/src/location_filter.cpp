@@ -379,18 +379,31 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
   }
   r.newPlacePosterior = std::exp(logPosterior[k] - norm);
   if (r.hasBest) {
-    double top = -inf;
-    for (double v : logPosterior) top = std::max(top, v);
-    std::vector<double> rivals;
-    for (std::size_t j = 0; j <= k; ++j)
-      if (j != r.best && logPosterior[j] > -inf) rivals.push_back(logPosterior[j]);
+    // ln of the rivals' mass (every other hypothesis, the new place included), summed in
+    // place: this runs on every update, over every place.
+    double top = -inf, rivalTop = -inf;
+    for (std::size_t j = 0; j <= k; ++j) {
+      top = std::max(top, logPosterior[j]);
+      if (j != r.best) rivalTop = std::max(rivalTop, logPosterior[j]);
+    }
+    double bound = -inf;  // the discarded hypotheses of the bail-out, at their e^-C bound
     if (parameters_.method == LikelihoodMethod::Bailout &&
         r.statistics.hypotheses > r.statistics.survivors) {
       const double discarded =
           static_cast<double>(r.statistics.hypotheses - r.statistics.survivors);
-      rivals.push_back(top - parameters_.bailout.margin + std::log(discarded));
+      bound = top - parameters_.bailout.margin + std::log(discarded);
+      rivalTop = std::max(rivalTop, bound);
     }
-    r.bestLogOdds = rivals.empty() ? inf : logPosterior[r.best] - logSumExp(rivals);
+    if (!std::isfinite(rivalTop)) {
+      r.bestLogOdds = inf;
+    } else {
+      double sum = 0.0;
+      for (std::size_t j = 0; j <= k; ++j)
+        if (j != r.best && logPosterior[j] - rivalTop > kNegligible)
+          sum += std::exp(logPosterior[j] - rivalTop);
+      if (bound - rivalTop > kNegligible) sum += std::exp(bound - rivalTop);
+      r.bestLogOdds = logPosterior[r.best] - (rivalTop + std::log(sum));
+    }
   }
 
   if (!changesMap) return r;

@@ -159,16 +159,17 @@ MapAnswer PersistentMap::process(const std::string& robot, std::uint64_t sequenc
   s.milliseconds = r.statistics.milliseconds;
   s.raced = r.statistics.raced;
   {
-    std::vector<PlaceId> ids;
-    for (PlaceId j = 0; j < r.posterior.size(); ++j)
-      if (r.posterior[j] > 0.0) ids.push_back(j);
-    const std::size_t n = std::min(topPlaces_, ids.size());
-    std::partial_sort(ids.begin(), ids.begin() + static_cast<std::ptrdiff_t>(n), ids.end(),
-                      [&](PlaceId a, PlaceId b) {
-                        return r.posterior[a] != r.posterior[b] ? r.posterior[a] > r.posterior[b]
-                                                                : a < b;
-                      });
-    for (std::size_t i = 0; i < n; ++i) s.top.emplace_back(ids[i], r.posterior[ids[i]]);
+    // The topPlaces_ most likely places, kept sorted while scanning (no copy of the map).
+    auto before = [](const std::pair<PlaceId, double>& a, const std::pair<PlaceId, double>& b) {
+      return a.second != b.second ? a.second > b.second : a.first < b.first;
+    };
+    for (PlaceId j = 0; j < r.posterior.size() && topPlaces_ > 0; ++j) {
+      const std::pair<PlaceId, double> entry{j, r.posterior[j]};
+      if (entry.second <= 0.0) continue;
+      if (s.top.size() == topPlaces_ && !before(entry, s.top.back())) continue;
+      s.top.insert(std::upper_bound(s.top.begin(), s.top.end(), entry, before), entry);
+      if (s.top.size() > topPlaces_) s.top.pop_back();
+    }
   }
   if (r.decision != Decision::None) s.placeCreator = filter_->creatorOf(r.place);
 

@@ -83,24 +83,19 @@ int main(int argc, char** argv) {
   Publisher* publisher = participant->create_publisher(publisherQos);
   Subscriber* subscriber = participant->create_subscriber(subscriberQos);
 
-  // The QoS of idl/fabmap.idl's topics.
-  DataWriterQos writerQos = DATAWRITER_QOS_DEFAULT;
-  writerQos.reliability().kind = RELIABLE_RELIABILITY_QOS;
-  writerQos.durability().kind = VOLATILE_DURABILITY_QOS;
-  writerQos.history().kind = KEEP_LAST_HISTORY_QOS;
-  writerQos.history().depth = 64;
-  DataWriter* writer = publisher->create_datawriter(observations, writerQos);
-  DataReaderQos replyQos = DATAREADER_QOS_DEFAULT;
-  replyQos.reliability().kind = RELIABLE_RELIABILITY_QOS;
-  replyQos.durability().kind = VOLATILE_DURABILITY_QOS;
-  replyQos.history().kind = KEEP_LAST_HISTORY_QOS;
-  replyQos.history().depth = 64;
-  DataReader* replyReader = subscriber->create_datareader(replies, replyQos);
-  DataReaderQos vocabularyQos = DATAREADER_QOS_DEFAULT;
-  vocabularyQos.reliability().kind = RELIABLE_RELIABILITY_QOS;
-  vocabularyQos.durability().kind = TRANSIENT_LOCAL_DURABILITY_QOS;
-  vocabularyQos.history().kind = KEEP_LAST_HISTORY_QOS;
-  vocabularyQos.history().depth = 1;
+  // The QoS of idl/fabmap.idl's topics: reliable, keep last `depth`.
+  auto qos = [](auto defaults, DurabilityQosPolicyKind durability, int depth) {
+    defaults.reliability().kind = RELIABLE_RELIABILITY_QOS;
+    defaults.durability().kind = durability;
+    defaults.history().kind = KEEP_LAST_HISTORY_QOS;
+    defaults.history().depth = depth;
+    return defaults;
+  };
+  DataWriter* writer = publisher->create_datawriter(
+      observations, qos(DATAWRITER_QOS_DEFAULT, VOLATILE_DURABILITY_QOS, 64));
+  DataReader* replyReader = subscriber->create_datareader(
+      replies, qos(DATAREADER_QOS_DEFAULT, VOLATILE_DURABILITY_QOS, 64));
+  DataReaderQos vocabularyQos = qos(DATAREADER_QOS_DEFAULT, TRANSIENT_LOCAL_DURABILITY_QOS, 1);
   // The centres are an unbounded sequence: let the reader grow its samples.
   vocabularyQos.endpoint().history_memory_policy =
       eprosima::fastrtps::rtps::PREALLOCATED_WITH_REALLOC_MEMORY_MODE;
