@@ -11,6 +11,27 @@ if(NOT CMAKE_BUILD_TYPE)
 endif()
 add_compile_options(-Wall -Wextra)
 
+# The second CI build (tools/test.sh): clang with AddressSanitizer and
+# UndefinedBehaviorSanitizer over everything, and the libFuzzer targets of tests/fuzz.
+option(FABMAP_SANITIZE "build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(FABMAP_FUZZ "build the libFuzzer targets (clang; implies FABMAP_SANITIZE)" OFF)
+option(FABMAP_INTEROP_TESTS "build the Fast DDS interoperability test" ON)
+option(FABMAP_INSTALL_TEST "test installing the package and using it from another project" ON)
+if(FABMAP_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "FABMAP_FUZZ needs clang (libFuzzer): -DCMAKE_CXX_COMPILER=clang++ "
+                        "-DCMAKE_C_COMPILER=clang")
+  endif()
+  set(FABMAP_SANITIZE ON)
+  # Coverage for the fuzzers in every library they reach.
+  add_compile_options(-fsanitize=fuzzer-no-link)
+endif()
+if(FABMAP_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined
+                      -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
 find_package(Protobuf REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs features2d flann)
 find_package(spdlog REQUIRED)

@@ -7,7 +7,7 @@ idlc_generate(TARGET fabmap_wire_types FILES ${CMAKE_SOURCE_DIR}/idl/fabmap.idl
 # installed).
 get_target_property(wire_sources fabmap_wire_types INTERFACE_SOURCES)
 
-add_library(fabmap_dds STATIC src/dds.cpp src/wire.cpp ${wire_sources})
+add_library(fabmap_dds STATIC src/dds.cpp src/wire.cpp src/raw_samples.cpp ${wire_sources})
 add_dependencies(fabmap_dds fabmap_wire_types)
 target_include_directories(fabmap_dds
   PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>

@@ -53,7 +53,12 @@ add_dependencies(test_service fabmap)
 gtest_discover_tests(test_service DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300
   ENVIRONMENT "CYCLONEDDS_URI=file://${CMAKE_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
 
+if(FABMAP_FUZZ)
+  add_subdirectory(fuzz)
+endif()
+
 # Interoperability: a Fast DDS client (types from fastddsgen, the same IDL) against the server.
+if(FABMAP_INTEROP_TESTS)
 find_package(fastcdr REQUIRED)
 find_package(fastrtps REQUIRED)
 find_program(FASTDDSGEN fastddsgen REQUIRED)
@@ -74,9 +79,12 @@ add_test(NAME service.fastdds_interop
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/interop_fastdds.sh $<TARGET_FILE:fabmap>
           $<TARGET_FILE:fastdds_client> ${CMAKE_CURRENT_BINARY_DIR}/fastdds-interop 22)
 set_tests_properties(service.fastdds_interop PROPERTIES TIMEOUT 300)
+endif()
 
 # Installation: a project outside the tree uses the installed package.
+if(FABMAP_INSTALL_TEST)
 add_test(NAME install.find_package
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_consumer.sh ${CMAKE_BINARY_DIR}
           ${CMAKE_CURRENT_BINARY_DIR}/install-consumer)
 set_tests_properties(install.find_package PROPERTIES TIMEOUT 600)
+endif()

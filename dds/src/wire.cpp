@@ -4,8 +4,8 @@
 
 #include <algorithm>
 
-#include "fabmap.h"
 #include "fabmap/dds.hpp"
+#include "samples.hpp"
 
 namespace fabmap::wire {
 
@@ -67,7 +67,19 @@ void drain(dds_entity_t reader, bool take, Convert&& convert) {
 
 }  // namespace
 
-void write(dds_entity_t writer, const ObservationMsg& m) {
+ObservationMsg fromSample(const fabmap_wire_Observation& s) {
+  ObservationMsg m;
+  m.robot = readString(s.robot);
+  m.sequence = s.sequence_number;
+  m.vocabularyId = s.vocabulary_id;
+  m.mode = s.mode;
+  m.stampNs = s.stamp_ns;
+  if (s.words._length > 0 && s.words._buffer != nullptr)
+    m.words.assign(s.words._buffer, s.words._buffer + s.words._length);
+  return m;
+}
+
+fabmap_wire_Observation toSample(const ObservationMsg& m) {
   fabmap_wire_Observation s{};
   copyString(s.robot, m.robot);
   s.sequence_number = m.sequence;
@@ -77,6 +89,11 @@ void write(dds_entity_t writer, const ObservationMsg& m) {
   s.words._length = s.words._maximum = static_cast<std::uint32_t>(m.words.size());
   s.words._buffer = const_cast<std::uint32_t*>(m.words.data());
   s.words._release = false;
+  return s;
+}
+
+void write(dds_entity_t writer, const ObservationMsg& m) {
+  const fabmap_wire_Observation s = toSample(m);
   writeSample(writer, &s, "observation");
 }
 
@@ -145,14 +162,7 @@ void write(dds_entity_t writer, const StatusMsg& m) {
 std::vector<ObservationMsg> takeObservations(dds_entity_t reader) {
   std::vector<ObservationMsg> out;
   drain<fabmap_wire_Observation>(reader, true, [&](const fabmap_wire_Observation& s) {
-    ObservationMsg m;
-    m.robot = readString(s.robot);
-    m.sequence = s.sequence_number;
-    m.vocabularyId = s.vocabulary_id;
-    m.mode = s.mode;
-    m.stampNs = s.stamp_ns;
-    m.words.assign(s.words._buffer, s.words._buffer + s.words._length);
-    out.push_back(std::move(m));
+    out.push_back(fromSample(s));
   });
   return out;
 }

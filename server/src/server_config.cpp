@@ -4,6 +4,8 @@
 #include <yaml-cpp/yaml.h>
 
 #include <cmath>
+#include <fstream>
+#include <sstream>
 #include <set>
 
 namespace fabmap {
@@ -24,6 +26,8 @@ class Reader {
                  const std::set<std::string>& keys) const {
     if (!map.IsMap()) fail(prefix.empty() ? "(top level)" : prefix, "must be a mapping");
     for (const auto& entry : map) {
+      if (!entry.first.IsScalar())
+        fail(prefix.empty() ? "(top level)" : prefix, "keys must be plain names");
       const std::string key = entry.first.as<std::string>();
       if (!keys.count(key))
         fail(prefix.empty() ? key : prefix + "." + key, "unknown key (misspelt?)");
@@ -66,18 +70,39 @@ class Reader {
   fs::path file_;
 };
 
+ServerConfig fromDocument(const YAML::Node& root, const fs::path& file);
+
 }  // namespace
 
 ServerConfig loadServerConfig(const fs::path& file) {
+  std::ifstream in(file, std::ios::binary);
+  if (!in) throw Error(fmt::format("cannot read server configuration '{}'", file.string()));
+  std::ostringstream text;
+  text << in.rdbuf();
+  if (in.bad()) throw Error(fmt::format("cannot read server configuration '{}'", file.string()));
+  return parseServerConfig(text.str(), file);
+}
+
+ServerConfig parseServerConfig(const std::string& text, const fs::path& file) {
   YAML::Node root;
   try {
-    root = YAML::LoadFile(file.string());
-  } catch (const YAML::BadFile&) {
-    throw Error(fmt::format("cannot read server configuration '{}'", file.string()));
+    root = YAML::Load(text);
   } catch (const YAML::Exception& e) {
     throw Error(
         fmt::format("server configuration '{}' is not valid YAML: {}", file.string(), e.what()));
   }
+  if (root.IsNull()) root = YAML::Node(YAML::NodeType::Map);
+  try {
+    return fromDocument(root, file);
+  } catch (const YAML::Exception& e) {
+    // What the checks below do not name (a key that is itself a list, say) still says where.
+    throw Error(fmt::format("server configuration '{}': {}", file.string(), e.what()));
+  }
+}
+
+namespace {
+
+ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
   const Reader r(file);
   r.allowOnly(
       root, "",
@@ -171,5 +196,7 @@ ServerConfig loadServerConfig(const fs::path& file) {
   }
   return c;
 }
+
+}  // namespace
 
 }  // namespace fabmap

@@ -47,5 +47,7 @@ struct ServerConfig {
 
 // Relative paths in the file are taken relative to the file's folder.
 ServerConfig loadServerConfig(const std::filesystem::path& file);
+// The same from the file's text; `file` names it in messages and anchors relative paths.
+ServerConfig parseServerConfig(const std::string& text, const std::filesystem::path& file);
 
 }  // namespace fabmap
