@@ -44,6 +44,7 @@ void stream(const StreamOptions& o) {
   options.robot = o.robot;
   options.timeout = std::chrono::milliseconds(o.timeoutMs);
   options.attempts = o.attempts;
+  options.localizeOnly = o.localizeOnly;
   MapClient client(options);
   client.waitForServer(std::chrono::milliseconds(o.waitMs));
   const auto& vocabulary = client.vocabulary();
@@ -123,7 +124,7 @@ void addStreamCommand(CLI::App& app) {
   auto* words = c->add_option("--words", o->words, "word file of the sequence");
   images->excludes(words);
   c->add_option("--ext", o->extensions, "image extensions to read")->delimiter(',');
-  c->add_flag("--localize-only", o->localizeOnly, "only ask where the robot is: no map change");
+  c->add_flag("--localize-only", o->localizeOnly, "only ask where the robot is, on fabmap_localize: no map change");
   c->add_option("--rate", o->rate, "observations per second (0 = as fast as replies come)")
       ->capture_default_str();
   c->add_option("--domain", o->domain, "DDS domain id")->capture_default_str();

@@ -161,6 +161,33 @@ TEST_F(ServiceTest, MalformedRequestsGetAnErrorReplyAndChangeNothing) {
   EXPECT_NE(other.decision, wire::kNone);
 }
 
+TEST_F(ServiceTest, TheLocalizeTopicTakesNoMapChanges) {
+  // A localize-only client writes on fabmap_localize only (what a viewer's DDS Security
+  // permissions grant): it gets answers, and a map-changing request there is refused.
+  ClientOptions o;
+  o.domain = kDomain;
+  o.robot = "viewer";
+  o.timeout = std::chrono::milliseconds(2000);
+  o.attempts = 5;
+  o.localizeOnly = true;
+  MapClient viewer(o);
+  viewer.waitForServer(std::chrono::seconds(30));
+  const wire::ReplyMsg before = viewer.query(0, world_->observation(0, 3), wire::kLocalizeOnly);
+  ASSERT_EQ(before.status, wire::kOk) << before.message;
+  EXPECT_EQ(before.decision, wire::kNone);
+  EXPECT_THROW(viewer.query(1, world_->observation(0, 4)), Error);
+  auto change = request("viewer", 1, world_->observation(0, 4));
+  change.mode = wire::kLocalizeAndAdd;
+  const wire::ReplyMsg refused = viewer.send(change);
+  EXPECT_EQ(refused.status, wire::kBadMode);
+  EXPECT_NE(refused.message.find("fabmap_localize carries localize-only requests"),
+            std::string::npos)
+      << refused.message;
+  const wire::ReplyMsg after = viewer.query(2, world_->observation(0, 3), wire::kLocalizeOnly);
+  EXPECT_EQ(after.status, wire::kOk);
+  EXPECT_EQ(after.mapPlaces, before.mapPlaces);
+}
+
 TEST_F(ServiceTest, AFloodingRobotGetsBusyRepliesAndOthersAreStillServed) {
   // A raw writer bursts 200 requests of one robot without waiting; its queue holds 8.
   dds::Endpoints endpoints(kDomain, "fabmap");

@@ -14,7 +14,8 @@ MapClient::MapClient(ClientOptions options)
   if (options_.robot.empty() || options_.robot.size() > wire::kMaxName)
     throw Error(
         fmt::format("robot name '{}' must have 1 to {} bytes", options_.robot, wire::kMaxName));
-  requestWriter_ = endpoints_.makeWriter(dds::TopicKind::Observation);
+  requestWriter_ = endpoints_.makeWriter(options_.localizeOnly ? dds::TopicKind::Localize
+                                                               : dds::TopicKind::Observation);
   replyReader_ = endpoints_.makeReader(dds::TopicKind::Reply);
   vocabularyReader_ = endpoints_.makeReader(dds::TopicKind::Vocabulary);
   statusReader_ = endpoints_.makeReader(dds::TopicKind::Status);
@@ -157,6 +158,10 @@ wire::ReplyMsg MapClient::send(const wire::ObservationMsg& request) {
 
 wire::ReplyMsg MapClient::query(std::uint64_t sequence, Observation words, std::uint8_t mode,
                                 std::uint64_t stampNs) {
+  if (options_.localizeOnly && mode != wire::kLocalizeOnly)
+    throw Error(fmt::format("client '{}' was opened for localize-only queries: it cannot add "
+                            "to the map",
+                            options_.robot));
   std::sort(words.begin(), words.end());
   words.erase(std::unique(words.begin(), words.end()), words.end());
   wire::ObservationMsg m;

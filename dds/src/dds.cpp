@@ -9,6 +9,10 @@
 namespace fabmap::dds {
 
 dds_entity_t check(dds_entity_t rc, const std::string& what) {
+  if (rc == DDS_RETCODE_NOT_ALLOWED_BY_SECURITY)
+    throw DdsError(fmt::format("{}: not allowed by DDS Security: the participant's signed "
+                               "permissions (CYCLONEDDS_URI, deploy/security/) do not grant it",
+                               what));
   if (rc < 0) throw DdsError(fmt::format("{}: {}", what, dds_strretcode(rc)));
   return rc;
 }
@@ -19,6 +23,7 @@ void setTopicQos(const Qos& qos, TopicKind kind) {
   dds_qset_reliability(qos.get(), DDS_RELIABILITY_RELIABLE, DDS_SECS(1));
   switch (kind) {
     case TopicKind::Observation:
+    case TopicKind::Localize:
     case TopicKind::Reply:
       dds_qset_durability(qos.get(), DDS_DURABILITY_VOLATILE);
       dds_qset_history(qos.get(), DDS_HISTORY_KEEP_LAST, 64);
@@ -31,10 +36,14 @@ void setTopicQos(const Qos& qos, TopicKind kind) {
   }
 }
 
+}  // namespace
+
 const char* topicName(TopicKind kind) {
   switch (kind) {
     case TopicKind::Observation:
       return "fabmap_observation";
+    case TopicKind::Localize:
+      return "fabmap_localize";
     case TopicKind::Reply:
       return "fabmap_reply";
     case TopicKind::Vocabulary:
@@ -45,8 +54,6 @@ const char* topicName(TopicKind kind) {
   return "?";
 }
 
-}  // namespace
-
 Endpoints::Endpoints(dds_domainid_t domain, const std::string& partition) {
   participant_ = Entity(check(dds_create_participant(domain, nullptr, nullptr),
                               fmt::format("cannot join DDS domain {}", domain)));
@@ -56,31 +63,33 @@ Endpoints::Endpoints(dds_domainid_t domain, const std::string& partition) {
                             "cannot create a DDS publisher"));
   subscriber_ = Entity(check(dds_create_subscriber(participant_.get(), partitionQos.get(), nullptr),
                              "cannot create a DDS subscriber"));
-  auto makeTopic = [&](TopicKind kind, const dds_topic_descriptor_t* descriptor) {
-    Qos qos;
-    setTopicQos(qos, kind);
-    return Entity(
-        check(dds_create_topic(participant_.get(), descriptor, topicName(kind), qos.get(), nullptr),
-              fmt::format("cannot create topic {}", topicName(kind))));
-  };
-  observation_ = makeTopic(TopicKind::Observation, &fabmap_wire_Observation_desc);
-  reply_ = makeTopic(TopicKind::Reply, &fabmap_wire_Reply_desc);
-  vocabulary_ = makeTopic(TopicKind::Vocabulary, &fabmap_wire_Vocabulary_desc);
-  status_ = makeTopic(TopicKind::Status, &fabmap_wire_MapStatus_desc);
 }
 
 dds_entity_t Endpoints::topic(TopicKind kind) const {
+  Entity& topic = topics_[static_cast<int>(kind)];
+  if (topic.get() > 0) return topic.get();
+  const dds_topic_descriptor_t* descriptor = nullptr;
   switch (kind) {
     case TopicKind::Observation:
-      return observation_.get();
+    case TopicKind::Localize:
+      descriptor = &fabmap_wire_Observation_desc;
+      break;
     case TopicKind::Reply:
-      return reply_.get();
+      descriptor = &fabmap_wire_Reply_desc;
+      break;
     case TopicKind::Vocabulary:
-      return vocabulary_.get();
+      descriptor = &fabmap_wire_Vocabulary_desc;
+      break;
     case TopicKind::Status:
-      return status_.get();
+      descriptor = &fabmap_wire_MapStatus_desc;
+      break;
   }
-  return 0;
+  Qos qos;
+  setTopicQos(qos, kind);
+  topic = Entity(
+      check(dds_create_topic(participant_.get(), descriptor, topicName(kind), qos.get(), nullptr),
+            fmt::format("cannot create topic {}", topicName(kind))));
+  return topic.get();
 }
 
 Entity Endpoints::makeWriter(TopicKind kind) const {

@@ -84,13 +84,17 @@ MapServer::MapServer(const ServerConfig& config)
       vocabularyId_(map_->store().modelId()),
       endpoints_(config.domain, config.partition) {
   requestReader_ = endpoints_.makeReader(dds::TopicKind::Observation);
+  localizeReader_ = endpoints_.makeReader(dds::TopicKind::Localize);
   replyWriter_ = endpoints_.makeWriter(dds::TopicKind::Reply);
   vocabularyWriter_ = endpoints_.makeWriter(dds::TopicKind::Vocabulary);
   statusWriter_ = endpoints_.makeWriter(dds::TopicKind::Status);
   waitset_ = dds::Entity(dds::check(dds_create_waitset(endpoints_.participant()), "waitset"));
   requestsReady_ = dds::Entity(
       dds::check(dds_create_readcondition(requestReader_.get(), DDS_ANY_STATE), "read condition"));
+  localizeReady_ = dds::Entity(dds::check(
+      dds_create_readcondition(localizeReader_.get(), DDS_ANY_STATE), "read condition"));
   dds::check(dds_waitset_attach(waitset_.get(), requestsReady_.get(), 0), "waitset attach");
+  dds::check(dds_waitset_attach(waitset_.get(), localizeReady_.get(), 1), "waitset attach");
   wire::write(vocabularyWriter_.get(), vocabularyMessage(map_->store().model(), vocabularyId_));
   started_ = Clock::now();
   publishStatus();
@@ -100,7 +104,8 @@ MapServer::MapServer(const ServerConfig& config)
                config_.partition);
 }
 
-std::pair<std::int32_t, std::string> MapServer::validate(const wire::ObservationMsg& m) const {
+std::pair<std::int32_t, std::string> MapServer::validate(const wire::ObservationMsg& m,
+                                                         dds::TopicKind topic) const {
   try {
     validateRobotName(m.robot);
   } catch (const Error& e) {
@@ -115,6 +120,12 @@ std::pair<std::int32_t, std::string> MapServer::validate(const wire::Observation
   if (m.mode != wire::kLocalizeAndAdd && m.mode != wire::kLocalizeOnly) {
     return {wire::kBadMode, fmt::format("unknown mode {} (0 = localize and add, 1 = localize only)",
                                         static_cast<int>(m.mode))};
+  }
+  if (topic == dds::TopicKind::Localize && m.mode != wire::kLocalizeOnly) {
+    return {wire::kBadMode, fmt::format("{} carries localize-only requests (mode 1) only: send "
+                                        "map-changing ones on {}",
+                                        dds::topicName(dds::TopicKind::Localize),
+                                        dds::topicName(dds::TopicKind::Observation))};
   }
   if (m.words.size() > config_.maxWords) {
     return {wire::kBadWords, fmt::format("{} words, more than the server's limit of {}",
@@ -134,9 +145,9 @@ std::pair<std::int32_t, std::string> MapServer::validate(const wire::Observation
   return {wire::kOk, {}};
 }
 
-wire::ReplyMsg MapServer::handle(const wire::ObservationMsg& m) {
+wire::ReplyMsg MapServer::handle(const wire::ObservationMsg& m, dds::TopicKind topic) {
   ++counters_.requests;
-  if (auto [status, message] = validate(m); status != wire::kOk) {
+  if (auto [status, message] = validate(m, topic); status != wire::kOk) {
     ++counters_.errors;
     return errorReply(m, status, std::move(message));
   }
@@ -183,7 +194,7 @@ void MapServer::reply(wire::ReplyMsg r, Clock::time_point received) {
   }
 }
 
-void MapServer::enqueue(wire::ObservationMsg request) {
+void MapServer::enqueue(wire::ObservationMsg request, dds::TopicKind topic) {
   auto& queue = queues_[request.robot];
   if (queue.size() >= config_.queuePerRobot) {
     ++counters_.requests;
@@ -195,7 +206,7 @@ void MapServer::enqueue(wire::ObservationMsg request) {
     return;
   }
   if (queue.empty()) turn_.push_back(request.robot);
-  queue.push_back({std::move(request), Clock::now()});
+  queue.push_back({std::move(request), topic, Clock::now()});
 }
 
 void MapServer::serveRound() {
@@ -211,7 +222,7 @@ void MapServer::serveRound() {
     } else {
       turn_.push_back(robot);
     }
-    reply(handle(p.request), p.received);
+    reply(handle(p.request, p.topic), p.received);
   }
 }
 
@@ -243,7 +254,10 @@ void MapServer::run(const std::atomic<bool>& stop) {
   while (!stop.load()) {
     const dds_duration_t timeout = turn_.empty() ? DDS_MSECS(100) : 0;
     dds::check(dds_waitset_wait(waitset_.get(), nullptr, 0, timeout), "waitset wait");
-    for (auto& request : wire::takeObservations(requestReader_.get())) enqueue(std::move(request));
+    for (auto& request : wire::takeObservations(requestReader_.get()))
+      enqueue(std::move(request), dds::TopicKind::Observation);
+    for (auto& request : wire::takeObservations(localizeReader_.get()))
+      enqueue(std::move(request), dds::TopicKind::Localize);
     serveRound();
     if (Clock::now() - lastStatus_ >= config_.statusPeriod) publishStatus();
   }

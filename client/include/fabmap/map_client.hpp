@@ -33,6 +33,10 @@ struct ClientOptions {
   std::string robot;                        // required; at most 64 bytes
   std::chrono::milliseconds timeout{1000};  // per attempt
   int attempts = 30;                        // sends of one request before giving up
+  // Requests go on fabmap_localize and query() refuses map-changing ones: a robot whose DDS
+  // Security permissions grant only localize-only queries (deploy/security/) needs this, as
+  // it may not even create the fabmap_observation topic.
+  bool localizeOnly = false;
 };
 
 class MapClient {
@@ -59,7 +63,7 @@ class MapClient {
                        std::uint8_t mode = wire::kLocalizeAndAdd, std::uint64_t stampNs = 0);
   std::future<wire::ReplyMsg> queryAsync(std::uint64_t sequence, Observation words,
                                          std::uint8_t mode = wire::kLocalizeAndAdd);
-  // Sends a raw request (tests of malformed input) and waits as query() does.
+  // Sends a raw request as it is (tests of malformed input) and waits as query() does.
   wire::ReplyMsg send(const wire::ObservationMsg& request);
 
   std::uint64_t resends() const { return resends_; }

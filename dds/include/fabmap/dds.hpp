@@ -60,11 +60,16 @@ class Qos {
   dds_qos_t* qos_;
 };
 
-enum class TopicKind { Observation, Reply, Vocabulary, Status };
+// Observation carries both modes; Localize carries localize-only requests, so that DDS
+// Security permissions can let a robot ask where it is without letting it change the map
+// (deploy/security/).
+enum class TopicKind { Observation, Localize, Reply, Vocabulary, Status };
+const char* topicName(TopicKind kind);
 
 // The service's endpoints on one participant: a publisher and a subscriber in `partition`,
-// and the four topics. Readers and writers get the topic's QoS:
-//   observation, reply: reliable, volatile, keep last 64 per instance (robot)
+// and the topics, each created when first used (with DDS Security, creating a topic the
+// participant's permissions do not name is refused). Readers and writers get the topic's QoS:
+//   observation, localize, reply: reliable, volatile, keep last 64 per instance (robot)
 //   vocabulary, status: reliable, transient-local, keep last 1 (late joiners get the last)
 class Endpoints {
  public:
@@ -77,7 +82,7 @@ class Endpoints {
  private:
   dds_entity_t topic(TopicKind kind) const;
   Entity participant_, publisher_, subscriber_;
-  Entity observation_, reply_, vocabulary_, status_;
+  mutable Entity topics_[5];
 };
 
 // Waits until `writer` matches at least `count` readers (or `reader` matches writers);

@@ -11,7 +11,8 @@
 //   against the 160 requests/s of 16 robots at 10 Hz.
 // - Every malformed request gets a reply with an error status naming the problem (wrong
 //   vocabulary id, word id >= V, unsorted or repeated ids, more than limits.max_words,
-//   unknown mode, a sequence number going back, a bad robot name); nothing is changed.
+//   unknown mode, a map-changing request on fabmap_localize, a sequence number going back,
+//   a bad robot name); nothing is changed.
 
 #include <atomic>
 #include <chrono>
@@ -39,8 +40,10 @@ class MapServer {
   // Serves until `stop` becomes true (checked at least every 100 ms).
   void run(const std::atomic<bool>& stop);
 
-  // Validates and answers one request now (what run() does for each).
-  wire::ReplyMsg handle(const wire::ObservationMsg& request);
+  // Validates and answers one request now (what run() does for each). `topic` is the one it
+  // came on: fabmap_localize takes localize-only requests only.
+  wire::ReplyMsg handle(const wire::ObservationMsg& request,
+                        dds::TopicKind topic = dds::TopicKind::Observation);
 
   const PersistentMap& map() const { return *map_; }
   const ServerCounters& counters() const { return counters_; }
@@ -48,11 +51,13 @@ class MapServer {
  private:
   struct Pending {
     wire::ObservationMsg request;
+    dds::TopicKind topic;
     std::chrono::steady_clock::time_point received;
   };
   // Error status and message of a request that must not reach the map, or kOk.
-  std::pair<std::int32_t, std::string> validate(const wire::ObservationMsg& request) const;
-  void enqueue(wire::ObservationMsg request);
+  std::pair<std::int32_t, std::string> validate(const wire::ObservationMsg& request,
+                                                dds::TopicKind topic) const;
+  void enqueue(wire::ObservationMsg request, dds::TopicKind topic);
   void serveRound();
   void reply(wire::ReplyMsg reply, std::chrono::steady_clock::time_point received);
   void publishStatus();
@@ -61,8 +66,8 @@ class MapServer {
   std::unique_ptr<PersistentMap> map_;
   std::uint64_t vocabularyId_ = 0;
   dds::Endpoints endpoints_;
-  dds::Entity requestReader_, replyWriter_, vocabularyWriter_, statusWriter_;
-  dds::Entity waitset_, requestsReady_;
+  dds::Entity requestReader_, localizeReader_, replyWriter_, vocabularyWriter_, statusWriter_;
+  dds::Entity waitset_, requestsReady_, localizeReady_;
   std::unordered_map<std::string, std::deque<Pending>> queues_;
   std::deque<std::string> turn_;  // robots with queued requests, in serving order
   ServerCounters counters_;
