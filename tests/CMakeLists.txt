@@ -53,6 +53,14 @@ add_dependencies(test_service fabmap)
 gtest_discover_tests(test_service DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300
   ENVIRONMENT "CYCLONEDDS_URI=file://${CMAKE_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
 
+# DDS Security with Cyclone's plugins: a fleet from deploy/security/make-fleet.sh.
+add_executable(security_probe security_probe.cpp)
+target_link_libraries(security_probe PRIVATE fabmap_dds)
+add_test(NAME service.dds_security
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/security.sh $<TARGET_FILE:fabmap>
+          $<TARGET_FILE:security_probe> ${CMAKE_CURRENT_BINARY_DIR}/dds-security 27)
+set_tests_properties(service.dds_security PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)
+
 if(FABMAP_FUZZ)
   add_subdirectory(fuzz)
 endif()
