@@ -53,6 +53,14 @@ add_dependencies(test_service fabmap)
 gtest_discover_tests(test_service DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300
   ENVIRONMENT "CYCLONEDDS_URI=file://${CMAKE_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
 
+# Soak and kill: four robots at 10 Hz, the server killed with SIGKILL at random moments.
+add_executable(test_soak test_soak.cpp)
+target_link_libraries(test_soak PRIVATE fabmap_test_support fabmap_client fabmap_storage)
+target_compile_definitions(test_soak PRIVATE FABMAP_CLI="$<TARGET_FILE:fabmap>")
+add_dependencies(test_soak fabmap)
+gtest_discover_tests(test_soak DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600
+  ENVIRONMENT "CYCLONEDDS_URI=file://${CMAKE_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
+
 # DDS Security with Cyclone's plugins: a fleet from deploy/security/make-fleet.sh.
 add_executable(security_probe security_probe.cpp)
 target_link_libraries(security_probe PRIVATE fabmap_dds)
