@@ -61,6 +61,12 @@ add_dependencies(test_soak fabmap)
 gtest_discover_tests(test_soak DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600
   ENVIRONMENT "CYCLONEDDS_URI=file://${CMAKE_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
 
+# 10% random packet loss on a loopback of the test's own network namespace (root).
+add_test(NAME service.packet_loss
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/packet_loss.sh $<TARGET_FILE:fabmap>
+          ${CMAKE_CURRENT_BINARY_DIR}/packet-loss 29)
+set_tests_properties(service.packet_loss PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)
+
 # DDS Security with Cyclone's plugins: a fleet from deploy/security/make-fleet.sh.
 add_executable(security_probe security_probe.cpp)
 target_link_libraries(security_probe PRIVATE fabmap_dds)

@@ -17,7 +17,7 @@ PACKAGES=(
   # Real photographs used to train the vocabulary (disjoint from the test sequence).
   opencv-doc
   # DDS Security certificates (deploy/security/), loopback captures and the netem test.
-  openssl tcpdump iproute2
+  openssl tcpdump iproute2 nftables
   # The sanitizer build and the fuzzers (tools/test.sh): clang with libFuzzer's runtime.
   clang libclang-rt-14-dev
 )

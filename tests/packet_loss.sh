@@ -1,0 +1,86 @@
+#!/usr/bin/env bash
+# Packet loss: inside a network namespace this test makes (unshare -n: a loopback of its
+# own, nothing else), 10% of the UDP packets on loopback are dropped at random, and a robot
+# streams to the real server over Cyclone DDS. Every request must still complete (DDS
+# retransmits, the client resends), with the same decisions as without loss; the round
+# trips with and without loss are reported.
+# The loss is tc netem ("loss 10%") where the kernel has it, else an nftables rule dropping
+# each packet with probability 1/10 (numgen random): the same loss model. Needs root.
+# Usage: packet_loss.sh FABMAP WORKDIR DOMAIN [OBSERVATIONS]
+set -euo pipefail
+fabmap=$1 work=$2 domain=$3 n=${4:-300}
+root=$(cd "$(dirname "$0")/.." && pwd)
+if [ "$(id -u)" -ne 0 ]; then echo "skipped: needs root (unshare -n, tc/nft)"; exit 77; fi
+if [ -z "${FABMAP_IN_NETNS:-}" ]; then
+  rm -rf "$work" && mkdir -p "$work"
+  exec env FABMAP_IN_NETNS=1 unshare -n bash "$0" "$@"
+fi
+cd "$work"
+ip link set lo up
+export CYCLONEDDS_URI="file://$root/deploy/cyclonedds-loopback.xml"
+server_pid=
+trap '[ -n "$server_pid" ] && kill -9 "$server_pid" 2>/dev/null || true' EXIT
+fail() { echo "FAIL: $*" >&2; exit 1; }
+
+"$fabmap" --log-level warn simulate --vocab-size 300 --observations 300 \
+  --words-per-observation 12 --seed 5 --out training.words
+"$fabmap" --log-level warn simulate --vocab-size 300 --observations $((n / 2)) \
+  --words-per-observation 12 --seed 6 --out places.words
+{ echo "300 $n"; sed -n "2,$((n / 2 + 1))p" places.words; sed -n "2,$((n / 2 + 1))p" places.words; } \
+  >route.words
+"$fabmap" --log-level warn train --words training.words --out model.fabmap
+
+run() {  # NAME: serve a fresh map, stream the route, stop
+  printf 'domain: %s\nmodel: model.fabmap\ndatabase: %s.db\n' "$domain" "$1" >"$1.yaml"
+  "$fabmap" --log-level warn serve --config "$1.yaml" 2>"$1-server.log" &
+  server_pid=$!
+  "$fabmap" --log-level warn stream --robot robot --words route.words --domain "$domain" \
+    --rate 20 --timeout-ms 500 --attempts 40 --out "$1.csv" --wait-ms 30000 2>"$1-client.log" ||
+    fail "$1: the stream failed: $(tail -n 3 "$1-client.log")"
+  kill -TERM "$server_pid"
+  wait "$server_pid" || fail "$1: the server did not stop cleanly"
+  server_pid=
+  [ "$(awk -F, 'NR > 1 && $3 == "ok"' "$1.csv" | wc -l)" -eq "$n" ] ||
+    fail "$1: expected $n ok replies"
+}
+stats() {  # CSV -> "median p99 max" of round_trip_ms (column 11)
+  awk -F, 'NR > 1 { print $11 }' "$1" | sort -g | awk '{ v[NR] = $1 }
+    END { printf "%.2f %.1f %.0f", v[int((NR + 1) / 2)], v[int(NR * 0.99)], v[NR] }'
+}
+decisions() { awk -F, 'NR > 1 { print $1 "," $4 "," $5 }' "$1"; }
+
+run clean
+
+if tc qdisc add dev lo root netem loss 10% 2>/dev/null; then
+  how="tc netem loss 10%"
+else
+  command -v nft >/dev/null || fail "neither tc netem (kernel) nor nft (package nftables) is available"
+  nft -f - <<'NFT'
+table inet lossy {
+  counter seen {}
+  counter dropped {}
+  chain out {
+    type filter hook output priority 0; policy accept;
+    meta l4proto udp counter name seen
+    meta l4proto udp numgen random mod 10 0 counter name dropped drop
+  }
+}
+NFT
+  how="nftables: udp dropped when numgen random mod 10 = 0 (this kernel has no netem)"
+fi
+run lossy
+dropped=
+if nft list counter inet lossy dropped >/dev/null 2>&1; then
+  seen=$(nft list counter inet lossy seen | sed -n 's/.*packets \([0-9]*\).*/\1/p')
+  dropped=$(nft list counter inet lossy dropped | sed -n 's/.*packets \([0-9]*\).*/\1/p')
+  echo "loss: $dropped of $seen UDP packets dropped ($((100 * dropped / seen))%)"
+  [ "$dropped" -gt 0 ] || fail "no packet was dropped: the loss rule did not apply"
+fi
+
+cmp <(decisions clean.csv) <(decisions lossy.csv) || fail "decisions differ under loss"
+read -r cm cp cx <<<"$(stats clean.csv)"
+read -r lm lp lx <<<"$(stats lossy.csv)"
+echo "loss model: $how"
+echo "round trip without loss: median $cm ms, p99 $cp ms, max $cx ms"
+echo "round trip with 10% loss: median $lm ms, p99 $lp ms, max $lx ms; all $n requests" \
+  "completed, decisions identical"
