@@ -10,6 +10,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <chrono>
 #include <cstdio>
 #include <fstream>
@@ -64,10 +65,13 @@ bool exitedWith(int status, int code) {
   return WIFEXITED(status) && WEXITSTATUS(status) == code;
 }
 
-// Starts the writer, kills it after `delay`, and returns what it reported committed
-// (including lines still in the pipe when it died).
+// Starts the writer, kills it after `delay` (counted from its first reported commit when
+// `afterFirstCommit`, so that slow start-ups, as under the sanitizers, still leave time to
+// write), and returns what it reported committed (including lines still in the pipe when it
+// died).
 std::vector<Reported> writeUntilKilled(const std::filesystem::path& db, const char* durability,
-                                       std::chrono::milliseconds delay, int& status) {
+                                       std::chrono::milliseconds delay, bool afterFirstCommit,
+                                       int& status) {
   int fds[2];
   if (::pipe(fds) != 0) throw std::runtime_error("pipe");
   const pid_t pid = ::fork();
@@ -80,10 +84,19 @@ std::vector<Reported> writeUntilKilled(const std::filesystem::path& db, const ch
   }
   ::close(fds[1]);
   std::string output;
+  std::atomic<bool> started{false};
   std::thread reader([&] {
     char buffer[4096];
-    for (ssize_t n; (n = ::read(fds[0], buffer, sizeof buffer)) > 0;) output.append(buffer, n);
+    for (ssize_t n; (n = ::read(fds[0], buffer, sizeof buffer)) > 0;) {
+      output.append(buffer, n);
+      started = true;
+    }
   });
+  if (afterFirstCommit) {
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+    while (!started && std::chrono::steady_clock::now() < until)
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
   std::this_thread::sleep_for(delay);
   ::kill(pid, SIGKILL);
   ::waitpid(pid, &status, 0);
@@ -109,8 +122,10 @@ TEST(StoreCrash, SigkillAtRandomMomentsLosesNothingThatWasReportedCommitted) {
   for (int round = 0; round < rounds; ++round) {
     const char* durability = round < 30 ? "synced" : "batched";
     int status = 0;
-    const auto reported =
-        writeUntilKilled(db, durability, std::chrono::milliseconds(delayMs(rng)), status);
+    // One round in four kills at a moment counted from the start (creating or opening the
+    // database, which must be atomic too); the others from the first commit.
+    const auto reported = writeUntilKilled(db, durability, std::chrono::milliseconds(delayMs(rng)),
+                                           round % 4 != 0, status);
     ASSERT_TRUE(WIFSIGNALED(status) && WTERMSIG(status) == SIGKILL)
         << "round " << round << ": the writer ended on its own (status " << status << ")";
     total += reported.size();
