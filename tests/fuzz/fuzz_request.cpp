@@ -11,6 +11,7 @@
 #include <unistd.h>
 
 #include <cstdint>
+#include <cstdio>
 #include <memory>
 
 #include "fabmap/map_server.hpp"
@@ -30,6 +31,8 @@ struct Harness {
   std::unique_ptr<dds::Endpoints> codecEndpoints;
   std::unique_ptr<wire::ObservationCodec> codec;
   std::uint64_t accepted = 0, generation = 0;
+  // For the report at exit: inputs, those Cyclone decoded, those answered ok.
+  std::uint64_t inputs = 0, decoded = 0, answered = 0;
 
   void startServer() {
     server.reset();
@@ -44,6 +47,12 @@ Harness* harness = nullptr;
 
 void cleanUp() {
   if (!harness) return;
+  std::fprintf(stderr,
+               "fuzz_request: %llu inputs, %llu decoded by Cyclone, %llu answered ok, %llu maps\n",
+               static_cast<unsigned long long>(harness->inputs),
+               static_cast<unsigned long long>(harness->decoded),
+               static_cast<unsigned long long>(harness->answered),
+               static_cast<unsigned long long>(harness->generation));
   harness->codec.reset();
   harness->codecEndpoints.reset();
   harness->server.reset();
@@ -99,10 +108,12 @@ extern "C" int LLVMFuzzerInitialize(int*, char***) {
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   Harness& h = *harness;
-  const auto request =
-      h.codec->decode({reinterpret_cast<const std::byte*>(data), size});
+  ++h.inputs;
+  const auto request = h.codec->decode({reinterpret_cast<const std::byte*>(data), size});
   if (!request) return 0;  // Cyclone refuses it: it never reaches the server
+  ++h.decoded;
   const wire::ReplyMsg reply = h.server->handle(*request);
+  h.answered += reply.status == wire::kOk;
   if (reply.robot != request->robot.substr(0, wire::kMaxName) ||
       reply.sequence != request->sequence || reply.status < wire::kOk ||
       reply.status >= wire::kInternal || reply.message.size() > wire::kMaxMessage)

@@ -5,6 +5,7 @@
 // by FABMAP_FUZZ_SEEDS when that is set, from LLVMFuzzerInitialize: libFuzzer reads its corpus
 // folders after that, so one command both seeds and fuzzes (tests/CMakeLists.txt).
 
+#include <google/protobuf/stubs/logging.h>
 #include <spdlog/spdlog.h>
 
 #include <cstdlib>
@@ -31,7 +32,10 @@ inline std::string_view view(const std::uint8_t* data, std::size_t size) {
 }
 
 // Quiet logs: a fuzzer runs millions of inputs, most of them refused with a logged reason.
-inline void quietLogs() { spdlog::set_level(spdlog::level::off); }
+inline void quietLogs() {
+  spdlog::set_level(spdlog::level::off);
+  google::protobuf::SetLogHandler(nullptr);  // "invalid UTF-8 in a string field", per input
+}
 
 // The world of the storage tests (V = 400), built once per process.
 inline const testing::StoreWorld& world() {
