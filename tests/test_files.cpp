@@ -5,10 +5,12 @@
 #include <filesystem>
 #include <fstream>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "fabmap/evaluation.hpp"
 #include "fabmap/image_folder.hpp"
 #include "fabmap/model_io.hpp"
+#include "fabmap/vocabulary.hpp"
 #include "fabmap/word_file.hpp"
 #include "test_support.hpp"
 
@@ -225,6 +227,54 @@ TEST(ImageFolder, NaturalOrderAndErrors) {
             std::string::npos);
   writeText(dir / "empty.png", "");
   EXPECT_THROW(loadGreyImage(dir / "empty.png"), Error);
+}
+
+// A PNG whose header claims `width` x `height` grey pixels, with no image data behind it.
+std::string pngHeaderOnly(std::uint32_t width, std::uint32_t height) {
+  auto crc = [](const std::string& bytes) {
+    std::uint32_t c = 0xffffffffu;
+    for (unsigned char b : bytes) {
+      c ^= b;
+      for (int k = 0; k < 8; ++k) c = (c >> 1) ^ (0xedb88320u & (0u - (c & 1u)));
+    }
+    return c ^ 0xffffffffu;
+  };
+  auto be32 = [](std::uint32_t v) {
+    return std::string{static_cast<char>(v >> 24), static_cast<char>(v >> 16),
+                       static_cast<char>(v >> 8), static_cast<char>(v)};
+  };
+  auto chunk = [&](const std::string& type, const std::string& data) {
+    return be32(static_cast<std::uint32_t>(data.size())) + type + data + be32(crc(type + data));
+  };
+  const std::string ihdr = be32(width) + be32(height) + std::string{8, 0, 0, 0, 0};
+  return std::string("\x89PNG\r\n\x1a\n", 8) + chunk("IHDR", ihdr) + chunk("IDAT", "") +
+         chunk("IEND", "");
+}
+
+TEST(ImageFolder, HugeImagesAreScaledOrRefused) {
+  TempDir dir;
+  // Large but real (64 megapixels): decoded, and scaled to max_image_size before features.
+  // Random blocks of 80 x 80 pixels: corners that survive the scaling down.
+  cv::Mat blocks(100, 100, CV_8UC1), big;
+  cv::randu(blocks, 0, 255);
+  cv::resize(blocks, big, cv::Size(8000, 8000), 0, 0, cv::INTER_NEAREST);
+  cv::imwrite((dir / "big.png").string(), big);
+  const cv::Mat loaded = loadGreyImage(dir / "big.png");
+  EXPECT_EQ(loaded.size(), big.size());
+  FeatureOptions options;
+  options.maxImageSize = 640;
+  const ImageFeatures f = extractFeatures(loaded, options);
+  EXPECT_EQ(std::max(f.size.width, f.size.height), 640);
+  EXPECT_GT(f.points.size(), 0u);
+  // A header claiming 50,000 x 50,000 (2.5 gigapixels, over OpenCV's 2^30-pixel limit): an
+  // error naming the file, without allocating the image.
+  writeText(dir / "bomb.png", pngHeaderOnly(50000, 50000));
+  const std::string error = errorOf([&] { loadGreyImage(dir / "bomb.png"); });
+  EXPECT_NE(error.find("bomb.png"), std::string::npos) << error;
+  // A header with no data behind it at a size OpenCV accepts: also an error, not a crash.
+  writeText(dir / "hollow.png", pngHeaderOnly(3000, 3000));
+  EXPECT_NE(errorOf([&] { loadGreyImage(dir / "hollow.png"); }).find("hollow.png"),
+            std::string::npos);
 }
 
 TEST(Evaluation, PrecisionRecallByHand) {
