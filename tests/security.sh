@@ -4,7 +4,8 @@
 #   - a robot with its certificate and permissions builds the map;
 #   - a viewer (permissions: fabmap_localize only) gets answers but cannot add places;
 #   - a participant without security, or with a certificate of another CA, finds no server,
-#     reads no replies and adds nothing;
+#     reads no replies and adds nothing; so does a viewer that signs itself a robot's
+#     permissions with a permissions CA of its own;
 #   - on the wire (a loopback capture) the word ids of the robot's requests do not appear,
 #     while the same exchange without security shows them (the check can fail).
 # Usage: security.sh FABMAP SECURITY_PROBE WORKDIR DOMAIN   (capture part: root, tcpdump)
@@ -23,6 +24,19 @@ bash "$root/deploy/security/make-fleet.sh" fleet --robots robot-1 --viewers view
 bash "$root/deploy/security/make-fleet.sh" rogue --robots robot-1 --domain "$domain" \
   --days 2 >/dev/null
 plain="file://$root/deploy/cyclonedds-loopback.xml"
+# A viewer that grants itself a robot's rights: its genuine certificate, but permissions
+# (and the governance) signed by a permissions CA of its own, named in its own configuration.
+mkdir -p forged
+sign() { openssl smime -sign -in "$1" -text -out "$2" -signer rogue/permissions_ca.pem \
+  -inkey rogue/permissions_ca_key.pem; }
+sed 's/CN=robot-1/CN=viewer-1/g' fleet/permissions_robot-1.xml >forged/permissions.xml
+sign forged/permissions.xml forged/permissions.p7s
+sign fleet/governance.xml forged/governance.p7s
+sed -e "s|fleet/permissions_ca.pem|rogue/permissions_ca.pem|" \
+  -e "s|fleet/governance.p7s|forged/governance.p7s|" \
+  -e "s|fleet/permissions_viewer-1.p7s|forged/permissions.p7s|" \
+  fleet/cyclonedds-viewer-1.xml >forged/cyclonedds-viewer-1.xml
+grep -q forged/permissions.p7s forged/cyclonedds-viewer-1.xml || fail "forged configuration not made"
 
 "$fabmap" --log-level warn simulate --vocab-size 300 --observations 300 \
   --words-per-observation 12 --seed 5 --out training.words
@@ -62,6 +76,7 @@ stream() {  # CONFIG_URI ROBOT OUT [args...]
     --domain "$domain" --rate 20 --out "$out" "$@"
 }
 ok_replies() { awk -F, 'NR > 1 && $3 == "ok"' "$1" | wc -l; }
+median_ms() { awk -F, 'NR > 1 { print $11 }' "$1" | sort -g | awk '{ v[NR] = $1 } END { print v[int((NR + 1) / 2)] }'; }
 
 # --- secured server; the robot builds the map while the traffic is captured -----------------
 serve "$(uri fleet/cyclonedds-server.xml)" "$domain" secure.db
@@ -100,9 +115,10 @@ grep -q "not allowed by DDS Security" viewer-add.err ||
   fail "viewer-1's refusal does not name DDS Security: $(cat viewer-add.err)"
 
 # --- no security, or a certificate of another CA: no server, nothing added ---------------------
-for who in plain rogue; do
+for who in plain rogue forged; do
   u=$plain
   [ $who = rogue ] && u=$(uri rogue/cyclonedds-robot-1.xml)
+  [ $who = forged ] && u=$(uri forged/cyclonedds-viewer-1.xml)
   if stream "$u" robot-1 intruder-$who.csv --wait-ms 4000 2>intruder-$who.err; then
     fail "a $who participant was served"
   fi
@@ -116,7 +132,8 @@ places=$("$fabmap" db stats secure.db --json | sed 's/.*"places": \([0-9]*\).*/\
 robots=$("$fabmap" db stats secure.db --json | sed 's/.*"robots": \([0-9]*\).*/\1/')
 [ "$robots" -eq 1 ] || fail "the map has $robots robots, only robot-1 may add (viewer, intruders)"
 echo "secured map: $places places, $robots robot (robot-1); viewer answered 20 localize-only" \
-  "queries and was refused map changes; plain and rogue-CA participants found no server"
+  "queries and was refused map changes; plain, rogue-CA and self-permitted participants" \
+  "found no server"
 
 # --- the wire ---------------------------------------------------------------------------------
 if [ $capture -eq 0 ]; then
@@ -138,3 +155,4 @@ hexdump_of plain.pcap | grep -q "$pattern" ||
   fail "control: the word ids were not found in the capture without security either"
 echo "wire: word ids $pattern absent from the secured capture ($(stat -c %s secure.pcap) bytes)," \
   "present without security ($(stat -c %s plain.pcap) bytes)"
+echo "round trip at 20 Hz, median: $(median_ms robot.csv) ms secured, $(median_ms plain.csv) ms without security"
