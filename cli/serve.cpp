@@ -27,12 +27,13 @@ void addServeCommand(CLI::App& app) {
   c->add_option("--config", *config, "server configuration (YAML; see deploy/server.yaml)")
       ->required();
   c->callback([config] {
-    const ServerConfig cfg = loadServerConfig(*config);
+    // First of all, so that a stop asked for while the map loads is a clean stop after it.
     struct sigaction action {};
     action.sa_handler = onStopSignal;
     sigemptyset(&action.sa_mask);
     sigaction(SIGINT, &action, nullptr);
     sigaction(SIGTERM, &action, nullptr);
+    const ServerConfig cfg = loadServerConfig(*config);
     MapServer server(cfg);
     server.run(stopRequested);
   });

@@ -34,7 +34,7 @@ run() {  # NAME: serve a fresh map, stream the route, stop
   printf 'domain: %s\nmodel: model.fabmap\ndatabase: %s.db\n' "$domain" "$1" >"$1.yaml"
   "$fabmap" --log-level warn serve --config "$1.yaml" 2>"$1-server.log" &
   server_pid=$!
-  "$fabmap" --log-level warn stream --robot robot --words route.words --domain "$domain" \
+  "$fabmap" --log-level info stream --robot robot --words route.words --domain "$domain" \
     --rate 20 --timeout-ms 500 --attempts 40 --out "$1.csv" --wait-ms 30000 2>"$1-client.log" ||
     fail "$1: the stream failed: $(tail -n 3 "$1-client.log")"
   kill -TERM "$server_pid"
@@ -48,6 +48,7 @@ stats() {  # CSV -> "median p99 max" of round_trip_ms (column 11)
     END { printf "%.2f %.1f %.0f", v[int((NR + 1) / 2)], v[int(NR * 0.99)], v[NR] }'
 }
 decisions() { awk -F, 'NR > 1 { print $1 "," $4 "," $5 }' "$1"; }
+resends() { sed -n 's/.* \([0-9]*\) resends.*/\1/p' "$1-client.log" | tail -n 1; }
 
 run clean
 
@@ -81,6 +82,6 @@ cmp <(decisions clean.csv) <(decisions lossy.csv) || fail "decisions differ unde
 read -r cm cp cx <<<"$(stats clean.csv)"
 read -r lm lp lx <<<"$(stats lossy.csv)"
 echo "loss model: $how"
-echo "round trip without loss: median $cm ms, p99 $cp ms, max $cx ms"
-echo "round trip with 10% loss: median $lm ms, p99 $lp ms, max $lx ms; all $n requests" \
-  "completed, decisions identical"
+echo "round trip without loss: median $cm ms, p99 $cp ms, max $cx ms; $(resends clean) resends"
+echo "round trip with 10% loss: median $lm ms, p99 $lp ms, max $lx ms; $(resends lossy) resends;" \
+  "all $n requests completed, decisions identical"

@@ -134,6 +134,16 @@ TEST(SoakTest, KilledServerLosesAndDuplicatesNothing) {
   for (auto& t : robots) t.join();
   robotsDone = true;
   killer.join();
+  {
+    // The killer may have just restarted the server: stop it once it serves again.
+    ClientOptions o;
+    o.domain = kDomain;
+    o.robot = "probe";
+    o.localizeOnly = true;
+    MapClient probe(o);
+    probe.waitForServer(std::chrono::seconds(60));
+    EXPECT_EQ(probe.query(0, world.observation(0, 0), wire::kLocalizeOnly).status, wire::kOk);
+  }
   const int status = server.kill(SIGTERM);
   EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << "status " << status;
   for (int r = 0; r < kRobots; ++r) ASSERT_EQ(failures[r], "") << "robot " << r;
