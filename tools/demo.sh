@@ -13,7 +13,7 @@ build="${FABMAP_BUILD_DIR:-$root/build}"
 cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo >/dev/null
 cmake --build "$build" -j"$(nproc)" --target fabmap
 fabmap="$build/cli/fabmap"
-out="$root/out/demo"
+out="${FABMAP_DEMO_OUT:-$root/out/demo}"
 rm -rf "$out" && mkdir -p "$out"
 export CYCLONEDDS_URI="file://$root/deploy/cyclonedds-loopback.xml"  # DDS stays on 127.0.0.1
 domain=42
@@ -81,7 +81,8 @@ first_revisit=$(head -n 1 "$out/routes/combined-gt.csv" | cut -d, -f1)
   --query "$first_revisit" --out "$out/race"
 
 data="$root/../shared/data/rtabmap-samples"
-if [ -f "$data/samples_GT.bmp" ]; then
+# FABMAP_DEMO_REAL=0 skips it (CI: eval.rtabmap_samples scores that sequence already).
+if [ -f "$data/samples_GT.bmp" ] && [ "${FABMAP_DEMO_REAL:-1}" != 0 ]; then
   echo "== 8. the real RTAB-Map sample sequence (../shared/data)"
   bash "$root/tools/training-images.sh" "$out/train-all" > /dev/null
   "$fabmap" --log-level warn train --images "$out/train-all" --out "$out/model-all.fabmap" \
@@ -97,3 +98,11 @@ if [ -f "$data/samples_GT.bmp" ]; then
 fi
 echo "== done: summary in $out/summary.md; pictures: routes.png (Fig. 3), matched-*.png"
 echo "   (Figs. 6/7), pr-routes.png (full vs bail-out), race-*.png (Fig. 2)"
+# The demo is also a CI test (demo.main_job): it must have produced what it announces.
+for f in summary.md routes.png pr-routes.png replies-alpha.csv replies-bravo.csv; do
+  [ -s "$out/$f" ] || { echo "demo: $out/$f was not written" >&2; exit 1; }
+done
+ls "$out"/matched-*.png "$out"/race-*.png > /dev/null ||
+  { echo "demo: the matched-pair or race pictures were not written" >&2; exit 1; }
+grep -q "loop closure" "$out/summary.md" ||
+  { echo "demo: the summary reports no loop closures" >&2; exit 1; }
