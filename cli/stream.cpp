@@ -124,7 +124,8 @@ void addStreamCommand(CLI::App& app) {
   auto* words = c->add_option("--words", o->words, "word file of the sequence");
   images->excludes(words);
   c->add_option("--ext", o->extensions, "image extensions to read")->delimiter(',');
-  c->add_flag("--localize-only", o->localizeOnly, "only ask where the robot is, on fabmap_localize: no map change");
+  c->add_flag("--localize-only", o->localizeOnly,
+              "only ask where the robot is, on fabmap_localize: no map change");
   c->add_option("--rate", o->rate, "observations per second (0 = as fast as replies come)")
       ->capture_default_str();
   c->add_option("--domain", o->domain, "DDS domain id")->capture_default_str();

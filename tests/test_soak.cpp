@@ -86,8 +86,8 @@ TEST(SoakTest, KilledServerLosesAndDuplicatesNothing) {
     std::mt19937_64 random(2026);
     std::uniform_real_distribution<double> uptime(1.0, 4.0), downtime(0.0, 0.5);
     for (;;) {
-      const auto until = std::chrono::steady_clock::now() +
-                         std::chrono::duration<double>(uptime(random));
+      const auto until =
+          std::chrono::steady_clock::now() + std::chrono::duration<double>(uptime(random));
       while (std::chrono::steady_clock::now() < until && !robotsDone)
         std::this_thread::sleep_for(std::chrono::milliseconds(10));
       if (robotsDone) return;
@@ -120,9 +120,9 @@ TEST(SoakTest, KilledServerLosesAndDuplicatesNothing) {
           const auto sent = std::chrono::steady_clock::now();
           // Robots 0/1 and 2/3 walk the same routes: loops close within and across robots.
           wire::ReplyMsg reply = client.query(k, world.observation(r % 2, k + r / 2 * 7));
-          const double ms = std::chrono::duration<double, std::milli>(
-                                std::chrono::steady_clock::now() - sent)
-                                .count();
+          const double ms =
+              std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - sent)
+                  .count();
           got[r].push_back({k, std::move(reply), ms});
         }
         resends[r] = client.resends();
@@ -171,8 +171,8 @@ TEST(SoakTest, KilledServerLosesAndDuplicatesNothing) {
         continue;
       }
       const StoredResult& s = it->second.result;
-      const std::int32_t decision = s.decision == Decision::LoopClosure ? wire::kLoopClosure
-                                                                        : wire::kNewPlace;
+      const std::int32_t decision =
+          s.decision == Decision::LoopClosure ? wire::kLoopClosure : wire::kNewPlace;
       differ += g.reply.decision != decision || g.reply.place != s.place;
     }
   }
@@ -216,8 +216,8 @@ TEST(SoakTest, KilledServerLosesAndDuplicatesNothing) {
       "from the database %zu; fault-free rebuild: %zu answers, %zu places, %zu robot states "
       "differ; round trip median %.2f ms, p99 %.1f ms, max %.0f ms\n",
       kRobots, static_cast<unsigned long long>(perRobot), kRateHz, kills, requests,
-      static_cast<std::size_t>(resends[0] + resends[1] + resends[2] + resends[3]), repeats,
-      loops, stored.size(), places.size(), lost, duplicates, unreplied, differ, answersDiffer,
+      static_cast<std::size_t>(resends[0] + resends[1] + resends[2] + resends[3]), repeats, loops,
+      stored.size(), places.size(), lost, duplicates, unreplied, differ, answersDiffer,
       placesDiffer, robotsDiffer, cli::median(ms), cli::quantile(ms, 0.99), ms.back());
   EXPECT_GT(kills, 0);
   EXPECT_EQ(requests, static_cast<std::size_t>(kRobots) * perRobot);

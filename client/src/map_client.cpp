@@ -159,9 +159,10 @@ wire::ReplyMsg MapClient::send(const wire::ObservationMsg& request) {
 wire::ReplyMsg MapClient::query(std::uint64_t sequence, Observation words, std::uint8_t mode,
                                 std::uint64_t stampNs) {
   if (options_.localizeOnly && mode != wire::kLocalizeOnly)
-    throw Error(fmt::format("client '{}' was opened for localize-only queries: it cannot add "
-                            "to the map",
-                            options_.robot));
+    throw Error(
+        fmt::format("client '{}' was opened for localize-only queries: it cannot add "
+                    "to the map",
+                    options_.robot));
   std::sort(words.begin(), words.end());
   words.erase(std::unique(words.begin(), words.end()), words.end());
   wire::ObservationMsg m;

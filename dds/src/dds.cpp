@@ -10,9 +10,10 @@ namespace fabmap::dds {
 
 dds_entity_t check(dds_entity_t rc, const std::string& what) {
   if (rc == DDS_RETCODE_NOT_ALLOWED_BY_SECURITY)
-    throw DdsError(fmt::format("{}: not allowed by DDS Security: the participant's signed "
-                               "permissions (CYCLONEDDS_URI, deploy/security/) do not grant it",
-                               what));
+    throw DdsError(
+        fmt::format("{}: not allowed by DDS Security: the participant's signed "
+                    "permissions (CYCLONEDDS_URI, deploy/security/) do not grant it",
+                    what));
   if (rc < 0) throw DdsError(fmt::format("{}: {}", what, dds_strretcode(rc)));
   return rc;
 }

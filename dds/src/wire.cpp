@@ -161,9 +161,8 @@ void write(dds_entity_t writer, const StatusMsg& m) {
 
 std::vector<ObservationMsg> takeObservations(dds_entity_t reader) {
   std::vector<ObservationMsg> out;
-  drain<fabmap_wire_Observation>(reader, true, [&](const fabmap_wire_Observation& s) {
-    out.push_back(fromSample(s));
-  });
+  drain<fabmap_wire_Observation>(
+      reader, true, [&](const fabmap_wire_Observation& s) { out.push_back(fromSample(s)); });
   return out;
 }
 

@@ -91,8 +91,8 @@ MapServer::MapServer(const ServerConfig& config)
   waitset_ = dds::Entity(dds::check(dds_create_waitset(endpoints_.participant()), "waitset"));
   requestsReady_ = dds::Entity(
       dds::check(dds_create_readcondition(requestReader_.get(), DDS_ANY_STATE), "read condition"));
-  localizeReady_ = dds::Entity(dds::check(
-      dds_create_readcondition(localizeReader_.get(), DDS_ANY_STATE), "read condition"));
+  localizeReady_ = dds::Entity(
+      dds::check(dds_create_readcondition(localizeReader_.get(), DDS_ANY_STATE), "read condition"));
   dds::check(dds_waitset_attach(waitset_.get(), requestsReady_.get(), 0), "waitset attach");
   dds::check(dds_waitset_attach(waitset_.get(), localizeReady_.get(), 1), "waitset attach");
   wire::write(vocabularyWriter_.get(), vocabularyMessage(map_->store().model(), vocabularyId_));

@@ -64,8 +64,7 @@ void run(std::uint8_t selector, std::string_view bytes) {
     }
     case 1: {
       proto::ObservationRecord m;
-      if (decode(sealed, "observations", bytes, m))
-        records::fromProto(m, v, "fuzz observation");
+      if (decode(sealed, "observations", bytes, m)) records::fromProto(m, v, "fuzz observation");
       break;
     }
     case 2: {
