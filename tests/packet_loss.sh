@@ -10,17 +10,19 @@
 set -euo pipefail
 fabmap=$1 work=$2 domain=$3 n=${4:-300}
 root=$(cd "$(dirname "$0")/.." && pwd)
+fail() { echo "FAIL: $*" >&2; exit 1; }
 if [ "$(id -u)" -ne 0 ]; then echo "skipped: needs root (unshare -n, tc/nft)"; exit 77; fi
 if [ -z "${FABMAP_IN_NETNS:-}" ]; then
   rm -rf "$work" && mkdir -p "$work"
+  unshare -n true 2>/dev/null || { echo "skipped: cannot make a network namespace"; exit 77; }
   exec env FABMAP_IN_NETNS=1 unshare -n bash "$0" "$@"
 fi
+[ $((n % 2)) -eq 0 ] || fail "OBSERVATIONS must be even (the route is driven twice)"
 cd "$work"
 ip link set lo up
 export CYCLONEDDS_URI="file://$root/deploy/cyclonedds-loopback.xml"
 server_pid=
 trap '[ -n "$server_pid" ] && kill -9 "$server_pid" 2>/dev/null || true' EXIT
-fail() { echo "FAIL: $*" >&2; exit 1; }
 
 "$fabmap" --log-level warn simulate --vocab-size 300 --observations 300 \
   --words-per-observation 12 --seed 5 --out training.words
@@ -70,7 +72,11 @@ NFT
   how="nftables: udp dropped when numgen random mod 10 = 0 (this kernel has no netem)"
 fi
 run lossy
-dropped=
+if [ "$how" = "tc netem loss 10%" ]; then
+  dropped=$(tc -s qdisc show dev lo | sed -n 's/.*dropped \([0-9]*\).*/\1/p' | head -n 1)
+  echo "loss: netem dropped $dropped packets"
+  [ "${dropped:-0}" -gt 0 ] || fail "netem dropped nothing: the loss did not apply"
+fi
 if nft list counter inet lossy dropped >/dev/null 2>&1; then
   seen=$(nft list counter inet lossy seen | sed -n 's/.*packets \([0-9]*\).*/\1/p')
   dropped=$(nft list counter inet lossy dropped | sed -n 's/.*packets \([0-9]*\).*/\1/p')

@@ -83,10 +83,13 @@ serve "$(uri fleet/cyclonedds-server.xml)" "$domain" secure.db
 [ $capture -eq 1 ] && start_capture secure.pcap "$domain"
 CYCLONEDDS_URI=$plain "$probe" "$domain" 12 >probe-plain.txt 2>probe-plain.err &
 probe_plain=$!
+pids+=("$probe_plain")
 CYCLONEDDS_URI=$(uri rogue/cyclonedds-robot-1.xml) "$probe" "$domain" 12 >probe-rogue.txt 2>probe-rogue.err &
 probe_rogue=$!
+pids+=("$probe_rogue")
 CYCLONEDDS_URI=$(uri fleet/cyclonedds-viewer-1.xml) "$probe" "$domain" 12 >probe-viewer.txt &
 probe_viewer=$!
+pids+=("$probe_viewer")
 sleep 1
 stream "$(uri fleet/cyclonedds-robot-1.xml)" robot-1 robot.csv --wait-ms 20000
 [ $capture -eq 1 ] && stop_capture
@@ -119,7 +122,7 @@ for who in plain rogue forged; do
   u=$plain
   [ $who = rogue ] && u=$(uri rogue/cyclonedds-robot-1.xml)
   [ $who = forged ] && u=$(uri forged/cyclonedds-viewer-1.xml)
-  if stream "$u" robot-1 intruder-$who.csv --wait-ms 4000 2>intruder-$who.err; then
+  if stream "$u" "intruder-$who" intruder-$who.csv --wait-ms 4000 2>intruder-$who.err; then
     fail "a $who participant was served"
   fi
   grep -q "no map server found" intruder-$who.err ||
@@ -130,7 +133,9 @@ kill -TERM "$server_pid"
 wait "$server_pid" || fail "the secured server did not stop cleanly: $(cat secure.db.log)"
 places=$("$fabmap" db stats secure.db --json | sed 's/.*"places": \([0-9]*\).*/\1/')
 robots=$("$fabmap" db stats secure.db --json | sed 's/.*"robots": \([0-9]*\).*/\1/')
+stored=$("$fabmap" db stats secure.db --json | sed 's/.*, "observations": \([0-9]*\).*/\1/')
 [ "$robots" -eq 1 ] || fail "the map has $robots robots, only robot-1 may add (viewer, intruders)"
+[ "$stored" -eq 20 ] || fail "the map holds $stored observations, robot-1 sent 20"
 echo "secured map: $places places, $robots robot (robot-1); viewer answered 20 localize-only" \
   "queries and was refused map changes; plain, rogue-CA and self-permitted participants" \
   "found no server"
@@ -140,7 +145,8 @@ if [ $capture -eq 0 ]; then
   echo "capture skipped: needs root and tcpdump"
   exit 77
 fi
-[ -s secure.pcap ] || fail "nothing captured on loopback"
+packets=$(tcpdump -nn -r secure.pcap 2>/dev/null | wc -l)
+[ "$packets" -ge 100 ] || fail "only $packets packets captured on loopback"
 if hexdump_of secure.pcap | grep -q "$pattern"; then
   fail "the robot's word ids ($pattern) appear in the secured capture"
 fi
@@ -153,6 +159,6 @@ kill -TERM "$server_pid"
 wait "$server_pid" || true
 hexdump_of plain.pcap | grep -q "$pattern" ||
   fail "control: the word ids were not found in the capture without security either"
-echo "wire: word ids $pattern absent from the secured capture ($(stat -c %s secure.pcap) bytes)," \
+echo "wire: word ids $pattern absent from the secured capture ($packets packets)," \
   "present without security ($(stat -c %s plain.pcap) bytes)"
 echo "round trip at 20 Hz, median: $(median_ms robot.csv) ms secured, $(median_ms plain.csv) ms without security"

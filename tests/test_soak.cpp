@@ -18,6 +18,7 @@
 #include <fstream>
 #include <map>
 #include <random>
+#include <stdexcept>
 #include <thread>
 
 #include "../cli/statistics.hpp"
@@ -45,15 +46,17 @@ class Server {
     if (pid_ > 0) kill(SIGKILL);
   }
   void start() {
+    const std::string c = config_.string();  // no allocation after fork in a threaded process
     pid_ = ::fork();
+    if (pid_ < 0) throw std::runtime_error("fork failed");
     if (pid_ == 0) {
-      const std::string c = config_.string();
       ::execl(FABMAP_CLI, FABMAP_CLI, "--log-level", "error", "serve", "--config", c.c_str(),
               nullptr);
       ::_exit(127);
     }
   }
   int kill(int signal) {
+    if (pid_ <= 0) return -1;
     ::kill(pid_, signal);
     int status = 0;
     ::waitpid(pid_, &status, 0);
@@ -155,7 +158,7 @@ TEST(SoakTest, KilledServerLosesAndDuplicatesNothing) {
   store->forEachObservation([&](const StoredObservation& o) {
     duplicates += !stored.emplace(std::pair{o.robot, o.sequence}, o).second;
   });
-  std::size_t requests = 0, repeats = 0, lost = 0, differ = 0, loops = 0;
+  std::size_t requests = 0, repeats = 0, lost = 0, differ = 0, loops = 0, wordsDiffer = 0;
   std::vector<double> ms;
   for (int r = 0; r < kRobots; ++r) {
     const std::string name = "robot-" + std::to_string(r);
@@ -170,6 +173,10 @@ TEST(SoakTest, KilledServerLosesAndDuplicatesNothing) {
         ++lost;
         continue;
       }
+      Observation sent = world.observation(r % 2, g.sequence + r / 2 * 7);
+      std::sort(sent.begin(), sent.end());
+      sent.erase(std::unique(sent.begin(), sent.end()), sent.end());
+      wordsDiffer += it->second.words != sent;
       const StoredResult& s = it->second.result;
       const std::int32_t decision =
           s.decision == Decision::LoopClosure ? wire::kLoopClosure : wire::kNewPlace;
@@ -225,6 +232,7 @@ TEST(SoakTest, KilledServerLosesAndDuplicatesNothing) {
   EXPECT_EQ(duplicates, 0u);
   EXPECT_EQ(unreplied, 0u);
   EXPECT_EQ(differ, 0u);
+  EXPECT_EQ(wordsDiffer, 0u) << "stored words differ from what the robots sent";
   EXPECT_EQ(answersDiffer, 0u);
   EXPECT_EQ(placesDiffer, 0u);
   EXPECT_EQ(robotsDiffer, 0u);

@@ -137,7 +137,22 @@ wire::ReplyMsg MapClient::send(const wire::ObservationMsg& request) {
                      request.sequence, e.what());
       }
       std::unique_lock lock(mutex_);
-      if (arrived_.wait_for(lock, options_.timeout, [&] { return replies_.count(key) > 0; })) {
+      // Replies are matched by (robot, sequence) only, and any participant may send under
+      // any robot name: an ok reply whose decision does not fit the request's mode answers
+      // somebody else's request (a localize-only one under our name, say) and is dropped.
+      const auto usable = [&] {
+        const auto it = replies_.find(key);
+        if (it == replies_.end()) return false;
+        const wire::ReplyMsg& r = it->second;
+        if (r.status != wire::kOk ||
+            (request.mode == wire::kLocalizeOnly) == (r.decision == wire::kNone))
+          return true;
+        spdlog::warn("client '{}': dropped a reply to sequence {} that does not fit its mode",
+                     options_.robot, request.sequence);
+        replies_.erase(it);
+        return false;
+      };
+      if (arrived_.wait_for(lock, options_.timeout, usable)) {
         wire::ReplyMsg reply = replies_.at(key);
         lock.unlock();
         done();

@@ -67,6 +67,8 @@ Endpoints::Endpoints(dds_domainid_t domain, const std::string& partition) {
 }
 
 dds_entity_t Endpoints::topic(TopicKind kind) const {
+  static_assert(static_cast<int>(TopicKind::Status) + 1 == kTopicKinds);
+  std::lock_guard lock(topicsMutex_);
   Entity& topic = topics_[static_cast<int>(kind)];
   if (topic.get() > 0) return topic.get();
   const dds_topic_descriptor_t* descriptor = nullptr;

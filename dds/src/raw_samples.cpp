@@ -66,10 +66,12 @@ std::optional<ObservationMsg> ObservationCodec::decode(std::span<const std::byte
   SerdataRef sd{ddsi_serdata_from_ser_iov(type_, SDK_DATA, 1, &iov, bytes.size())};
   if (!sd.d) return std::nullopt;
   fabmap_wire_Observation s{};
+  struct SampleContents {
+    fabmap_wire_Observation* s;
+    ~SampleContents() { dds_sample_free(s, &fabmap_wire_Observation_desc, DDS_FREE_CONTENTS); }
+  } contents{&s};
   if (!ddsi_serdata_to_sample(sd.d, &s, nullptr, nullptr)) return std::nullopt;
-  ObservationMsg m = fromSample(s);
-  dds_sample_free(&s, &fabmap_wire_Observation_desc, DDS_FREE_CONTENTS);
-  return m;
+  return fromSample(s);
 }
 
 }  // namespace fabmap::wire

@@ -84,17 +84,24 @@ MapServer::MapServer(const ServerConfig& config)
       vocabularyId_(map_->store().modelId()),
       endpoints_(config.domain, config.partition) {
   requestReader_ = endpoints_.makeReader(dds::TopicKind::Observation);
-  localizeReader_ = endpoints_.makeReader(dds::TopicKind::Localize);
+  try {
+    localizeReader_ = endpoints_.makeReader(dds::TopicKind::Localize);
+  } catch (const dds::DdsError& e) {
+    // A secured server whose permissions predate fabmap_localize still serves the rest.
+    spdlog::warn("{}: localize-only clients on it will not be served", e.what());
+  }
   replyWriter_ = endpoints_.makeWriter(dds::TopicKind::Reply);
   vocabularyWriter_ = endpoints_.makeWriter(dds::TopicKind::Vocabulary);
   statusWriter_ = endpoints_.makeWriter(dds::TopicKind::Status);
   waitset_ = dds::Entity(dds::check(dds_create_waitset(endpoints_.participant()), "waitset"));
   requestsReady_ = dds::Entity(
       dds::check(dds_create_readcondition(requestReader_.get(), DDS_ANY_STATE), "read condition"));
-  localizeReady_ = dds::Entity(
-      dds::check(dds_create_readcondition(localizeReader_.get(), DDS_ANY_STATE), "read condition"));
   dds::check(dds_waitset_attach(waitset_.get(), requestsReady_.get(), 0), "waitset attach");
-  dds::check(dds_waitset_attach(waitset_.get(), localizeReady_.get(), 1), "waitset attach");
+  if (localizeReader_.get() > 0) {
+    localizeReady_ = dds::Entity(dds::check(
+        dds_create_readcondition(localizeReader_.get(), DDS_ANY_STATE), "read condition"));
+    dds::check(dds_waitset_attach(waitset_.get(), localizeReady_.get(), 1), "waitset attach");
+  }
   wire::write(vocabularyWriter_.get(), vocabularyMessage(map_->store().model(), vocabularyId_));
   started_ = Clock::now();
   publishStatus();
@@ -256,8 +263,9 @@ void MapServer::run(const std::atomic<bool>& stop) {
     dds::check(dds_waitset_wait(waitset_.get(), nullptr, 0, timeout), "waitset wait");
     for (auto& request : wire::takeObservations(requestReader_.get()))
       enqueue(std::move(request), dds::TopicKind::Observation);
-    for (auto& request : wire::takeObservations(localizeReader_.get()))
-      enqueue(std::move(request), dds::TopicKind::Localize);
+    if (localizeReader_.get() > 0)
+      for (auto& request : wire::takeObservations(localizeReader_.get()))
+        enqueue(std::move(request), dds::TopicKind::Localize);
     serveRound();
     if (Clock::now() - lastStatus_ >= config_.statusPeriod) publishStatus();
   }

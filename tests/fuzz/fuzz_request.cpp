@@ -112,7 +112,11 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   const auto request = h.codec->decode({reinterpret_cast<const std::byte*>(data), size});
   if (!request) return 0;  // Cyclone refuses it: it never reaches the server
   ++h.decoded;
-  const wire::ReplyMsg reply = h.server->handle(*request);
+  // The last byte's low bit picks the topic the request came on (fabmap_localize refuses
+  // map-changing requests).
+  const auto topic =
+      size > 0 && (data[size - 1] & 1) ? dds::TopicKind::Localize : dds::TopicKind::Observation;
+  const wire::ReplyMsg reply = h.server->handle(*request, topic);
   h.answered += reply.status == wire::kOk;
   if (reply.robot != request->robot.substr(0, wire::kMaxName) ||
       reply.sequence != request->sequence || reply.status < wire::kOk ||

@@ -5,6 +5,7 @@
 #include <dds/dds.h>
 
 #include <chrono>
+#include <mutex>
 #include <string>
 #include <utility>
 
@@ -64,6 +65,7 @@ class Qos {
 // Security permissions can let a robot ask where it is without letting it change the map
 // (deploy/security/).
 enum class TopicKind { Observation, Localize, Reply, Vocabulary, Status };
+inline constexpr int kTopicKinds = 5;
 const char* topicName(TopicKind kind);
 
 // The service's endpoints on one participant: a publisher and a subscriber in `partition`,
@@ -82,7 +84,8 @@ class Endpoints {
  private:
   dds_entity_t topic(TopicKind kind) const;
   Entity participant_, publisher_, subscriber_;
-  mutable Entity topics_[5];
+  mutable std::mutex topicsMutex_;  // makeWriter/makeReader may be called from any thread
+  mutable Entity topics_[kTopicKinds];
 };
 
 // Waits until `writer` matches at least `count` readers (or `reader` matches writers);

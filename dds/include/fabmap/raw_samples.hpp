@@ -1,9 +1,10 @@
 #pragma once
 // Observation samples as raw bytes: the serialized form (CDR with its 4-byte encapsulation
-// header) that an RTPS DATA submessage carries. Decoding goes through Cyclone's own
-// receive path (ddsi_serdata_from_ser_iov validates the bytes against the type, then
-// ddsi_serdata_to_sample), so what a hostile peer can put on the wire can be replayed here
-// without a network: the fuzzer of the request handler (tests/fuzz) is built on it.
+// header) that an RTPS DATA submessage carries. Decoding uses Cyclone's own deserializer
+// for the type (ddsi_serdata_from_ser_iov, which validates the bytes as the receive path's
+// ddsi_serdata_from_ser does, then ddsi_serdata_to_sample), so what a hostile peer can put
+// in a sample can be replayed here without a network: the fuzzer of the request handler
+// (tests/fuzz) is built on it.
 
 #include <cstddef>
 #include <optional>
@@ -20,7 +21,8 @@ namespace fabmap::wire {
 class ObservationCodec {
  public:
   // Cyclone gives no public handle on a topic's type in 0.10, so the codec writes one sample
-  // to a reader of its own on `endpoints` and keeps the type the sample carries.
+  // to a reader of its own on `endpoints` and keeps the type the sample carries. The type
+  // belongs to that participant's domain: destroy the codec before `endpoints`.
   explicit ObservationCodec(const dds::Endpoints& endpoints);
   ~ObservationCodec();
   ObservationCodec(const ObservationCodec&) = delete;
