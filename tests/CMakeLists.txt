@@ -46,20 +46,19 @@ add_test(NAME service.real_sequence
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service_real_sequence.sh $<TARGET_FILE:fabmap>
           ${CMAKE_SOURCE_DIR}/../shared/data ${CMAKE_CURRENT_BINARY_DIR}/service-real 20)
 set_tests_properties(service.real_sequence PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600)
-add_executable(test_service test_service.cpp)
-target_link_libraries(test_service PRIVATE fabmap_test_support fabmap_client fabmap_storage)
-target_compile_definitions(test_service PRIVATE FABMAP_CLI="$<TARGET_FILE:fabmap>")
-add_dependencies(test_service fabmap)
-gtest_discover_tests(test_service DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300
-  ENVIRONMENT "CYCLONEDDS_URI=file://${CMAKE_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
+# A GoogleTest suite that starts the real `fabmap serve` and talks to it over loopback DDS.
+function(add_service_test name timeout)
+  add_executable(${name} ${name}.cpp)
+  target_link_libraries(${name} PRIVATE fabmap_test_support fabmap_client fabmap_storage)
+  target_compile_definitions(${name} PRIVATE FABMAP_CLI="$<TARGET_FILE:fabmap>")
+  add_dependencies(${name} fabmap)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT ${timeout}
+    ENVIRONMENT "CYCLONEDDS_URI=file://${CMAKE_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
+endfunction()
+add_service_test(test_service 300)
 
 # Soak and kill: four robots at 10 Hz, the server killed with SIGKILL at random moments.
-add_executable(test_soak test_soak.cpp)
-target_link_libraries(test_soak PRIVATE fabmap_test_support fabmap_client fabmap_storage)
-target_compile_definitions(test_soak PRIVATE FABMAP_CLI="$<TARGET_FILE:fabmap>")
-add_dependencies(test_soak fabmap)
-gtest_discover_tests(test_soak DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600
-  ENVIRONMENT "CYCLONEDDS_URI=file://${CMAKE_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
+add_service_test(test_soak 600)
 
 # 10% random packet loss on a loopback of the test's own network namespace (root).
 add_test(NAME service.packet_loss

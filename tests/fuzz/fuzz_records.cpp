@@ -88,6 +88,13 @@ std::string withSelector(std::uint8_t selector, const std::string& bytes) {
   return std::string(1, static_cast<char>(selector)) + bytes;
 }
 
+// A record as raw Protobuf (selector `kind`) and sealed with its checksum (high bit set).
+void seedRawAndSealed(const std::string& name, std::uint8_t kind,
+                      const google::protobuf::MessageLite& record) {
+  fuzz::writeSeed(name, withSelector(kind, record.SerializeAsString()));
+  fuzz::writeSeed(name + "-sealed", withSelector(kind | 0x80, records::seal(record)));
+}
+
 }  // namespace
 
 extern "C" int LLVMFuzzerInitialize(int*, char***) {
@@ -100,8 +107,7 @@ extern "C" int LLVMFuzzerInitialize(int*, char***) {
   for (WordId q : w.stream[1]) place.model.counts.push_back({q, 2});
   place.createdNs = 1;
   const auto placeRecord = records::toProto(place);
-  fuzz::writeSeed("place", withSelector(0, placeRecord.SerializeAsString()));
-  fuzz::writeSeed("place-sealed", withSelector(0x80, records::seal(placeRecord)));
+  seedRawAndSealed("place", 0, placeRecord);
 
   StoredObservation o;
   o.robot = "robot-1";
@@ -111,9 +117,7 @@ extern "C" int LLVMFuzzerInitialize(int*, char***) {
   o.result.place = 1;
   o.result.placeCreator = "seed";
   o.result.top = {{1, 0.9}, {2, 0.05}};
-  const auto observationRecord = records::toProto(o);
-  fuzz::writeSeed("observation", withSelector(1, observationRecord.SerializeAsString()));
-  fuzz::writeSeed("observation-sealed", withSelector(0x81, records::seal(observationRecord)));
+  seedRawAndSealed("observation", 1, records::toProto(o));
 
   StoredRobot r;
   r.name = "robot-1";
@@ -124,8 +128,7 @@ extern "C" int LLVMFuzzerInitialize(int*, char***) {
   r.state.hasCreated = true;
   r.state.lastCreated = 2;
   const auto robotRecord = records::toProto(r);
-  fuzz::writeSeed("robot", withSelector(2, robotRecord.SerializeAsString()));
-  fuzz::writeSeed("robot-sealed", withSelector(0x82, records::seal(robotRecord)));
+  seedRawAndSealed("robot", 2, robotRecord);
 
   proto::ExportRecord e;
   *e.mutable_place() = placeRecord;
