@@ -33,7 +33,7 @@ if(FABMAP_SANITIZE)
 endif()
 
 find_package(Protobuf REQUIRED)
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs features2d flann)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs features2d flann calib3d)
 find_package(spdlog REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(GTest REQUIRED)

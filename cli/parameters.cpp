@@ -31,6 +31,15 @@ void ParameterOptions::addTo(CLI::App& c) {
   g->add_option("--order", order,
                 "bail-out feature order: information-gain or random [information-gain]")
       ->check(CLI::IsMember({"information-gain", "random"}));
+  g->add_option("--verify", verify,
+                "geometric verification of loop closures: fundamental, homography or off "
+                "[fundamental]")
+      ->check(CLI::IsMember({"fundamental", "homography", "off"}));
+  g->add_option("--min-inliers", minInliers, "verification: RANSAC inliers a loop closure needs [20]");
+  g->add_option("--verify-top", verifyTop,
+                "verification: candidates tried, best posterior first [5]");
+  g->add_option("--ransac-threshold", ransacThreshold,
+                "verification: RANSAC inlier distance, pixels [3]");
 }
 
 ModelParameters ParameterOptions::applyTo(ModelParameters p) const {

@@ -22,8 +22,13 @@ namespace fabmap::cli {
 namespace {
 
 struct RunOptions {
-  std::string model, images, words, out, decisions, mode = "loop-closure", robot = "robot";
+  std::string model, images, words, features, out, decisions, mode = "loop-closure",
+      robot = "robot";
   std::size_t top = 0;
+  // Two traversals: the first N images build the map (in --mode), the others only localize
+  // (as another robot, so nothing of the first traversal is excluded as recent).
+  std::size_t referenceCount = 0;
+  std::size_t tolerance = 0;  // eval: a match within this many frames of a true one counts
   // Persistence: the map lives in this database; observation k of the sequence is the
   // robot's sequence number k, so a second run over the same sequence resumes it.
   std::string db, durability = "synced";
@@ -38,6 +43,7 @@ struct RunOptions {
 struct QueryRecord {
   FilterResult result;
   double updateMs;
+  bool verifiable = false;  // the observation had features and verification was on
 };
 
 struct SequenceRun {
@@ -47,6 +53,7 @@ struct SequenceRun {
   std::vector<QueryRecord> queries;
   std::vector<std::vector<std::size_t>> placeImages;  // images folded into each place
   std::vector<double> updateMs;
+  std::vector<double> checkMs;  // each geometric check (in-memory runs)
   std::shared_ptr<PersistentMap> map;  // with --db
   std::size_t first = 0;               // sequence index of queries[0] (--start)
 };
@@ -67,7 +74,9 @@ SequenceRun loadSequence(const RunOptions& o) {
   }
   run.parameters = o.parameters.applyTo(run.model.parameters);
   if (store) run.map = std::make_shared<PersistentMap>(std::move(store), run.parameters);
-  run.sequence = o.images.empty() ? readWordSequence(run.model, o.words)
+  if (!o.features.empty() && o.words.empty())
+    throw Error("--features goes with --words (images give their features themselves)");
+  run.sequence = o.images.empty() ? readWordSequence(run.model, o.words, o.features)
                                   : quantizeImages(run.model, o.images, o.extensions,
                                                    {std::filesystem::path(o.groundTruth)});
   return run;
@@ -102,7 +111,10 @@ void runFilter(const RunOptions& o, SequenceRun& run) {
   run.queries.clear();
   run.placeImages.clear();
   run.updateMs.clear();
-  const Association mode = parseAssociation(o.mode);
+  run.checkMs.clear();
+  const Association buildMode = parseAssociation(o.mode);
+  const VerificationOptions& verification = run.parameters.verification;
+  PlaceFeatures placeFeatures;  // in-memory runs; a PersistentMap keeps its own
   const ObservationModel observationModel(run.model.tree, run.parameters.detector,
                                           run.parameters.placePrior);
   std::optional<LocationFilter> filter;
@@ -120,34 +132,65 @@ void runFilter(const RunOptions& o, SequenceRun& run) {
   const std::size_t n = run.sequence.observations.size();
   const std::size_t stop = std::min(n, o.stop.value_or(n));
   if (o.start > stop) throw Error(fmt::format("--start {} is after --stop {}", o.start, stop));
-  spdlog::info("running observations {}..{} of {}, mode {}, new place by {}{}", o.start, stop, n,
-               toString(mode), toString(run.parameters.filter.newPlace),
+  if (o.referenceCount >= n && o.referenceCount > 0)
+    throw Error(fmt::format("--reference-count {} leaves no query among the {} observations",
+                            o.referenceCount, n));
+  spdlog::info("running observations {}..{} of {}, mode {}{}, new place by {}, verification {}{}",
+               o.start, stop, n, toString(buildMode),
+               o.referenceCount ? fmt::format(" for the first {}, then localize only",
+                                              o.referenceCount)
+                                : "",
+               toString(run.parameters.filter.newPlace), toString(verification.model),
                run.map ? fmt::format(", map in '{}'", o.db) : "");
+  const std::string queryRobot = o.robot + "-query";
   run.first = o.start;
   ProgressBar bar("filter", stop - o.start);
   for (std::size_t k = o.start; k < stop; ++k) {
     const auto start = std::chrono::steady_clock::now();
     FilterResult r;
     bool repeated = false;
+    const bool reference = o.referenceCount == 0 || k < o.referenceCount;
+    const Association mode = reference ? buildMode : Association::LocalizeOnly;
+    const std::string& robot = reference ? o.robot : queryRobot;
+    const ObservationFeatures& features = run.sequence.features[k];
+    const bool verifiable = verification.enabled() && !features.empty();
     if (run.map) {
-      MapAnswer a = run.map->process(o.robot, k, run.sequence.observations[k], mode);
+      MapAnswer a = run.map->process(robot, k, run.sequence.observations[k], mode, features);
       repeated = a.repeated;
       r = repeated ? storedResult(a.observation.result) : std::move(*a.result);
     } else {
-      r = filter->process(o.robot, run.sequence.observations[k], mode);
+      CandidateVerifier verifier{verification.top, [&](PlaceId place) {
+                                   const auto t0 = std::chrono::steady_clock::now();
+                                   PairVerification v =
+                                       placeFeatures.verify(features, place, verification);
+                                   run.checkMs.push_back(
+                                       std::chrono::duration<double, std::milli>(
+                                           std::chrono::steady_clock::now() - t0)
+                                           .count());
+                                   return v;
+                                 }};
+      r = filter->process(robot, run.sequence.observations[k], mode,
+                          verifiable ? &verifier : nullptr);
+      if (r.decision != Decision::None) placeFeatures.add(r.place, features);
     }
     const double ms =
         std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
-    if (r.place >= run.placeImages.size()) run.placeImages.resize(r.place + 1);
-    auto& images = run.placeImages[r.place];
-    if (!repeated) images.push_back(k);
-    if (r.decision == Decision::LoopClosure && !repeated) {
-      spdlog::info("{}: loop closure with place {} (image {}), p = {:.4f}", run.sequence.names[k],
-                   r.place, images.front() < n ? run.sequence.names[images.front()] : "?",
-                   r.bestPosterior);
+    if (r.decision != Decision::None) {
+      if (r.place >= run.placeImages.size()) run.placeImages.resize(r.place + 1);
+      auto& images = run.placeImages[r.place];
+      if (!repeated) images.push_back(k);
+      if (r.decision == Decision::LoopClosure && !repeated) {
+        spdlog::info("{}: loop closure with place {} (image {}), p = {:.4f}{}",
+                     run.sequence.names[k], r.place,
+                     images.front() < n ? run.sequence.names[images.front()] : "?",
+                     r.posterior[r.place],
+                     r.verified ? fmt::format(", verified with {} inliers",
+                                              r.verification.back().check.inliers)
+                                : "");
+      }
     }
     run.updateMs.push_back(ms);
-    run.queries.push_back({std::move(r), ms});
+    run.queries.push_back({std::move(r), ms, verifiable});
     bar.update(k + 1 - o.start);
   }
   bar.finish();
@@ -210,47 +253,113 @@ struct Score {
   std::vector<QueryOutcome> outcomes;
   PrEvaluation pr;
   double meanMs = 0;
-  std::size_t loops = 0;
+  std::size_t loops = 0, falseLoops = 0, verifiedLoops = 0;
+  double recallAt1 = 0, recallAt5 = 0;  // among the queries with a true match
 };
 
-Score scoreRun(const SequenceRun& run, const GroundTruth& gt) {
+// Which earlier images a query is scored against: all before it, or the reference traversal.
+struct Matcher {
+  const GroundTruth& gt;
+  std::size_t referenceCount, tolerance;
+
+  std::size_t limit(std::size_t k) const { return referenceCount ? referenceCount : k; }
+  bool isQuery(std::size_t k) const { return k >= referenceCount; }
+  bool hasTrueMatch(std::size_t k) const {
+    for (std::size_t j = 0; j < limit(k); ++j)
+      if (gt.same(k, j)) return true;
+    return false;
+  }
+  // Image j (of the candidate place) shows query k's place, within the tolerance.
+  bool matches(std::size_t k, std::size_t j) const {
+    if (j >= limit(k)) return false;
+    const std::size_t lo = j > tolerance ? j - tolerance : 0;
+    const std::size_t hi = std::min(limit(k), j + tolerance + 1);
+    for (std::size_t i = lo; i < hi; ++i)
+      if (gt.same(k, i)) return true;
+    return false;
+  }
+  bool placeMatches(const SequenceRun& run, std::size_t k, PlaceId place) const {
+    if (place >= run.placeImages.size()) return false;
+    const auto& images = run.placeImages[place];
+    return std::any_of(images.begin(), images.end(),
+                       [&](std::size_t j) { return j < k && matches(k, j); });
+  }
+};
+
+Score scoreRun(const SequenceRun& run, const GroundTruth& gt, const RunOptions& o) {
   const std::size_t n = run.queries.size();
-  std::vector<QueryOutcome> outcomes(n);
+  const Matcher m{gt, o.referenceCount, o.tolerance};
+  std::vector<QueryOutcome> outcomes;
+  Score score;
+  std::size_t withMatch = 0, at1 = 0, at5 = 0;
   for (std::size_t k = 0; k < n; ++k) {
     const FilterResult& r = run.queries[k].result;
-    QueryOutcome& q = outcomes[k];
-    q.hasTrueMatch = gt.hasEarlierMatch(k);
-    q.hasCandidate = r.hasBest;
-    q.posterior = r.bestPosterior;
-    q.score = r.bestLogOdds;
-    if (r.hasBest) {
-      const auto& images = run.placeImages[r.best];
-      q.correct = std::any_of(images.begin(), images.end(),
-                              [&](std::size_t j) { return j < k && gt.same(k, j); });
+    if (r.decision == Decision::LoopClosure) {
+      ++score.loops;
+      score.verifiedLoops += r.verified;
+      // The place's images before this query (the query itself was just folded in).
+      score.falseLoops += !m.placeMatches(run, k, r.place);
     }
+    if (!m.isQuery(k)) continue;
+    QueryOutcome q;
+    q.hasTrueMatch = m.hasTrueMatch(k);
+    q.hasCandidate = r.hasBest;
+    q.verified = r.verified;
+    const PlaceId candidate = r.verified ? r.candidate : r.best;
+    q.posterior = r.hasBest && candidate < r.posterior.size() ? r.posterior[candidate] : 0.0;
+    q.score = r.bestLogOdds;
+    if (r.hasBest) q.correct = m.placeMatches(run, k, candidate);
+    if (q.hasTrueMatch) {
+      ++withMatch;
+      at1 += q.correct;
+      // The five most likely places (the verified one counts among them).
+      std::vector<PlaceId> top;
+      for (PlaceId j = 0; j < r.posterior.size(); ++j)
+        if (r.posterior[j] > 0.0) top.push_back(j);
+      const std::size_t keep = std::min<std::size_t>(5, top.size());
+      std::partial_sort(top.begin(), top.begin() + static_cast<std::ptrdiff_t>(keep), top.end(),
+                        [&](PlaceId a, PlaceId b) { return r.posterior[a] > r.posterior[b]; });
+      top.resize(keep);
+      at5 += q.correct || std::any_of(top.begin(), top.end(), [&](PlaceId j) {
+               return m.placeMatches(run, k, j);
+             });
+    }
+    outcomes.push_back(q);
   }
-  Score score;
   score.pr = evaluatePrecisionRecall(outcomes);
   score.outcomes = std::move(outcomes);
   score.meanMs =
       std::accumulate(run.updateMs.begin(), run.updateMs.end(), 0.0) / std::max<std::size_t>(1, n);
-  for (const auto& q : run.queries) score.loops += q.result.decision == Decision::LoopClosure;
+  if (withMatch > 0) {
+    score.recallAt1 = static_cast<double>(at1) / static_cast<double>(withMatch);
+    score.recallAt5 = static_cast<double>(at5) / static_cast<double>(withMatch);
+  }
   return score;
 }
+
+std::string percent(double x) { return fmt::format("{:.1f}%", 100 * x); }
 
 void evaluate(const RunOptions& o, SequenceRun& run) {
   const std::size_t n = run.queries.size();
   const GroundTruth gt = loadGroundTruth(o.groundTruth, n);
-  const Score score = scoreRun(run, gt);
+  const Score score = scoreRun(run, gt, o);
   const PrEvaluation& e = score.pr;
-  const auto& outcomes = score.outcomes;
   const double meanMs = score.meanMs;
-  const std::size_t loops = score.loops;
+  const VerificationOptions& verification = run.parameters.verification;
+  std::size_t verifiable = 0;
+  for (const auto& q : run.queries) verifiable += q.verifiable;
+  const std::string ranking = verifiable > 0
+                                  ? "verified loop closures first, then the best place's log-odds"
+                                  : "the best place's log-odds";
   spdlog::info(
-      "{} queries, {} with a true match: recall at 100% precision {:.1f}% (threshold {:.4g}), "
-      "mean update {:.3f} ms, {} places",
-      e.queries, e.queriesWithTrueMatch, 100 * e.recallAt100Precision, e.thresholdAt100Precision,
-      meanMs, run.placeImages.size());
+      "{} queries, {} with a true match (tolerance {} frames{}): recall at 100% precision {} "
+      "(at 99%: {}), recall@1 {}, recall@5 {}, average precision {:.3f}; {} loop closures, {} "
+      "false, {} verified; mean update {:.3f} ms, {} places",
+      e.queries, e.queriesWithTrueMatch, o.tolerance,
+      o.referenceCount ? fmt::format(", against the first {} images", o.referenceCount) : "",
+      percent(e.recallAt100Precision), percent(e.recallAt99Precision), percent(score.recallAt1),
+      percent(score.recallAt5), e.averagePrecision, score.loops, score.falseLoops,
+      score.verifiedLoops, meanMs, run.placeImages.size());
 
   // The same sequence through another method, for a side-by-side comparison.
   std::optional<Score> other;
@@ -260,10 +369,12 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
     second.parameters.filter.method = parseLikelihoodMethod(o.compare);
     otherName = o.compare;
     runFilter(o, second);
-    other = scoreRun(second, gt);
-    spdlog::info("{}: recall at 100% precision {:.1f}%, mean update {:.3f} ms, {} places",
-                 o.compare, 100 * other->pr.recallAt100Precision, other->meanMs,
-                 second.placeImages.size());
+    other = scoreRun(second, gt, o);
+    spdlog::info(
+        "{}: recall at 100% precision {}, recall@1 {}, {} loop closures ({} false), mean update "
+        "{:.3f} ms, {} places",
+        o.compare, percent(other->pr.recallAt100Precision), percent(other->recallAt1),
+        other->loops, other->falseLoops, other->meanMs, second.placeImages.size());
   }
 
   if (!o.report.empty()) {
@@ -272,8 +383,27 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
     out.print("  \"queries\": {},\n", e.queries);
     out.print("  \"queries_with_true_match\": {},\n", e.queriesWithTrueMatch);
     out.print("  \"recall_at_100_precision\": {:.6f},\n", e.recallAt100Precision);
-    // Thresholds are on the best place's log-odds (ln p / (1 - p)).
+    out.print("  \"recall_at_99_precision\": {:.6f},\n", e.recallAt99Precision);
+    out.print("  \"recall_at_1\": {:.6f},\n", score.recallAt1);
+    out.print("  \"recall_at_5\": {:.6f},\n", score.recallAt5);
+    out.print("  \"average_precision\": {:.6f},\n", e.averagePrecision);
+    out.print("  \"ranking\": {},\n", jsonString(ranking));
+    // Thresholds are on the best place's log-odds (ln p / (1 - p)), within the tier.
     out.print("  \"log_odds_threshold_at_100_precision\": {:.9g},\n", e.thresholdAt100Precision);
+    out.print("  \"threshold_at_100_precision_verified\": {},\n",
+              e.verifiedAt100Precision ? "true" : "false");
+    out.print("  \"tolerance\": {},\n", o.tolerance);
+    out.print("  \"reference_count\": {},\n", o.referenceCount);
+    out.print("  \"loop_closures\": {},\n", score.loops);
+    out.print("  \"false_loop_closures\": {},\n", score.falseLoops);
+    out.print("  \"verified_loop_closures\": {},\n", score.verifiedLoops);
+    out.print(
+        "  \"verification\": {{\"model\": {}, \"min_inliers\": {}, \"top\": {}, "
+        "\"ransac_threshold\": {}, \"verifiable_observations\": {}, \"checks\": {}, "
+        "\"median_check_ms\": {:.4f}, \"p99_check_ms\": {:.4f}}},\n",
+        jsonString(toString(verification.model)), verification.minInliers, verification.top,
+        verification.ransacThreshold, verifiable, run.checkMs.size(), median(run.checkMs),
+        quantile(run.checkMs, 0.99));
     out.print("  \"mean_update_ms\": {:.6f},\n", meanMs);
     out.print("  \"median_update_ms\": {:.6f},\n", median(run.updateMs));
     out.print("  \"mean_quantize_ms\": {:.6f},\n", run.sequence.meanQuantizeMs);
@@ -284,7 +414,7 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
           "  \"bailout\": {{\"epsilon\": {}, \"margin\": {}, \"bound\": {}, \"order\": {}}},\n",
           b.epsilon, b.margin, jsonString(toString(b.policy)), jsonString(toString(b.order)));
     }
-    double hyp = 0, surv = 0, feat = 0, act = 0, raced = 0;
+    double hyp = 0, surv = 0, feat = 0, act = 0, raced = 0, words = 0;
     for (const auto& q : run.queries) {
       raced += q.result.statistics.raced;
       hyp += q.result.statistics.hypotheses;
@@ -292,40 +422,57 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
       feat += q.result.statistics.meanFeatures;
       act += q.result.statistics.activeWords;
     }
+    for (const auto& z : run.sequence.observations) words += static_cast<double>(z.size());
     const double nq = std::max<double>(1.0, static_cast<double>(n));
     out.print(
         "  \"search\": {{\"mean_hypotheses\": {:.3f}, \"mean_survivors\": {:.3f}, "
         "\"mean_features_per_hypothesis\": {:.3f}, \"mean_active_words\": {:.3f}, "
         "\"raced_fraction\": {:.3f}}},\n",
         hyp / nq, surv / nq, feat / nq, act / nq, raced / nq);
+    out.print("  \"mean_words_per_image\": {:.3f},\n", words / nq);
+    out.print("  \"mean_share_of_vocabulary\": {:.6f},\n",
+              words / nq / static_cast<double>(run.model.vocabularySize()));
     out.print("  \"mode\": {},\n", jsonString(o.mode));
     out.print("  \"new_place\": {},\n", jsonString(toString(run.parameters.filter.newPlace)));
     out.print("  \"places\": {},\n", run.placeImages.size());
-    out.print("  \"loop_closures\": {},\n", loops);
     out.print("  \"vocabulary_size\": {},\n", run.model.vocabularySize());
     out.print("  \"model\": {},\n", jsonString(run.model.description));
     out.print("  \"ground_truth\": {},\n", jsonString(o.groundTruth));
     if (other) {
       out.print(
           "  \"comparison\": {{\"method\": {}, \"recall_at_100_precision\": {:.6f}, "
-          "\"mean_update_ms\": {:.6f}, \"loop_closures\": {}}},\n",
-          jsonString(otherName), other->pr.recallAt100Precision, other->meanMs, other->loops);
+          "\"recall_at_1\": {:.6f}, \"mean_update_ms\": {:.6f}, \"loop_closures\": {}, "
+          "\"false_loop_closures\": {}}},\n",
+          jsonString(otherName), other->pr.recallAt100Precision, other->recallAt1, other->meanMs,
+          other->loops, other->falseLoops);
     }
     out.print("  \"pr_curve\": [");
     for (std::size_t i = 0; i < e.curve.size(); ++i) {
-      out.print("{}\n    {{\"log_odds\": {:.9g}, \"precision\": {:.6f}, \"recall\": {:.6f}}}",
-                i ? "," : "", e.curve[i].threshold, e.curve[i].precision, e.curve[i].recall);
+      out.print(
+          "{}\n    {{\"verified\": {}, \"log_odds\": {:.9g}, \"precision\": {:.6f}, "
+          "\"recall\": {:.6f}}}",
+          i ? "," : "", e.curve[i].verified ? "true" : "false", e.curve[i].threshold,
+          e.curve[i].precision, e.curve[i].recall);
     }
     out.print("\n  ],\n  \"best_matches\": [");
-    for (std::size_t k = 0; k < n; ++k) {
+    const std::size_t first = o.referenceCount;
+    for (std::size_t k = first; k < n; ++k) {
       const FilterResult& r = run.queries[k].result;
+      const QueryOutcome& q = score.outcomes[k - first];
+      const PlaceId candidate = r.verified ? r.candidate : r.best;
+      std::uint32_t inliers = 0, correspondences = 0;
+      for (const auto& a : r.verification) {
+        if (a.check.inliers >= inliers) correspondences = a.check.correspondences;
+        inliers = std::max(inliers, a.check.inliers);
+      }
       out.print(
           "{}\n    {{\"query\": {}, \"image\": {}, \"best_place\": {}, \"posterior\": {:.6g}, "
+          "\"verified\": {}, \"checked\": {}, \"inliers\": {}, \"correspondences\": {}, "
           "\"correct\": {}, \"has_true_match\": {}, \"decision\": \"{}\"}}",
-          k ? "," : "", k, jsonString(run.sequence.names[k]),
-          r.hasBest ? std::to_string(r.best) : "null", r.bestPosterior,
-          outcomes[k].correct ? "true" : "false", outcomes[k].hasTrueMatch ? "true" : "false",
-          toString(r.decision));
+          k > first ? "," : "", k, jsonString(run.sequence.names[k]),
+          r.hasBest ? std::to_string(candidate) : "null", q.posterior, r.verified ? "true" : "false",
+          r.verification.size(), inliers, correspondences, q.correct ? "true" : "false",
+          q.hasTrueMatch ? "true" : "false", toString(r.decision));
     }
     out.print("\n  ]\n}}\n");
   }
@@ -364,6 +511,12 @@ void addSequenceOptions(CLI::App* c, RunOptions& o, bool requireOut) {
       ->delimiter(',');
   images->excludes(words);
   words->excludes(images);
+  c->add_option("--features", o.features,
+                "with --words: the word file's feature file (word, position per feature), for "
+                "geometric verification");
+  c->add_option("--reference-count", o.referenceCount,
+                "two traversals: the first N images build the map, the others only localize "
+                "(eval scores them against places of the first N)");
   auto* out = c->add_option("--out", o.out, "PDF per query: CSV rows query,hypothesis,posterior");
   if (requireOut) out->required();
   c->add_option("--top", o.top, "write only the N most likely places per query (0 = all)");
@@ -407,6 +560,9 @@ void addRunCommands(CLI::App& app) {
                 "ground truth: N x N image (255 = same place), .mat with 'truth', or CSV of "
                 "0-based index pairs")
       ->required();
+  e->add_option("--tolerance", ev->tolerance,
+                "a match within this many frames of a true match counts as correct")
+      ->capture_default_str();
   e->add_option("--report", ev->report, "JSON report to write");
   e->add_option("--plot", ev->plot, "precision-recall curve PNG to write");
   e->add_option("--label", ev->label, "legend label of the curve");

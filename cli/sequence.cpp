@@ -24,7 +24,9 @@ ImageSequence quantizeImages(const Model& model, const std::string& folder,
   for (std::size_t i = 0; i < images.size(); ++i) {
     const cv::Mat grey = loadGreyImage(images[i]);
     const auto start = std::chrono::steady_clock::now();
-    seq.observations.push_back(model.vocabulary->wordsOfImage(grey));
+    Vocabulary::ImageWords described = model.vocabulary->describeImage(grey);
+    seq.observations.push_back(std::move(described.words));
+    seq.features.push_back(std::move(described.features));
     totalMs +=
         std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
     seq.names.push_back(images[i].filename().string());
@@ -34,13 +36,19 @@ ImageSequence quantizeImages(const Model& model, const std::string& folder,
   return seq;
 }
 
-ImageSequence readWordSequence(const Model& model, const std::string& wordFile) {
+ImageSequence readWordSequence(const Model& model, const std::string& wordFile,
+                               const std::string& featureFile) {
   WordData data = readWordFile(wordFile);
   if (data.vocabularySize != model.vocabularySize()) {
     throw Error(fmt::format("word file '{}' is for V = {} words, the model has V = {}", wordFile,
                             data.vocabularySize, model.vocabularySize()));
   }
   ImageSequence seq;
+  if (!featureFile.empty()) {
+    seq.features = readFeatureFile(featureFile, data);
+  } else {
+    seq.features.resize(data.observations.size());
+  }
   seq.observations = std::move(data.observations);
   for (std::size_t i = 0; i < seq.observations.size(); ++i)
     seq.names.push_back(fmt::format("line {}", i + 2));

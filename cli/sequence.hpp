@@ -12,6 +12,9 @@ namespace fabmap::cli {
 struct ImageSequence {
   std::vector<std::string> names;  // file names, or "line N" for word files
   std::vector<Observation> observations;
+  // Per observation (same length): its features for geometric verification, empty for word
+  // files without a feature file.
+  std::vector<ObservationFeatures> features;
   double meanQuantizeMs = 0.0;  // feature extraction and quantization, per image
 };
 
@@ -19,7 +22,9 @@ struct ImageSequence {
 ImageSequence quantizeImages(const Model& model, const std::string& folder,
                              const std::vector<std::string>& extensions = {},
                              const std::vector<std::filesystem::path>& exclude = {});
-// Throws Error when the file is malformed or its V differs from the model's.
-ImageSequence readWordSequence(const Model& model, const std::string& wordFile);
+// Throws Error when the file is malformed or its V differs from the model's. `featureFile`
+// (optional) is the word file's companion (word_file.hpp).
+ImageSequence readWordSequence(const Model& model, const std::string& wordFile,
+                               const std::string& featureFile = {});
 
 }  // namespace fabmap::cli

@@ -82,11 +82,15 @@ void stream(const StreamOptions& o) {
   for (std::size_t k = o.start; k < stop; ++k) {
     std::this_thread::sleep_until(next);
     next += std::chrono::duration_cast<Clock::duration>(period);
-    const Observation words =
-        files.empty() ? sequence[k] : client.wordsOfImage(loadGreyImage(files[k]));
+    const std::uint8_t mode = o.localizeOnly ? wire::kLocalizeOnly : wire::kLocalizeAndAdd;
+    Vocabulary::ImageWords image;
+    if (files.empty()) {
+      image.words = sequence[k];
+    } else {
+      image = client.wordsOfImage(loadGreyImage(files[k]));
+    }
     const auto sent = Clock::now();
-    const wire::ReplyMsg r =
-        client.query(k, words, o.localizeOnly ? wire::kLocalizeOnly : wire::kLocalizeAndAdd);
+    const wire::ReplyMsg r = client.query(k, image, mode);
     const double rtt = std::chrono::duration<double, std::milli>(Clock::now() - sent).count();
     const char* decision = r.decision == wire::kLoopClosure ? "loop-closure"
                            : r.decision == wire::kNewPlace  ? "new-place"
@@ -96,8 +100,12 @@ void stream(const StreamOptions& o) {
       spdlog::warn("{}: {}: {}", names[k], wire::statusName(r.status), r.message);
     } else if (r.decision == wire::kLoopClosure) {
       ++loops;
-      spdlog::info("{}: loop closure with place {} (made by '{}'), p = {:.4f}, {:.1f} ms", names[k],
-                   r.place, r.placeCreator, r.bestPosterior, rtt);
+      std::uint32_t inliers = 0;
+      for (const auto& v : r.verification)
+        if (v.passed) inliers = v.inliers;
+      spdlog::info("{}: loop closure with place {} (made by '{}'), p = {:.4f}, {}, {:.1f} ms",
+                   names[k], r.place, r.placeCreator, r.bestPosterior,
+                   r.verified ? fmt::format("verified, {} inliers", inliers) : "unverified", rtt);
     } else if (o.localizeOnly && r.hasBest) {
       spdlog::info("{}: best place {} p = {:.4f}, new place {:.4f}", names[k], r.bestPlace,
                    r.bestPosterior, r.newPlaceProbability);

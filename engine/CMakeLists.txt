@@ -14,6 +14,7 @@ add_library(fabmap_engine STATIC
   src/word_file.cpp
   src/model_io.cpp
   src/vocabulary.cpp
+  src/geometric_verification.cpp
   src/image_folder.cpp
   src/ground_truth.cpp
   src/evaluation.cpp

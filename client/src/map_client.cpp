@@ -90,7 +90,7 @@ void MapClient::waitForServer(std::chrono::milliseconds timeout) {
                 formatModelId(vocabulary_->vocabularyId), vocabulary_->size);
 }
 
-Observation MapClient::wordsOfImage(const cv::Mat& grey) {
+Vocabulary::ImageWords MapClient::wordsOfImage(const cv::Mat& grey) {
   // FLANN is not safe to call concurrently, and the quantizer is made on first use.
   std::lock_guard lock(quantizerMutex_);
   const wire::VocabularyMsg& v = vocabulary();
@@ -110,7 +110,7 @@ Observation MapClient::wordsOfImage(const cv::Mat& grey) {
                     const_cast<float*>(v.centers.data()));
     quantizer_.emplace(features, centers.clone(), parseQuantizer(v.quantizer));
   }
-  return quantizer_->wordsOfImage(grey);
+  return quantizer_->describeImage(grey);
 }
 
 wire::ReplyMsg MapClient::send(const wire::ObservationMsg& request) {
@@ -187,6 +187,28 @@ wire::ReplyMsg MapClient::query(std::uint64_t sequence, Observation words, std::
   m.mode = mode;
   m.stampNs = stampNs;
   m.words = std::move(words);
+  return send(m);
+}
+
+wire::ReplyMsg MapClient::query(std::uint64_t sequence, const Vocabulary::ImageWords& image,
+                                std::uint8_t mode, std::uint64_t stampNs) {
+  if (options_.localizeOnly && mode != wire::kLocalizeOnly)
+    throw Error(fmt::format(
+        "client '{}' was opened for localize-only queries: it cannot add to the map",
+        options_.robot));
+  wire::ObservationMsg m;
+  m.robot = options_.robot;
+  m.sequence = sequence;
+  m.vocabularyId = vocabularyId();
+  m.mode = mode;
+  m.stampNs = stampNs;
+  m.words = image.words;
+  if (!image.features.empty()) {
+    m.imageWidth = image.features.width;
+    m.imageHeight = image.features.height;
+    m.features.reserve(image.features.features.size());
+    for (const auto& f : image.features.features) m.features.push_back({f.word, f.x, f.y});
+  }
   return send(m);
 }
 

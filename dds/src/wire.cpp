@@ -11,6 +11,9 @@ namespace fabmap::wire {
 
 static_assert(kMaxWords == fabmap_wire_MAX_WORDS);
 static_assert(kMaxTop == fabmap_wire_MAX_TOP);
+static_assert(kMaxFeatures == fabmap_wire_MAX_IMAGE_FEATURES);
+static_assert(kBadFeatures == fabmap_wire_STATUS_BAD_FEATURES);
+static_assert(sizeof(fabmap_wire_Feature) == sizeof(FeatureMsg));
 static_assert(kLocalizeOnly == fabmap_wire_MODE_LOCALIZE_ONLY);
 static_assert(kInternal == fabmap_wire_STATUS_INTERNAL);
 static_assert(kLoopClosure == fabmap_wire_DECISION_LOOP_CLOSURE);
@@ -38,6 +41,8 @@ std::string statusName(std::int32_t status) {
       return "busy";
     case kInternal:
       return "internal";
+    case kBadFeatures:
+      return "bad-features";
   }
   return fmt::format("status-{}", status);
 }
@@ -76,6 +81,14 @@ ObservationMsg fromSample(const fabmap_wire_Observation& s) {
   m.stampNs = s.stamp_ns;
   if (s.words._length > 0 && s.words._buffer != nullptr)
     m.words.assign(s.words._buffer, s.words._buffer + s.words._length);
+  m.imageWidth = s.image_width;
+  m.imageHeight = s.image_height;
+  if (s.features._length > 0 && s.features._buffer != nullptr) {
+    m.features.reserve(s.features._length);
+    for (std::uint32_t i = 0; i < s.features._length; ++i)
+      m.features.push_back({s.features._buffer[i].word, s.features._buffer[i].x,
+                            s.features._buffer[i].y});
+  }
   return m;
 }
 
@@ -89,6 +102,13 @@ fabmap_wire_Observation toSample(const ObservationMsg& m) {
   s.words._length = s.words._maximum = static_cast<std::uint32_t>(m.words.size());
   s.words._buffer = const_cast<std::uint32_t*>(m.words.data());
   s.words._release = false;
+  s.image_width = m.imageWidth;
+  s.image_height = m.imageHeight;
+  // FeatureMsg has the layout of the generated struct (asserted above): no copy.
+  s.features._length = s.features._maximum = static_cast<std::uint32_t>(m.features.size());
+  s.features._buffer =
+      reinterpret_cast<fabmap_wire_Feature*>(const_cast<FeatureMsg*>(m.features.data()));
+  s.features._release = false;
   return s;
 }
 
@@ -124,6 +144,16 @@ void write(dds_entity_t writer, const ReplyMsg& m) {
   s.statistics.raced = m.raced;
   s.map_places = m.mapPlaces;
   s.server_ms = m.serverMs;
+  s.verifiable = m.verifiable;
+  s.verified = m.verified;
+  std::vector<fabmap_wire_CandidateCheck> checks;
+  for (std::size_t i = 0; i < std::min<std::size_t>(m.verification.size(), kMaxTop); ++i) {
+    const auto& v = m.verification[i];
+    checks.push_back({v.place, v.correspondences, v.inliers, v.passed});
+  }
+  s.checks._length = s.checks._maximum = static_cast<std::uint32_t>(checks.size());
+  s.checks._buffer = checks.data();
+  s.checks._release = false;
   writeSample(writer, &s, "reply");
 }
 
@@ -191,6 +221,12 @@ std::vector<ReplyMsg> takeReplies(dds_entity_t reader) {
     m.raced = s.statistics.raced;
     m.mapPlaces = s.map_places;
     m.serverMs = s.server_ms;
+    m.verifiable = s.verifiable;
+    m.verified = s.verified;
+    for (std::uint32_t i = 0; i < s.checks._length; ++i) {
+      const auto& v = s.checks._buffer[i];
+      m.verification.push_back({v.place, v.correspondences, v.inliers, v.passed});
+    }
     out.push_back(std::move(m));
   });
   return out;

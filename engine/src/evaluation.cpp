@@ -17,23 +17,34 @@ PrEvaluation evaluatePrecisionRecall(const std::vector<QueryOutcome>& outcomes) 
     e.queriesWithTrueMatch += o.hasTrueMatch;
     if (o.hasCandidate) detections.push_back(&o);
   }
-  std::stable_sort(
-      detections.begin(), detections.end(),
-      [](const QueryOutcome* a, const QueryOutcome* b) { return a->score > b->score; });
+  std::stable_sort(detections.begin(), detections.end(),
+                   [](const QueryOutcome* a, const QueryOutcome* b) {
+                     if (a->verified != b->verified) return a->verified;
+                     return a->score > b->score;
+                   });
   std::size_t tp = 0, fp = 0;
+  double precisionSum = 0.0;
   for (std::size_t i = 0; i < detections.size();) {
     const double t = detections[i]->score;
-    for (; i < detections.size() && detections[i]->score == t; ++i)
+    const bool verified = detections[i]->verified;
+    const std::size_t tpBefore = tp;
+    for (; i < detections.size() && detections[i]->score == t && detections[i]->verified == verified;
+         ++i)
       (detections[i]->correct ? tp : fp) += 1;
     const double precision = static_cast<double>(tp) / static_cast<double>(tp + fp);
     const double recall =
         e.queriesWithTrueMatch ? static_cast<double>(tp) / e.queriesWithTrueMatch : 0.0;
-    e.curve.push_back({t, precision, recall});
+    e.curve.push_back({t, precision, recall, verified});
+    precisionSum += precision * static_cast<double>(tp - tpBefore);
     if (fp == 0) {
       e.recallAt100Precision = recall;
       e.thresholdAt100Precision = t;
+      e.verifiedAt100Precision = verified;
     }
+    if (precision >= 0.99) e.recallAt99Precision = std::max(e.recallAt99Precision, recall);
   }
+  if (e.queriesWithTrueMatch > 0)
+    e.averagePrecision = precisionSum / static_cast<double>(e.queriesWithTrueMatch);
   return e;
 }
 

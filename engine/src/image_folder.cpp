@@ -1,6 +1,7 @@
 #include "fabmap/image_folder.hpp"
 
 #include <fmt/format.h>
+#include <spdlog/spdlog.h>
 #include <algorithm>
 #include <cctype>
 #include <opencv2/imgcodecs.hpp>
@@ -37,6 +38,17 @@ bool naturalLess(const std::string& a, const std::string& b) {
   return a.size() - i < b.size() - j;
 }
 
+bool isGroundTruthPicture(const std::filesystem::path& file) {
+  std::string stem = file.stem().string();
+  std::transform(stem.begin(), stem.end(), stem.begin(),
+                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  const auto endsWith = [&](std::string_view tail) {
+    return stem.size() >= tail.size() && stem.compare(stem.size() - tail.size(), tail.size(), tail) == 0;
+  };
+  return endsWith("_gt") || endsWith("groundtruth") || endsWith("ground_truth") ||
+         endsWith("ground-truth");
+}
+
 std::vector<std::filesystem::path> listImages(const std::string& dir,
                                               const std::vector<std::string>& extensions,
                                               const std::vector<std::filesystem::path>& exclude) {
@@ -58,6 +70,11 @@ std::vector<std::filesystem::path> listImages(const std::string& dir,
     if (std::find(wanted.begin(), wanted.end(), ext) == wanted.end()) continue;
     if (std::find(skip.begin(), skip.end(), fs::weakly_canonical(entry.path(), ec)) != skip.end())
       continue;
+    if (isGroundTruthPicture(entry.path())) {
+      spdlog::debug("'{}' is a ground-truth picture, not an image of the sequence",
+                    entry.path().string());
+      continue;
+    }
     images.push_back(entry.path());
   }
   if (images.empty()) {

@@ -328,8 +328,34 @@ void LocationFilter::keepBelief(RobotState& state, const std::vector<double>& po
   }
 }
 
+void LocationFilter::verify(const CandidateVerifier& verifier, FilterResult& r) const {
+  // The top candidates among the eligible places, best posterior first (ties: lower id).
+  const std::size_t top = std::max<std::uint32_t>(1, verifier.top);
+  std::vector<PlaceId> candidates;
+  auto better = [&](PlaceId a, PlaceId b) {
+    return r.posterior[a] != r.posterior[b] ? r.posterior[a] > r.posterior[b] : a < b;
+  };
+  for (PlaceId j = 0; j < r.posterior.size(); ++j) {
+    if (!eligible_[j] || r.posterior[j] <= 0.0) continue;
+    if (candidates.size() == top && !better(j, candidates.back())) continue;
+    candidates.insert(std::upper_bound(candidates.begin(), candidates.end(), j, better), j);
+    if (candidates.size() > top) candidates.pop_back();
+  }
+  double mass = 0.0;
+  for (PlaceId j : candidates) mass += r.posterior[j];
+  if (candidates.empty() || mass < parameters_.loopThreshold) return;
+  for (PlaceId j : candidates) {
+    r.verification.push_back({j, r.posterior[j], verifier.check(j)});
+    if (r.verification.back().check.passed) {
+      r.verified = true;
+      r.candidate = j;
+      return;
+    }
+  }
+}
+
 FilterResult LocationFilter::process(const std::string& robot, const Observation& z,
-                                     Association mode) {
+                                     Association mode, const CandidateVerifier* verifier) {
   validateObservation(z, model_.vocabularySize(), "observation");
   const bool changesMap = mode != Association::LocalizeOnly;
   RobotState unknownRobot;
@@ -406,12 +432,18 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
     }
   }
 
+  r.candidate = r.best;
+  if (verifier != nullptr && verifier->check && r.hasBest) verify(*verifier, r);
+
   if (!changesMap) return r;
-  if (mode == Association::LoopClosure && r.hasBest && r.bestPosterior > 0.0 &&
-      r.bestPosterior >= parameters_.loopThreshold) {
+  const bool closes = verifier != nullptr && verifier->check
+                          ? r.verified
+                          : r.hasBest && r.bestPosterior > 0.0 &&
+                                r.bestPosterior >= parameters_.loopThreshold;
+  if (mode == Association::LoopClosure && closes) {
     r.decision = Decision::LoopClosure;
-    r.place = r.best;
-    places_.addObservation(r.best, z);
+    r.place = r.candidate;
+    places_.addObservation(r.place, z);
     keepBelief(*state, r.posterior, 0.0);
   } else {
     r.decision = Decision::NewPlace;

@@ -40,6 +40,7 @@ proto::Model toProto(const Model& model) {
     pv->set_dimension(static_cast<std::uint32_t>(v.dimension()));
     pv->set_quantizer(toString(v.quantizer()));
     pv->set_max_image_size(static_cast<std::uint32_t>(v.features().maxImageSize));
+    pv->set_max_features(static_cast<std::uint32_t>(v.features().maxFeatures));
     cv::Mat c = v.centers().isContinuous() ? v.centers() : v.centers().clone();
     pv->set_centers(std::string(reinterpret_cast<const char*>(c.data), c.total() * sizeof(float)));
   }
@@ -72,6 +73,10 @@ proto::Model toProto(const Model& model) {
   p->set_bailout_margin(mp.filter.bailout.margin);
   p->set_bailout_bound(toString(mp.filter.bailout.policy));
   p->set_bailout_order(toString(mp.filter.bailout.order));
+  p->set_verify(toString(mp.verification.model));
+  p->set_min_inliers(mp.verification.minInliers);
+  p->set_verify_top(mp.verification.top);
+  p->set_ransac_threshold(mp.verification.ransacThreshold);
   return m;
 }
 
@@ -111,9 +116,22 @@ Model fromProto(const proto::Model& m, const std::string& where) {
       throw Error(fmt::format("{}: vocabulary centres have {} bytes, expected {} x {} floats",
                               where, pv.centers().size(), pv.size(), pv.dimension()));
     }
+    if (!pv.has_max_features()) {
+      throw Error(fmt::format(
+          "{}: the model's vocabulary does not record its feature count (--max-features): it "
+          "was written by an older fabmap, whose later images were quantized with 1500 features "
+          "whatever the training used. Retrain it: fabmap train --images DIR --out MODEL "
+          "[--max-features N]",
+          where));
+    }
+    if (pv.max_features() > 1000000 || pv.max_image_size() > 1000000) {
+      throw Error(fmt::format("{}: feature settings out of range (max features {}, image size {})",
+                              where, pv.max_features(), pv.max_image_size()));
+    }
     FeatureOptions features;
     features.type = parseFeatureType(pv.detector());
     features.maxImageSize = static_cast<int>(pv.max_image_size());
+    features.maxFeatures = static_cast<int>(pv.max_features());
     cv::Mat centers(static_cast<int>(pv.size()), static_cast<int>(pv.dimension()), CV_32F);
     std::memcpy(centers.data, pv.centers().data(), pv.centers().size());
     model.vocabulary.emplace(features, centers, parseQuantizer(pv.quantizer()));
@@ -142,9 +160,16 @@ Model fromProto(const proto::Model& m, const std::string& where) {
   mp.filter.bailout.margin = p.bailout_margin();
   mp.filter.bailout.policy = parseBoundPolicy(p.bailout_bound());
   mp.filter.bailout.order = parseFeatureOrder(p.bailout_order());
+  if (!p.verify().empty()) {
+    mp.verification.model = parseVerificationModel(p.verify());
+    mp.verification.minInliers = p.min_inliers();
+    mp.verification.top = p.verify_top();
+    mp.verification.ransacThreshold = p.ransac_threshold();
+  }
   try {
     mp.detector.validate();
     mp.filter.validate();
+    mp.verification.validate();
   } catch (const Error& e) {
     throw Error(fmt::format("{}: {}", where, e.what()));
   }
@@ -171,8 +196,13 @@ ModelParameters ParameterOverrides::applyTo(ModelParameters p) const {
   if (bound) p.filter.bailout.policy = parseBoundPolicy(*bound);
   if (order) p.filter.bailout.order = parseFeatureOrder(*order);
   if (alwaysRace) p.filter.bailout.alwaysRace = *alwaysRace;
+  if (verify) p.verification.model = parseVerificationModel(*verify);
+  if (minInliers) p.verification.minInliers = *minInliers;
+  if (verifyTop) p.verification.top = *verifyTop;
+  if (ransacThreshold) p.verification.ransacThreshold = *ransacThreshold;
   p.detector.validate();
   p.filter.validate();
+  p.verification.validate();
   return p;
 }
 

@@ -19,6 +19,38 @@ void validateObservation(const Observation& z, std::uint32_t vocabularySize,
   }
 }
 
+void validateFeatures(const ObservationFeatures& f, const Observation& z,
+                      std::uint32_t vocabularySize, std::size_t maxFeatures,
+                      std::string_view context) {
+  if (f.features.empty()) return;
+  if (maxFeatures > 0 && f.features.size() > maxFeatures) {
+    throw Error(fmt::format("{}: {} features, at most {} are allowed", context, f.features.size(),
+                            maxFeatures));
+  }
+  constexpr std::uint32_t kMaxSide = 65536;
+  if (f.width == 0 || f.height == 0 || f.width > kMaxSide || f.height > kMaxSide) {
+    throw Error(fmt::format("{}: features in an image of {} x {} pixels (each side 1..{})",
+                            context, f.width, f.height, kMaxSide));
+  }
+  for (std::size_t i = 0; i < f.features.size(); ++i) {
+    const WordFeature& w = f.features[i];
+    if (w.word >= vocabularySize) {
+      throw Error(fmt::format("{}: feature {} has word id {}, out of range (vocabulary has {} words)",
+                              context, i, w.word, vocabularySize));
+    }
+    // Written as a negation so that NaN positions fail too.
+    if (!(w.x >= 0.0f && w.x < static_cast<float>(f.width) && w.y >= 0.0f &&
+          w.y < static_cast<float>(f.height))) {
+      throw Error(fmt::format("{}: feature {} at ({}, {}) is outside the {} x {} image", context, i,
+                              w.x, w.y, f.width, f.height));
+    }
+    if (!std::binary_search(z.begin(), z.end(), w.word)) {
+      throw Error(fmt::format("{}: feature {} has word {}, which the observation does not hold",
+                              context, i, w.word));
+    }
+  }
+}
+
 Observation normalizedObservation(std::vector<WordId> z, std::uint32_t vocabularySize,
                                   std::string_view context) {
   std::sort(z.begin(), z.end());

@@ -52,6 +52,24 @@ ImageFeatures extractFeatures(const cv::Mat& grey, const FeatureOptions& options
     auto orb = cv::ORB::create(options.maxFeatures > 0 ? options.maxFeatures : 1500);
     orb->detectAndCompute(image, cv::noArray(), keypoints, raw);
   }
+  if (options.maxFeatures > 0 && keypoints.size() > static_cast<std::size_t>(options.maxFeatures)) {
+    // Strongest first, stable so that equal responses keep the detector's order.
+    std::vector<int> order(keypoints.size());
+    std::iota(order.begin(), order.end(), 0);
+    std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
+      return keypoints[a].response > keypoints[b].response;
+    });
+    order.resize(static_cast<std::size_t>(options.maxFeatures));
+    std::sort(order.begin(), order.end());
+    std::vector<cv::KeyPoint> kept;
+    cv::Mat rows(static_cast<int>(order.size()), raw.cols, raw.type());
+    for (std::size_t i = 0; i < order.size(); ++i) {
+      kept.push_back(keypoints[order[i]]);
+      raw.row(order[i]).copyTo(rows.row(static_cast<int>(i)));
+    }
+    keypoints = std::move(kept);
+    raw = rows;
+  }
   ImageFeatures f;
   f.size = image.size();
   for (const auto& k : keypoints) f.points.push_back(k.pt);
@@ -128,6 +146,21 @@ Observation Vocabulary::quantize(const cv::Mat& descriptors) const {
 
 Observation Vocabulary::wordsOfImage(const cv::Mat& grey) const {
   return quantize(extractFeatures(grey, features_).descriptors);
+}
+
+Vocabulary::ImageWords Vocabulary::describeImage(const cv::Mat& grey) const {
+  const ImageFeatures f = extractFeatures(grey, features_);
+  const std::vector<WordId> nearest = nearestWords(f.descriptors);
+  ImageWords out;
+  out.features.width = static_cast<std::uint32_t>(f.size.width);
+  out.features.height = static_cast<std::uint32_t>(f.size.height);
+  out.features.features.reserve(nearest.size());
+  for (std::size_t i = 0; i < nearest.size(); ++i)
+    out.features.features.push_back({nearest[i], f.points[i].x, f.points[i].y});
+  out.words = nearest;
+  std::sort(out.words.begin(), out.words.end());
+  out.words.erase(std::unique(out.words.begin(), out.words.end()), out.words.end());
+  return out;
 }
 
 cv::Mat kmeansCenters(const cv::Mat& data, const KMeansOptions& options) {

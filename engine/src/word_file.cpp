@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 #include <charconv>
 #include <fstream>
+#include <sstream>
 
 namespace fabmap {
 
@@ -86,6 +87,64 @@ void writeWordFile(const std::string& path, const WordData& data) {
     out << '\n';
   }
   if (!out) throw Error(fmt::format("failed writing word file '{}'", path));
+}
+
+std::vector<ObservationFeatures> readFeatureFile(const std::string& path, const WordData& words) {
+  std::ifstream in(path);
+  if (!in) throw Error(fmt::format("cannot open feature file '{}'", path));
+  std::string line;
+  std::istringstream header;
+  std::string magic;
+  std::uint64_t version = 0, n = 0;
+  if (std::getline(in, line)) {
+    header.str(line);
+    header >> magic >> version >> n;
+  }
+  if (magic != "fabmap-features" || version != 1 || header.fail()) {
+    throw Error(fmt::format("{}:1: expected the header 'fabmap-features 1 N'", path));
+  }
+  if (n != words.observations.size()) {
+    throw Error(fmt::format("{}:1: {} images, but the word file has {}", path, n,
+                            words.observations.size()));
+  }
+  std::vector<ObservationFeatures> out;
+  out.reserve(words.observations.size());
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::string where = fmt::format("{}:{}", path, i + 2);
+    if (!std::getline(in, line)) throw Error(fmt::format("{}: missing (file ends early)", where));
+    std::istringstream fields(line);
+    ObservationFeatures f;
+    std::int64_t width = -1, height = -1;
+    fields >> width >> height;
+    if (fields.fail() || width < 0 || height < 0 || width > 65536 || height > 65536)
+      throw Error(fmt::format("{}: expected 'WIDTH HEIGHT' (0..65536) first", where));
+    f.width = static_cast<std::uint32_t>(width);
+    f.height = static_cast<std::uint32_t>(height);
+    std::int64_t word = 0;
+    float x = 0, y = 0;
+    while (fields >> word) {
+      if (!(fields >> x >> y)) throw Error(fmt::format("{}: a feature needs 'word x y'", where));
+      if (word < 0 || word > 0xFFFFFFFFll)
+        throw Error(fmt::format("{}: word id {} is out of range", where, word));
+      f.features.push_back({static_cast<WordId>(word), x, y});
+    }
+    if (!fields.eof()) throw Error(fmt::format("{}: not a number among the features", where));
+    validateFeatures(f, words.observations[i], words.vocabularySize, 0, where);
+    out.push_back(std::move(f));
+  }
+  return out;
+}
+
+void writeFeatureFile(const std::string& path, const std::vector<ObservationFeatures>& features) {
+  std::ofstream out(path);
+  if (!out) throw Error(fmt::format("cannot write feature file '{}'", path));
+  out << "fabmap-features 1 " << features.size() << "\n";
+  for (const auto& f : features) {
+    out << f.width << ' ' << f.height;
+    for (const auto& w : f.features) out << fmt::format(" {} {} {}", w.word, w.x, w.y);
+    out << '\n';
+  }
+  if (!out) throw Error(fmt::format("cannot write feature file '{}'", path));
 }
 
 }  // namespace fabmap

@@ -49,6 +49,16 @@ wire::ReplyMsg errorReply(const wire::ObservationMsg& request, std::int32_t stat
   return r;
 }
 
+ObservationFeatures featuresOf(const wire::ObservationMsg& m) {
+  ObservationFeatures f;
+  if (m.features.empty()) return f;
+  f.width = m.imageWidth;
+  f.height = m.imageHeight;
+  f.features.reserve(m.features.size());
+  for (const auto& w : m.features) f.features.push_back({w.word, w.x, w.y});
+  return f;
+}
+
 wire::ReplyMsg okReply(const MapAnswer& a, std::size_t mapPlaces) {
   const StoredObservation& o = a.observation;
   const StoredResult& s = o.result;
@@ -73,6 +83,11 @@ wire::ReplyMsg okReply(const MapAnswer& a, std::size_t mapPlaces) {
   r.computeMs = s.milliseconds;
   r.raced = s.raced;
   r.mapPlaces = static_cast<std::uint32_t>(mapPlaces);
+  r.verifiable = s.verifiable;
+  r.verified = s.verified;
+  for (const auto& v : s.verification)
+    r.verification.push_back(
+        {v.place, v.check.correspondences, v.check.inliers, v.check.passed});
   return r;
 }
 
@@ -149,6 +164,15 @@ std::pair<std::int32_t, std::string> MapServer::validate(const wire::Observation
       return {wire::kBadWords,
               fmt::format("word ids are not ascending ({} after {})", m.words[i], m.words[i - 1])};
   }
+  if (m.features.size() > config_.maxFeatures) {
+    return {wire::kBadFeatures, fmt::format("{} features, more than the server's limit of {}",
+                                            m.features.size(), config_.maxFeatures)};
+  }
+  try {
+    validateFeatures(featuresOf(m), m.words, v, config_.maxFeatures, "features");
+  } catch (const Error& e) {
+    return {wire::kBadFeatures, e.what()};
+  }
   return {wire::kOk, {}};
 }
 
@@ -161,7 +185,8 @@ wire::ReplyMsg MapServer::handle(const wire::ObservationMsg& m, dds::TopicKind t
   const Association mode =
       m.mode == wire::kLocalizeOnly ? Association::LocalizeOnly : Association::LoopClosure;
   try {
-    const MapAnswer a = map_->process(m.robot, m.sequence, m.words, mode, m.stampNs);
+    const MapAnswer a =
+        map_->process(m.robot, m.sequence, m.words, mode, featuresOf(m), m.stampNs);
     counters_.repeats += a.repeated;
     return okReply(a, map_->filter().places().size());
   } catch (const StoreError& e) {

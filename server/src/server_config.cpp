@@ -107,7 +107,8 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
   r.allowOnly(
       root, "",
       {"domain", "partition", "name", "model", "database", "durability", "batch_interval_ms",
-       "status_period_ms", "top_places", "limits", "detector", "filter", "bailout"});
+       "status_period_ms", "top_places", "limits", "detector", "filter", "bailout",
+       "verification"});
   ServerConfig c;
   const fs::path base = fs::absolute(file).parent_path();
   auto path = [&](const std::string& value) {
@@ -147,7 +148,12 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
     c.topPlaces = *v;
   }
   if (const YAML::Node limits = root["limits"]) {
-    r.allowOnly(limits, "limits", {"max_words", "queue_per_robot"});
+    r.allowOnly(limits, "limits", {"max_words", "max_features", "queue_per_robot"});
+    if (auto v = r.get<std::uint32_t>(limits, "limits", "max_features")) {
+      if (*v == 0 || *v > 16384)
+        r.fail("limits.max_features", fmt::format("must be in [1, 16384] (got {})", *v));
+      c.maxFeatures = *v;
+    }
     if (auto v = r.get<std::uint32_t>(limits, "limits", "max_words")) {
       if (*v == 0 || *v > 16384)
         r.fail("limits.max_words", fmt::format("must be in [1, 16384] (got {})", *v));
@@ -186,6 +192,13 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
     p.bound = r.get<std::string>(b, "bailout", "bound");
     p.order = r.get<std::string>(b, "bailout", "order");
     p.alwaysRace = r.get<bool>(b, "bailout", "always_race");
+  }
+  if (const YAML::Node v = root["verification"]) {
+    r.allowOnly(v, "verification", {"model", "min_inliers", "top", "ransac_threshold"});
+    p.verify = r.get<std::string>(v, "verification", "model");
+    p.minInliers = r.get<std::uint32_t>(v, "verification", "min_inliers");
+    p.verifyTop = r.get<std::uint32_t>(v, "verification", "top");
+    p.ransacThreshold = r.get<double>(v, "verification", "ransac_threshold");
   }
   // The parameters are checked again against the model's when the server starts; checking
   // them here on defaults names a bad value before anything is opened.

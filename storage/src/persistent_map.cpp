@@ -4,6 +4,7 @@
 #include <spdlog/spdlog.h>
 #include <algorithm>
 #include <chrono>
+#include <tuple>
 
 #include "records.hpp"
 
@@ -32,6 +33,7 @@ CheckReport replayStore(const PlaceStore& store, const ModelParameters& paramete
             [](const auto& a, const auto& b) { return a.index < b.index; });
   const ObservationModel model(store.model().tree, parameters.detector, parameters.placePrior);
   LocationFilter filter(model, store.model().samplingSet, parameters.filter);
+  PlaceFeatures features;
   CheckReport report;
   for (std::size_t i = 0; i < history.size(); ++i) {
     const StoredObservation& o = history[i];
@@ -42,7 +44,14 @@ CheckReport replayStore(const PlaceStore& store, const ModelParameters& paramete
           fmt::format("{} has history index {}, expected {}", where, o.index, i));
       break;
     }
-    const FilterResult r = filter.process(o.robot, o.words, o.mode);
+    const CandidateVerifier verifier{parameters.verification.top, [&](PlaceId place) {
+                                       return features.verify(o.features, place,
+                                                              parameters.verification);
+                                     }};
+    const bool verifiable = parameters.verification.enabled() && !o.features.empty();
+    const FilterResult r =
+        filter.process(o.robot, o.words, o.mode, verifiable ? &verifier : nullptr);
+    features.add(r.place, o.features);
     if (r.decision != o.result.decision || r.place != o.result.place) {
       report.problems.push_back(fmt::format("{}: replay gives {} {}, the stored answer is {} {}",
                                             where, toString(r.decision), r.place,
@@ -92,7 +101,31 @@ void PersistentMap::load() {
     robots[r.name] = {r.lastSequence, r.observations};
     total += r.observations;
   });
+  // The features of every stored observation, per place, in history order (newest last).
+  PlaceFeatures placeFeatures;
+  std::size_t withFeatures = 0, stored = 0;
+  if (parameters_.verification.enabled()) {
+    std::vector<std::tuple<std::uint64_t, PlaceId, ObservationFeatures>> history;
+    store_->forEachObservation([&](const StoredObservation& o) {
+      history.emplace_back(o.index, o.result.place, o.features);
+    });
+    std::sort(history.begin(), history.end(),
+              [](const auto& a, const auto& b) { return std::get<0>(a) < std::get<0>(b); });
+    for (auto& [index, place, features] : history) {
+      withFeatures += !features.empty();
+      placeFeatures.add(place, std::move(features));
+    }
+    stored = history.size();
+    if (stored > withFeatures) {
+      spdlog::warn(
+          "{} of {} stored observations have no features (sent without, or stored before "
+          "schema 2): their places cannot be verified, so loop closures onto them need "
+          "verification off (--verify off, or verify: off in the server's filter settings)",
+          stored - withFeatures, stored);
+    }
+  }
   filter_ = std::move(filter);
+  placeFeatures_ = std::move(placeFeatures);
   placeCreatedNs_ = std::move(created);
   robots_ = std::move(robots);
   observations_ = total;
@@ -113,10 +146,12 @@ std::optional<std::uint64_t> PersistentMap::lastSequence(const std::string& robo
 }
 
 MapAnswer PersistentMap::process(const std::string& robot, std::uint64_t sequence,
-                                 const Observation& z, Association mode, std::uint64_t stampNs) {
+                                 const Observation& z, Association mode,
+                                 const ObservationFeatures& features, std::uint64_t stampNs) {
   if (!failed_.empty()) throw StoreError(failed_);
   validateRobotName(robot);
   validateObservation(z, store_->model().vocabularySize(), "observation");
+  validateFeatures(features, z, store_->model().vocabularySize(), 0, "observation features");
   MapAnswer answer;
   const bool changesMap = mode != Association::LocalizeOnly;
   const auto known = robots_.find(robot);
@@ -136,8 +171,14 @@ MapAnswer PersistentMap::process(const std::string& robot, std::uint64_t sequenc
         sequence, known->second.lastSequence));
   }
 
-  FilterResult r = filter_->process(robot, z, mode);
+  const VerificationOptions& verification = parameters_.verification;
+  const CandidateVerifier verifier{verification.top, [&](PlaceId place) {
+                                     return placeFeatures_.verify(features, place, verification);
+                                   }};
+  const bool verifiable = verification.enabled() && !features.empty();
+  FilterResult r = filter_->process(robot, z, mode, verifiable ? &verifier : nullptr);
   StoredObservation& o = answer.observation;
+  o.features = features;
   o.robot = robot;
   o.sequence = sequence;
   o.mode = mode;
@@ -158,6 +199,9 @@ MapAnswer PersistentMap::process(const std::string& robot, std::uint64_t sequenc
   s.meanFeatures = r.statistics.meanFeatures;
   s.milliseconds = r.statistics.milliseconds;
   s.raced = r.statistics.raced;
+  s.verification = r.verification;
+  s.verified = r.verified;
+  s.verifiable = verifiable;
   {
     // The topPlaces_ most likely places, kept sorted while scanning (no copy of the map).
     auto before = [](const std::pair<PlaceId, double>& a, const std::pair<PlaceId, double>& b) {
@@ -207,6 +251,7 @@ MapAnswer PersistentMap::process(const std::string& robot, std::uint64_t sequenc
       throw;
     }
     if (r.place >= placeCreatedNs_.size()) placeCreatedNs_.push_back(o.receivedNs);
+    if (verification.enabled()) placeFeatures_.add(r.place, features);
     robots_[robot] = progress;
     ++observations_;
   }

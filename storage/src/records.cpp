@@ -137,6 +137,16 @@ proto::ObservationRecord toProto(const StoredObservation& o) {
   r.set_stamp_unix_ns(o.stampNs);
   r.set_received_unix_ns(o.receivedNs);
   r.set_index(o.index);
+  if (!o.features.empty()) {
+    auto& f = *r.mutable_features();
+    f.set_width(o.features.width);
+    f.set_height(o.features.height);
+    for (const auto& w : o.features.features) {
+      f.add_words(w.word);
+      f.add_x(w.x);
+      f.add_y(w.y);
+    }
+  }
   proto::ResultRecord& res = *r.mutable_result();
   const StoredResult& s = o.result;
   res.set_decision(toProto(s.decision));
@@ -157,6 +167,16 @@ proto::ObservationRecord toProto(const StoredObservation& o) {
   res.set_mean_features(s.meanFeatures);
   res.set_milliseconds(s.milliseconds);
   res.set_raced(s.raced);
+  for (const auto& a : s.verification) {
+    auto* v = res.add_verification();
+    v->set_place(a.place);
+    v->set_posterior(a.posterior);
+    v->set_correspondences(a.check.correspondences);
+    v->set_inliers(a.check.inliers);
+    v->set_passed(a.check.passed);
+  }
+  res.set_verified(s.verified);
+  res.set_verifiable(s.verifiable);
   return r;
 }
 
@@ -221,6 +241,20 @@ StoredObservation fromProto(const proto::ObservationRecord& r, std::uint32_t voc
   o.stampNs = r.stamp_unix_ns();
   o.receivedNs = r.received_unix_ns();
   o.index = r.index();
+  if (r.has_features()) {
+    const auto& f = r.features();
+    if (f.words_size() != f.x_size() || f.words_size() != f.y_size())
+      bad(where, fmt::format("features have {} words, {} x and {} y", f.words_size(), f.x_size(),
+                             f.y_size()));
+    o.features.width = f.width();
+    o.features.height = f.height();
+    for (int i = 0; i < f.words_size(); ++i) o.features.features.push_back({f.words(i), f.x(i), f.y(i)});
+    try {
+      validateFeatures(o.features, o.words, vocabularySize, 0, "features");
+    } catch (const Error& e) {
+      bad(where, e.what());
+    }
+  }
   const proto::ResultRecord& res = r.result();
   StoredResult& s = o.result;
   switch (res.decision()) {
@@ -246,6 +280,11 @@ StoredObservation fromProto(const proto::ObservationRecord& r, std::uint32_t voc
   s.meanFeatures = res.mean_features();
   s.milliseconds = res.milliseconds();
   s.raced = res.raced();
+  for (const auto& v : res.verification())
+    s.verification.push_back(
+        {v.place(), v.posterior(), {v.correspondences(), v.inliers(), v.passed()}});
+  s.verified = res.verified();
+  s.verifiable = res.verifiable();
   return o;
 }
 

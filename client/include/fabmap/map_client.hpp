@@ -52,14 +52,19 @@ class MapClient {
   const wire::VocabularyMsg& vocabulary() const { return vocabulary_.value(); }
   std::uint64_t vocabularyId() const { return vocabulary().vocabularyId; }
 
-  // The words of a grey image by the server's vocabulary (Error when it has none, as for
-  // models trained from word files).
-  Observation wordsOfImage(const cv::Mat& grey);
+  // The words of a grey image by the server's vocabulary, extracted exactly as the server's
+  // model was trained (detector, feature count, image size), with each kept feature's word
+  // and position for the server's geometric verification. Error when the server has no
+  // visual vocabulary (models trained from word files).
+  Vocabulary::ImageWords wordsOfImage(const cv::Mat& grey);
 
   // Sends `words` (sorted here) as observation `sequence` and waits for the reply; resends
   // after each timeout. Throws Error after `attempts` sends without a reply. The reply may
   // carry an error status: that is the server's answer, not a failure of the call.
   wire::ReplyMsg query(std::uint64_t sequence, Observation words,
+                       std::uint8_t mode = wire::kLocalizeAndAdd, std::uint64_t stampNs = 0);
+  // The same with the image's features (geometric verification of loop closures).
+  wire::ReplyMsg query(std::uint64_t sequence, const Vocabulary::ImageWords& image,
                        std::uint8_t mode = wire::kLocalizeAndAdd, std::uint64_t stampNs = 0);
   std::future<wire::ReplyMsg> queryAsync(std::uint64_t sequence, Observation words,
                                          std::uint8_t mode = wire::kLocalizeAndAdd);

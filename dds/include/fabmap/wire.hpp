@@ -14,6 +14,7 @@ namespace fabmap::wire {
 // Mirrors of the IDL constants (checked against the generated ones in wire.cpp).
 inline constexpr std::uint32_t kMaxWords = 16384;
 inline constexpr std::uint32_t kMaxTop = 32;
+inline constexpr std::uint32_t kMaxFeatures = 16384;
 inline constexpr std::size_t kMaxName = 64;
 inline constexpr std::size_t kMaxMessage = 256;
 
@@ -27,9 +28,15 @@ enum Status : std::int32_t {
   kBadRobot = 5,
   kBusy = 6,
   kInternal = 7,
+  kBadFeatures = 8,
 };
 enum WireDecision : std::uint8_t { kNone = 0, kNewPlace = 1, kLoopClosure = 2 };
 std::string statusName(std::int32_t status);  // "ok", "wrong-vocabulary", ...
+
+struct FeatureMsg {
+  std::uint32_t word = 0;
+  float x = 0.0f, y = 0.0f;
+};
 
 struct ObservationMsg {
   std::string robot;
@@ -38,6 +45,14 @@ struct ObservationMsg {
   std::uint8_t mode = kLocalizeAndAdd;
   std::uint64_t stampNs = 0;
   std::vector<std::uint32_t> words;
+  std::uint32_t imageWidth = 0, imageHeight = 0;
+  std::vector<FeatureMsg> features;  // empty: words only (unverifiable)
+};
+
+struct VerificationMsg {
+  std::uint32_t place = 0, correspondences = 0, inliers = 0;
+  bool passed = false;
+  bool operator==(const VerificationMsg&) const = default;
 };
 
 struct PlaceScoreMsg {
@@ -65,6 +80,8 @@ struct ReplyMsg {
   bool raced = false;
   std::uint32_t mapPlaces = 0;
   double serverMs = 0.0;
+  bool verifiable = false, verified = false;
+  std::vector<VerificationMsg> verification;
 };
 
 struct VocabularyMsg {

@@ -40,8 +40,10 @@ struct QueryOutcome {
   double posterior = 0.0;     // of the best earlier place
   bool correct = false;       // ground truth marks it (any image of it) as the same place
   bool hasTrueMatch = false;  // the query has a true match among earlier images
-  // Ranks the queries for the curve: the best place's log-odds (FilterResult::bestLogOdds),
-  // which keeps the order where posteriors round to 1.
+  // Ranks the queries for the curve: verified loop closures above every unverified candidate,
+  // then the best place's log-odds (FilterResult::bestLogOdds), which keeps the order where
+  // posteriors round to 1.
+  bool verified = false;
   double score = 0.0;
 };
 
@@ -49,6 +51,7 @@ struct PrPoint {
   double threshold;  // on QueryOutcome::score
   double precision;
   double recall;
+  bool verified = false;  // the point's queries are verified loop closures
 };
 
 struct PrEvaluation {
@@ -56,7 +59,12 @@ struct PrEvaluation {
   std::size_t queriesWithTrueMatch = 0;
   double recallAt100Precision = 0.0;
   double thresholdAt100Precision = 1.0;  // lowest threshold with no false positive
-  std::vector<PrPoint> curve;            // one point per distinct threshold, decreasing
+  bool verifiedAt100Precision = false;   // that threshold is among the verified tier
+  double recallAt99Precision = 0.0;      // highest recall with precision >= 99%
+  // Area under the PR curve (average precision: precision summed at each true positive,
+  // over the queries with a true match).
+  double averagePrecision = 0.0;
+  std::vector<PrPoint> curve;  // one point per distinct (tier, threshold), decreasing
 };
 
 PrEvaluation evaluatePrecisionRecall(const std::vector<QueryOutcome>& outcomes);

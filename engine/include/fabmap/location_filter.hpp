@@ -4,6 +4,7 @@
 
 #include <cstdint>
 #include <deque>
+#include <functional>
 #include <limits>
 #include <optional>
 #include <string>
@@ -13,6 +14,7 @@
 
 #include "fabmap/bailout_search.hpp"
 #include "fabmap/dense_likelihood.hpp"
+#include "fabmap/geometric_verification.hpp"
 #include "fabmap/observation_model.hpp"
 #include "fabmap/place_index.hpp"
 
@@ -73,6 +75,22 @@ struct FilterParameters {
 enum class Decision { NewPlace, LoopClosure, None };
 std::string toString(Decision decision);
 
+// The geometric check of loop-closure candidates, supplied by whoever holds the places'
+// features (a PlaceFeatures): called for at most `top` candidates, best posterior first, and
+// only when their summed posterior reaches the loop threshold. It must not touch the filter.
+struct CandidateVerifier {
+  std::uint32_t top = 1;
+  std::function<PairVerification(PlaceId)> check;
+};
+
+// One candidate's check, as the decision saw it.
+struct VerificationAttempt {
+  PlaceId place = 0;
+  double posterior = 0.0;
+  PairVerification check;
+  bool operator==(const VerificationAttempt&) const = default;
+};
+
 struct FilterResult {
   // p(L_i | Z^k) for every place in the map at query time; 0 for excluded places.
   std::vector<double> posterior;
@@ -91,6 +109,11 @@ struct FilterResult {
   double bestLogOdds = -std::numeric_limits<double>::infinity();
   Decision decision = Decision::None;
   PlaceId place = 0;  // the place created or updated by the decision
+  // With a verifier: the candidates checked, in order (none when the gate was not reached).
+  // `verified` when one passed: `candidate` is that place. Otherwise `candidate` is the best.
+  std::vector<VerificationAttempt> verification;
+  bool verified = false;
+  PlaceId candidate = 0;
 };
 
 // A robot's filter state between observations: what a restarted map server needs to answer
@@ -115,8 +138,12 @@ class LocationFilter {
   LocationFilter(const ObservationModel& model, const std::vector<Observation>& samplingSet,
                  FilterParameters parameters);
 
-  // Scores `z` for `robot`, then applies `mode`.
-  FilterResult process(const std::string& robot, const Observation& z, Association mode);
+  // Scores `z` for `robot`, then applies `mode`. Without a verifier a loop closes on the best
+  // place when its posterior reaches the loop threshold (FAB-MAP). With one, the top
+  // candidates are gated by their summed posterior and a loop closes only on the first that
+  // passes the geometric check; when none passes the observation is a new place.
+  FilterResult process(const std::string& robot, const Observation& z, Association mode,
+                       const CandidateVerifier* verifier = nullptr);
 
   // Adds `z` as a new place made by `robot` without scoring it (bulk loading, benchmarks).
   PlaceId addPlace(const std::string& robot, const Observation& z);
@@ -157,6 +184,8 @@ class LocationFilter {
   PlaceId appendPlace(RobotState& state, PlaceModel place);
   // Keeps the largest masses of a posterior over k places (+ the new place's at index k).
   void keepBelief(RobotState& state, const std::vector<double>& posterior, double newPlace);
+  // Checks the top candidates of r (see process) and fills r.verification/verified/candidate.
+  void verify(const CandidateVerifier& verifier, FilterResult& r) const;
   // Fills prior_ (over places, summing to 1 over the eligible ones) from eligible_.
   void motionPrior(const RobotState& state);
   // Fills r.logLikelihood, r.newPlaceLogLikelihood and r.statistics.

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "fabmap/chow_liu_tree.hpp"
+#include "fabmap/geometric_verification.hpp"
 #include "fabmap/location_filter.hpp"
 #include "fabmap/observation_model.hpp"
 #include "fabmap/vocabulary.hpp"
@@ -23,6 +24,7 @@ struct ModelParameters {
   DetectorModel detector;
   PlacePrior placePrior = PlacePrior::Marginal;
   FilterParameters filter;
+  VerificationOptions verification;
 };
 
 // Parameters given at run time (command line, server configuration) over a model's own:
@@ -30,8 +32,9 @@ struct ModelParameters {
 struct ParameterOverrides {
   std::optional<double> pTruePositive, pFalsePositive, pNew, motionWeight, neighbourBias,
       loopThreshold, epsilon, margin;
-  std::optional<std::string> placePrior, newPlace, method, bound, order;
-  std::optional<std::uint32_t> excludeRecent, samples;
+  std::optional<std::string> placePrior, newPlace, method, bound, order, verify;
+  std::optional<std::uint32_t> excludeRecent, samples, minInliers, verifyTop;
+  std::optional<double> ransacThreshold;
   std::optional<std::uint64_t> samplesSeed;
   std::optional<bool> alwaysRace;
 

@@ -17,6 +17,24 @@ using WordId = std::uint32_t;
 // checks it at the boundaries (files, the network).
 using Observation = std::vector<WordId>;
 
+// One kept feature of an image: its word and where it was seen, in pixels of the image the
+// features were extracted from (after scaling to the model's image size).
+struct WordFeature {
+  WordId word = 0;
+  float x = 0.0f, y = 0.0f;
+  bool operator==(const WordFeature&) const = default;
+};
+
+// The features behind an observation, for geometric verification of loop closures. Empty
+// (no features, size 0 x 0) when the producer sent words only: such an observation is
+// scored as usual and its loop closures are unverified.
+struct ObservationFeatures {
+  std::uint32_t width = 0, height = 0;  // of the image the positions are in
+  std::vector<WordFeature> features;    // one per kept keypoint, in any order
+  bool empty() const { return features.empty(); }
+  bool operator==(const ObservationFeatures&) const = default;
+};
+
 // Every error the engine reports to a user: the message says what is wrong and where.
 class Error : public std::runtime_error {
  public:
@@ -26,6 +44,13 @@ class Error : public std::runtime_error {
 // Throws Error naming `context` when `z` is unsorted, has duplicates or an id >= V.
 void validateObservation(const Observation& z, std::uint32_t vocabularySize,
                          std::string_view context);
+
+// Throws Error naming `context` when `f` does not belong to `z`: a feature's word not in `z`
+// or >= V, a position outside [0, width) x [0, height), a size of 0 or above 65,536 with
+// features, or more than `maxFeatures` features (0 = no limit).
+void validateFeatures(const ObservationFeatures& f, const Observation& z,
+                      std::uint32_t vocabularySize, std::size_t maxFeatures,
+                      std::string_view context);
 
 // Sorts `z` and checks it. Duplicates and ids >= V are errors (they mean the producer is
 // confused about the vocabulary), not something to silently repair.

@@ -42,7 +42,8 @@ struct ImageFeatures {
   cv::Mat descriptors;              // CV_32F, one row per point; ORB bits unpacked to 0/1
 };
 
-// Detects and describes features in an 8-bit grey image.
+// Detects and describes features in an 8-bit grey image: at most options.maxFeatures of them
+// (the strongest; detectors can return a few more on ties, which are cut here).
 ImageFeatures extractFeatures(const cv::Mat& grey, const FeatureOptions& options);
 
 class Vocabulary {
@@ -62,6 +63,12 @@ class Vocabulary {
   Observation quantize(const cv::Mat& descriptors) const;
   // Features of a grey image, quantized.
   Observation wordsOfImage(const cv::Mat& grey) const;
+  // The same, with each kept feature's word and position (geometric verification).
+  struct ImageWords {
+    Observation words;
+    ObservationFeatures features;
+  };
+  ImageWords describeImage(const cv::Mat& grey) const;
 
  private:
   FeatureOptions features_;

@@ -10,12 +10,13 @@
 //   batch_interval_ms: 100
 //   status_period_ms: 1000
 //   top_places: 10             # places per reply, at most 32
-//   limits: {max_words: 8192, queue_per_robot: 64}
+//   limits: {max_words: 8192, max_features: 8192, queue_per_robot: 64}
 //   detector: {p_true_positive: 0.39, p_false_positive: 0}
 //   filter: {method: bailout, p_new: 0.9, motion_weight: 0.5, neighbour_bias: 0.5,
 //            loop_threshold: 0.99, exclude_recent: 10, new_place: sampling, samples: 0,
 //            samples_seed: 1}
 //   bailout: {epsilon: 1e-5, margin: 15, bound: auto, order: information-gain}
+//   verification: {model: fundamental, min_inliers: 20, top: 5, ransac_threshold: 3}
 // Every key is optional but `database`; absent filter keys keep the model's values. An
 // unknown key, a value of the wrong type or out of range is an Error naming the file and key.
 
@@ -41,6 +42,7 @@ struct ServerConfig {
   std::chrono::milliseconds statusPeriod{1000};
   std::size_t topPlaces = 10;
   std::uint32_t maxWords = 8192;
+  std::uint32_t maxFeatures = 8192;  // per observation
   std::size_t queuePerRobot = 64;
   ParameterOverrides parameters;
 };

@@ -53,8 +53,13 @@ class PersistentMap {
   PersistentMap(std::unique_ptr<PlaceStore> store, const ModelParameters& parameters,
                 std::size_t topPlaces = 10);
 
+  // `features` (optional: empty = words only) are checked against `z` and stored with the
+  // observation; with verification on (parameters.verification) loop closures need a passing
+  // geometric check against the candidate's stored features. Without features the answer is
+  // FAB-MAP's alone, marked unverifiable.
   MapAnswer process(const std::string& robot, std::uint64_t sequence, const Observation& z,
-                    Association mode, std::uint64_t stampNs = 0);
+                    Association mode, const ObservationFeatures& features = {},
+                    std::uint64_t stampNs = 0);
 
   const LocationFilter& filter() const { return *filter_; }
   LocationFilter& filter() { return *filter_; }
@@ -80,6 +85,7 @@ class PersistentMap {
   std::size_t topPlaces_;
   std::unique_ptr<ObservationModel> model_;
   std::unique_ptr<LocationFilter> filter_;
+  PlaceFeatures placeFeatures_;  // the stored observations' features, per place
   std::vector<std::uint64_t> placeCreatedNs_;
   std::unordered_map<std::string, RobotProgress> robots_;
   std::uint64_t observations_ = 0;  // map-changing observations stored

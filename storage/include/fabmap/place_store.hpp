@@ -46,7 +46,7 @@ class StoreError : public Error {
   using Error::Error;
 };
 
-inline constexpr std::uint32_t kStoreSchemaVersion = 1;
+inline constexpr std::uint32_t kStoreSchemaVersion = 2;
 inline constexpr std::size_t kMaxRobotName = 64;
 
 // Robot names key the observations and robots tables and travel in Protobuf strings: 1 to
@@ -88,6 +88,9 @@ struct StoredResult {
   std::uint64_t hypotheses = 0, survivors = 0;
   double meanFeatures = 0.0, milliseconds = 0.0;
   bool raced = false;
+  std::vector<VerificationAttempt> verification;  // FilterResult::verification
+  bool verified = false;
+  bool verifiable = false;  // the observation had features and verification was on
   bool operator==(const StoredResult&) const = default;
 };
 
@@ -96,6 +99,7 @@ struct StoredObservation {
   std::uint64_t sequence = 0;
   Association mode = Association::LoopClosure;
   Observation words;
+  ObservationFeatures features;  // empty when sent without
   std::uint64_t stampNs = 0, receivedNs = 0;
   StoredResult result;
   std::uint64_t index = 0;  // position among all map-changing observations: replay order

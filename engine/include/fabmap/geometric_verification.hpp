@@ -1,0 +1,73 @@
+#pragma once
+// Geometric verification of a loop-closure candidate (FAB-MAP 2.0, DBoW2, RTAB-Map do the
+// same): the query's features are put in correspondence with a stored observation's by word
+// id, and a RANSAC epipolar model must explain enough of them. Appearance alone cannot tell
+// two similar corridors apart; the scene's geometry can.
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "fabmap/place_index.hpp"
+#include "fabmap/types.hpp"
+
+namespace fabmap {
+
+enum class VerificationModel {
+  Off,          // no check: a loop closes on the posterior alone
+  Fundamental,  // a fundamental matrix (any rigid scene, any camera motion)
+  Homography,   // a homography (planar scenes, or rotation only)
+};
+VerificationModel parseVerificationModel(const std::string& name);  // fundamental|homography|off
+std::string toString(VerificationModel model);
+
+struct VerificationOptions {
+  VerificationModel model = VerificationModel::Fundamental;
+  // Inliers a candidate needs. A fundamental matrix has 7 degrees of freedom: RANSAC fits 8-10
+  // inliers to random correspondences easily, so the bar must be well above that.
+  std::uint32_t minInliers = 20;
+  // Candidates tried, best posterior first, when the best fails.
+  std::uint32_t top = 5;
+  // RANSAC inlier distance in pixels of the images the features come from (640 px on the
+  // longer side by default), and its iteration cap.
+  double ransacThreshold = 3.0;
+  int ransacIterations = 2000;
+  // Stored observations of one candidate place tried, newest first.
+  std::uint32_t observationsPerPlace = 4;
+
+  bool enabled() const { return model != VerificationModel::Off; }
+  void validate() const;  // throws Error naming the bad setting
+};
+
+struct PairVerification {
+  std::uint32_t correspondences = 0;  // words seen exactly once in each image
+  std::uint32_t inliers = 0;
+  bool passed = false;
+  bool operator==(const PairVerification&) const = default;
+};
+
+// Correspondences are the words that occur exactly once in each image (a repeated word has no
+// unique partner); fewer than the model's minimal set, or than options.minInliers, fail
+// without RANSAC. Deterministic (fixed RANSAC seed).
+PairVerification verifyPair(const ObservationFeatures& query, const ObservationFeatures& stored,
+                            const VerificationOptions& options);
+
+// The stored features of every place's observations, and the check of a candidate place
+// against them: what run/eval and the map server hold beside the filter.
+class PlaceFeatures {
+ public:
+  // Appends the features of an observation folded into `place` (ids are the filter's; a place
+  // with no features yet is created on first use). Empty features are kept as "unverifiable".
+  void add(PlaceId place, ObservationFeatures features);
+  // Verifies `query` against the newest options.observationsPerPlace observations of `place`
+  // that have features; the one with the most inliers is reported.
+  PairVerification verify(const ObservationFeatures& query, PlaceId place,
+                          const VerificationOptions& options) const;
+  std::size_t places() const { return places_.size(); }
+  void clear() { places_.clear(); }
+
+ private:
+  std::vector<std::vector<ObservationFeatures>> places_;
+};
+
+}  // namespace fabmap
