@@ -14,6 +14,7 @@
 #include <cstdlib>
 #include <fstream>
 #include <mutex>
+#include <random>
 #include <thread>
 
 #include "bench_world.hpp"
@@ -38,9 +39,32 @@ struct ServiceBenchOptions {
   std::uint32_t domain = 30;
   std::string dir = "out/bench-service", method = "bailout";
   std::uint64_t seed = 1;
+  bool features = false;  // send features with every observation (geometric verification)
 };
 
-void buildMap(const World& world, const Model& model, const fs::path& db) {
+// Synthetic features of an observation: every word sits at a fixed place of a 640 x 480
+// "scene" (a hash of its id), seen with 1 px of noise; a third of them land anywhere
+// instead (outliers). A revisit then passes the check as a real one does (most of its
+// shared words agree); the positions say nothing about which place it is.
+ObservationFeatures syntheticFeatures(const Observation& z, std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<float> noise(0.0f, 1.0f);
+  std::uniform_real_distribution<float> x(0.0f, 639.0f), y(0.0f, 479.0f);
+  std::bernoulli_distribution outlier(1.0 / 3.0);
+  ObservationFeatures f{640, 480, {}};
+  for (WordId q : z) {
+    const std::uint64_t h = (q + 1) * 0x9E3779B97F4A7C15ull;
+    float px = static_cast<float>(h % 600) + 20.0f + noise(rng);
+    float py = static_cast<float>((h >> 20) % 440) + 20.0f + noise(rng);
+    if (outlier(rng)) px = x(rng), py = y(rng);
+    f.features.push_back({q, px, py});
+  }
+  return f;
+}
+
+ObservationFeatures syntheticFeatures(const Observation& z, std::uint64_t seed);
+
+void buildMap(const World& world, const Model& model, const fs::path& db, bool features) {
   fs::remove_all(db);
   StoreOptions batched;
   batched.durability = Durability::Batched;
@@ -48,6 +72,7 @@ void buildMap(const World& world, const Model& model, const fs::path& db) {
   std::vector<MapChange> batch;
   for (PlaceId id = 0; id < world.map.size(); ++id) {
     batch.push_back(newPlaceChange("surveyor", id, world.map[id], id));
+    if (features) batch.back().observation.features = syntheticFeatures(world.map[id], ~id);
     if (batch.size() == 1000 || id + 1 == world.map.size()) {
       store->commit(batch);
       batch.clear();
@@ -79,7 +104,7 @@ void run(const ServiceBenchOptions& o) {
                                  parseLikelihoodMethod(o.method), "bench-service synthetic world");
   const fs::path dir = fs::absolute(o.dir);
   fs::create_directories(dir);
-  buildMap(world, model, dir / "map.db");
+  buildMap(world, model, dir / "map.db", o.features);
   {
     std::ofstream config(dir / "server.yaml");
     config << "domain: " << o.domain << "\ndatabase: map.db\nname: bench-server\n";
@@ -99,8 +124,9 @@ void run(const ServiceBenchOptions& o) {
   try {
     fmt::print(
         "## Service under load: map of {} places (V = {}, ~{} words, {} sampling places, "
-        "method {}), {} Hz per robot, {} s per setting, Cyclone DDS on loopback\n\n",
-        o.places, o.vocabularySize, o.words, o.samples, o.method, o.rate, o.seconds);
+        "method {}, {}), {} Hz per robot, {} s per setting, Cyclone DDS on loopback\n\n",
+        o.places, o.vocabularySize, o.words, o.samples, o.method,
+        o.features ? "features on the wire, verified" : "words only", o.rate, o.seconds);
     fmt::print(
         "| robots | requests | lost | error replies | resends | round trip median ms | p99 ms | "
         "server median "
@@ -134,10 +160,13 @@ void run(const ServiceBenchOptions& o) {
           for (std::size_t k = 0; k < count; ++k) {
             std::this_thread::sleep_until(next);
             next += std::chrono::duration_cast<Clock::duration>(period);
-            const Observation& z = world.queries[(k * maxRobots + i) % world.queries.size()];
+            const std::size_t index = (k * maxRobots + i) % world.queries.size();
+            Vocabulary::ImageWords image;
+            image.words = world.queries[index];
+            if (o.features) image.features = syntheticFeatures(image.words, index);
             const auto t0 = Clock::now();
             try {
-              const wire::ReplyMsg r = clients[i]->query(sequenceBase + k, z);
+              const wire::ReplyMsg r = clients[i]->query(sequenceBase + k, image);
               const double rtt =
                   std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
               std::lock_guard lock(mutex);
@@ -200,6 +229,9 @@ void addBenchServiceCommand(CLI::App& app) {
       ->capture_default_str();
   c->add_option("--vocab-size", o->vocabularySize, "V")->capture_default_str();
   c->add_option("--words", o->words, "mean words per observation")->capture_default_str();
+  c->add_flag("--features", o->features,
+              "synthetic features with every observation, the map's too: requests carry them on "
+              "the wire and loop closures are verified geometrically");
   c->callback([o] { run(*o); });
 }
 

@@ -129,6 +129,19 @@ void addDbCommand(CLI::App& app) {
                  n.observations, n.robots, *path);
   });
 
+  auto maxFeatures = std::make_shared<std::uint32_t>(1500);
+  auto* upgrade = db->add_subcommand(
+      "upgrade", "take a database of an older schema to this build's, in place (one transaction)");
+  upgrade->add_option("DB", *path, "database folder")->required();
+  upgrade->add_option("--max-features", *maxFeatures,
+                      "schema 1: the feature count its images were quantized with (1500: what "
+                      "every command used then, whatever the training used)")
+      ->capture_default_str();
+  upgrade->callback([path, maxFeatures] {
+    verifyReadable(*path);
+    spdlog::info("{}", PlaceStore::upgrade(*path, *maxFeatures));
+  });
+
   auto target = std::make_shared<std::string>();
   auto* backup =
       db->add_subcommand("backup", "consistent hot copy (safe while a server writes), compacted");

@@ -101,6 +101,9 @@ FilterResult storedResult(const StoredResult& s) {
   r.statistics.meanFeatures = s.meanFeatures;
   r.statistics.raced = s.raced;
   r.statistics.milliseconds = s.milliseconds;
+  r.verification = s.verification;
+  r.verified = s.verified;
+  r.candidate = s.verified ? s.place : s.best;
   return r;
 }
 
@@ -226,13 +229,18 @@ void writePdf(const SequenceRun& run, const std::string& path, std::size_t top) 
 
 void writeDecisions(const SequenceRun& run, const std::string& path) {
   auto out = fmt::output_file(path);
-  out.print("query,image,decision,place,best_place,best_posterior,new_place_posterior,update_ms\n");
+  out.print(
+      "query,image,decision,place,best_place,best_posterior,new_place_posterior,update_ms,"
+      "verified,inliers\n");
   for (std::size_t k = 0; k < run.queries.size(); ++k) {
     const FilterResult& r = run.queries[k].result;
-    out.print("{},{},{},{},{},{:.9g},{:.9g},{:.4f}\n", k + run.first,
+    std::uint32_t inliers = 0;
+    for (const auto& a : r.verification)
+      if (a.check.passed || (!r.verified && a.check.inliers > inliers)) inliers = a.check.inliers;
+    out.print("{},{},{},{},{},{:.9g},{:.9g},{:.4f},{},{}\n", k + run.first,
               run.sequence.names[k + run.first], toString(r.decision), r.place,
               r.hasBest ? std::to_string(r.best) : "", r.hasBest ? r.bestPosterior : 0.0,
-              r.newPlacePosterior, run.queries[k].updateMs);
+              r.newPlacePosterior, run.queries[k].updateMs, r.verified ? 1 : 0, inliers);
   }
 }
 
@@ -402,8 +410,9 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
         "\"ransac_threshold\": {}, \"verifiable_observations\": {}, \"checks\": {}, "
         "\"median_check_ms\": {:.4f}, \"p99_check_ms\": {:.4f}}},\n",
         jsonString(toString(verification.model)), verification.minInliers, verification.top,
-        verification.ransacThreshold, verifiable, run.checkMs.size(), median(run.checkMs),
-        quantile(run.checkMs, 0.99));
+        verification.ransacThreshold, verifiable, run.checkMs.size(),
+        run.checkMs.empty() ? 0.0 : median(run.checkMs),
+        run.checkMs.empty() ? 0.0 : quantile(run.checkMs, 0.99));
     out.print("  \"mean_update_ms\": {:.6f},\n", meanMs);
     out.print("  \"median_update_ms\": {:.6f},\n", median(run.updateMs));
     out.print("  \"mean_quantize_ms\": {:.6f},\n", run.sequence.meanQuantizeMs);
@@ -423,6 +432,12 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
       act += q.result.statistics.activeWords;
     }
     for (const auto& z : run.sequence.observations) words += static_cast<double>(z.size());
+    double features = 0;
+    std::size_t maxFeatures = 0;
+    for (const auto& f : run.sequence.features) {
+      features += static_cast<double>(f.features.size());
+      maxFeatures = std::max(maxFeatures, f.features.size());
+    }
     const double nq = std::max<double>(1.0, static_cast<double>(n));
     out.print(
         "  \"search\": {{\"mean_hypotheses\": {:.3f}, \"mean_survivors\": {:.3f}, "
@@ -430,6 +445,8 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
         "\"raced_fraction\": {:.3f}}},\n",
         hyp / nq, surv / nq, feat / nq, act / nq, raced / nq);
     out.print("  \"mean_words_per_image\": {:.3f},\n", words / nq);
+    out.print("  \"features_per_image\": {{\"mean\": {:.3f}, \"max\": {}}},\n", features / nq,
+              maxFeatures);
     out.print("  \"mean_share_of_vocabulary\": {:.6f},\n",
               words / nq / static_cast<double>(run.model.vocabularySize()));
     out.print("  \"mode\": {},\n", jsonString(o.mode));

@@ -73,7 +73,8 @@ void stream(const StreamOptions& o) {
     out.emplace(fmt::output_file(o.out));
     out->print(
         "query,image,status,decision,place,place_creator,best_place,best_posterior,"
-        "new_place_probability,repeated,round_trip_ms,server_ms,compute_ms,map_places,message\n");
+        "new_place_probability,repeated,round_trip_ms,server_ms,compute_ms,map_places,features,"
+        "verified,inliers,message\n");
   }
   const auto period =
       o.rate > 0 ? std::chrono::duration<double>(1.0 / o.rate) : std::chrono::duration<double>(0);
@@ -92,6 +93,9 @@ void stream(const StreamOptions& o) {
     const auto sent = Clock::now();
     const wire::ReplyMsg r = client.query(k, image, mode);
     const double rtt = std::chrono::duration<double, std::milli>(Clock::now() - sent).count();
+    std::uint32_t inliers = 0;  // of the candidate that passed, else the best tried
+    for (const auto& v : r.verification)
+      if (v.passed || (!r.verified && v.inliers > inliers)) inliers = v.inliers;
     const char* decision = r.decision == wire::kLoopClosure ? "loop-closure"
                            : r.decision == wire::kNewPlace  ? "new-place"
                                                             : "none";
@@ -100,9 +104,6 @@ void stream(const StreamOptions& o) {
       spdlog::warn("{}: {}: {}", names[k], wire::statusName(r.status), r.message);
     } else if (r.decision == wire::kLoopClosure) {
       ++loops;
-      std::uint32_t inliers = 0;
-      for (const auto& v : r.verification)
-        if (v.passed) inliers = v.inliers;
       spdlog::info("{}: loop closure with place {} (made by '{}'), p = {:.4f}, {}, {:.1f} ms",
                    names[k], r.place, r.placeCreator, r.bestPosterior,
                    r.verified ? fmt::format("verified, {} inliers", inliers) : "unverified", rtt);
@@ -111,11 +112,11 @@ void stream(const StreamOptions& o) {
                    r.bestPosterior, r.newPlaceProbability);
     }
     if (out) {
-      out->print("{},{},{},{},{},{},{},{},{},{},{:.3f},{:.3f},{:.3f},{},\"{}\"\n", k, names[k],
+      out->print("{},{},{},{},{},{},{},{},{},{},{:.3f},{:.3f},{:.3f},{},{},{},{},\"{}\"\n", k, names[k],
                  wire::statusName(r.status), decision, r.place, r.placeCreator,
                  r.hasBest ? std::to_string(r.bestPlace) : "", r.bestPosterior,
                  r.newPlaceProbability, r.repeated ? 1 : 0, rtt, r.serverMs, r.computeMs,
-                 r.mapPlaces, r.message);
+                 r.mapPlaces, image.features.features.size(), r.verified ? 1 : 0, inliers, r.message);
     }
   }
   spdlog::info("robot '{}': {} observations sent, {} loop closures, {} errors, {} resends", o.robot,

@@ -18,10 +18,11 @@ namespace {
 
 struct TrainOptions {
   std::string images, words, out, wordsOut, detector = "sift", quantizer = "auto";
-  std::uint32_t vocabularySize = 1000, samplingSet = 0;
+  std::uint32_t vocabularySize = 5000, samplingSet = 0;
   std::uint64_t seed = 1;
-  int crops = 0, maxFeatures = 1500, maxImageSize = 640, iterations = 10;
+  int crops = 0, maxFeatures = 500, maxImageSize = 640, iterations = 10;
   std::size_t maxDescriptors = 200000;
+  double minDescriptorsPerWord = 10;
   double smoothing = 0.5;
   std::vector<std::string> extensions;
   ParameterOptions parameters;
@@ -53,6 +54,7 @@ void train(const TrainOptions& o) {
     t.maxDescriptors = o.maxDescriptors;
     spdlog::info("training a {}-word {} vocabulary from {} images in '{}'", o.vocabularySize,
                  o.detector, images.size(), o.images);
+    t.minDescriptorsPerWord = o.minDescriptorsPerWord;
     ImageTrainingResult r = trainFromImages(images, t);
     observations = std::move(r.observations);
     v = r.vocabulary.size();
@@ -135,6 +137,11 @@ void addTrainCommand(CLI::App& app) {
   c->add_option("--kmeans-iterations", o->iterations, "Lloyd iterations")->capture_default_str();
   c->add_option("--max-descriptors", o->maxDescriptors, "descriptors sampled for k-means, 0 = all")
       ->capture_default_str();
+  c->add_option("--min-descriptors-per-word", o->minDescriptorsPerWord,
+                "refuse to cluster fewer training descriptors per word than this (a word made "
+                "of one or two descriptors is noise); 0 allows any")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 1e6));
   c->add_option("--smoothing", o->smoothing, "pseudo-count per cell of the pairwise tables")
       ->capture_default_str();
   c->add_option("--sampling-set", o->samplingSet,

@@ -6,7 +6,7 @@ target_link_libraries(fabmap_test_support INTERFACE fabmap_engine GTest::gtest G
 target_compile_definitions(fabmap_test_support INTERFACE
   FABMAP_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")
 
-foreach(name likelihood chow_liu filter files vocabulary bailout)
+foreach(name likelihood chow_liu filter files vocabulary verification bailout)
   add_executable(test_${name} test_${name}.cpp)
   target_link_libraries(test_${name} PRIVATE fabmap_test_support)
   gtest_discover_tests(test_${name} DISCOVERY_TIMEOUT 60)
@@ -22,6 +22,11 @@ add_test(NAME eval.rtabmap_samples
 set_tests_properties(eval.rtabmap_samples PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600)
 
 # Storage on a real LMDB database.
+add_test(NAME pipeline.feature_settings
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/pipeline_consistency.sh $<TARGET_FILE:fabmap>
+          ${CMAKE_SOURCE_DIR}/../shared/data ${CMAKE_CURRENT_BINARY_DIR}/pipeline 31)
+set_tests_properties(pipeline.feature_settings PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600)
+
 add_executable(test_store test_store.cpp)
 target_link_libraries(test_store PRIVATE fabmap_test_support fabmap_storage fabmap_proto)
 gtest_discover_tests(test_store DISCOVERY_TIMEOUT 60)

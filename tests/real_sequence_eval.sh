@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
-# Trains a model on the opencv-doc photographs (disjoint from the test sequence), runs the
-# real RTAB-Map sample sequence through it and asserts a recall floor at 100% precision.
+# Trains the default model (V = 5000, 500 features) on the photographs of
+# tools/training-images.sh (disjoint from the test sequence), runs the real RTAB-Map sample
+# sequence through it and asserts, at the default settings (geometric verification on): no
+# false loop closure, a recall floor at 100% precision, and a bail-out that keeps the exact
+# calculation's decisions; without verification, that the bail-out loses at most 2 points.
 # Usage: real_sequence_eval.sh FABMAP SHARED_DATA WORKDIR
 set -euo pipefail
 fabmap=$1 data=$2/rtabmap-samples work=$3
@@ -12,19 +15,32 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 mkdir -p "$work"
 bash "$root/tools/training-images.sh" "$work/train"
 "$fabmap" --log-level warn train --images "$work/train" --out "$work/model.fabmap" \
-  --vocab-size 1000 --crops 8 --seed 1
-floor=0.50
+  --crops 8 --seed 1
+floor=0.65
+value() { sed -n "s/^  \"$2\": \([0-9.]*\),*$/\1/p" "$1"; }
 for mode in loop-closure new-place; do
   "$fabmap" --log-level warn eval --model "$work/model.fabmap" --images "$data" \
+    --gt "$data/samples_GT.bmp" --mode "$mode" --report "$work/verified-$mode.json" \
+    --plot "$work/pr-verified-$mode.png" --method full --compare bailout
+  report="$work/verified-$mode.json"
+  recall=$(value "$report" recall_at_100_precision)
+  false=$(value "$report" false_loop_closures)
+  loops=$(value "$report" loop_closures)
+  bailout_false=$(sed -n 's/.*"comparison": .*"false_loop_closures": \([0-9]*\).*/\1/p' "$report")
+  echo "$mode, verified: recall at 100% precision $recall, $loops loop closures ($false false; bail-out $bailout_false false)"
+  awk -v r="$recall" -v f="$floor" 'BEGIN { exit !(r >= f) }' || { echo "recall below the floor $floor"; exit 1; }
+  [ "$false" = 0 ] && [ "$bailout_false" = 0 ] || { echo "false loop closures at the default settings"; exit 1; }
+  [ "$mode" = new-place ] || [ "$loops" -ge 20 ] || { echo "only $loops loop closures"; exit 1; }
+  # Without verification: FAB-MAP's own ranking, which the bail-out approximates.
+  "$fabmap" --log-level warn eval --model "$work/model.fabmap" --images "$data" \
     --gt "$data/samples_GT.bmp" --mode "$mode" --report "$work/report-$mode.json" \
-    --plot "$work/pr-$mode.png" --method full --compare bailout
+    --plot "$work/pr-$mode.png" --method full --compare bailout --verify off
   report="$work/report-$mode.json"
   recall=$(sed -n 's/^  "recall_at_100_precision": \([0-9.]*\).*/\1/p' "$report")
   queries=$(sed -n 's/.*"queries_with_true_match": \([0-9]*\).*/\1/p' "$report")
   bailout=$(sed -n 's/.*"comparison": .*"recall_at_100_precision": \([0-9.]*\).*/\1/p' "$report")
-  echo "$mode: recall at 100% precision $recall (bail-out $bailout) over $queries queries with a true match (floor $floor)"
+  echo "$mode: recall at 100% precision $recall (bail-out $bailout) over $queries queries with a true match (unverified)"
   [ "$queries" = 44 ] || { echo "expected 44 queries with a true match"; exit 1; }
-  awk -v r="$recall" -v f="$floor" 'BEGIN { exit !(r >= f) }' || { echo "recall below the floor"; exit 1; }
   # The bail-out may lose at most 2 points of recall (the paper loses 2-4).
   awk -v r="$recall" -v b="$bailout" 'BEGIN { exit !(b != "" && b >= r - 0.02) }' ||
     { echo "bail-out recall $bailout loses more than 2 points against $recall"; exit 1; }

@@ -18,12 +18,12 @@ source "$root/tests/real_sequence_words.sh" "$fabmap" "$data"
 rows() { awk -F, -v lo="$2" -v hi="$3" 'NR > 1 && $1 >= lo && $1 < hi' "$1"; }
 
 for method in full bailout; do
-  "$fabmap" --log-level warn run --model model.fabmap --words seq.words --method "$method" \
+  "$fabmap" --log-level warn run --model model.fabmap --words seq.words --features seq.features --method "$method" \
     --out never-closed.csv --decisions never-closed-decisions.csv
-  "$fabmap" --log-level warn run --model model.fabmap --words seq.words --method "$method" \
+  "$fabmap" --log-level warn run --model model.fabmap --words seq.words --features seq.features --method "$method" \
     --db "db-$method" --stop "$half" --out first.csv
   # A new process; the model comes from the database.
-  "$fabmap" --log-level warn run --words seq.words --method "$method" --db "db-$method" \
+  "$fabmap" --log-level warn run --words seq.words --features seq.features --method "$method" --db "db-$method" \
     --start "$half" --out second.csv --decisions resumed-decisions.csv
   cmp <(rows never-closed.csv 0 "$half") <(rows first.csv 0 "$half") ||
     { echo "$method: first half differs from the never-closed map"; exit 1; }
@@ -34,6 +34,10 @@ for method in full bailout; do
     resumed-decisions.csv | wc -l)
   echo "$method: $n observations, reopened at $half: PDFs identical ($(rows second.csv "$half" "$n" | wc -l) rows, $loops loop closures, $resumedLoops after reopening)"
   [ "$resumedLoops" -gt 0 ] || { echo "no loop closure after reopening: the test proves little"; exit 1; }
+  verified=$(awk -F, -v h="$half" 'NR > 1 && $1 >= h && $3 == "loop-closure" && $9 == 1' \
+    resumed-decisions.csv | wc -l)
+  [ "$verified" = "$resumedLoops" ] ||
+    { echo "$method: $verified of $resumedLoops loop closures after reopening were verified"; exit 1; }
   "$fabmap" --log-level warn db check "db-$method" --replay --method "$method"
 done
 
@@ -42,7 +46,7 @@ done
 "$fabmap" --log-level warn db export db-bailout map.export
 "$fabmap" --log-level warn db import map.export imported
 for db in db-bailout backup imported; do
-  "$fabmap" --log-level warn run --words seq.words --method bailout --db "$db" --robot second \
+  "$fabmap" --log-level warn run --words seq.words --features seq.features --method bailout --db "$db" --robot second \
     --out "second-robot-$db.csv"
 done
 cmp second-robot-db-bailout.csv second-robot-backup.csv || { echo "backup answers differently"; exit 1; }

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <numeric>
+#include <optional>
 #include <random>
 
 #include "fabmap/dense_likelihood.hpp"
@@ -91,6 +92,87 @@ TEST(Filter, RevisitClosesTheLoopAndUpdatesThePlace) {
   EXPECT_EQ(again.decision, Decision::LoopClosure);
   EXPECT_EQ(filter.places().size(), 10u);
   EXPECT_EQ(filter.places().place(2).observations, 2u);
+}
+
+TEST(Filter, AVerifiedLoopClosureNeedsAPassingCheckOnATopCandidate) {
+  World w = makeWorld(3);
+  const ObservationModel model(w.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  FilterParameters p;
+  p.excludeRecent = 3;
+  auto build = [&] {
+    auto filter = std::make_unique<LocationFilter>(model, w.training, p);
+    for (int k = 0; k < 10; ++k)
+      filter->process("robot", w.sequence[k], Association::AlwaysNewPlace);
+    return filter;
+  };
+  std::vector<PlaceId> asked;
+  auto verifierPassing = [&](std::optional<PlaceId> passes) {
+    return CandidateVerifier{3, [&asked, passes](PlaceId place) {
+                               asked.push_back(place);
+                               PairVerification v;
+                               v.correspondences = 40;
+                               v.inliers = passes && *passes == place ? 30 : 9;
+                               v.passed = passes && *passes == place;
+                               return v;
+                             }};
+  };
+  {  // The best candidate fails and so do the next two: a new place, nothing merged.
+    auto filter = build();
+    const auto verifier = verifierPassing(std::nullopt);
+    const FilterResult r = filter->process("robot", w.sequence[2], Association::LoopClosure,
+                                           &verifier);
+    EXPECT_EQ(r.best, 2u);
+    EXPECT_EQ(r.decision, Decision::NewPlace);
+    EXPECT_FALSE(r.verified);
+    ASSERT_EQ(r.verification.size(), 3u);
+    EXPECT_EQ(r.verification[0].place, 2u);  // best posterior first
+    for (std::size_t i = 1; i < r.verification.size(); ++i)
+      EXPECT_LE(r.verification[i].posterior, r.verification[i - 1].posterior);
+    EXPECT_EQ(filter->places().size(), 11u);
+    EXPECT_EQ(filter->places().place(2).observations, 1u);
+  }
+  {  // The best passes: the loop closes on it, as without verification.
+    auto filter = build();
+    asked.clear();
+    const auto verifier = verifierPassing(2u);
+    const FilterResult r = filter->process("robot", w.sequence[2], Association::LoopClosure,
+                                           &verifier);
+    EXPECT_TRUE(r.verified);
+    EXPECT_EQ(r.decision, Decision::LoopClosure);
+    EXPECT_EQ(r.place, 2u);
+    EXPECT_EQ(asked, std::vector<PlaceId>{2u});
+    EXPECT_EQ(filter->places().place(2).observations, 2u);
+  }
+  {  // The second candidate passes: the loop closes there, not on the best.
+    auto filter = build();
+    const FilterResult probe = filter->process("robot", w.sequence[2], Association::LocalizeOnly);
+    PlaceId second = 0;
+    double secondPosterior = -1;
+    for (PlaceId j = 0; j < probe.posterior.size(); ++j)
+      if (j != probe.best && probe.posterior[j] > secondPosterior)
+        second = j, secondPosterior = probe.posterior[j];
+    asked.clear();
+    const auto verifier = verifierPassing(second);
+    const FilterResult r = filter->process("robot", w.sequence[2], Association::LoopClosure,
+                                           &verifier);
+    EXPECT_TRUE(r.verified);
+    EXPECT_EQ(r.candidate, second);
+    EXPECT_EQ(r.place, second);
+    EXPECT_EQ(r.decision, Decision::LoopClosure);
+    EXPECT_EQ(asked.size(), 2u);
+    EXPECT_EQ(filter->places().place(second).observations, 2u);
+  }
+  {  // A new place (the candidates' mass is below the loop threshold): nothing is checked.
+    auto filter = build();
+    asked.clear();
+    const auto verifier = verifierPassing(2u);
+    const FilterResult r =
+        filter->process("robot", w.sequence[15], Association::LoopClosure, &verifier);
+    ASSERT_GT(r.newPlacePosterior, 0.5);
+    EXPECT_TRUE(asked.empty());
+    EXPECT_TRUE(r.verification.empty());
+    EXPECT_EQ(r.decision, Decision::NewPlace);
+  }
 }
 
 TEST(Filter, RecentPlacesAreExcludedAndOtherRobotsCanCloseLoops) {

@@ -31,7 +31,8 @@ class ServiceTest : public ::testing::Test {
     std::ofstream(dir_ / "server.yaml") << "domain: " << kDomain << "\n"
                                         << "model: model.fabmap\n"
                                         << "database: map.db\n"
-                                        << "limits: {max_words: 50, queue_per_robot: 8}\n"
+                                        << "limits: {max_words: 50, max_features: 40, "
+                                           "queue_per_robot: 8}\n"
                                         << "status_period_ms: 100\n";
     server_ = ::fork();
     if (server_ == 0) {
@@ -125,6 +126,27 @@ TEST_F(ServiceTest, MalformedRequestsGetAnErrorReplyAndChangeNothing) {
   expectRefused(request("bad\x01name", 1, z), wire::kBadRobot, "control character");
   expectRefused(request("\xff\xfe", 1, z), wire::kBadRobot, "not valid UTF-8");
 
+  // Features for geometric verification that do not belong to the observation.
+  auto withFeatures = [&](std::uint64_t sequence, std::vector<wire::FeatureMsg> features,
+                          std::uint32_t width = 100, std::uint32_t height = 80) {
+    auto m = request("alpha", sequence, z);
+    m.imageWidth = width;
+    m.imageHeight = height;
+    m.features = std::move(features);
+    return m;
+  };
+  WordId absent = 0;
+  while (std::binary_search(z.begin(), z.end(), absent)) ++absent;
+  expectRefused(withFeatures(1, {{z[0], 100.0f, 10.0f}}), wire::kBadFeatures,
+                "outside the 100 x 80 image");
+  expectRefused(withFeatures(1, {{z[0], 5.0f, -0.5f}}), wire::kBadFeatures, "outside");
+  expectRefused(withFeatures(1, {{400, 5.0f, 5.0f}}), wire::kBadFeatures,
+                "word id 400, out of range");
+  expectRefused(withFeatures(1, {{absent, 5.0f, 5.0f}}), wire::kBadFeatures, "does not hold");
+  expectRefused(withFeatures(1, {{z[0], 5.0f, 5.0f}}, 0, 0), wire::kBadFeatures, "0 x 0");
+  expectRefused(withFeatures(1, std::vector<wire::FeatureMsg>(41, {z[0], 5.0f, 5.0f})),
+                wire::kBadFeatures, "41 features, more than the server's limit of 40");
+
   // Sequence numbers: a repeat gets the stored reply, going back is refused.
   ASSERT_EQ(client().send(request("alpha", 10, world_->observation(0, 1))).status, wire::kOk);
   const wire::ReplyMsg repeat = client().send(request("alpha", 10, world_->observation(0, 1)));
@@ -154,6 +176,13 @@ TEST_F(ServiceTest, MalformedRequestsGetAnErrorReplyAndChangeNothing) {
     std::iota(tooMany.begin(), tooMany.end(), 0);
     EXPECT_THROW(wire::write(writer.get(), request("alpha", 20, tooMany)), dds::DdsError);
   }
+
+  // Well-formed features are taken, stored and said to be verifiable.
+  std::vector<wire::FeatureMsg> features;
+  for (WordId q : z) features.push_back({q, 10.0f + static_cast<float>(q % 50), 20.0f});
+  const wire::ReplyMsg verifiable = client().send(withFeatures(30, features));
+  EXPECT_EQ(verifiable.status, wire::kOk) << verifiable.message;
+  EXPECT_TRUE(verifiable.verifiable);
 
   // After all of that the server serves others as before.
   const wire::ReplyMsg other = client().query(0, world_->observation(1, 0));

@@ -6,6 +6,7 @@
 
 #include "fabmap/lmdb.hpp"
 #include "fabmap/persistent_map.hpp"
+#include "model.pb.h"
 #include "store.pb.h"
 #include "store_support.hpp"
 
@@ -216,6 +217,66 @@ TEST(Store, RefusesAnotherModelANewerSchemaAndMissingDatabases) {
   } catch (const StoreError& e) {
     EXPECT_NE(std::string(e.what()).find("newer than this build"), std::string::npos) << e.what();
   }
+}
+
+TEST(Store, AVersionOneDatabaseIsRefusedUntilUpgradedAndKeepsEveryRecord) {
+  // A version-1 database: its model's vocabulary does not record the feature count.
+  StoreWorld world = storeWorld(9);
+  cv::Mat centers(static_cast<int>(world.model.vocabularySize()), 128, CV_32F);
+  cv::randu(centers, 0.0f, 1.0f);
+  world.model.vocabulary.emplace(FeatureOptions{}, centers, Quantizer::Exact);
+  const auto db = freshFolder("version1");
+  std::vector<StoredObservation> before;
+  {
+    auto map = openMap(db, world.model);
+    feed(world, 0, 12, [&](int robot, std::uint64_t s, const Observation& z) {
+      map->process(kRobots[robot], s, z, Association::LoopClosure);
+    });
+    map->store().forEachObservation([&](const StoredObservation& o) { before.push_back(o); });
+  }
+  proto::Model old;
+  ASSERT_TRUE(old.ParseFromString(serializeModel(world.model)));
+  old.mutable_vocabulary()->clear_max_features();
+  const std::string payload = old.SerializeAsString();
+  proto::StoreInfo info;
+  info.set_schema_version(1);
+  info.set_model_id(fnv1a64(payload.data(), payload.size()));
+  writeRaw(db, "meta", "model", payload, false);
+  writeRaw(db, "meta", "info", info.SerializeAsString(), true);
+
+  try {
+    PlaceStore::open(db);
+    FAIL() << "opened a version-1 database";
+  } catch (const StoreError& e) {
+    EXPECT_NE(std::string(e.what()).find("fabmap db upgrade"), std::string::npos) << e.what();
+  }
+  const std::string done = PlaceStore::upgrade(db);
+  EXPECT_NE(done.find("schema 1 -> 2"), std::string::npos) << done;
+  EXPECT_NE(done.find("1500 features"), std::string::npos) << done;
+  EXPECT_NE(PlaceStore::upgrade(db).find("already has schema version 2"), std::string::npos);
+
+  auto store = PlaceStore::open(db);
+  EXPECT_EQ(store->stats().schemaVersion, kStoreSchemaVersion);
+  ASSERT_TRUE(store->model().vocabulary.has_value());
+  EXPECT_EQ(store->model().vocabulary->features().maxFeatures, 1500);
+  EXPECT_TRUE(store->check().ok());
+  std::vector<StoredObservation> after;
+  store->forEachObservation([&](const StoredObservation& o) { after.push_back(o); });
+  EXPECT_EQ(after, before);  // every observation as it was, none with features
+
+  // It serves on: the old places have no features and cannot be verified, so a query with
+  // features that FAB-MAP matches to one of them makes a new place instead.
+  ModelParameters p = store->model().parameters;
+  PersistentMap map(std::move(store), p);
+  const std::size_t places = map.filter().places().size();
+  ObservationFeatures features{100, 100, {}};
+  const Observation z = world.observation(0, 3);
+  for (WordId q : z) features.features.push_back({q, 50.0f, 50.0f});
+  const MapAnswer a = map.process("gamma", 0, z, Association::LoopClosure, features);
+  EXPECT_TRUE(a.observation.result.verifiable);
+  EXPECT_FALSE(a.observation.result.verified);
+  EXPECT_EQ(a.observation.result.decision, Decision::NewPlace);
+  EXPECT_EQ(map.filter().places().size(), places + 1);
 }
 
 TEST(Store, DamagedRecordIsReportedWithItsKey) {

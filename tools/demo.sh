@@ -20,12 +20,13 @@ domain=42
 server_pid=
 trap '[ -n "$server_pid" ] && kill "$server_pid" 2>/dev/null || true' EXIT
 
-echo "== 1. photographs from Debian's opencv-doc: 31 to train on, 24 for the robots' world"
+echo "== 1. photographs Debian ships (opencv-doc, wallpaper and game packages): 127 to train on,"
+echo "      24 others for the robots' world"
 bash "$root/tools/world-photos.sh" train "$out/train"
 bash "$root/tools/world-photos.sh" world "$out/world"
-echo "== 2. train: SIFT vocabulary (1000 words), Chow-Liu tree, sampling set"
+echo "== 2. train: SIFT vocabulary (5000 words, 500 features per image), Chow-Liu tree, sampling set"
 "$fabmap" --log-level warn train --images "$out/train" --out "$out/model.fabmap" \
-  --vocab-size 1000 --crops 8 --seed 1
+  --crops 8 --seed 1
 echo "== 3. two robots' routes: alpha drives a loop and part of it again; bravo drives the"
 echo "      second half of alpha's loop, then a branch road nobody has seen"
 "$fabmap" make-routes --photos "$out/world" --out "$out/routes"
@@ -86,7 +87,7 @@ if [ -f "$data/samples_GT.bmp" ] && [ "${FABMAP_DEMO_REAL:-1}" != 0 ]; then
   echo "== 8. the real RTAB-Map sample sequence (../shared/data)"
   bash "$root/tools/training-images.sh" "$out/train-all" > /dev/null
   "$fabmap" --log-level warn train --images "$out/train-all" --out "$out/model-all.fabmap" \
-    --vocab-size 1000 --crops 8 --seed 1
+    --crops 8 --seed 1
   for mode in loop-closure new-place; do
     "$fabmap" --log-level warn eval --model "$out/model-all.fabmap" --images "$data" \
       --gt "$data/samples_GT.bmp" --mode "$mode" --report "$out/report-rtabmap-$mode.json" \

@@ -14,8 +14,10 @@ PACKAGES=(
   time  # /usr/bin/time, for tools/bench.sh
   # The interoperability test: a client on eProsima Fast DDS, types from fastddsgen.
   libfastrtps-dev libfastcdr-dev fastddsgen fastdds-tools
-  # Real photographs used to train the vocabulary (disjoint from the test sequence).
-  opencv-doc
+  # Real photographs used to train the vocabulary (disjoint from the test sequence):
+  # opencv-doc, and the packages of the photographs listed in tools/training-photos.txt.
+  opencv-doc mate-backgrounds lomiri-wallpapers-16.04 lxqt-themes palapeli-data scratch
+  sddm-theme-maldives puzzle-jigsaw
   # DDS Security certificates (deploy/security/), loopback captures and the netem test.
   openssl tcpdump iproute2 nftables
   # The sanitizer build and the fuzzers (tools/test.sh): clang with libFuzzer's runtime.

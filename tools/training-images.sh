@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# Collects the training images: real photographs shipped by Debian's opencv-doc package
-# (OpenCV's sample data), none of them from the test sequence. Synthetic pictures (logos,
-# renders, charts, digit sheets, a painting) are left out. Usage: tools/training-images.sh OUTDIR
+# Collects the training images: real photographs shipped by Debian packages, none of them
+# from the test sequence: OpenCV's sample data (opencv-doc; synthetic pictures, logos,
+# renders, charts, digit sheets and a painting left out) and the photographs of wallpaper,
+# theme and game packages listed with their licences in tools/training-photos.txt.
+# tools/setup.sh installs the packages. Usage: tools/training-images.sh OUTDIR
 set -euo pipefail
 out=${1:?usage: training-images.sh OUTDIR}
 src=/usr/share/doc/opencv-doc/examples
@@ -32,4 +34,14 @@ for p in "${photos[@]}"; do
     n=$((n + 1))
   fi
 done
-echo "training-images: $n photographs from opencv-doc in $out"
+m=0
+while read -r path _; do
+  case "$path" in /*) ;; *) continue ;; esac
+  if [ ! -f "$path" ]; then
+    echo "training-images: $path not found: install the packages of tools/training-photos.txt (tools/setup.sh does)" >&2
+    exit 1
+  fi
+  ln -s "$path" "$out/$(echo "${path#/usr/share/}" | tr '/' '_')"
+  m=$((m + 1))
+done < "$(dirname "$0")/training-photos.txt"
+echo "training-images: $n photographs from opencv-doc and $m from other packages in $out"

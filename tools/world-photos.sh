@@ -14,7 +14,7 @@ trap 'rm -rf "$all"' EXIT
 bash "$root/tools/training-images.sh" "$all" > /dev/null
 mkdir -p "$out"
 rm -f "$out"/*
-is_world() { local f; for f in "${world[@]}"; do [[ "$1" == *"$f" ]] && return 0; done; return 1; }
+is_world() { local f; for f in "${world[@]}"; do [[ "$1" == */"$f" ]] && return 0; done; return 1; }
 n=0
 for f in "$all"/*; do
   target=$(readlink -f "$f")

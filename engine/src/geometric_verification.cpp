@@ -2,7 +2,6 @@
 
 #include <fmt/format.h>
 #include <algorithm>
-#include <cstdlib>
 #include <opencv2/calib3d.hpp>
 #include <utility>
 
@@ -43,22 +42,12 @@ void VerificationOptions::validate() const {
 
 namespace {
 
-// (word, position) of the words seen exactly once, sorted by word.
-std::vector<std::pair<WordId, cv::Point2f>> uniqueWords(const ObservationFeatures& f) {
-  std::vector<std::pair<WordId, cv::Point2f>> all;
-  all.reserve(f.features.size());
-  for (const auto& w : f.features) all.emplace_back(w.word, cv::Point2f(w.x, w.y));
-  std::sort(all.begin(), all.end(),
-            [](const auto& a, const auto& b) { return a.first < b.first; });
-  std::vector<std::pair<WordId, cv::Point2f>> unique;
-  unique.reserve(all.size());
-  for (std::size_t i = 0; i < all.size();) {
-    std::size_t j = i + 1;
-    while (j < all.size() && all[j].first == all[i].first) ++j;
-    if (j == i + 1) unique.push_back(all[i]);
-    i = j;
-  }
-  return unique;
+// Features sorted by word.
+std::vector<WordFeature> byWord(const ObservationFeatures& f) {
+  std::vector<WordFeature> all = f.features;
+  std::stable_sort(all.begin(), all.end(),
+                   [](const WordFeature& a, const WordFeature& b) { return a.word < b.word; });
+  return all;
 }
 
 }  // namespace
@@ -67,16 +56,32 @@ PairVerification verifyPair(const ObservationFeatures& query, const ObservationF
                             const VerificationOptions& options) {
   PairVerification result;
   if (!options.enabled() || query.empty() || stored.empty()) return result;
-  const auto a = uniqueWords(query), b = uniqueWords(stored);
+  const auto a = byWord(query), b = byWord(stored);
+  // Tentative correspondences: every pair of features of a word seen at most
+  // options.maxOccurrences times in each image (a word seen more often, on a repeated
+  // texture, says nothing about where).
   std::vector<cv::Point2f> pa, pb;
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> index;  // feature of a, of b
   for (std::size_t i = 0, j = 0; i < a.size() && j < b.size();) {
-    if (a[i].first < b[j].first) {
+    if (a[i].word < b[j].word) {
       ++i;
-    } else if (b[j].first < a[i].first) {
+    } else if (b[j].word < a[i].word) {
       ++j;
     } else {
-      pa.push_back(a[i++].second);
-      pb.push_back(b[j++].second);
+      std::size_t ie = i, je = j;
+      while (ie < a.size() && a[ie].word == a[i].word) ++ie;
+      while (je < b.size() && b[je].word == b[j].word) ++je;
+      if (ie - i <= options.maxOccurrences && je - j <= options.maxOccurrences) {
+        for (std::size_t x = i; x < ie; ++x) {
+          for (std::size_t y = j; y < je; ++y) {
+            pa.emplace_back(a[x].x, a[x].y);
+            pb.emplace_back(b[y].x, b[y].y);
+            index.emplace_back(static_cast<std::uint32_t>(x), static_cast<std::uint32_t>(y));
+          }
+        }
+      }
+      i = ie;
+      j = je;
     }
   }
   result.correspondences = static_cast<std::uint32_t>(pa.size());
@@ -86,8 +91,10 @@ PairVerification verifyPair(const ObservationFeatures& query, const ObservationF
   try {
     cv::Mat model;
     if (options.model == VerificationModel::Fundamental) {
-      static const int method = std::getenv("FM_METHOD") ? std::atoi(std::getenv("FM_METHOD")) : cv::FM_RANSAC;
-      model = cv::findFundamentalMat(pa, pb, method, options.ransacThreshold, 0.999,
+      // Plain RANSAC, not USAC: USAC (with or without its local optimisation) also lifts the
+      // inliers of wrong candidates (measured on the demo's routes: up to 20, against 15 with
+      // RANSAC), which eats the margin below min_inliers; it is ~10x faster, though.
+      model = cv::findFundamentalMat(pa, pb, cv::FM_RANSAC, options.ransacThreshold, 0.999,
                                      options.ransacIterations, mask);
     } else {
       model = cv::findHomography(pa, pb, cv::RANSAC, options.ransacThreshold, mask,
@@ -97,7 +104,16 @@ PairVerification verifyPair(const ObservationFeatures& query, const ObservationF
   } catch (const cv::Exception&) {
     mask.clear();  // degenerate configurations (all points on a line, say): no model
   }
-  result.inliers = static_cast<std::uint32_t>(std::count(mask.begin(), mask.end(), 1));
+  // Inliers are features, not pairs: a feature of a repeated word counts once on each side.
+  std::vector<std::uint8_t> usedA(a.size(), 0), usedB(b.size(), 0);
+  std::uint32_t inA = 0, inB = 0;
+  for (std::size_t k = 0; k < mask.size(); ++k) {
+    if (!mask[k]) continue;
+    inA += !usedA[index[k].first];
+    inB += !usedB[index[k].second];
+    usedA[index[k].first] = usedB[index[k].second] = 1;
+  }
+  result.inliers = std::min(inA, inB);
   result.passed = result.inliers >= options.minInliers;
   return result;
 }

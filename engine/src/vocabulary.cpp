@@ -270,7 +270,22 @@ ImageTrainingResult trainFromImages(const std::vector<std::filesystem::path>& im
       bar.update(i + 1);
     }
   }
-  spdlog::info("{} training images, {} descriptors", images.size(), total);
+  const double perWord = static_cast<double>(total) / options.vocabularySize;
+  spdlog::info("{} training images, {} descriptors: {:.1f} per word of V = {}", images.size(),
+               total, perWord, options.vocabularySize);
+  if (options.minDescriptorsPerWord > 0 && perWord < options.minDescriptorsPerWord) {
+    throw Error(fmt::format(
+        "{} descriptors from {} images make {:.1f} per word for V = {}, fewer than {:g}: such "
+        "words are noise. Train on more images, use a smaller --vocab-size (at most {}), or "
+        "allow it with --min-descriptors-per-word 0",
+        total, images.size(), perWord, options.vocabularySize, options.minDescriptorsPerWord,
+        static_cast<std::size_t>(static_cast<double>(total) / options.minDescriptorsPerWord)));
+  }
+  if (options.minDescriptorsPerWord > 0 && perWord < 3 * options.minDescriptorsPerWord) {
+    spdlog::warn("only {:.1f} training descriptors per word (V = {}): the vocabulary is thin; "
+                 "more training images would make its words more repeatable",
+                 perWord, options.vocabularySize);
+  }
 
   // Descriptors for k-means: all, or a uniform sample.
   std::vector<std::pair<std::uint32_t, std::uint32_t>> refs;  // (image, row)

@@ -8,6 +8,7 @@
 #include <fcntl.h>
 #include <unistd.h>
 
+#include "model.pb.h"
 #include "records.hpp"
 
 namespace fabmap {
@@ -245,6 +246,13 @@ std::unique_ptr<PlaceStore> PlaceStore::open(const fs::path& folder, const Store
   }
   if (info.schema_version() < 1)
     throw StoreError(fmt::format("place database '{}' has no schema version", folder.string()));
+  if (info.schema_version() < kStoreSchemaVersion) {
+    throw StoreError(fmt::format(
+        "place database '{}' has schema version {}, older than this build's {}: upgrade it with "
+        "'fabmap db upgrade {}' (its observations carry no features, so loop closures onto its "
+        "places need verification off)",
+        folder.string(), info.schema_version(), kStoreSchemaVersion, folder.string()));
+  }
   const auto payload = txn.get(store->meta_, kModelKey);
   if (!payload)
     throw StoreError(fmt::format("place database '{}' has no model record", folder.string()));
@@ -265,6 +273,54 @@ std::unique_ptr<PlaceStore> PlaceStore::open(const fs::path& folder, const Store
   txn.abort();
   store->startFlusher();
   return store;
+}
+
+std::string PlaceStore::upgrade(const fs::path& folder, std::uint32_t maxFeatures) {
+  if (!exists(folder))
+    throw StoreError(fmt::format("no place database in '{}' (no data.mdb)", folder.string()));
+  std::unique_ptr<PlaceStore> store(new PlaceStore(folder, StoreOptions{}));
+  store->openTables(false);
+  lmdb::Txn txn(*store->env_, false);
+  const auto infoBytes = txn.get(store->meta_, kInfoKey);
+  if (!infoBytes)
+    throw StoreError(fmt::format("place database '{}' has no info record", folder.string()));
+  proto::StoreInfo info;
+  records::unseal("meta", kInfoKey, *infoBytes, info);
+  const std::uint32_t from = info.schema_version();
+  if (from == kStoreSchemaVersion)
+    return fmt::format("place database '{}' already has schema version {}", folder.string(), from);
+  if (from > kStoreSchemaVersion || from < 1)
+    throw StoreError(fmt::format("place database '{}' has schema version {}: this build upgrades "
+                                 "1 to {} only",
+                                 folder.string(), from, kStoreSchemaVersion));
+  const auto payload = txn.get(store->meta_, kModelKey);
+  if (!payload)
+    throw StoreError(fmt::format("place database '{}' has no model record", folder.string()));
+  if (fnv1a64(payload->data(), payload->size()) != info.model_id())
+    throw StoreError(fmt::format("place database '{}': the model record is damaged",
+                                 folder.string()));
+  proto::Model model;
+  if (!model.ParseFromArray(payload->data(), static_cast<int>(payload->size())))
+    throw StoreError(fmt::format("place database '{}': the model record does not parse",
+                                 folder.string()));
+  std::string what = fmt::format("place database '{}': schema {} -> {}", folder.string(), from,
+                                 kStoreSchemaVersion);
+  if (model.has_vocabulary() && !model.vocabulary().has_max_features()) {
+    model.mutable_vocabulary()->set_max_features(maxFeatures);
+    what += fmt::format(", the model's vocabulary records {} features per image", maxFeatures);
+  }
+  const std::string upgraded = model.SerializeAsString();
+  parseModel(upgraded, fmt::format("upgraded model of '{}'", folder.string()));  // must load
+  const std::uint64_t id = fnv1a64(upgraded.data(), upgraded.size());
+  what += fmt::format(", model id {} -> {} (clients fetch the new vocabulary id from the server)",
+                      formatModelId(info.model_id()), formatModelId(id));
+  info.set_schema_version(kStoreSchemaVersion);
+  info.set_model_id(id);
+  txn.put(store->meta_, kModelKey, upgraded);
+  txn.put(store->meta_, kInfoKey, records::seal(info));
+  txn.commit();
+  return what + "; observations stored before carry no features: their places cannot be "
+                "verified (open with verification off to close loops onto them)";
 }
 
 void PlaceStore::startFlusher() {

@@ -95,6 +95,13 @@ extern "C" int LLVMFuzzerInitialize(int*, char***) {
     m.mode = i == 3 ? wire::kLocalizeOnly : wire::kLocalizeAndAdd;
     m.words = w.observation(i % 2, static_cast<std::uint64_t>(i));
     seed("observation-" + std::to_string(i), m);
+    // The same with features (geometric verification): a word and a position per feature.
+    m.sequence += 100;
+    m.imageWidth = 640;
+    m.imageHeight = 480;
+    for (std::size_t k = 0; k < m.words.size(); ++k)
+      m.features.push_back({m.words[k], static_cast<float>(k % 640), static_cast<float>(k % 480)});
+    seed("observation-features-" + std::to_string(i), m);
   }
   wire::ObservationMsg empty;
   empty.robot = "r";
@@ -120,7 +127,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   h.answered += reply.status == wire::kOk;
   if (reply.robot != request->robot.substr(0, wire::kMaxName) ||
       reply.sequence != request->sequence || reply.status < wire::kOk ||
-      reply.status >= wire::kInternal || reply.message.size() > wire::kMaxMessage)
+      reply.status == wire::kInternal || reply.status > wire::kBadFeatures ||
+      reply.message.size() > wire::kMaxMessage)
     __builtin_trap();
   if (reply.status == wire::kOk && !reply.repeated && request->mode == wire::kLocalizeAndAdd &&
       ++h.accepted >= kRestartEvery)

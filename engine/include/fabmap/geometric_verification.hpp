@@ -26,12 +26,17 @@ struct VerificationOptions {
   // Inliers a candidate needs. A fundamental matrix has 7 degrees of freedom: RANSAC fits 8-10
   // inliers to random correspondences easily, so the bar must be well above that.
   std::uint32_t minInliers = 20;
-  // Candidates tried, best posterior first, when the best fails.
-  std::uint32_t top = 5;
+  // Candidates tried, best posterior first, when the best fails. FAB-MAP ranks the right
+  // place first for most revisits; the next ones are mostly its temporal neighbours.
+  std::uint32_t top = 3;
   // RANSAC inlier distance in pixels of the images the features come from (640 px on the
   // longer side by default), and its iteration cap.
   double ransacThreshold = 3.0;
   int ransacIterations = 2000;
+  // Correspondences come from words seen at most this often in each image (every pair of
+  // their features); 1 = words seen exactly once. 2 doubles the correct candidates' inliers
+  // on real images and adds one or two to wrong ones' (docs/RESULTS.md).
+  std::uint32_t maxOccurrences = 2;
   // Stored observations of one candidate place tried, newest first.
   std::uint32_t observationsPerPlace = 4;
 
@@ -40,15 +45,16 @@ struct VerificationOptions {
 };
 
 struct PairVerification {
-  std::uint32_t correspondences = 0;  // words seen exactly once in each image
+  std::uint32_t correspondences = 0;  // tentative pairs (see maxOccurrences)
   std::uint32_t inliers = 0;
   bool passed = false;
   bool operator==(const PairVerification&) const = default;
 };
 
-// Correspondences are the words that occur exactly once in each image (a repeated word has no
-// unique partner); fewer than the model's minimal set, or than options.minInliers, fail
-// without RANSAC. Deterministic (fixed RANSAC seed).
+// Correspondences pair the features of each word seen in both images at most
+// options.maxOccurrences times in each; fewer than the model's minimal set, or than
+// options.minInliers, fail without RANSAC. Inliers are counted as features (a feature in
+// several inlying pairs counts once). Deterministic (fixed RANSAC seed).
 PairVerification verifyPair(const ObservationFeatures& query, const ObservationFeatures& stored,
                             const VerificationOptions& options);
 

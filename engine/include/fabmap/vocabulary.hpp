@@ -32,7 +32,7 @@ std::string toString(Quantizer quantizer);
 
 struct FeatureOptions {
   FeatureType type = FeatureType::Sift;
-  int maxFeatures = 1500;  // strongest features kept per image (0 = all)
+  int maxFeatures = 500;  // strongest features kept per image (0 = all)
   int maxImageSize = 640;  // longer side is scaled down to this first (0 = keep)
 };
 
@@ -104,6 +104,10 @@ struct ImageTrainingOptions {
   int cropsPerImage = 0;
   // Descriptors used for k-means, sampled uniformly when there are more (0 = all).
   std::size_t maxDescriptors = 200000;
+  // Training refuses fewer descriptors per word than this (0 = any): k-means on one or two
+  // descriptors per centre makes words that no later image reproduces. Below three times it,
+  // training warns.
+  double minDescriptorsPerWord = 10;
 };
 
 struct ImageTrainingResult {
@@ -113,7 +117,7 @@ struct ImageTrainingResult {
 };
 
 // Builds a vocabulary from training images and quantizes them. Throws Error on unreadable
-// images or too few features for the requested vocabulary size.
+// images or too few descriptors per word (minDescriptorsPerWord) for the vocabulary size.
 ImageTrainingResult trainFromImages(const std::vector<std::filesystem::path>& images,
                                     const ImageTrainingOptions& options);
 

@@ -16,7 +16,7 @@
 //            loop_threshold: 0.99, exclude_recent: 10, new_place: sampling, samples: 0,
 //            samples_seed: 1}
 //   bailout: {epsilon: 1e-5, margin: 15, bound: auto, order: information-gain}
-//   verification: {model: fundamental, min_inliers: 20, top: 5, ransac_threshold: 3}
+//   verification: {model: fundamental, min_inliers: 20, top: 3, ransac_threshold: 3}
 // Every key is optional but `database`; absent filter keys keep the model's values. An
 // unknown key, a value of the wrong type or out of range is an Error naming the file and key.
 

@@ -158,6 +158,14 @@ class PlaceStore {
                                           std::optional<std::uint64_t> expectedModelId = {});
   static bool exists(const std::filesystem::path& folder);
 
+  // Takes a database of an older schema to this build's, in one transaction (all or
+  // nothing). From 1 to 2: the stored model gains its feature count, `maxFeatures` (1500, the
+  // count every image of a version-1 map was quantized with whatever the training used), so
+  // its id changes; observations stored before carry no features, and their places cannot
+  // be verified geometrically. Returns what it did, for the log; throws StoreError for a
+  // newer or damaged database.
+  static std::string upgrade(const std::filesystem::path& folder, std::uint32_t maxFeatures = 1500);
+
   ~PlaceStore();
   PlaceStore(const PlaceStore&) = delete;
   PlaceStore& operator=(const PlaceStore&) = delete;

@@ -1,0 +1,200 @@
+// Geometric verification on real photographs (Debian's opencv-doc, which tools/setup.sh
+// installs): two warped views of one photograph pass, unrelated photographs fail; features
+// that do not belong to their observation are refused.
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <random>
+
+#include "fabmap/geometric_verification.hpp"
+#include "fabmap/vocabulary.hpp"
+
+namespace fabmap {
+namespace {
+
+namespace fs = std::filesystem;
+const fs::path kPhotos = "/usr/share/doc/opencv-doc/examples/data";
+
+cv::Mat grey(const std::string& name) {
+  return cv::imread((kPhotos / name).string(), cv::IMREAD_GRAYSCALE);
+}
+
+// A view of `image` as a robot's camera would see it again: perspective warp, relighting,
+// noise (as fabmap make-routes does).
+cv::Mat warpedView(const cv::Mat& image, std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<float> jitter(-0.08f, 0.08f);
+  const float w = static_cast<float>(image.cols), h = static_cast<float>(image.rows);
+  const cv::Point2f from[] = {{0, 0}, {w, 0}, {w, h}, {0, h}};
+  cv::Point2f to[4];
+  for (int i = 0; i < 4; ++i) to[i] = from[i] + cv::Point2f(jitter(rng) * w, jitter(rng) * h);
+  cv::Mat view;
+  cv::warpPerspective(image, view, cv::getPerspectiveTransform(from, to), image.size(),
+                      cv::INTER_LINEAR, cv::BORDER_REFLECT);
+  view.convertTo(view, -1, 0.8 + 0.4 * std::uniform_real_distribution<double>(0, 1)(rng), 10);
+  cv::Mat noise(view.size(), CV_8UC1);
+  cv::randn(noise, 0, 4);
+  cv::add(view, noise, view);
+  return view;
+}
+
+class VerificationTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    if (!fs::exists(kPhotos / "building.jpg")) return;
+    // A vocabulary from photographs other than the ones verified below.
+    std::vector<fs::path> training;
+    for (const char* name :
+         {"aero1.jpg", "aero3.jpg", "baboon.jpg", "fruits.jpg", "messi5.jpg", "home.jpg",
+          "leuvenA.jpg", "leuvenB.jpg", "board.jpg", "stuff.jpg", "apple.jpg", "orange.jpg",
+          "HappyFish.jpg", "ela_original.jpg", "smarties.png", "basketball1.png", "graf3.png",
+          "left02.jpg", "left03.jpg", "left04.jpg", "left05.jpg", "left06.jpg", "left07.jpg",
+          "chicky_512.png", "rubberwhale1.png", "licenseplate_motion.jpg", "text_motion.jpg"})
+      if (fs::exists(kPhotos / name)) training.push_back(kPhotos / name);
+    ImageTrainingOptions o;
+    // Correspondences are words seen once in each image: V must be well above the features
+    // per image (here 1,000 words for 500 features).
+    o.vocabularySize = 1000;
+    o.features.maxFeatures = 500;
+    vocabulary_ = new Vocabulary(trainFromImages(training, o).vocabulary);
+  }
+  static void TearDownTestSuite() { delete vocabulary_; }
+  void SetUp() override {
+    if (vocabulary_ == nullptr) GTEST_SKIP() << kPhotos << " not found: install opencv-doc";
+  }
+  static Vocabulary* vocabulary_;
+};
+Vocabulary* VerificationTest::vocabulary_ = nullptr;
+
+TEST_F(VerificationTest, AcceptsTwoWarpedViewsOfOnePhotograph) {
+  for (const char* name : {"building.jpg", "graf1.png", "box_in_scene.png"}) {
+    const cv::Mat photo = grey(name);
+    const auto a = vocabulary_->describeImage(warpedView(photo, 1));
+    const auto b = vocabulary_->describeImage(warpedView(photo, 2));
+    for (auto model : {VerificationModel::Fundamental, VerificationModel::Homography}) {
+      VerificationOptions o;
+      o.model = model;
+      const PairVerification v = verifyPair(a.features, b.features, o);
+      EXPECT_TRUE(v.passed) << name << " " << toString(model) << ": " << v.inliers << " of "
+                            << v.correspondences;
+      EXPECT_GE(v.inliers, o.minInliers);
+      EXPECT_LE(v.inliers, v.correspondences);
+    }
+  }
+}
+
+TEST_F(VerificationTest, RejectsUnrelatedPhotographs) {
+  const char* names[] = {"building.jpg", "graf1.png", "box_in_scene.png", "butterfly.jpg",
+                         "left01.jpg", "squirrel_cls.jpg"};
+  for (const char* x : names) {
+    for (const char* y : names) {
+      if (std::string(x) >= y) continue;
+      const auto a = vocabulary_->describeImage(grey(x));
+      const auto b = vocabulary_->describeImage(grey(y));
+      VerificationOptions o;
+      const PairVerification v = verifyPair(a.features, b.features, o);
+      EXPECT_FALSE(v.passed) << x << " vs " << y << ": " << v.inliers << " of "
+                             << v.correspondences;
+    }
+  }
+}
+
+TEST_F(VerificationTest, FeaturesFollowTheModelsSettingsAndBelongToTheirWords) {
+  FeatureOptions f = vocabulary_->features();
+  EXPECT_EQ(f.maxFeatures, 500);
+  const cv::Mat photo = grey("building.jpg");
+  const auto d = vocabulary_->describeImage(photo);
+  EXPECT_LE(d.features.features.size(), 500u);
+  EXPECT_GT(d.features.features.size(), 100u);
+  EXPECT_EQ(d.words, vocabulary_->wordsOfImage(photo));
+  EXPECT_LE(std::max(d.features.width, d.features.height), 640u);
+  EXPECT_NO_THROW(validateFeatures(d.features, d.words, vocabulary_->size(), 500, "test"));
+  EXPECT_THROW(validateFeatures(d.features, d.words, vocabulary_->size(), 100, "test"), Error);
+}
+
+TEST(Verification, MalformedFeaturesAreRefused) {
+  const Observation z = {3, 7, 9};
+  ObservationFeatures f{100, 80, {{3, 10, 10}, {7, 99.5f, 79.5f}, {9, 0, 0}}};
+  EXPECT_NO_THROW(validateFeatures(f, z, 10, 0, "f"));
+  auto refused = [&](ObservationFeatures g, const std::string& text) {
+    try {
+      validateFeatures(g, z, 10, 3, "f");
+      ADD_FAILURE() << "accepted: " << text;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << e.what();
+    }
+  };
+  auto g = f;
+  g.features[1].x = 100;  // on the right edge: outside
+  refused(g, "outside the 100 x 80 image");
+  g = f;
+  g.features[0].y = -1;
+  refused(g, "outside");
+  g = f;
+  g.features[2].x = std::numeric_limits<float>::quiet_NaN();
+  refused(g, "outside");
+  g = f;
+  g.features[0].word = 12;
+  refused(g, "word id 12, out of range");
+  g = f;
+  g.features[0].word = 4;  // < V but not among the observation's words
+  refused(g, "does not hold");
+  g = f;
+  g.features.push_back({3, 1, 1});
+  refused(g, "4 features, at most 3");
+  g = f;
+  g.width = 0;
+  refused(g, "0 x 80");
+  EXPECT_NO_THROW(validateFeatures(ObservationFeatures{}, z, 10, 3, "f"));  // none: fine
+}
+
+TEST(Verification, PlaceFeaturesTryTheNewestObservationsAndKeepTheBest) {
+  // Two views of a synthetic scene: 60 points seen from two camera positions (a homography
+  // of a plane), each point its own word; plus an unrelated observation.
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<float> u(10, 500);
+  ObservationFeatures a{640, 480, {}}, b{640, 480, {}}, unrelated{640, 480, {}};
+  for (WordId q = 0; q < 60; ++q) {
+    const float x = u(rng), y = u(rng) * 0.9f;
+    a.features.push_back({q, x, y});
+    b.features.push_back({q, 0.9f * x + 0.05f * y + 20, 0.95f * y - 0.02f * x + 10});
+    unrelated.features.push_back({q, u(rng), u(rng) * 0.9f});
+  }
+  VerificationOptions o;
+  EXPECT_TRUE(verifyPair(a, b, o).passed);
+  EXPECT_EQ(verifyPair(a, b, o).correspondences, 60u);
+  EXPECT_FALSE(verifyPair(a, unrelated, o).passed);
+  EXPECT_FALSE(verifyPair(a, ObservationFeatures{}, o).passed);
+  o.model = VerificationModel::Off;
+  EXPECT_FALSE(verifyPair(a, b, o).passed);
+  o.model = VerificationModel::Fundamental;
+
+  PlaceFeatures places;
+  places.add(0, b);
+  places.add(0, unrelated);  // newest
+  places.add(2, ObservationFeatures{});
+  EXPECT_TRUE(places.verify(a, 0, o).passed);  // the older one passes
+  o.observationsPerPlace = 1;                  // only the newest: fails
+  EXPECT_FALSE(places.verify(a, 0, o).passed);
+  EXPECT_FALSE(places.verify(a, 1, o).passed);  // a place with nothing stored
+  EXPECT_FALSE(places.verify(a, 2, o).passed);  // stored without features
+  EXPECT_FALSE(places.verify(a, 7, o).passed);  // beyond the map
+
+  // A word seen twice in an image pairs with both (by default), or with neither when only
+  // words seen once count; a word seen three times pairs with nothing.
+  auto doubled = b;
+  doubled.features.push_back({0, 5, 5});
+  VerificationOptions once;
+  once.maxOccurrences = 1;
+  EXPECT_EQ(verifyPair(a, doubled, once).correspondences, 59u);
+  EXPECT_EQ(verifyPair(a, doubled, VerificationOptions{}).correspondences, 61u);
+  doubled.features.push_back({0, 7, 7});
+  EXPECT_EQ(verifyPair(a, doubled, VerificationOptions{}).correspondences, 59u);
+  EXPECT_TRUE(verifyPair(a, doubled, VerificationOptions{}).passed);
+}
+
+}  // namespace
+}  // namespace fabmap
