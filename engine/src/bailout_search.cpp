@@ -327,9 +327,13 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     for (auto& st : state) {
       std::size_t keep = 0;
       for (PlaceId i : st.aliveList) {
-        if (st.partial[i] + groupSum[st.group[i]] < cut) {
+        const double value = st.partial[i] + groupSum[st.group[i]];
+        if (value < cut) {
           st.alive[i] = 0;
           discardedFeatures += static_cast<double>(k + 1);
+          const double gap = value - leader + delta;
+          double& sum = result.statistics.discardedLogGap;
+          sum = sum > gap ? sum + std::log1p(std::exp(gap - sum)) : gap + std::log1p(std::exp(sum - gap));
         } else {
           st.aliveList[keep++] = i;
         }

@@ -412,12 +412,12 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
       top = std::max(top, logPosterior[j]);
       if (j != r.best) rivalTop = std::max(rivalTop, logPosterior[j]);
     }
-    double bound = -inf;  // the discarded hypotheses of the bail-out, at their e^-C bound
+    // The discarded hypotheses of the bail-out, each at the bound on its gap to the leader
+    // when it was discarded (below e^-C of the leader, usually far below).
+    double bound = -inf;
     if (parameters_.method == LikelihoodMethod::Bailout &&
         r.statistics.hypotheses > r.statistics.survivors) {
-      const double discarded =
-          static_cast<double>(r.statistics.hypotheses - r.statistics.survivors);
-      bound = top - parameters_.bailout.margin + std::log(discarded);
+      bound = top + r.statistics.discardedLogGap;
       rivalTop = std::max(rivalTop, bound);
     }
     if (!std::isfinite(rivalTop)) {

@@ -80,6 +80,11 @@ struct SearchStatistics {
   std::size_t activeWords = 0;
   bool raced = false;  // false: the race could not pay for itself, the exact path ran
   double milliseconds = 0.0;
+  // ln of the sum over discarded hypotheses of exp(g_i), g_i the bound on its final gap to
+  // the leader when it was discarded (its score then, minus the leader's, plus Delta; below
+  // -C): with probability 1 - epsilon each, the discarded hypotheses hold at most
+  // exp(discardedLogGap) times the final leader's mass. -inf when none was discarded.
+  double discardedLogGap = -std::numeric_limits<double>::infinity();
 };
 
 struct SearchResult {

@@ -104,8 +104,9 @@ struct FilterResult {
   PlaceId best = 0;             // the eligible place with the highest posterior
   double bestPosterior = 0.0;
   // ln p(best) / (1 - p(best)), computed in log space: it keeps ranking queries where the
-  // posterior rounds to 1. With the bail-out each discarded hypothesis counts at its bound,
-  // e^-C of the leader (ALGORITHM.md section 7), instead of 0.
+  // posterior rounds to 1. With the bail-out each discarded hypothesis counts at the bound on
+  // its gap to the leader when it was discarded (below e^-C; SearchStatistics::
+  // discardedLogGap), instead of 0.
   double bestLogOdds = -std::numeric_limits<double>::infinity();
   Decision decision = Decision::None;
   PlaceId place = 0;  // the place created or updated by the decision
