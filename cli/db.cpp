@@ -133,9 +133,10 @@ void addDbCommand(CLI::App& app) {
   auto* upgrade = db->add_subcommand(
       "upgrade", "take a database of an older schema to this build's, in place (one transaction)");
   upgrade->add_option("DB", *path, "database folder")->required();
-  upgrade->add_option("--max-features", *maxFeatures,
-                      "schema 1: the feature count its images were quantized with (1500: what "
-                      "every command used then, whatever the training used)")
+  upgrade
+      ->add_option("--max-features", *maxFeatures,
+                   "schema 1: the feature count its images were quantized with (1500: what "
+                   "every command used then, whatever the training used)")
       ->capture_default_str();
   upgrade->callback([path, maxFeatures] {
     verifyReadable(*path);

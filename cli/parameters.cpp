@@ -35,7 +35,8 @@ void ParameterOptions::addTo(CLI::App& c) {
                 "geometric verification of loop closures: fundamental, homography or off "
                 "[fundamental]")
       ->check(CLI::IsMember({"fundamental", "homography", "off"}));
-  g->add_option("--min-inliers", minInliers, "verification: RANSAC inliers a loop closure needs [20]");
+  g->add_option("--min-inliers", minInliers,
+                "verification: RANSAC inliers a loop closure needs [20]");
   g->add_option("--verify-top", verifyTop,
                 "verification: candidates tried, best posterior first [3]");
   g->add_option("--ransac-threshold", ransacThreshold,

@@ -23,7 +23,7 @@ namespace {
 
 struct RunOptions {
   std::string model, images, words, features, out, decisions, mode = "loop-closure",
-      robot = "robot";
+                                                              robot = "robot";
   std::size_t top = 0;
   // Two traversals: the first N images build the map (in --mode), the others only localize
   // (as another robot, so nothing of the first traversal is excluded as recent).
@@ -53,7 +53,7 @@ struct SequenceRun {
   std::vector<QueryRecord> queries;
   std::vector<std::vector<std::size_t>> placeImages;  // images folded into each place
   std::vector<double> updateMs;
-  std::vector<double> checkMs;  // each geometric check (in-memory runs)
+  std::vector<double> checkMs;         // each geometric check (in-memory runs)
   std::shared_ptr<PersistentMap> map;  // with --db
   std::size_t first = 0;               // sequence index of queries[0] (--start)
 };
@@ -140,9 +140,9 @@ void runFilter(const RunOptions& o, SequenceRun& run) {
                             o.referenceCount, n));
   spdlog::info("running observations {}..{} of {}, mode {}{}, new place by {}, verification {}{}",
                o.start, stop, n, toString(buildMode),
-               o.referenceCount ? fmt::format(" for the first {}, then localize only",
-                                              o.referenceCount)
-                                : "",
+               o.referenceCount
+                   ? fmt::format(" for the first {}, then localize only", o.referenceCount)
+                   : "",
                toString(run.parameters.filter.newPlace), toString(verification.model),
                run.map ? fmt::format(", map in '{}'", o.db) : "");
   const std::string queryRobot = o.robot + "-query";
@@ -162,16 +162,15 @@ void runFilter(const RunOptions& o, SequenceRun& run) {
       repeated = a.repeated;
       r = repeated ? storedResult(a.observation.result) : std::move(*a.result);
     } else {
-      CandidateVerifier verifier{verification.top, [&](PlaceId place) {
-                                   const auto t0 = std::chrono::steady_clock::now();
-                                   PairVerification v =
-                                       placeFeatures.verify(features, place, verification);
-                                   run.checkMs.push_back(
-                                       std::chrono::duration<double, std::milli>(
-                                           std::chrono::steady_clock::now() - t0)
-                                           .count());
-                                   return v;
-                                 }};
+      CandidateVerifier verifier{
+          verification.top, [&](PlaceId place) {
+            const auto t0 = std::chrono::steady_clock::now();
+            PairVerification v = placeFeatures.verify(features, place, verification);
+            run.checkMs.push_back(
+                std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
+                    .count());
+            return v;
+          }};
       r = filter->process(robot, run.sequence.observations[k], mode,
                           verifiable ? &verifier : nullptr);
       if (r.decision != Decision::None) placeFeatures.add(r.place, features);
@@ -183,13 +182,13 @@ void runFilter(const RunOptions& o, SequenceRun& run) {
       auto& images = run.placeImages[r.place];
       if (!repeated) images.push_back(k);
       if (r.decision == Decision::LoopClosure && !repeated) {
-        spdlog::info("{}: loop closure with place {} (image {}), p = {:.4f}{}",
-                     run.sequence.names[k], r.place,
-                     images.front() < n ? run.sequence.names[images.front()] : "?",
-                     r.posterior[r.place],
-                     r.verified ? fmt::format(", verified with {} inliers",
-                                              r.verification.back().check.inliers)
-                                : "");
+        spdlog::info(
+            "{}: loop closure with place {} (image {}), p = {:.4f}{}", run.sequence.names[k],
+            r.place, images.front() < n ? run.sequence.names[images.front()] : "?",
+            r.posterior[r.place],
+            r.verified
+                ? fmt::format(", verified with {} inliers", r.verification.back().check.inliers)
+                : "");
       }
     }
     run.updateMs.push_back(ms);
@@ -328,9 +327,8 @@ Score scoreRun(const SequenceRun& run, const GroundTruth& gt, const RunOptions& 
       std::partial_sort(top.begin(), top.begin() + static_cast<std::ptrdiff_t>(keep), top.end(),
                         [&](PlaceId a, PlaceId b) { return r.posterior[a] > r.posterior[b]; });
       top.resize(keep);
-      at5 += q.correct || std::any_of(top.begin(), top.end(), [&](PlaceId j) {
-               return m.placeMatches(run, k, j);
-             });
+      at5 += q.correct || std::any_of(top.begin(), top.end(),
+                                      [&](PlaceId j) { return m.placeMatches(run, k, j); });
     }
     outcomes.push_back(q);
   }
@@ -345,7 +343,9 @@ Score scoreRun(const SequenceRun& run, const GroundTruth& gt, const RunOptions& 
   return score;
 }
 
-std::string percent(double x) { return fmt::format("{:.1f}%", 100 * x); }
+std::string percent(double x) {
+  return fmt::format("{:.1f}%", 100 * x);
+}
 
 void evaluate(const RunOptions& o, SequenceRun& run) {
   const std::size_t n = run.queries.size();
@@ -381,8 +381,8 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
     spdlog::info(
         "{}: recall at 100% precision {}, recall@1 {}, {} loop closures ({} false), mean update "
         "{:.3f} ms, {} places",
-        o.compare, percent(other->pr.recallAt100Precision), percent(other->recallAt1),
-        other->loops, other->falseLoops, other->meanMs, second.placeImages.size());
+        o.compare, percent(other->pr.recallAt100Precision), percent(other->recallAt1), other->loops,
+        other->falseLoops, other->meanMs, second.placeImages.size());
   }
 
   if (!o.report.empty()) {
@@ -487,9 +487,9 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
           "\"verified\": {}, \"checked\": {}, \"inliers\": {}, \"correspondences\": {}, "
           "\"correct\": {}, \"has_true_match\": {}, \"decision\": \"{}\"}}",
           k > first ? "," : "", k, jsonString(run.sequence.names[k]),
-          r.hasBest ? std::to_string(candidate) : "null", q.posterior, r.verified ? "true" : "false",
-          r.verification.size(), inliers, correspondences, q.correct ? "true" : "false",
-          q.hasTrueMatch ? "true" : "false", toString(r.decision));
+          r.hasBest ? std::to_string(candidate) : "null", q.posterior,
+          r.verified ? "true" : "false", r.verification.size(), inliers, correspondences,
+          q.correct ? "true" : "false", q.hasTrueMatch ? "true" : "false", toString(r.decision));
     }
     out.print("\n  ]\n}}\n");
   }

@@ -112,11 +112,12 @@ void stream(const StreamOptions& o) {
                    r.bestPosterior, r.newPlaceProbability);
     }
     if (out) {
-      out->print("{},{},{},{},{},{},{},{},{},{},{:.3f},{:.3f},{:.3f},{},{},{},{},\"{}\"\n", k, names[k],
-                 wire::statusName(r.status), decision, r.place, r.placeCreator,
+      out->print("{},{},{},{},{},{},{},{},{},{},{:.3f},{:.3f},{:.3f},{},{},{},{},\"{}\"\n", k,
+                 names[k], wire::statusName(r.status), decision, r.place, r.placeCreator,
                  r.hasBest ? std::to_string(r.bestPlace) : "", r.bestPosterior,
                  r.newPlaceProbability, r.repeated ? 1 : 0, rtt, r.serverMs, r.computeMs,
-                 r.mapPlaces, image.features.features.size(), r.verified ? 1 : 0, inliers, r.message);
+                 r.mapPlaces, image.features.features.size(), r.verified ? 1 : 0, inliers,
+                 r.message);
     }
   }
   spdlog::info("robot '{}': {} observations sent, {} loop closures, {} errors, {} resends", o.robot,

@@ -119,8 +119,8 @@ TEST(Filter, AVerifiedLoopClosureNeedsAPassingCheckOnATopCandidate) {
   {  // The best candidate fails and so do the next two: a new place, nothing merged.
     auto filter = build();
     const auto verifier = verifierPassing(std::nullopt);
-    const FilterResult r = filter->process("robot", w.sequence[2], Association::LoopClosure,
-                                           &verifier);
+    const FilterResult r =
+        filter->process("robot", w.sequence[2], Association::LoopClosure, &verifier);
     EXPECT_EQ(r.best, 2u);
     EXPECT_EQ(r.decision, Decision::NewPlace);
     EXPECT_FALSE(r.verified);
@@ -135,8 +135,8 @@ TEST(Filter, AVerifiedLoopClosureNeedsAPassingCheckOnATopCandidate) {
     auto filter = build();
     asked.clear();
     const auto verifier = verifierPassing(2u);
-    const FilterResult r = filter->process("robot", w.sequence[2], Association::LoopClosure,
-                                           &verifier);
+    const FilterResult r =
+        filter->process("robot", w.sequence[2], Association::LoopClosure, &verifier);
     EXPECT_TRUE(r.verified);
     EXPECT_EQ(r.decision, Decision::LoopClosure);
     EXPECT_EQ(r.place, 2u);
@@ -153,8 +153,8 @@ TEST(Filter, AVerifiedLoopClosureNeedsAPassingCheckOnATopCandidate) {
         second = j, secondPosterior = probe.posterior[j];
     asked.clear();
     const auto verifier = verifierPassing(second);
-    const FilterResult r = filter->process("robot", w.sequence[2], Association::LoopClosure,
-                                           &verifier);
+    const FilterResult r =
+        filter->process("robot", w.sequence[2], Association::LoopClosure, &verifier);
     EXPECT_TRUE(r.verified);
     EXPECT_EQ(r.candidate, second);
     EXPECT_EQ(r.place, second);

@@ -196,7 +196,8 @@ TEST(SoakTest, KilledServerLosesAndDuplicatesNothing) {
                           store->model().parameters);
   std::size_t answersDiffer = 0;
   for (const StoredObservation& o : history) {
-    const MapAnswer a = reference.process(o.robot, o.sequence, o.words, o.mode, o.features, o.stampNs);
+    const MapAnswer a =
+        reference.process(o.robot, o.sequence, o.words, o.mode, o.features, o.stampNs);
     answersDiffer += a.observation.result.decision != o.result.decision ||
                      a.observation.result.place != o.result.place ||
                      a.observation.result.top != o.result.top;

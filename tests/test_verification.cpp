@@ -47,12 +47,20 @@ class VerificationTest : public ::testing::Test {
     if (!fs::exists(kPhotos / "building.jpg")) return;
     // A vocabulary from photographs other than the ones verified below.
     std::vector<fs::path> training;
-    for (const char* name :
-         {"aero1.jpg", "aero3.jpg", "baboon.jpg", "fruits.jpg", "messi5.jpg", "home.jpg",
-          "leuvenA.jpg", "leuvenB.jpg", "board.jpg", "stuff.jpg", "apple.jpg", "orange.jpg",
-          "HappyFish.jpg", "ela_original.jpg", "smarties.png", "basketball1.png", "graf3.png",
-          "left02.jpg", "left03.jpg", "left04.jpg", "left05.jpg", "left06.jpg", "left07.jpg",
-          "chicky_512.png", "rubberwhale1.png", "licenseplate_motion.jpg", "text_motion.jpg"})
+    for (const char* name : {"aero1.jpg",        "aero3.jpg",
+                             "baboon.jpg",       "fruits.jpg",
+                             "messi5.jpg",       "home.jpg",
+                             "leuvenA.jpg",      "leuvenB.jpg",
+                             "board.jpg",        "stuff.jpg",
+                             "apple.jpg",        "orange.jpg",
+                             "HappyFish.jpg",    "ela_original.jpg",
+                             "smarties.png",     "basketball1.png",
+                             "graf3.png",        "left02.jpg",
+                             "left03.jpg",       "left04.jpg",
+                             "left05.jpg",       "left06.jpg",
+                             "left07.jpg",       "chicky_512.png",
+                             "rubberwhale1.png", "licenseplate_motion.jpg",
+                             "text_motion.jpg"})
       if (fs::exists(kPhotos / name)) training.push_back(kPhotos / name);
     ImageTrainingOptions o;
     // Correspondences are words seen once in each image: V must be well above the features
@@ -87,8 +95,8 @@ TEST_F(VerificationTest, AcceptsTwoWarpedViewsOfOnePhotograph) {
 }
 
 TEST_F(VerificationTest, RejectsUnrelatedPhotographs) {
-  const char* names[] = {"building.jpg", "graf1.png", "box_in_scene.png", "butterfly.jpg",
-                         "left01.jpg", "squirrel_cls.jpg"};
+  const char* names[] = {"building.jpg",  "graf1.png",  "box_in_scene.png",
+                         "butterfly.jpg", "left01.jpg", "squirrel_cls.jpg"};
   for (const char* x : names) {
     for (const char* y : names) {
       if (std::string(x) >= y) continue;

@@ -193,9 +193,9 @@ wire::ReplyMsg MapClient::query(std::uint64_t sequence, Observation words, std::
 wire::ReplyMsg MapClient::query(std::uint64_t sequence, const Vocabulary::ImageWords& image,
                                 std::uint8_t mode, std::uint64_t stampNs) {
   if (options_.localizeOnly && mode != wire::kLocalizeOnly)
-    throw Error(fmt::format(
-        "client '{}' was opened for localize-only queries: it cannot add to the map",
-        options_.robot));
+    throw Error(
+        fmt::format("client '{}' was opened for localize-only queries: it cannot add to the map",
+                    options_.robot));
   wire::ObservationMsg m;
   m.robot = options_.robot;
   m.sequence = sequence;

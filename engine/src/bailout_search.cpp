@@ -333,7 +333,8 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
           discardedFeatures += static_cast<double>(k + 1);
           const double gap = value - leader + delta;
           double& sum = result.statistics.discardedLogGap;
-          sum = sum > gap ? sum + std::log1p(std::exp(gap - sum)) : gap + std::log1p(std::exp(sum - gap));
+          sum = sum > gap ? sum + std::log1p(std::exp(gap - sum))
+                          : gap + std::log1p(std::exp(sum - gap));
         } else {
           st.aliveList[keep++] = i;
         }

@@ -28,7 +28,8 @@ PrEvaluation evaluatePrecisionRecall(const std::vector<QueryOutcome>& outcomes) 
     const double t = detections[i]->score;
     const bool verified = detections[i]->verified;
     const std::size_t tpBefore = tp;
-    for (; i < detections.size() && detections[i]->score == t && detections[i]->verified == verified;
+    for (;
+         i < detections.size() && detections[i]->score == t && detections[i]->verified == verified;
          ++i)
       (detections[i]->correct ? tp : fp) += 1;
     const double precision = static_cast<double>(tp) / static_cast<double>(tp + fp);

@@ -11,8 +11,8 @@ VerificationModel parseVerificationModel(const std::string& name) {
   if (name == "fundamental") return VerificationModel::Fundamental;
   if (name == "homography") return VerificationModel::Homography;
   if (name == "off") return VerificationModel::Off;
-  throw Error(fmt::format("unknown verification '{}' (expected fundamental, homography or off)",
-                          name));
+  throw Error(
+      fmt::format("unknown verification '{}' (expected fundamental, homography or off)", name));
 }
 
 std::string toString(VerificationModel model) {

@@ -43,7 +43,8 @@ bool isGroundTruthPicture(const std::filesystem::path& file) {
   std::transform(stem.begin(), stem.end(), stem.begin(),
                  [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
   const auto endsWith = [&](std::string_view tail) {
-    return stem.size() >= tail.size() && stem.compare(stem.size() - tail.size(), tail.size(), tail) == 0;
+    return stem.size() >= tail.size() &&
+           stem.compare(stem.size() - tail.size(), tail.size(), tail) == 0;
   };
   return endsWith("_gt") || endsWith("groundtruth") || endsWith("ground_truth") ||
          endsWith("ground-truth");

@@ -436,10 +436,10 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
   if (verifier != nullptr && verifier->check && r.hasBest) verify(*verifier, r);
 
   if (!changesMap) return r;
-  const bool closes = verifier != nullptr && verifier->check
-                          ? r.verified
-                          : r.hasBest && r.bestPosterior > 0.0 &&
-                                r.bestPosterior >= parameters_.loopThreshold;
+  const bool closes =
+      verifier != nullptr && verifier->check
+          ? r.verified
+          : r.hasBest && r.bestPosterior > 0.0 && r.bestPosterior >= parameters_.loopThreshold;
   if (mode == Association::LoopClosure && closes) {
     r.decision = Decision::LoopClosure;
     r.place = r.candidate;

@@ -29,14 +29,15 @@ void validateFeatures(const ObservationFeatures& f, const Observation& z,
   }
   constexpr std::uint32_t kMaxSide = 65536;
   if (f.width == 0 || f.height == 0 || f.width > kMaxSide || f.height > kMaxSide) {
-    throw Error(fmt::format("{}: features in an image of {} x {} pixels (each side 1..{})",
-                            context, f.width, f.height, kMaxSide));
+    throw Error(fmt::format("{}: features in an image of {} x {} pixels (each side 1..{})", context,
+                            f.width, f.height, kMaxSide));
   }
   for (std::size_t i = 0; i < f.features.size(); ++i) {
     const WordFeature& w = f.features[i];
     if (w.word >= vocabularySize) {
-      throw Error(fmt::format("{}: feature {} has word id {}, out of range (vocabulary has {} words)",
-                              context, i, w.word, vocabularySize));
+      throw Error(
+          fmt::format("{}: feature {} has word id {}, out of range (vocabulary has {} words)",
+                      context, i, w.word, vocabularySize));
     }
     // Written as a negation so that NaN positions fail too.
     if (!(w.x >= 0.0f && w.x < static_cast<float>(f.width) && w.y >= 0.0f &&

@@ -56,9 +56,8 @@ ImageFeatures extractFeatures(const cv::Mat& grey, const FeatureOptions& options
     // Strongest first, stable so that equal responses keep the detector's order.
     std::vector<int> order(keypoints.size());
     std::iota(order.begin(), order.end(), 0);
-    std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
-      return keypoints[a].response > keypoints[b].response;
-    });
+    std::stable_sort(order.begin(), order.end(),
+                     [&](int a, int b) { return keypoints[a].response > keypoints[b].response; });
     order.resize(static_cast<std::size_t>(options.maxFeatures));
     std::sort(order.begin(), order.end());
     std::vector<cv::KeyPoint> kept;
@@ -282,9 +281,10 @@ ImageTrainingResult trainFromImages(const std::vector<std::filesystem::path>& im
         static_cast<std::size_t>(static_cast<double>(total) / options.minDescriptorsPerWord)));
   }
   if (options.minDescriptorsPerWord > 0 && perWord < 3 * options.minDescriptorsPerWord) {
-    spdlog::warn("only {:.1f} training descriptors per word (V = {}): the vocabulary is thin; "
-                 "more training images would make its words more repeatable",
-                 perWord, options.vocabularySize);
+    spdlog::warn(
+        "only {:.1f} training descriptors per word (V = {}): the vocabulary is thin; "
+        "more training images would make its words more repeatable",
+        perWord, options.vocabularySize);
   }
 
   // Descriptors for k-means: all, or a uniform sample.

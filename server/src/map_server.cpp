@@ -86,8 +86,7 @@ wire::ReplyMsg okReply(const MapAnswer& a, std::size_t mapPlaces) {
   r.verifiable = s.verifiable;
   r.verified = s.verified;
   for (const auto& v : s.verification)
-    r.verification.push_back(
-        {v.place, v.check.correspondences, v.check.inliers, v.check.passed});
+    r.verification.push_back({v.place, v.check.correspondences, v.check.inliers, v.check.passed});
   return r;
 }
 
@@ -185,8 +184,7 @@ wire::ReplyMsg MapServer::handle(const wire::ObservationMsg& m, dds::TopicKind t
   const Association mode =
       m.mode == wire::kLocalizeOnly ? Association::LocalizeOnly : Association::LoopClosure;
   try {
-    const MapAnswer a =
-        map_->process(m.robot, m.sequence, m.words, mode, featuresOf(m), m.stampNs);
+    const MapAnswer a = map_->process(m.robot, m.sequence, m.words, mode, featuresOf(m), m.stampNs);
     counters_.repeats += a.repeated;
     return okReply(a, map_->filter().places().size());
   } catch (const StoreError& e) {

@@ -104,11 +104,10 @@ namespace {
 
 ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
   const Reader r(file);
-  r.allowOnly(
-      root, "",
-      {"domain", "partition", "name", "model", "database", "durability", "batch_interval_ms",
-       "status_period_ms", "top_places", "limits", "detector", "filter", "bailout",
-       "verification"});
+  r.allowOnly(root, "",
+              {"domain", "partition", "name", "model", "database", "durability",
+               "batch_interval_ms", "status_period_ms", "top_places", "limits", "detector",
+               "filter", "bailout", "verification"});
   ServerConfig c;
   const fs::path base = fs::absolute(file).parent_path();
   auto path = [&](const std::string& value) {

@@ -44,10 +44,9 @@ CheckReport replayStore(const PlaceStore& store, const ModelParameters& paramete
           fmt::format("{} has history index {}, expected {}", where, o.index, i));
       break;
     }
-    const CandidateVerifier verifier{parameters.verification.top, [&](PlaceId place) {
-                                       return features.verify(o.features, place,
-                                                              parameters.verification);
-                                     }};
+    const CandidateVerifier verifier{
+        parameters.verification.top,
+        [&](PlaceId place) { return features.verify(o.features, place, parameters.verification); }};
     const bool verifiable = parameters.verification.enabled() && !o.features.empty();
     const FilterResult r =
         filter.process(o.robot, o.words, o.mode, verifiable ? &verifier : nullptr);
@@ -120,7 +119,8 @@ void PersistentMap::load() {
       spdlog::warn(
           "{} of {} stored observations have no features (sent without, or stored before "
           "schema 2): their places cannot be verified, so loop closures onto them need "
-          "verification off (--verify off, or verify: off in the server's filter settings)",
+          "verification off (--verify off, or verification: {{model: off}} in the server's "
+          "configuration)",
           stored - withFeatures, stored);
     }
   }

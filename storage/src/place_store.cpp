@@ -290,19 +290,20 @@ std::string PlaceStore::upgrade(const fs::path& folder, std::uint32_t maxFeature
   if (from == kStoreSchemaVersion)
     return fmt::format("place database '{}' already has schema version {}", folder.string(), from);
   if (from > kStoreSchemaVersion || from < 1)
-    throw StoreError(fmt::format("place database '{}' has schema version {}: this build upgrades "
-                                 "1 to {} only",
-                                 folder.string(), from, kStoreSchemaVersion));
+    throw StoreError(
+        fmt::format("place database '{}' has schema version {}: this build upgrades "
+                    "1 to {} only",
+                    folder.string(), from, kStoreSchemaVersion));
   const auto payload = txn.get(store->meta_, kModelKey);
   if (!payload)
     throw StoreError(fmt::format("place database '{}' has no model record", folder.string()));
   if (fnv1a64(payload->data(), payload->size()) != info.model_id())
-    throw StoreError(fmt::format("place database '{}': the model record is damaged",
-                                 folder.string()));
+    throw StoreError(
+        fmt::format("place database '{}': the model record is damaged", folder.string()));
   proto::Model model;
   if (!model.ParseFromArray(payload->data(), static_cast<int>(payload->size())))
-    throw StoreError(fmt::format("place database '{}': the model record does not parse",
-                                 folder.string()));
+    throw StoreError(
+        fmt::format("place database '{}': the model record does not parse", folder.string()));
   std::string what = fmt::format("place database '{}': schema {} -> {}", folder.string(), from,
                                  kStoreSchemaVersion);
   if (model.has_vocabulary() && !model.vocabulary().has_max_features()) {
@@ -319,8 +320,9 @@ std::string PlaceStore::upgrade(const fs::path& folder, std::uint32_t maxFeature
   txn.put(store->meta_, kModelKey, upgraded);
   txn.put(store->meta_, kInfoKey, records::seal(info));
   txn.commit();
-  return what + "; observations stored before carry no features: their places cannot be "
-                "verified (open with verification off to close loops onto them)";
+  return what +
+         "; observations stored before carry no features: their places cannot be "
+         "verified (open with verification off to close loops onto them)";
 }
 
 void PlaceStore::startFlusher() {

@@ -248,7 +248,8 @@ StoredObservation fromProto(const proto::ObservationRecord& r, std::uint32_t voc
                              f.y_size()));
     o.features.width = f.width();
     o.features.height = f.height();
-    for (int i = 0; i < f.words_size(); ++i) o.features.features.push_back({f.words(i), f.x(i), f.y(i)});
+    for (int i = 0; i < f.words_size(); ++i)
+      o.features.features.push_back({f.words(i), f.x(i), f.y(i)});
     try {
       validateFeatures(o.features, o.words, vocabularySize, 0, "features");
     } catch (const Error& e) {

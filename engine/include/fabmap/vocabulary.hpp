@@ -32,7 +32,7 @@ std::string toString(Quantizer quantizer);
 
 struct FeatureOptions {
   FeatureType type = FeatureType::Sift;
-  int maxFeatures = 500;  // strongest features kept per image (0 = all)
+  int maxFeatures = 500;   // strongest features kept per image (0 = all)
   int maxImageSize = 640;  // longer side is scaled down to this first (0 = keep)
 };
 
