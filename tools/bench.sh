@@ -39,3 +39,9 @@ CYCLONEDDS_URI="file://$root/deploy/cyclonedds-loopback.xml" \
   "$fabmap" --log-level warn bench-service --places 10000 --robots 1,4,16 --seconds 20 \
   --dir "$root/out/bench-service"
 rm -rf "$root/out/bench-service"
+
+echo "== The same with features on the wire (geometric verification of every loop closure)"
+CYCLONEDDS_URI="file://$root/deploy/cyclonedds-loopback.xml" \
+  "$fabmap" --log-level warn bench-service --places 10000 --robots 1,4,16 --seconds 20 \
+  --features --dir "$root/out/bench-service"
+rm -rf "$root/out/bench-service"
