@@ -138,9 +138,11 @@ void addDbCommand(CLI::App& app) {
                    "schema 1: the feature count its images were quantized with (1500: what "
                    "every command used then, whatever the training used)")
       ->capture_default_str();
+  // No child-process read first (verifyReadable opens the database, which refuses an older
+  // schema by design): the upgrade reads and writes the meta records only, and checks them.
   upgrade->callback([path, maxFeatures] {
-    verifyReadable(*path);
     spdlog::info("{}", PlaceStore::upgrade(*path, *maxFeatures));
+    spdlog::info("check it with: fabmap db check {}", *path);
   });
 
   auto target = std::make_shared<std::string>();

@@ -269,7 +269,10 @@ struct Matcher {
   const GroundTruth& gt;
   std::size_t referenceCount, tolerance;
 
-  std::size_t limit(std::size_t k) const { return referenceCount ? referenceCount : k; }
+  // Images a query may be matched to: those before it (and of the reference traversal).
+  std::size_t limit(std::size_t k) const {
+    return referenceCount ? std::min(k, referenceCount) : k;
+  }
   bool isQuery(std::size_t k) const { return k >= referenceCount; }
   bool hasTrueMatch(std::size_t k) const {
     for (std::size_t j = 0; j < limit(k); ++j)
@@ -280,7 +283,7 @@ struct Matcher {
   bool matches(std::size_t k, std::size_t j) const {
     if (j >= limit(k)) return false;
     const std::size_t lo = j > tolerance ? j - tolerance : 0;
-    const std::size_t hi = std::min(limit(k), j + tolerance + 1);
+    const std::size_t hi = std::min(limit(k), j + std::min(tolerance, limit(k)) + 1);
     for (std::size_t i = lo; i < hi; ++i)
       if (gt.same(k, i)) return true;
     return false;

@@ -173,21 +173,9 @@ wire::ReplyMsg MapClient::send(const wire::ObservationMsg& request) {
 
 wire::ReplyMsg MapClient::query(std::uint64_t sequence, Observation words, std::uint8_t mode,
                                 std::uint64_t stampNs) {
-  if (options_.localizeOnly && mode != wire::kLocalizeOnly)
-    throw Error(
-        fmt::format("client '{}' was opened for localize-only queries: it cannot add "
-                    "to the map",
-                    options_.robot));
-  std::sort(words.begin(), words.end());
-  words.erase(std::unique(words.begin(), words.end()), words.end());
-  wire::ObservationMsg m;
-  m.robot = options_.robot;
-  m.sequence = sequence;
-  m.vocabularyId = vocabularyId();
-  m.mode = mode;
-  m.stampNs = stampNs;
-  m.words = std::move(words);
-  return send(m);
+  Vocabulary::ImageWords image;
+  image.words = std::move(words);
+  return query(sequence, image, mode, stampNs);
 }
 
 wire::ReplyMsg MapClient::query(std::uint64_t sequence, const Vocabulary::ImageWords& image,
@@ -203,6 +191,8 @@ wire::ReplyMsg MapClient::query(std::uint64_t sequence, const Vocabulary::ImageW
   m.mode = mode;
   m.stampNs = stampNs;
   m.words = image.words;
+  std::sort(m.words.begin(), m.words.end());
+  m.words.erase(std::unique(m.words.begin(), m.words.end()), m.words.end());
   if (!image.features.empty()) {
     m.imageWidth = image.features.width;
     m.imageHeight = image.features.height;

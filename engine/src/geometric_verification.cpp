@@ -31,13 +31,17 @@ void VerificationOptions::validate() const {
   if (!enabled()) return;
   if (minInliers < 8 || minInliers > 100000)
     throw Error(fmt::format("min inliers {} is outside 8..100000", minInliers));
-  if (top < 1 || top > 100) throw Error(fmt::format("verify top {} is outside 1..100", top));
+  // 32: the checks a reply can carry (Reply.checks).
+  if (top < 1 || top > 32) throw Error(fmt::format("verify top {} is outside 1..32", top));
   if (!(ransacThreshold > 0.0 && ransacThreshold <= 100.0))
     throw Error(fmt::format("RANSAC threshold {} px is outside (0, 100]", ransacThreshold));
   if (ransacIterations < 10 || ransacIterations > 1000000)
     throw Error(fmt::format("RANSAC iterations {} are outside 10..1000000", ransacIterations));
-  if (observationsPerPlace < 1)
-    throw Error("verification needs at least one observation per place");
+  if (observationsPerPlace < 1 || observationsPerPlace > PlaceFeatures::kKept)
+    throw Error(fmt::format("observations per place {} is outside 1..{}", observationsPerPlace,
+                            PlaceFeatures::kKept));
+  if (maxOccurrences < 1 || maxOccurrences > 4)
+    throw Error(fmt::format("max occurrences {} is outside 1..4", maxOccurrences));
 }
 
 namespace {
@@ -120,7 +124,10 @@ PairVerification verifyPair(const ObservationFeatures& query, const ObservationF
 
 void PlaceFeatures::add(PlaceId place, ObservationFeatures features) {
   if (place >= places_.size()) places_.resize(static_cast<std::size_t>(place) + 1);
-  places_[place].push_back(std::move(features));
+  if (features.empty()) return;  // nothing to verify against
+  auto& stored = places_[place];
+  stored.push_back(std::move(features));
+  if (stored.size() > kKept) stored.erase(stored.begin());
 }
 
 PairVerification PlaceFeatures::verify(const ObservationFeatures& query, PlaceId place,
@@ -131,7 +138,6 @@ PairVerification PlaceFeatures::verify(const ObservationFeatures& query, PlaceId
   std::uint32_t tried = 0;
   for (auto it = stored.rbegin(); it != stored.rend() && tried < options.observationsPerPlace;
        ++it) {
-    if (it->empty()) continue;
     ++tried;
     const PairVerification v = verifyPair(query, *it, options);
     if (v.inliers > best.inliers ||

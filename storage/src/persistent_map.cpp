@@ -106,6 +106,11 @@ void PersistentMap::load() {
   if (parameters_.verification.enabled()) {
     std::vector<std::tuple<std::uint64_t, PlaceId, ObservationFeatures>> history;
     store_->forEachObservation([&](const StoredObservation& o) {
+      if (o.result.place >= created.size())
+        throw StoreError(fmt::format(
+            "place database '{}': observation (robot '{}', sequence {}) "
+            "names place {}, but the map has {}",
+            store_->path().string(), o.robot, o.sequence, o.result.place, created.size()));
       history.emplace_back(o.index, o.result.place, o.features);
     });
     std::sort(history.begin(), history.end(),

@@ -34,10 +34,11 @@ class GroundTruth {
 // rows when `images` > 0.
 GroundTruth loadGroundTruth(const std::filesystem::path& path, std::size_t images = 0);
 
-// One query's outcome: the best earlier place and whether it shows the query's place.
+// One query's outcome: its candidate place (the verified one, else the best earlier place)
+// and whether it shows the query's place.
 struct QueryOutcome {
   bool hasCandidate = false;  // an earlier place was eligible
-  double posterior = 0.0;     // of the best earlier place
+  double posterior = 0.0;     // of the candidate (the verified place, else the best)
   bool correct = false;       // ground truth marks it (any image of it) as the same place
   bool hasTrueMatch = false;  // the query has a true match among earlier images
   // Ranks the queries for the curve: verified loop closures above every unverified candidate,

@@ -26,8 +26,8 @@ struct VerificationOptions {
   // Inliers a candidate needs. A fundamental matrix has 7 degrees of freedom: RANSAC fits 8-10
   // inliers to random correspondences easily, so the bar must be well above that.
   std::uint32_t minInliers = 20;
-  // Candidates tried, best posterior first, when the best fails. FAB-MAP ranks the right
-  // place first for most revisits; the next ones are mostly its temporal neighbours.
+  // Candidates tried, best posterior first, when the best fails (1..32). FAB-MAP ranks the
+  // right place first for most revisits; the next ones are mostly its temporal neighbours.
   std::uint32_t top = 3;
   // RANSAC inlier distance in pixels of the images the features come from (640 px on the
   // longer side by default), and its iteration cap.
@@ -37,7 +37,8 @@ struct VerificationOptions {
   // their features); 1 = words seen exactly once. 2 doubles the correct candidates' inliers
   // on real images and adds one or two to wrong ones' (docs/RESULTS.md).
   std::uint32_t maxOccurrences = 2;
-  // Stored observations of one candidate place tried, newest first.
+  // Stored observations (with features) of one candidate place tried, newest first
+  // (1..PlaceFeatures::kKept).
   std::uint32_t observationsPerPlace = 4;
 
   bool enabled() const { return model != VerificationModel::Off; }
@@ -54,7 +55,7 @@ struct PairVerification {
 // Correspondences pair the features of each word seen in both images at most
 // options.maxOccurrences times in each; fewer than the model's minimal set, or than
 // options.minInliers, fail without RANSAC. Inliers are counted as features (a feature in
-// several inlying pairs counts once). Deterministic (fixed RANSAC seed).
+// several inlying pairs counts once). Deterministic (OpenCV's RANSAC has a fixed seed).
 PairVerification verifyPair(const ObservationFeatures& query, const ObservationFeatures& stored,
                             const VerificationOptions& options);
 
@@ -62,8 +63,12 @@ PairVerification verifyPair(const ObservationFeatures& query, const ObservationF
 // against them: what run/eval and the map server hold beside the filter.
 class PlaceFeatures {
  public:
+  // The newest observations with features kept per place: all a check can read.
+  static constexpr std::uint32_t kKept = 16;
+
   // Appends the features of an observation folded into `place` (ids are the filter's; a place
-  // with no features yet is created on first use). Empty features are kept as "unverifiable".
+  // with no features yet is created on first use). Empty features add nothing (a place with
+  // none cannot be verified); beyond kKept the oldest are dropped.
   void add(PlaceId place, ObservationFeatures features);
   // Verifies `query` against the newest options.observationsPerPlace observations of `place`
   // that have features; the one with the most inliers is reported.

@@ -37,7 +37,8 @@ LikelihoodMethod parseLikelihoodMethod(const std::string& name);  // "dense" | "
 std::string toString(LikelihoodMethod method);
 
 enum class Association {
-  LoopClosure,     // update the best place when its posterior >= loopThreshold, else add
+  LoopClosure,     // update the best place when its posterior >= loopThreshold (with a
+                   // verifier: the first top candidate that passes), else add
   AlwaysNewPlace,  // score, then add the observation as a new place (openFABMAP's tools)
   LocalizeOnly,    // score only: neither the map nor the robot's state changes
 };
@@ -57,7 +58,8 @@ struct FilterParameters {
   // (half to the place made just before it by the same robot, half to the one made just
   // after), the rest stays (anchor's neighbour bias: 0.5).
   double neighbourBias = 0.5;
-  // Data association: a loop closes when the best place's posterior is at least this, in (0, 1].
+  // Data association: a loop closes when the best place's posterior is at least this, in
+  // (0, 1]; with a verifier this gates the top candidates' summed posterior.
   double loopThreshold = 0.99;
   // Places a robot made or updated in its last `excludeRecent` observations cannot close a
   // loop for it: consecutive images look alike without being a revisit.

@@ -10,7 +10,7 @@
 //   batch_interval_ms: 100
 //   status_period_ms: 1000
 //   top_places: 10             # places per reply, at most 32
-//   limits: {max_words: 8192, max_features: 8192, queue_per_robot: 64}
+//   limits: {max_words: 8192, max_features: 2048, queue_per_robot: 64}
 //   detector: {p_true_positive: 0.39, p_false_positive: 0}
 //   filter: {method: bailout, p_new: 0.9, motion_weight: 0.5, neighbour_bias: 0.5,
 //            loop_threshold: 0.99, exclude_recent: 10, new_place: sampling, samples: 0,
@@ -42,7 +42,9 @@ struct ServerConfig {
   std::chrono::milliseconds statusPeriod{1000};
   std::size_t topPlaces = 10;
   std::uint32_t maxWords = 8192;
-  std::uint32_t maxFeatures = 8192;  // per observation
+  // Per observation. Real clients send the vocabulary's feature count (500 by default); the
+  // limit bounds what one request can make the geometric check cost.
+  std::uint32_t maxFeatures = 2048;
   std::size_t queuePerRobot = 64;
   ParameterOverrides parameters;
 };
