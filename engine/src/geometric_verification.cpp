@@ -2,6 +2,10 @@
 
 #include <fmt/format.h>
 #include <algorithm>
+#include <array>
+#include <cmath>
+#include <numeric>
+#include <random>
 #include <opencv2/calib3d.hpp>
 #include <utility>
 
@@ -54,6 +58,215 @@ std::vector<WordFeature> byWord(const ObservationFeatures& f) {
   return all;
 }
 
+
+// --- The fundamental-matrix RANSAC (Hartley & Zisserman, Multiple View Geometry, 11.1.2 and
+// 11.6): 7-point minimal samples on Hartley-normalised points, inliers by the larger of the
+// two point-to-epipolar-line distances (what OpenCV's FM_RANSAC measures), adaptive
+// iterations at 99.9% confidence. Written here rather than called from OpenCV because a check
+// only needs to know whether some model explains min_inliers features: it stops at the first
+// that does, which is what a passing check costs; OpenCV's runs on to the best model.
+
+using Mat3 = std::array<double, 9>;  // row-major
+
+double det3(const Mat3& m) {
+  return m[0] * (m[4] * m[8] - m[5] * m[7]) - m[1] * (m[3] * m[8] - m[5] * m[6]) +
+         m[2] * (m[3] * m[7] - m[4] * m[6]);
+}
+
+// Real roots of a x^3 + b x^2 + c x + d (a may vanish: then the quadratic or linear case).
+int realCubicRoots(double a, double b, double c, double d, double roots[3]) {
+  constexpr double kTiny = 1e-14;
+  const double scale = std::max({std::abs(a), std::abs(b), std::abs(c), std::abs(d)});
+  if (scale == 0.0) return 0;
+  if (std::abs(a) <= kTiny * scale) {
+    if (std::abs(b) <= kTiny * scale) {
+      if (std::abs(c) <= kTiny * scale) return 0;
+      roots[0] = -d / c;
+      return 1;
+    }
+    const double disc = c * c - 4 * b * d;
+    if (disc < 0) return 0;
+    const double r = std::sqrt(disc);
+    roots[0] = (-c + r) / (2 * b);
+    roots[1] = (-c - r) / (2 * b);
+    return 2;
+  }
+  // Depressed cubic t^3 + p t + q with x = t - b / 3a.
+  const double B = b / a, C = c / a, D = d / a;
+  const double p = C - B * B / 3, q = 2 * B * B * B / 27 - B * C / 3 + D;
+  const double shift = -B / 3;
+  const double disc = q * q / 4 + p * p * p / 27;
+  if (disc > 0) {
+    const double r = std::sqrt(disc);
+    roots[0] = std::cbrt(-q / 2 + r) + std::cbrt(-q / 2 - r) + shift;
+    return 1;
+  }
+  if (p == 0) {
+    roots[0] = shift;
+    return 1;
+  }
+  const double m = 2 * std::sqrt(-p / 3);
+  const double theta = std::acos(std::clamp(3 * q / (p * m), -1.0, 1.0)) / 3;
+  for (int k = 0; k < 3; ++k) roots[k] = m * std::cos(theta - 2 * M_PI * k / 3) + shift;
+  return 3;
+}
+
+// The two-dimensional null space of the 7 x 9 system of a 7-point sample, by Gaussian
+// elimination with full pivoting; false when the sample is degenerate (rank < 7).
+bool nullSpace7x9(std::array<std::array<double, 9>, 7> a, Mat3& f1, Mat3& f2) {
+  std::array<int, 9> col{};
+  std::iota(col.begin(), col.end(), 0);
+  for (int r = 0; r < 7; ++r) {
+    int pr = r, pc = r;
+    double best = 0.0;
+    for (int i = r; i < 7; ++i)
+      for (int j = r; j < 9; ++j)
+        if (std::abs(a[i][col[j]]) > best) best = std::abs(a[i][col[j]]), pr = i, pc = j;
+    if (best < 1e-12) return false;
+    std::swap(a[r], a[pr]);
+    std::swap(col[r], col[pc]);
+    const double pivot = a[r][col[r]];
+    for (int j = 0; j < 9; ++j) a[r][j] /= pivot;
+    for (int i = 0; i < 7; ++i) {
+      if (i == r) continue;
+      const double factor = a[i][col[r]];
+      if (factor == 0.0) continue;
+      for (int j = 0; j < 9; ++j) a[i][j] -= factor * a[r][j];
+    }
+  }
+  // Reduced form: x_col[r] = -sum over the free columns col[7], col[8].
+  for (int k = 0; k < 2; ++k) {
+    Mat3& f = k == 0 ? f1 : f2;
+    f.fill(0.0);
+    f[col[7 + k]] = 1.0;
+    for (int r = 0; r < 7; ++r) f[col[r]] = -a[r][col[7 + k]];
+  }
+  return true;
+}
+
+// Up to three fundamental matrices through 7 normalised correspondences (x2^T F x1 = 0).
+int sevenPoint(const cv::Point2d* x1, const cv::Point2d* x2, Mat3 out[3]) {
+  std::array<std::array<double, 9>, 7> a{};
+  for (int i = 0; i < 7; ++i) {
+    const double u1 = x1[i].x, v1 = x1[i].y, u2 = x2[i].x, v2 = x2[i].y;
+    a[i] = {u2 * u1, u2 * v1, u2, v2 * u1, v2 * v1, v2, u1, v1, 1.0};
+  }
+  Mat3 f1, f2;
+  if (!nullSpace7x9(a, f1, f2)) return 0;
+  // det(l f1 + (1 - l) f2) = c3 l^3 + c2 l^2 + c1 l + c0, from its values at -1, 0, 1, 2.
+  auto detAt = [&](double l) {
+    Mat3 m;
+    for (int k = 0; k < 9; ++k) m[k] = l * f1[k] + (1 - l) * f2[k];
+    return det3(m);
+  };
+  const double d0 = detAt(0), d1 = detAt(1), dm = detAt(-1), d2 = detAt(2);
+  const double c0 = d0;
+  const double c2 = (d1 + dm) / 2 - d0;
+  const double c3 = (d2 - 2 * d1 + d0 - 2 * c2) / 6;  // from d(2) = 8c3 + 4c2 + 2c1 + c0
+  const double c1 = d1 - c0 - c2 - c3;
+  double roots[3];
+  const int n = realCubicRoots(c3, c2, c1, c0, roots);
+  for (int k = 0; k < n; ++k)
+    for (int j = 0; j < 9; ++j) out[k][j] = roots[k] * f1[j] + (1 - roots[k]) * f2[j];
+  return n;
+}
+
+// Hartley normalisation: centroid to the origin, mean distance sqrt(2). x' = s (x - c).
+struct Normalisation {
+  double s = 1, cx = 0, cy = 0;
+};
+Normalisation normalise(const std::vector<cv::Point2f>& p, std::vector<cv::Point2d>& out) {
+  Normalisation t;
+  for (const auto& q : p) t.cx += q.x, t.cy += q.y;
+  t.cx /= static_cast<double>(p.size());
+  t.cy /= static_cast<double>(p.size());
+  double mean = 0;
+  for (const auto& q : p) mean += std::hypot(q.x - t.cx, q.y - t.cy);
+  mean /= static_cast<double>(p.size());
+  t.s = mean > 0 ? std::sqrt(2.0) / mean : 1.0;
+  out.resize(p.size());
+  for (std::size_t i = 0; i < p.size(); ++i) out[i] = {t.s * (p[i].x - t.cx), t.s * (p[i].y - t.cy)};
+  return t;
+}
+
+// F in pixel coordinates from F' of normalised ones: F = T2^T F' T1.
+Mat3 denormalise(const Mat3& f, const Normalisation& t1, const Normalisation& t2) {
+  auto T = [](const Normalisation& t) {
+    return Mat3{t.s, 0, -t.s * t.cx, 0, t.s, -t.s * t.cy, 0, 0, 1};
+  };
+  const Mat3 a = T(t1), b = T(t2);
+  Mat3 fa{}, out{};
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j)
+      for (int k = 0; k < 3; ++k) fa[3 * i + j] += f[3 * i + k] * a[3 * k + j];
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j)
+      for (int k = 0; k < 3; ++k) out[3 * i + j] += b[3 * k + i] * fa[3 * k + j];
+  return out;
+}
+
+// Whether x2 lies within `threshold` pixels of F x1's line and x1 of F^T x2's.
+bool epipolarInlier(const Mat3& f, const cv::Point2f& x1, const cv::Point2f& x2,
+                    double threshold2) {
+  const double a = f[0] * x1.x + f[1] * x1.y + f[2];
+  const double b = f[3] * x1.x + f[4] * x1.y + f[5];
+  const double c = f[6] * x1.x + f[7] * x1.y + f[8];
+  const double d = x2.x * a + x2.y * b + c;  // x2^T F x1
+  if (d * d > threshold2 * (a * a + b * b)) return false;
+  const double a2 = f[0] * x2.x + f[3] * x2.y + f[6];
+  const double b2 = f[1] * x2.x + f[4] * x2.y + f[7];
+  return d * d <= threshold2 * (a2 * a2 + b2 * b2);
+}
+
+// The RANSAC itself: fills `mask` with the inliers of the first model whose inliers, counted
+// by `features`, reach `needed`, or of the best model when none does.
+template <typename FeatureCount>
+void fundamentalRansac(const std::vector<cv::Point2f>& pa, const std::vector<cv::Point2f>& pb,
+                       double threshold, int maxIterations, std::uint32_t needed,
+                       FeatureCount features, std::vector<std::uint8_t>& mask) {
+  const std::size_t n = pa.size();
+  std::vector<cv::Point2d> na, nb;
+  const Normalisation ta = normalise(pa, na), tb = normalise(pb, nb);
+  const double threshold2 = threshold * threshold;
+  std::mt19937_64 rng(1);  // deterministic: a check gives the same answer every time
+  std::vector<std::uint8_t> current(n);
+  std::size_t bestCount = 0;
+  mask.assign(n, 0);
+  constexpr double kConfidence = 0.999;
+  double iterations = maxIterations;
+  for (int it = 0; it < iterations; ++it) {
+    std::size_t sample[7];
+    for (int k = 0; k < 7; ++k) {
+      bool fresh;
+      do {
+        sample[k] = std::uniform_int_distribution<std::size_t>(0, n - 1)(rng);
+        fresh = std::find(sample, sample + k, sample[k]) == sample + k;
+      } while (!fresh);
+    }
+    cv::Point2d sa[7], sb[7];
+    for (int k = 0; k < 7; ++k) sa[k] = na[sample[k]], sb[k] = nb[sample[k]];
+    Mat3 models[3];
+    const int found = sevenPoint(sa, sb, models);
+    for (int m = 0; m < found; ++m) {
+      const Mat3 f = denormalise(models[m], ta, tb);
+      std::size_t count = 0;
+      for (std::size_t i = 0; i < n; ++i) {
+        current[i] = epipolarInlier(f, pa[i], pb[i], threshold2);
+        count += current[i];
+      }
+      if (count <= bestCount) continue;
+      bestCount = count;
+      mask = current;
+      if (count >= needed && features(mask) >= needed) return;
+      const double w = static_cast<double>(count) / static_cast<double>(n);
+      const double miss = 1.0 - std::pow(w, 7);
+      if (miss <= 0.0) return;
+      iterations = std::min<double>(
+          iterations, std::ceil(std::log(1.0 - kConfidence) / std::log(miss)));
+    }
+  }
+}
+
 }  // namespace
 
 PairVerification verifyPair(const ObservationFeatures& query, const ObservationFeatures& stored,
@@ -91,33 +304,32 @@ PairVerification verifyPair(const ObservationFeatures& query, const ObservationF
   result.correspondences = static_cast<std::uint32_t>(pa.size());
   const std::size_t minimal = options.model == VerificationModel::Fundamental ? 8 : 4;
   if (pa.size() < std::max<std::size_t>(minimal, options.minInliers)) return result;
-  std::vector<std::uint8_t> mask;
-  try {
-    cv::Mat model;
-    if (options.model == VerificationModel::Fundamental) {
-      // Plain RANSAC, not USAC: USAC (with or without its local optimisation) also lifts the
-      // inliers of wrong candidates (measured on the demo's routes: up to 20, against 15 with
-      // RANSAC), which eats the margin below min_inliers; it is ~10x faster, though.
-      model = cv::findFundamentalMat(pa, pb, cv::FM_RANSAC, options.ransacThreshold, 0.999,
-                                     options.ransacIterations, mask);
-    } else {
-      model = cv::findHomography(pa, pb, cv::RANSAC, options.ransacThreshold, mask,
-                                 options.ransacIterations, 0.999);
-    }
-    if (model.empty()) mask.clear();
-  } catch (const cv::Exception&) {
-    mask.clear();  // degenerate configurations (all points on a line, say): no model
-  }
   // Inliers are features, not pairs: a feature of a repeated word counts once on each side.
-  std::vector<std::uint8_t> usedA(a.size(), 0), usedB(b.size(), 0);
-  std::uint32_t inA = 0, inB = 0;
-  for (std::size_t k = 0; k < mask.size(); ++k) {
-    if (!mask[k]) continue;
-    inA += !usedA[index[k].first];
-    inB += !usedB[index[k].second];
-    usedA[index[k].first] = usedB[index[k].second] = 1;
+  auto featureInliers = [&](const std::vector<std::uint8_t>& mask) {
+    std::vector<std::uint8_t> usedA(a.size(), 0), usedB(b.size(), 0);
+    std::uint32_t inA = 0, inB = 0;
+    for (std::size_t k = 0; k < mask.size(); ++k) {
+      if (!mask[k]) continue;
+      inA += !usedA[index[k].first];
+      inB += !usedB[index[k].second];
+      usedA[index[k].first] = usedB[index[k].second] = 1;
+    }
+    return std::min(inA, inB);
+  };
+  std::vector<std::uint8_t> mask;
+  if (options.model == VerificationModel::Fundamental) {
+    fundamentalRansac(pa, pb, options.ransacThreshold, options.ransacIterations,
+                      options.minInliers, featureInliers, mask);
+  } else {
+    try {
+      const cv::Mat model = cv::findHomography(pa, pb, cv::RANSAC, options.ransacThreshold, mask,
+                                               options.ransacIterations, 0.999);
+      if (model.empty()) mask.clear();
+    } catch (const cv::Exception&) {
+      mask.clear();  // degenerate configurations (all points on a line, say): no model
+    }
   }
-  result.inliers = std::min(inA, inB);
+  result.inliers = featureInliers(mask);
   result.passed = result.inliers >= options.minInliers;
   return result;
 }
