@@ -4,7 +4,10 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <filesystem>
+#include <numeric>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <random>
@@ -202,6 +205,95 @@ TEST(Verification, PlaceFeaturesTryTheNewestObservationsAndKeepTheBest) {
   doubled.features.push_back({0, 7, 7});
   EXPECT_EQ(verifyPair(a, doubled, VerificationOptions{}).correspondences, 59u);
   EXPECT_TRUE(verifyPair(a, doubled, VerificationOptions{}).passed);
+}
+
+}  // namespace
+}  // namespace fabmap
+
+namespace fabmap {
+namespace {
+
+// Two pinhole views (focal 500 px, 640 x 480) of `points`, the second from a camera rotated by
+// `yaw` radians about the vertical axis and moved by `t`; features outside either image are
+// dropped. Every point is its own word.
+struct TwoViews {
+  ObservationFeatures a{640, 480, {}}, b{640, 480, {}};
+};
+TwoViews project(const std::vector<cv::Point3d>& points, double yaw, cv::Point3d t,
+                 std::uint64_t seed, double outliers) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> noise(0.0, 0.5);
+  std::uniform_real_distribution<double> anywhere(0.0, 1.0);
+  TwoViews v;
+  const double c = std::cos(yaw), s = std::sin(yaw);
+  WordId q = 0;
+  for (const auto& p : points) {
+    const cv::Point3d r{c * p.x + s * p.z - t.x, p.y - t.y, -s * p.x + c * p.z - t.z};
+    if (p.z <= 0.1 || r.z <= 0.1) continue;
+    const double x1 = 320 + 500 * p.x / p.z, y1 = 240 + 500 * p.y / p.z;
+    double x2 = 320 + 500 * r.x / r.z + noise(rng), y2 = 240 + 500 * r.y / r.z + noise(rng);
+    if (anywhere(rng) < outliers) x2 = 640 * anywhere(rng), y2 = 480 * anywhere(rng);
+    if (x1 < 0 || x1 >= 640 || y1 < 0 || y1 >= 480 || x2 < 0 || x2 >= 640 || y2 < 0 || y2 >= 480)
+      continue;
+    v.a.features.push_back({q, static_cast<float>(x1), static_cast<float>(y1)});
+    v.b.features.push_back({q, static_cast<float>(x2), static_cast<float>(y2)});
+    ++q;
+  }
+  return v;
+}
+
+std::vector<cv::Point3d> scene(std::uint64_t seed, bool planar) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(-3, 3), depth(4, 12);
+  std::vector<cv::Point3d> points;
+  for (int i = 0; i < 200; ++i) points.push_back({u(rng), u(rng) * 0.7, planar ? 8.0 : depth(rng)});
+  return points;
+}
+
+// The fundamental-matrix RANSAC on the configurations a robot meets: a general 3D scene with
+// a third of outliers, and the degenerate ones where a whole family of matrices fits (a
+// camera that did not move, one that only turned, a planar scene): all must pass, as views
+// of one place; the same points with their second positions shuffled must not.
+TEST(Verification, FundamentalRansacPassesEveryTwoViewConfigurationOfOnePlace) {
+  struct Case {
+    const char* name;
+    bool planar;
+    double yaw;
+    cv::Point3d t;
+  };
+  const Case cases[] = {{"general 3D, moved and turned", false, 0.15, {0.8, 0.05, 0.6}},
+                        {"camera did not move", false, 0.0, {0, 0, 0}},
+                        {"camera only turned", false, 0.2, {0, 0, 0}},
+                        {"planar scene", true, 0.1, {0.5, 0, 0.3}}};
+  VerificationOptions o;
+  for (const Case& c : cases) {
+    for (std::uint64_t seed = 1; seed <= 5; ++seed) {
+      for (double outliers : {0.0, 0.33}) {
+        TwoViews v = project(scene(seed, c.planar), c.yaw, c.t, seed, outliers);
+        ASSERT_GE(v.a.features.size(), 60u) << c.name;
+        const PairVerification r = verifyPair(v.a, v.b, o);
+        EXPECT_TRUE(r.passed) << c.name << ", seed " << seed << ", outliers " << outliers << ": "
+                              << r.inliers << " inliers of " << r.correspondences;
+        // Shuffled: the same words, their positions in the second view permuted.
+        std::mt19937_64 rng(seed);
+        std::vector<std::size_t> order(v.b.features.size());
+        std::iota(order.begin(), order.end(), 0);
+        std::shuffle(order.begin(), order.end(), rng);
+        ObservationFeatures shuffled = v.b;
+        for (std::size_t i = 0; i < order.size(); ++i) {
+          shuffled.features[i].x = v.b.features[order[i]].x;
+          shuffled.features[i].y = v.b.features[order[i]].y;
+        }
+        EXPECT_FALSE(verifyPair(v.a, shuffled, o).passed) << c.name << ", shuffled";
+      }
+    }
+  }
+  // The very same features again (a robot that stood still and re-sent its image): every
+  // 7-point sample is degenerate, exactly.
+  const TwoViews v = project(scene(9, false), 0.0, {0, 0, 0}, 9, 0.0);
+  const PairVerification same = verifyPair(v.a, v.a, o);
+  EXPECT_TRUE(same.passed);
+  EXPECT_EQ(same.correspondences, v.a.features.size());
 }
 
 }  // namespace

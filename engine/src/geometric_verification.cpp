@@ -5,8 +5,8 @@
 #include <array>
 #include <cmath>
 #include <numeric>
-#include <random>
 #include <opencv2/calib3d.hpp>
+#include <random>
 #include <utility>
 
 namespace fabmap {
@@ -57,7 +57,6 @@ std::vector<WordFeature> byWord(const ObservationFeatures& f) {
                    [](const WordFeature& a, const WordFeature& b) { return a.word < b.word; });
   return all;
 }
-
 
 // --- The fundamental-matrix RANSAC (Hartley & Zisserman, Multiple View Geometry, 11.1.2 and
 // 11.6): 7-point minimal samples on Hartley-normalised points, inliers by the larger of the
@@ -111,18 +110,22 @@ int realCubicRoots(double a, double b, double c, double d, double roots[3]) {
   return 3;
 }
 
-// The two-dimensional null space of the 7 x 9 system of a 7-point sample, by Gaussian
-// elimination with full pivoting; false when the sample is degenerate (rank < 7).
-bool nullSpace7x9(std::array<std::array<double, 9>, 7> a, Mat3& f1, Mat3& f2) {
+// The null space of the 7 x 9 system of a 7-point sample, by Gauss-Jordan elimination with
+// full pivoting: returns the system's rank r and writes its 9 - r null vectors (r = 7 for a
+// sample in general position; 6 when every model of a family fits it, as for a camera that
+// did not move or only rotated).
+int nullSpace7x9(std::array<std::array<double, 9>, 7> a, Mat3 kernel[3]) {
   std::array<int, 9> col{};
   std::iota(col.begin(), col.end(), 0);
-  for (int r = 0; r < 7; ++r) {
+  int rank = 0;
+  for (; rank < 7; ++rank) {
+    const int r = rank;
     int pr = r, pc = r;
     double best = 0.0;
     for (int i = r; i < 7; ++i)
       for (int j = r; j < 9; ++j)
         if (std::abs(a[i][col[j]]) > best) best = std::abs(a[i][col[j]]), pr = i, pc = j;
-    if (best < 1e-12) return false;
+    if (best < 1e-10) break;  // the remaining rows vanish (coordinates are normalised)
     std::swap(a[r], a[pr]);
     std::swap(col[r], col[pc]);
     const double pivot = a[r][col[r]];
@@ -134,14 +137,26 @@ bool nullSpace7x9(std::array<std::array<double, 9>, 7> a, Mat3& f1, Mat3& f2) {
       for (int j = 0; j < 9; ++j) a[i][j] -= factor * a[r][j];
     }
   }
-  // Reduced form: x_col[r] = -sum over the free columns col[7], col[8].
-  for (int k = 0; k < 2; ++k) {
-    Mat3& f = k == 0 ? f1 : f2;
+  if (rank < 6) return rank;
+  // Reduced form: x_col[r] = -sum of a[r][free] x_free over the free columns.
+  for (int k = 0; k < 9 - rank; ++k) {
+    Mat3& f = kernel[k];
     f.fill(0.0);
-    f[col[7 + k]] = 1.0;
-    for (int r = 0; r < 7; ++r) f[col[r]] = -a[r][col[7 + k]];
+    f[col[rank + k]] = 1.0;
+    for (int r = 0; r < rank; ++r) f[col[r]] = -a[r][col[rank + k]];
   }
-  return true;
+  return rank;
+}
+
+// The nearest matrix of rank 2 (a fundamental matrix's rank), by its SVD.
+Mat3 rankTwo(const Mat3& f) {
+  cv::Matx33d m(f.data()), u, vt;
+  cv::Matx31d w;
+  cv::SVD::compute(m, w, u, vt);
+  const cv::Matx33d r = u * cv::Matx33d(w.val[0], 0, 0, 0, w.val[1], 0, 0, 0, 0) * vt;
+  Mat3 out;
+  for (int k = 0; k < 9; ++k) out[k] = r.val[k];
+  return out;
 }
 
 // Up to three fundamental matrices through 7 normalised correspondences (x2^T F x1 = 0).
@@ -151,8 +166,15 @@ int sevenPoint(const cv::Point2d* x1, const cv::Point2d* x2, Mat3 out[3]) {
     const double u1 = x1[i].x, v1 = x1[i].y, u2 = x2[i].x, v2 = x2[i].y;
     a[i] = {u2 * u1, u2 * v1, u2, v2 * u1, v2 * v1, v2, u1, v1, 1.0};
   }
-  Mat3 f1, f2;
-  if (!nullSpace7x9(a, f1, f2)) return 0;
+  Mat3 kernel[3];
+  const int rank = nullSpace7x9(a, kernel);
+  if (rank < 6) return 0;  // fewer than 6 independent constraints: the sample says nothing
+  if (rank == 6) {
+    // A family of models fits: its basis, each made rank 2, are the candidates.
+    for (int k = 0; k < 3; ++k) out[k] = rankTwo(kernel[k]);
+    return 3;
+  }
+  const Mat3 &f1 = kernel[0], &f2 = kernel[1];
   // det(l f1 + (1 - l) f2) = c3 l^3 + c2 l^2 + c1 l + c0, from its values at -1, 0, 1, 2.
   auto detAt = [&](double l) {
     Mat3 m;
@@ -185,7 +207,8 @@ Normalisation normalise(const std::vector<cv::Point2f>& p, std::vector<cv::Point
   mean /= static_cast<double>(p.size());
   t.s = mean > 0 ? std::sqrt(2.0) / mean : 1.0;
   out.resize(p.size());
-  for (std::size_t i = 0; i < p.size(); ++i) out[i] = {t.s * (p[i].x - t.cx), t.s * (p[i].y - t.cy)};
+  for (std::size_t i = 0; i < p.size(); ++i)
+    out[i] = {t.s * (p[i].x - t.cx), t.s * (p[i].y - t.cy)};
   return t;
 }
 
@@ -261,8 +284,8 @@ void fundamentalRansac(const std::vector<cv::Point2f>& pa, const std::vector<cv:
       const double w = static_cast<double>(count) / static_cast<double>(n);
       const double miss = 1.0 - std::pow(w, 7);
       if (miss <= 0.0) return;
-      iterations = std::min<double>(
-          iterations, std::ceil(std::log(1.0 - kConfidence) / std::log(miss)));
+      iterations =
+          std::min<double>(iterations, std::ceil(std::log(1.0 - kConfidence) / std::log(miss)));
     }
   }
 }
@@ -318,8 +341,8 @@ PairVerification verifyPair(const ObservationFeatures& query, const ObservationF
   };
   std::vector<std::uint8_t> mask;
   if (options.model == VerificationModel::Fundamental) {
-    fundamentalRansac(pa, pb, options.ransacThreshold, options.ransacIterations,
-                      options.minInliers, featureInliers, mask);
+    fundamentalRansac(pa, pb, options.ransacThreshold, options.ransacIterations, options.minInliers,
+                      featureInliers, mask);
   } else {
     try {
       const cv::Mat model = cv::findHomography(pa, pb, cv::RANSAC, options.ransacThreshold, mask,
