@@ -31,6 +31,7 @@ struct BenchOptions {
   std::string plot, exportDir;
   bool anchor = false, scale = true, fullQueries = true;
   double epsilon = 1e-5, margin = 15;
+  unsigned threads = 0;  // the multi-threaded rows (0 = every core; 1 = none)
 };
 
 struct Timed {
@@ -86,8 +87,10 @@ void scaleSetting(const BenchOptions& o) {
     // Full and bail-out alternate query by query, so both see the same machine load; the
     // results are compared at once and dropped (keeping them all would page-fault the
     // allocator on every query and time that instead).
-    Timed full, bail, dense;
-    std::size_t differ = 0;
+    Timed full, bail, dense, fullThreads, bailThreads;
+    WorkerPool pool(o.threads);
+    const bool threaded = pool.threads() > 1;
+    std::size_t differ = 0, threadsDiffer = 0;
     double maxDiff = 0, survivors = 0, features = 0, raced = 0;
     for (std::size_t q = 0; q < world.queries.size() && q < o.queries; ++q) {
       auto timed = [&](LikelihoodMethod method, Timed& into) {
@@ -108,6 +111,15 @@ void scaleSetting(const BenchOptions& o) {
       if (o.fullQueries || q == 0) {
         differ += bestOf(rf) != bestOf(rb);
         maxDiff = std::max(maxDiff, maxPosteriorDifference(rf, rb));
+      }
+      if (threaded) {
+        // The same queries with the pass spread over the pool: the same numbers to the bit.
+        filter.setWorkerPool(&pool);
+        const FilterResult tf = timed(LikelihoodMethod::Full, fullThreads);
+        const FilterResult tb = timed(LikelihoodMethod::Bailout, bailThreads);
+        filter.setWorkerPool(nullptr);
+        if (o.fullQueries || q == 0) threadsDiffer += tf.posterior != rf.posterior;
+        threadsDiffer += tb.posterior != rb.posterior;
       }
       survivors += rb.statistics.survivors;
       raced += rb.statistics.raced;
@@ -133,6 +145,15 @@ void scaleSetting(const BenchOptions& o) {
         fmt::format("{:.1f} (raced {:.0f}%)", survivors / nq, 100 * raced / nq),
         fmt::format("{:.1f}", features / nq),
         fmt::format("{} of {} | {:.2g}", differ, full.ms.size(), maxDiff));
+    if (threaded) {
+      const std::string same = threadsDiffer == 0 ? "same PDFs to the bit"
+                                                  : fmt::format("{} PDFs differ", threadsDiffer);
+      row(fmt::format("full, {} threads", pool.threads()).c_str(), fullThreads,
+          quantile(fullThreads.ms, 0.5), fmt::format("{:.0f}", hyp),
+          fmt::format("{}", o.vocabularySize), same + " | -");
+      row(fmt::format("bailout, {} threads", pool.threads()).c_str(), bailThreads,
+          quantile(bailThreads.ms, 0.5), "-", "-", same + " | -");
+    }
     std::fflush(stdout);
     series[0].x.push_back(k), series[0].y.push_back(mDense);
     series[1].x.push_back(k), series[1].y.push_back(mFull);
@@ -249,6 +270,11 @@ void addBenchCommand(CLI::App& app) {
   c->add_option("--training", o->training, "training observations (tree)")->capture_default_str();
   c->add_option("--samples", o->samples, "sampling-set size")->capture_default_str();
   c->add_option("--seed", o->seed, "world seed")->capture_default_str();
+  c->add_option("--threads", o->threads,
+                "threads of the multi-threaded rows (exact likelihood pass), 0 = every core, 1 = "
+                "no such rows")
+      ->capture_default_str()
+      ->check(CLI::Range(0u, 256u));
   c->add_option("--epsilon", o->epsilon, "bail-out epsilon")->capture_default_str();
   c->add_option("--margin", o->margin, "bail-out C")->capture_default_str();
   c->add_option("--plot", o->plot, "PNG of median update time against map size");

@@ -33,6 +33,7 @@ struct RunOptions {
   // robot's sequence number k, so a second run over the same sequence resumes it.
   std::string db, durability = "synced";
   std::size_t start = 0;
+  unsigned threads = 0;  // of the exact likelihood pass; 0 = every core
   std::optional<std::size_t> stop;
   std::vector<std::string> extensions;
   // eval only
@@ -54,6 +55,7 @@ struct SequenceRun {
   std::vector<std::vector<std::size_t>> placeImages;  // images folded into each place
   std::vector<double> updateMs;
   std::vector<double> checkMs;         // each geometric check (in-memory runs)
+  std::shared_ptr<WorkerPool> pool;    // the likelihood pass's threads (before map: outlives it)
   std::shared_ptr<PersistentMap> map;  // with --db
   std::size_t first = 0;               // sequence index of queries[0] (--start)
 };
@@ -121,7 +123,9 @@ void runFilter(const RunOptions& o, SequenceRun& run) {
   const ObservationModel observationModel(run.model.tree, run.parameters.detector,
                                           run.parameters.placePrior);
   std::optional<LocationFilter> filter;
+  if (!run.pool) run.pool = std::make_shared<WorkerPool>(o.threads);
   if (run.map) {
+    run.map->setWorkerPool(run.pool.get());
     // Images of this robot already in the map: its sequence numbers are image indexes.
     const auto& map = *run.map;
     run.placeImages.resize(map.filter().places().size());
@@ -131,6 +135,7 @@ void runFilter(const RunOptions& o, SequenceRun& run) {
     });
   } else {
     filter.emplace(observationModel, run.model.samplingSet, run.parameters.filter);
+    filter->setWorkerPool(run.pool.get());
   }
   const std::size_t n = run.sequence.observations.size();
   const std::size_t stop = std::min(n, o.stop.value_or(n));
@@ -548,6 +553,11 @@ void addSequenceOptions(CLI::App* c, RunOptions& o, bool requireOut) {
       ->check(CLI::IsMember({"loop-closure", "new-place"}));
   c->add_option("--robot", o.robot, "robot name the sequence is attributed to")
       ->capture_default_str();
+  c->add_option(
+       "--threads", o.threads,
+       "threads of the exact likelihood pass, 0 = every core (results do not depend on it)")
+      ->capture_default_str()
+      ->check(CLI::Range(0u, 256u));
   o.parameters.addTo(*c);
 }
 

@@ -9,6 +9,7 @@ durability: synced        # synced: fsync per observation; batched: fsync every 
 batch_interval_ms: 100
 status_period_ms: 1000    # MapStatus on fabmap_status
 top_places: 10            # places per reply (at most 32)
+threads: 0                # threads of the exact likelihood pass (0 = every core)
 limits:
   max_words: 8192         # words per observation (wire bound 16384)
   queue_per_robot: 64     # requests waiting per robot; beyond, the reply is `busy`

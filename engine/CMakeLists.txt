@@ -15,6 +15,7 @@ add_library(fabmap_engine STATIC
   src/model_io.cpp
   src/vocabulary.cpp
   src/geometric_verification.cpp
+  src/worker_pool.cpp
   src/image_folder.cpp
   src/ground_truth.cpp
   src/evaluation.cpp

@@ -204,3 +204,56 @@ TEST(PlaceIndex, RejectsMalformedPlacesAndObservations) {
 
 }  // namespace
 }  // namespace fabmap
+
+namespace fabmap {
+namespace {
+
+TEST(WorkerPool, RunsEveryChunkOnceAndRethrowsTheFirstError) {
+  for (unsigned threads : {1u, 2u, 4u}) {
+    WorkerPool pool(threads);
+    EXPECT_EQ(pool.threads(), threads);
+    for (int round = 0; round < 50; ++round) {
+      std::vector<int> hits(37, 0);
+      pool.run(hits.size(), [&](std::size_t c) { ++hits[c]; });
+      EXPECT_EQ(std::count(hits.begin(), hits.end(), 1), 37) << threads << " threads";
+    }
+    EXPECT_THROW(pool.run(8,
+                          [](std::size_t c) {
+                            if (c == 5) throw Error("chunk 5");
+                          }),
+                 Error);
+    int after = 0;
+    pool.run(1, [&](std::size_t) { ++after; });  // still serves after an error
+    EXPECT_EQ(after, 1);
+  }
+  EXPECT_GE(WorkerPool(0).threads(), 1u);
+}
+
+// The likelihood pass spread over threads gives the single-threaded numbers to the bit, on a
+// map big enough to be split (the pass splits above ~64k postings and places), with places
+// seen several times (several m) and loop closures folded in.
+TEST(PlaceIndex, ThreadedPassEqualsTheSingleThreadedOneToTheBit) {
+  std::mt19937_64 rng(5);
+  const std::uint32_t v = 1500;
+  const ChowLiuTree tree = randomTree(v, rng);
+  const ObservationModel model(tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  PlaceIndex index(model);
+  for (int i = 0; i < 3000; ++i) index.add(placeFromObservation(randomObservation(v, 0.2, rng)));
+  for (std::uint32_t m = 2; m < 5; ++m)
+    for (int i = 0; i < 20; ++i) index.add(randomPlace(v, m, rng));
+  for (PlaceId i = 0; i < 50; ++i) index.addObservation(i * 7, randomObservation(v, 0.2, rng));
+  WorkerPool two(2), three(3);
+  for (int q = 0; q < 5; ++q) {
+    const Observation z = randomObservation(v, 0.2, rng);
+    std::vector<double> one, a, b;
+    index.logLikelihoods(z, one);
+    index.logLikelihoods(z, a, &two);
+    index.logLikelihoods(z, b, &three);
+    ASSERT_EQ(one.size(), index.size());
+    EXPECT_EQ(a, one);  // exact equality of doubles: the same sums in the same order
+    EXPECT_EQ(b, one);
+  }
+}
+
+}  // namespace
+}  // namespace fabmap

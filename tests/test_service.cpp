@@ -33,7 +33,8 @@ class ServiceTest : public ::testing::Test {
                                         << "database: map.db\n"
                                         << "limits: {max_words: 50, max_features: 40, "
                                            "queue_per_robot: 8}\n"
-                                        << "status_period_ms: 100\n";
+                                        << "status_period_ms: 100\n"
+                                        << "threads: 2\n";  // the threaded pass too
     server_ = ::fork();
     if (server_ == 0) {
       const std::string config = (dir_ / "server.yaml").string();

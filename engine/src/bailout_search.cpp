@@ -89,7 +89,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   if (!options_.alwaysRace && postingsWork < 4 * (hypotheses + 8 * activeIn.size())) {
     for (std::size_t s = 0; s < sets.size(); ++s) {
       auto& out = result.logLikelihood[s];
-      sets[s].index->logLikelihoods(activeIn, out);
+      sets[s].index->logLikelihoods(activeIn, out, pool_);
       for (PlaceId i = 0; i < out.size(); ++i) {
         if (i < sets[s].logPrior.size() && sets[s].logPrior[i] > -inf) {
           ++result.statistics.hypotheses;

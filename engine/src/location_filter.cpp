@@ -210,8 +210,8 @@ void LocationFilter::score(const Observation& z, const std::vector<double>& mapL
   switch (parameters_.method) {
     case LikelihoodMethod::Full: {
       const auto active = activeWords(model_, z);
-      places_.logLikelihoods(active, r.logLikelihood);
-      newPlaces.logLikelihoods(active, newLogLikelihood);
+      places_.logLikelihoods(active, r.logLikelihood, pool_);
+      newPlaces.logLikelihoods(active, newLogLikelihood, pool_);
       break;
     }
     case LikelihoodMethod::Dense: {

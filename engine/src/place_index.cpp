@@ -125,13 +125,14 @@ void PlaceIndex::addObservation(PlaceId id, const Observation& z) {
   placeCorrection_[id] = allAbsentCorrection(place);
 }
 
-void PlaceIndex::logLikelihoods(const Observation& z, std::vector<double>& out) const {
+void PlaceIndex::logLikelihoods(const Observation& z, std::vector<double>& out,
+                                WorkerPool* pool) const {
   const auto active = activeWords(model_, z);
-  logLikelihoods(active, out);
+  logLikelihoods(active, out, pool);
 }
 
-void PlaceIndex::logLikelihoods(std::span<const ActiveWord> active,
-                                std::vector<double>& out) const {
+void PlaceIndex::logLikelihoods(std::span<const ActiveWord> active, std::vector<double>& out,
+                                WorkerPool* pool) const {
   // Base per distinct m: the all-absent sum corrected for the active words.
   std::vector<std::pair<std::uint32_t, double>> base;
   base.reserve(groups_.size());
@@ -144,16 +145,35 @@ void PlaceIndex::logLikelihoods(std::span<const ActiveWord> active,
     }
     base.emplace_back(m, sum);
   }
+  const auto n = static_cast<PlaceId>(places_.size());
+  out.resize(n);
+  std::size_t work = n;
+  for (const auto& w : active) work += postings_[w.word].size();
+  // Below ~64k postings and places the pass takes tens of microseconds: waking threads would
+  // cost as much as it saves.
+  constexpr std::size_t kParallelWork = 1 << 16;
+  const unsigned threads = pool ? pool->threads() : 1;
+  if (threads < 2 || work < kParallelWork || n < 2 * threads) {
+    logLikelihoodsOf(active, base, 0, n, out);
+    return;
+  }
+  pool->run(threads, [&](std::size_t c) {
+    const auto begin = static_cast<PlaceId>(static_cast<std::uint64_t>(n) * c / threads);
+    const auto end = static_cast<PlaceId>(static_cast<std::uint64_t>(n) * (c + 1) / threads);
+    logLikelihoodsOf(active, base, begin, end, out);
+  });
+}
+
+void PlaceIndex::logLikelihoodsOf(std::span<const ActiveWord> active,
+                                  const std::vector<std::pair<std::uint32_t, double>>& base,
+                                  PlaceId begin, PlaceId end, std::vector<double>& out) const {
   auto baseOf = [&base](std::uint32_t m) {
     if (base.size() == 1) return base.front().second;
     return std::lower_bound(base.begin(), base.end(), m,
                             [](const auto& b, std::uint32_t key) { return b.first < key; })
         ->second;
   };
-
-  out.resize(places_.size());
-  for (PlaceId i = 0; i < places_.size(); ++i)
-    out[i] = baseOf(observations_[i]) + placeCorrection_[i];
+  for (PlaceId i = begin; i < end; ++i) out[i] = baseOf(observations_[i]) + placeCorrection_[i];
 
   // Per active word, a correction for each place that saw the word. The correction depends
   // on (m, n) only, and nearly all postings share a few pairs: remember the last ones.
@@ -164,7 +184,13 @@ void PlaceIndex::logLikelihoods(std::span<const ActiveWord> active,
   for (const auto& w : active) {
     std::array<Memo, 4> memo{};
     std::size_t memoSize = 0, memoNext = 0;
-    for (const Posting& p : postings_[w.word]) {
+    const auto& list = postings_[w.word];
+    auto it = begin == 0 ? list.begin()
+                         : std::lower_bound(
+                               list.begin(), list.end(), begin,
+                               [](const Posting& p, PlaceId place) { return p.place < place; });
+    for (; it != list.end() && it->place < end; ++it) {
+      const Posting& p = *it;
       const std::uint32_t m = observations_[p.place];
       double correction = 0.0;
       bool found = false;

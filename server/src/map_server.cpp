@@ -94,9 +94,12 @@ wire::ReplyMsg okReply(const MapAnswer& a, std::size_t mapPlaces) {
 
 MapServer::MapServer(const ServerConfig& config)
     : config_(config),
+      pool_(config.threads),
       map_(openMap(config)),
       vocabularyId_(map_->store().modelId()),
       endpoints_(config.domain, config.partition) {
+  map_->setWorkerPool(&pool_);
+  spdlog::info("likelihood pass on {} thread{}", pool_.threads(), pool_.threads() == 1 ? "" : "s");
   requestReader_ = endpoints_.makeReader(dds::TopicKind::Observation);
   try {
     localizeReader_ = endpoints_.makeReader(dds::TopicKind::Localize);

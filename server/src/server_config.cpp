@@ -107,7 +107,7 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
   r.allowOnly(root, "",
               {"domain", "partition", "name", "model", "database", "durability",
                "batch_interval_ms", "status_period_ms", "top_places", "limits", "detector",
-               "filter", "bailout", "verification"});
+               "filter", "bailout", "verification", "threads"});
   ServerConfig c;
   const fs::path base = fs::absolute(file).parent_path();
   auto path = [&](const std::string& value) {
@@ -141,6 +141,11 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
   if (auto v = r.get<std::uint32_t>(root, "", "status_period_ms")) {
     if (*v < 10) r.fail("status_period_ms", fmt::format("must be at least 10 (got {})", *v));
     c.statusPeriod = std::chrono::milliseconds(*v);
+  }
+  if (auto v = r.get<std::uint32_t>(root, "", "threads")) {
+    if (*v > 256)
+      r.fail("threads", fmt::format("must be in [0, 256], 0 = every core (got {})", *v));
+    c.threads = *v;
   }
   if (auto v = r.get<std::uint32_t>(root, "", "top_places")) {
     if (*v > 32) r.fail("top_places", fmt::format("must be at most 32 (got {})", *v));

@@ -74,6 +74,7 @@ void PersistentMap::load() {
   const auto start = std::chrono::steady_clock::now();
   auto filter =
       std::make_unique<LocationFilter>(*model_, store_->model().samplingSet, parameters_.filter);
+  filter->setWorkerPool(pool_);
   const double filterMs =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   std::vector<std::uint64_t> created;

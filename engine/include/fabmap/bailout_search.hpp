@@ -102,6 +102,8 @@ class BailoutSearch {
   BailoutSearch(const ObservationModel& model, BailoutOptions options);
 
   const BailoutOptions& options() const { return options_; }
+  // Threads for the exact pass taken where racing would not pay (nullptr: none).
+  void setWorkerPool(WorkerPool* pool) { pool_ = pool; }
 
   // Not safe to call concurrently on one object: it reuses its scratch buffers.
   SearchResult search(const std::vector<ActiveWord>& active,
@@ -117,6 +119,7 @@ class BailoutSearch {
 
   const ObservationModel& model_;
   BailoutOptions options_;
+  WorkerPool* pool_ = nullptr;
   mutable std::uint64_t queries_ = 0;      // varies the random order between queries
   mutable std::vector<SetState> scratch_;  // per set, reused so large maps do not page-fault
 };

@@ -161,6 +161,13 @@ class LocationFilter {
 
   // Switches how likelihoods are computed; the map and the robots' states stay.
   void setLikelihoodMethod(LikelihoodMethod method) { parameters_.method = method; }
+  // Threads for the exact likelihood pass (the full method, and the bail-out where it does
+  // not race); nullptr = the caller's thread only. The pool must outlive the filter's use of
+  // it. Results do not depend on it.
+  void setWorkerPool(WorkerPool* pool) {
+    pool_ = pool;
+    bailout_.setWorkerPool(pool);
+  }
 
   const PlaceIndex& places() const { return places_; }
   const FilterParameters& parameters() const { return parameters_; }
@@ -170,6 +177,7 @@ class LocationFilter {
   double newPlaceLogLikelihood(const std::vector<ActiveWord>& active) const;
 
  private:
+  WorkerPool* pool_ = nullptr;
   struct PlaceMeta {
     std::uint32_t creator;
     PlaceId previous;  // made just before by the same robot, or self

@@ -19,6 +19,7 @@
 
 #include "fabmap/observation_model.hpp"
 #include "fabmap/place_model.hpp"
+#include "fabmap/worker_pool.hpp"
 
 namespace fabmap {
 
@@ -48,9 +49,13 @@ class PlaceIndex {
   const PlaceModel& place(PlaceId id) const { return places_[id]; }
   const ObservationModel& model() const { return model_; }
 
-  // ln p(Z | L_i) for every place i, written to out[i] (out is resized).
-  void logLikelihoods(const Observation& z, std::vector<double>& out) const;
-  void logLikelihoods(std::span<const ActiveWord> active, std::vector<double>& out) const;
+  // ln p(Z | L_i) for every place i, written to out[i] (out is resized). With a pool of
+  // several threads a large map is cut into ranges of places, one per thread; every place's
+  // sum is taken in the same order either way, so the result is the same to the bit.
+  void logLikelihoods(const Observation& z, std::vector<double>& out,
+                      WorkerPool* pool = nullptr) const;
+  void logLikelihoods(std::span<const ActiveWord> active, std::vector<double>& out,
+                      WorkerPool* pool = nullptr) const;
 
   // Bytes held by the place models, postings and per-place sums, for benchmarks.
   std::size_t memoryBytes() const;
@@ -91,6 +96,10 @@ class PlaceIndex {
   void leaveGroup(std::uint32_t m);
   void insertPosting(WordId q, PlaceId id, std::uint32_t count);
   void changeBin(WordId q, std::uint32_t m, std::uint32_t n, int delta);
+  // The pass over places [begin, end), given the per-m bases.
+  void logLikelihoodsOf(std::span<const ActiveWord> active,
+                        const std::vector<std::pair<std::uint32_t, double>>& base, PlaceId begin,
+                        PlaceId end, std::vector<double>& out) const;
 
   const ObservationModel& model_;
   std::vector<PlaceModel> places_;

@@ -25,6 +25,7 @@
 #include "fabmap/persistent_map.hpp"
 #include "fabmap/server_config.hpp"
 #include "fabmap/wire.hpp"
+#include "fabmap/worker_pool.hpp"
 
 namespace fabmap {
 
@@ -63,6 +64,7 @@ class MapServer {
   void publishStatus();
 
   ServerConfig config_;
+  WorkerPool pool_;  // before map_: the map uses it until it is destroyed
   std::unique_ptr<PersistentMap> map_;
   std::uint64_t vocabularyId_ = 0;
   dds::Endpoints endpoints_;

@@ -46,6 +46,8 @@ struct ServerConfig {
   // limit bounds what one request can make the geometric check cost.
   std::uint32_t maxFeatures = 2048;
   std::size_t queuePerRobot = 64;
+  // Threads of the exact likelihood pass, the worker's included (0 = every core).
+  unsigned threads = 0;
   ParameterOverrides parameters;
 };
 

@@ -63,6 +63,12 @@ class PersistentMap {
 
   const LocationFilter& filter() const { return *filter_; }
   LocationFilter& filter() { return *filter_; }
+  // Threads for the filter's exact likelihood pass (LocationFilter::setWorkerPool), kept
+  // across reloads; the pool must outlive the map.
+  void setWorkerPool(WorkerPool* pool) {
+    pool_ = pool;
+    filter_->setWorkerPool(pool);
+  }
   PlaceStore& store() { return *store_; }
   const PlaceStore& store() const { return *store_; }
   const ModelParameters& parameters() const { return parameters_; }
@@ -85,6 +91,7 @@ class PersistentMap {
   std::size_t topPlaces_;
   std::unique_ptr<ObservationModel> model_;
   std::unique_ptr<LocationFilter> filter_;
+  WorkerPool* pool_ = nullptr;
   PlaceFeatures placeFeatures_;  // the stored observations' features, per place
   std::vector<std::uint64_t> placeCreatedNs_;
   std::unordered_map<std::string, RobotProgress> robots_;
