@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <memory>
 #include <numeric>
@@ -43,6 +44,17 @@ double maxPosteriorDifference(const FilterResult& a, const FilterResult& b) {
   for (std::size_t i = 0; i < a.posterior.size(); ++i)
     d = std::max(d, std::abs(a.posterior[i] - b.posterior[i]));
   return d;
+}
+
+// FNV-1a of a vector's bits: equal for results equal to the bit.
+std::uint64_t bitsOf(const std::vector<double>& v) {
+  std::uint64_t h = 0xcbf29ce484222325ull;
+  for (double x : v) {
+    std::uint64_t b;
+    std::memcpy(&b, &x, sizeof b);
+    for (int k = 0; k < 8; ++k) h = (h ^ ((b >> (8 * k)) & 0xff)) * 0x100000001b3ull;
+  }
+  return h;
 }
 
 // The best hypothesis: a place id, or -1 for the new place.
@@ -104,26 +116,32 @@ void scaleSetting(const BenchOptions& o) {
       };
       // Alternate which runs first: the second finds the map's postings in cache.
       const bool fullFirst = q % 2 == 1 && o.fullQueries;
-      FilterResult rf;
-      if (fullFirst) rf = timed(LikelihoodMethod::Full, full);
-      const FilterResult rb = timed(LikelihoodMethod::Bailout, bail);
-      if (!fullFirst && (o.fullQueries || q == 0)) rf = timed(LikelihoodMethod::Full, full);
-      if (o.fullQueries || q == 0) {
-        differ += bestOf(rf) != bestOf(rb);
-        maxDiff = std::max(maxDiff, maxPosteriorDifference(rf, rb));
+      std::uint64_t fullBits = 0, bailBits = 0;
+      {
+        FilterResult rf;
+        if (fullFirst) rf = timed(LikelihoodMethod::Full, full);
+        const FilterResult rb = timed(LikelihoodMethod::Bailout, bail);
+        if (!fullFirst && (o.fullQueries || q == 0)) rf = timed(LikelihoodMethod::Full, full);
+        if (o.fullQueries || q == 0) {
+          differ += bestOf(rf) != bestOf(rb);
+          maxDiff = std::max(maxDiff, maxPosteriorDifference(rf, rb));
+        }
+        fullBits = bitsOf(rf.posterior);
+        bailBits = bitsOf(rb.posterior);
+        survivors += rb.statistics.survivors;
+        raced += rb.statistics.raced;
+        features += rb.statistics.meanFeatures;
       }
       if (threaded) {
-        // The same queries with the pass spread over the pool: the same numbers to the bit.
+        // The same queries with the pass spread over the pool, each result dropped before the
+        // next is made (as above): the same numbers to the bit.
         filter.setWorkerPool(&pool);
-        const FilterResult tf = timed(LikelihoodMethod::Full, fullThreads);
-        const FilterResult tb = timed(LikelihoodMethod::Bailout, bailThreads);
+        if (o.fullQueries || q == 0)
+          threadsDiffer += bitsOf(timed(LikelihoodMethod::Full, fullThreads).posterior) != fullBits;
+        threadsDiffer +=
+            bitsOf(timed(LikelihoodMethod::Bailout, bailThreads).posterior) != bailBits;
         filter.setWorkerPool(nullptr);
-        if (o.fullQueries || q == 0) threadsDiffer += tf.posterior != rf.posterior;
-        threadsDiffer += tb.posterior != rb.posterior;
       }
-      survivors += rb.statistics.survivors;
-      raced += rb.statistics.raced;
-      features += rb.statistics.meanFeatures;
       if (q < o.denseQueries) timed(LikelihoodMethod::Dense, dense);
     }
     const double hyp = static_cast<double>(filter.places().size() +
