@@ -62,6 +62,12 @@ function(add_service_test name timeout)
 endfunction()
 add_service_test(test_service 300)
 
+# The web view (http:) of the real server: promtool on /metrics, headless Chromium on the page.
+add_service_test(test_web_view 300)
+target_link_libraries(test_web_view PRIVATE PkgConfig::HTTPLIB)
+# Its screenshot of the page is kept as a CI artefact in build/artifacts/.
+target_compile_definitions(test_web_view PRIVATE FABMAP_ARTIFACTS="${CMAKE_BINARY_DIR}/artifacts")
+
 # Soak and kill: four robots at 10 Hz, the server killed with SIGKILL at random moments.
 add_service_test(test_soak 600)
 

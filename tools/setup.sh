@@ -20,6 +20,9 @@ PACKAGES=(
   sddm-theme-maldives puzzle-jigsaw
   # DDS Security certificates (deploy/security/), loopback captures and the netem test.
   openssl tcpdump iproute2 nftables
+  # The web view of the server (cpp-httplib), and its tests: Prometheus' promtool parses
+  # /metrics, headless Chromium renders the page.
+  libcpp-httplib-dev prometheus chromium
   # The sanitizer build and the fuzzers (tools/test.sh): clang with libFuzzer's runtime.
   clang libclang-rt-14-dev
 )

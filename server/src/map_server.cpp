@@ -121,6 +121,15 @@ MapServer::MapServer(const ServerConfig& config)
   }
   wire::write(vocabularyWriter_.get(), vocabularyMessage(map_->store().model(), vocabularyId_));
   started_ = Clock::now();
+  if (config_.http.enabled) {
+    view_ = std::make_unique<MapView>(
+        config_.name, config_.database.string(), formatModelId(vocabularyId_),
+        map_->store().model().vocabularySize(), pool_.threads(),
+        toString(map_->parameters().filter.method), config_.http.recent);
+    view_->load(*map_);
+    publishView();
+    http_ = std::make_unique<HttpView>(config_.http, snapshots_);
+  }
   publishStatus();
   spdlog::info("serving map '{}' ({} places, model {}, V = {}) on DDS domain {}, partition '{}'",
                config_.database.string(), map_->filter().places().size(),
@@ -211,12 +220,22 @@ wire::ReplyMsg MapServer::handle(const wire::ObservationMsg& m, dds::TopicKind t
   }
 }
 
-void MapServer::reply(wire::ReplyMsg r, Clock::time_point received) {
+void MapServer::reply(wire::ReplyMsg r, Clock::time_point received, bool changesMap) {
   r.serverMs = std::chrono::duration<double, std::milli>(Clock::now() - received).count();
   try {
     wire::write(replyWriter_.get(), r);
   } catch (const dds::DdsError& e) {
     spdlog::warn("reply to robot '{}' sequence {} not sent: {}", r.robot, r.sequence, e.what());
+  }
+  if (view_) {
+    std::uint32_t words = 0, observations = 0;
+    const PlaceIndex& places = map_->filter().places();
+    if (r.status == wire::kOk && changesMap && r.place < places.size()) {
+      words = static_cast<std::uint32_t>(places.place(r.place).counts.size());
+      observations = places.place(r.place).observations;
+    }
+    view_->recordReply(r, changesMap, r.serverMs, words, observations);
+    viewChanged_ = true;
   }
   if (r.status != wire::kOk) {
     spdlog::info("robot '{}' sequence {}: {} ({})", r.robot, r.sequence, wire::statusName(r.status),
@@ -235,10 +254,11 @@ void MapServer::enqueue(wire::ObservationMsg request, dds::TopicKind topic) {
     reply(errorReply(request, wire::kBusy,
                      fmt::format("robot '{}' has {} requests queued, the limit: retry later",
                                  request.robot, queue.size())),
-          Clock::now());
+          Clock::now(), false);
     return;
   }
   if (queue.empty()) turn_.push_back(request.robot);
+  if (view_) view_->setQueueDepth(request.robot, queue.size() + 1);
   queue.push_back({std::move(request), topic, Clock::now()});
 }
 
@@ -250,12 +270,14 @@ void MapServer::serveRound() {
     auto it = queues_.find(robot);
     Pending p = std::move(it->second.front());
     it->second.pop_front();
+    if (view_) view_->setQueueDepth(robot, it->second.size());
     if (it->second.empty()) {
       queues_.erase(it);
     } else {
       turn_.push_back(robot);
     }
-    reply(handle(p.request, p.topic), p.received);
+    const bool changesMap = p.request.mode == wire::kLocalizeAndAdd;
+    reply(handle(p.request, p.topic), p.received, changesMap);
   }
 }
 
@@ -283,6 +305,16 @@ void MapServer::publishStatus() {
   lastStatus_ = Clock::now();
 }
 
+void MapServer::publishView() {
+  std::error_code ec;
+  const auto bytes = std::filesystem::file_size(config_.database / "data.mdb", ec);
+  view_->setTotals(map_->observations(), ec ? 0 : bytes);
+  snapshots_.publish(view_->snapshot(static_cast<std::uint64_t>(
+      std::chrono::duration_cast<std::chrono::milliseconds>(Clock::now() - started_).count())));
+  lastView_ = Clock::now();
+  viewChanged_ = false;
+}
+
 void MapServer::run(const std::atomic<bool>& stop) {
   while (!stop.load()) {
     const dds_duration_t timeout = turn_.empty() ? DDS_MSECS(100) : 0;
@@ -294,6 +326,13 @@ void MapServer::run(const std::atomic<bool>& stop) {
         enqueue(std::move(request), dds::TopicKind::Localize);
     serveRound();
     if (Clock::now() - lastStatus_ >= config_.statusPeriod) publishStatus();
+    // A snapshot at most every 100 ms while replies go out, every second when idle (uptime).
+    if (view_) {
+      const auto since = Clock::now() - lastView_;
+      if ((viewChanged_ && since >= std::chrono::milliseconds(100)) ||
+          since >= std::chrono::seconds(1))
+        publishView();
+    }
   }
   publishStatus();
   spdlog::info("stopping: {} requests answered ({} errors, {} repeats), {} places",

@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 #include <yaml-cpp/yaml.h>
 
+#include <cctype>
 #include <cmath>
 #include <fstream>
 #include <set>
@@ -107,7 +108,7 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
   r.allowOnly(root, "",
               {"domain", "partition", "name", "model", "database", "durability",
                "batch_interval_ms", "status_period_ms", "top_places", "limits", "detector",
-               "filter", "bailout", "verification", "threads"});
+               "filter", "bailout", "verification", "threads", "http"});
   ServerConfig c;
   const fs::path base = fs::absolute(file).parent_path();
   auto path = [&](const std::string& value) {
@@ -166,6 +167,58 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
     if (auto v = r.get<std::uint32_t>(limits, "limits", "queue_per_robot")) {
       if (*v == 0) r.fail("limits.queue_per_robot", "must be at least 1");
       c.queuePerRobot = *v;
+    }
+  }
+  if (const YAML::Node h = root["http"]) {
+    r.allowOnly(h, "http",
+                {"enabled", "address", "port", "token_file", "max_connections", "max_queued",
+                 "rate_per_second", "burst", "recent"});
+    HttpOptions& o = c.http;
+    o.enabled = r.get<bool>(h, "http", "enabled").value_or(true);
+    if (auto v = r.get<std::string>(h, "http", "address")) {
+      if (v->empty()) r.fail("http.address", "must not be empty (127.0.0.1 keeps it on loopback)");
+      o.address = *v;
+    }
+    if (auto v = r.get<std::uint32_t>(h, "http", "port")) {
+      if (*v > 65535) r.fail("http.port", fmt::format("must be in [0, 65535] (got {})", *v));
+      o.port = static_cast<std::uint16_t>(*v);
+    }
+    if (auto v = r.get<std::string>(h, "http", "token_file")) {
+      // A file, not the YAML: the token stays out of a configuration that gets copied around.
+      std::ifstream in(path(*v));
+      if (!in) r.fail("http.token_file", fmt::format("cannot read '{}'", path(*v).string()));
+      std::getline(in, o.token);
+      while (!o.token.empty() && std::isspace(static_cast<unsigned char>(o.token.back())))
+        o.token.pop_back();
+      if (o.token.size() < 16)
+        r.fail("http.token_file", "the token must be at least 16 characters long");
+      for (const char ch : o.token)
+        if (ch < 0x21 || ch > 0x7e)
+          r.fail("http.token_file", "the token must be printable ASCII without spaces");
+    }
+    if (auto v = r.get<std::uint32_t>(h, "http", "max_connections")) {
+      if (*v == 0 || *v > 64)
+        r.fail("http.max_connections", fmt::format("must be in [1, 64] (got {})", *v));
+      o.maxConnections = *v;
+    }
+    if (auto v = r.get<std::uint32_t>(h, "http", "max_queued")) {
+      if (*v > 4096) r.fail("http.max_queued", fmt::format("must be at most 4096 (got {})", *v));
+      o.maxQueued = *v;
+    }
+    if (auto v = r.get<double>(h, "http", "rate_per_second")) {
+      if (!(*v > 0.0 && *v <= 100000.0))
+        r.fail("http.rate_per_second", fmt::format("must be in (0, 100000] (got {})", *v));
+      o.ratePerSecond = *v;
+    }
+    if (auto v = r.get<double>(h, "http", "burst")) {
+      if (!(*v >= 1.0 && *v <= 100000.0))
+        r.fail("http.burst", fmt::format("must be in [1, 100000] (got {})", *v));
+      o.burst = *v;
+    }
+    if (auto v = r.get<std::uint32_t>(h, "http", "recent")) {
+      if (*v == 0 || *v > 1000)
+        r.fail("http.recent", fmt::format("must be in [1, 1000] (got {})", *v));
+      o.recent = *v;
     }
   }
   ParameterOverrides& p = c.parameters;

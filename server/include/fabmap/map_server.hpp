@@ -22,6 +22,8 @@
 #include <unordered_map>
 
 #include "fabmap/dds.hpp"
+#include "fabmap/http_view.hpp"
+#include "fabmap/map_view.hpp"
 #include "fabmap/persistent_map.hpp"
 #include "fabmap/server_config.hpp"
 #include "fabmap/wire.hpp"
@@ -48,6 +50,8 @@ class MapServer {
 
   const PersistentMap& map() const { return *map_; }
   const ServerCounters& counters() const { return counters_; }
+  // The web view's port (the configured one, or the one chosen for port 0); 0 when it is off.
+  std::uint16_t httpPort() const { return http_ ? http_->port() : 0; }
 
  private:
   struct Pending {
@@ -60,8 +64,9 @@ class MapServer {
                                                 dds::TopicKind topic) const;
   void enqueue(wire::ObservationMsg request, dds::TopicKind topic);
   void serveRound();
-  void reply(wire::ReplyMsg reply, std::chrono::steady_clock::time_point received);
+  void reply(wire::ReplyMsg reply, std::chrono::steady_clock::time_point received, bool changesMap);
   void publishStatus();
+  void publishView();  // a snapshot for the web view, when it is on
 
   ServerConfig config_;
   WorkerPool pool_;  // before map_: the map uses it until it is destroyed
@@ -73,7 +78,13 @@ class MapServer {
   std::unordered_map<std::string, std::deque<Pending>> queues_;
   std::deque<std::string> turn_;  // robots with queued requests, in serving order
   ServerCounters counters_;
-  std::chrono::steady_clock::time_point started_, lastStatus_;
+  std::chrono::steady_clock::time_point started_, lastStatus_, lastView_;
+  // The web view (config http): the worker records into view_ and publishes to snapshots_,
+  // which http_ reads from its own threads; http_ goes first when the server is destroyed.
+  std::unique_ptr<MapView> view_;
+  bool viewChanged_ = false;
+  SnapshotBox snapshots_;
+  std::unique_ptr<HttpView> http_;
 };
 
 }  // namespace fabmap

@@ -17,6 +17,9 @@
 //            samples_seed: 1}
 //   bailout: {epsilon: 1e-5, margin: 15, bound: auto, order: information-gain}
 //   verification: {model: fundamental, min_inliers: 20, top: 3, ransac_threshold: 3}
+//   http: {enabled: true, address: 127.0.0.1, port: 8080, token_file: token,
+//          max_connections: 4, max_queued: 32, rate_per_second: 50, burst: 100, recent: 50}
+//                              # the read-only web view (http_view.hpp); off without `http`
 // Every key is optional but `database`; absent filter keys keep the model's values. An
 // unknown key, a value of the wrong type or out of range is an Error naming the file and key.
 
@@ -27,6 +30,7 @@
 #include <optional>
 #include <string>
 
+#include "fabmap/http_view.hpp"
 #include "fabmap/model_io.hpp"
 #include "fabmap/place_store.hpp"
 
@@ -49,6 +53,7 @@ struct ServerConfig {
   // Threads of the exact likelihood pass, the worker's included (0 = every core).
   unsigned threads = 0;
   ParameterOverrides parameters;
+  HttpOptions http;  // off unless the file has an `http` section
 };
 
 // Relative paths in the file are taken relative to the file's folder.
