@@ -29,3 +29,13 @@ bailout:
   margin: 15
   bound: auto             # bennett | hoeffding | auto
   order: information-gain
+# The read-only web view and Prometheus metrics (docs/WEB.md); off without this section.
+# http:
+#   address: 127.0.0.1      # keep it on loopback; TLS termination in front for anything else
+#   port: 8080              # 0: any free port (the log says which)
+#   token_file: web-token   # optional: the bearer token (>= 16 printable characters)
+#   max_connections: 4      # requests served at once; max_queued more wait, then 503
+#   max_queued: 32
+#   rate_per_second: 50     # per client address (token bucket of `burst`); beyond, 429
+#   burst: 100
+#   recent: 50              # replies kept for /api/recent and the page

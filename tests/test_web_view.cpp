@@ -66,6 +66,18 @@ double metric(const std::string& text, const std::string& name) {
   return -1;
 }
 
+// A TCP connection to the view that sends nothing (it holds a serving thread until the
+// server's read timeout, or until closed).
+int idleConnection(std::uint16_t port) {
+  const int s = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  a.sin_port = htons(port);
+  EXPECT_EQ(::connect(s, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
+  return s;
+}
+
 // Matches of `pattern` in `text`.
 std::ptrdiff_t occurrences(const std::string& text, const std::string& pattern) {
   const std::regex re(pattern);
@@ -261,6 +273,37 @@ TEST_F(WebViewTest, BadRequestsGetJsonErrorsWhileTheRobotsAreServed) {
   int rounds = 0;
   while (!done || rounds == 0) {
     ++rounds;
+    if (rounds == 1) {
+      // 4 connections being served (the default max_connections) and 32 waiting
+      // (max_queued), all idle: the next one is turned away at once, not left to wait.
+      // Timing on a loaded machine can let the probe in ahead of an idle connection (then it
+      // waits for read timeouts instead): the flood is tried up to three times.
+      bool turnedAway = false;
+      for (int attempt = 0; attempt < 3 && !turnedAway; ++attempt) {
+        std::vector<int> idle;
+        // One at a time, so that the server accepts them in this order (its listen backlog
+        // is 5: connections completed beyond it would be accepted in any order).
+        for (int i = 0; i < 4 + 32; ++i) {
+          idle.push_back(idleConnection(port_));
+          std::this_thread::sleep_for(std::chrono::milliseconds(10));
+        }
+        std::this_thread::sleep_for(std::chrono::milliseconds(500));
+        const auto start = std::chrono::steady_clock::now();
+        const auto r = get("/api/status");
+        turnedAway = r && r->status == 503 &&
+                     r->body.find("too many connections") != std::string::npos &&
+                     std::chrono::steady_clock::now() - start < std::chrono::seconds(1);
+        for (int fd : idle) ::close(fd);
+        // Served again once the serving threads have seen the idle connections close.
+        int status = 0;
+        for (int i = 0; i < 100 && status != 200; ++i) {
+          if (auto again = get("/api/status")) status = again->status;
+          if (status != 200) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+        }
+        EXPECT_EQ(status, 200) << "the view did not recover from the connection flood";
+      }
+      EXPECT_TRUE(turnedAway) << "a connection beyond max_connections + max_queued waited";
+    }
     expectError(get("/no/such/path"), 404, "no such path");
     expectError(get("/api/places/abc"), 400, "whole number");
     expectError(get("/api/places/-1"), 400, "whole number");

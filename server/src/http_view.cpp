@@ -4,6 +4,9 @@
 #include <httplib.h>
 #include <spdlog/spdlog.h>
 
+#include <sys/resource.h>
+#include <unistd.h>
+
 #include <charconv>
 #include <cmath>
 #include <condition_variable>
@@ -160,20 +163,28 @@ void histogram(std::string& out, std::string_view name, std::string_view help,
 
 // ---- limits -------------------------------------------------------------------------------
 
-thread_local bool tOverflow = false;  // set while the overflow thread turns a connection away
+thread_local bool tOverflow = false;
+
+// Views yield to robots: the serving threads run at the lowest priority (nice 19, which Linux
+// sets per thread), so that on a busy machine a page load waits, not a likelihood pass.
+void lowerThisThreadsPriority() {
+  if (::setpriority(PRIO_PROCESS, static_cast<id_t>(::gettid()), 19) != 0)
+    spdlog::debug("web view: could not lower a thread's priority");
+}  // set while the overflow thread turns a connection away
 
 // httplib's task queue with a bound: `served` threads, `queued` waiting connections; a
 // connection beyond that is handed to one overflow thread, which answers it 503 at once.
 class BoundedQueue : public httplib::TaskQueue {
  public:
-  BoundedQueue(std::size_t served, std::size_t queued) : queued_(queued) {
+  BoundedQueue(std::size_t served, std::size_t queued) : served_(served), queued_(queued) {
     for (std::size_t i = 0; i < served; ++i) threads_.emplace_back([this] { work(false); });
     threads_.emplace_back([this] { work(true); });
   }
   void enqueue(std::function<void()> fn) override {
     {
       std::lock_guard lock(mutex_);
-      if (jobs_.size() < queued_) {
+      // Served or waiting, however far the (low-priority) threads have got.
+      if (jobs_.size() + active_ < served_ + queued_) {
         jobs_.push_back(std::move(fn));
       } else {
         overflow_.push_back(std::move(fn));
@@ -192,6 +203,7 @@ class BoundedQueue : public httplib::TaskQueue {
 
  private:
   void work(bool overflow) {
+    lowerThisThreadsPriority();
     tOverflow = overflow;
     auto& jobs = overflow ? overflow_ : jobs_;
     for (;;) {
@@ -202,11 +214,16 @@ class BoundedQueue : public httplib::TaskQueue {
         if (jobs.empty()) return;  // shut down, nothing left
         fn = std::move(jobs.front());
         jobs.pop_front();
+        if (!overflow) ++active_;
       }
       fn();  // each job serves one connection and closes its socket
+      if (!overflow) {
+        std::lock_guard lock(mutex_);
+        --active_;
+      }
     }
   }
-  std::size_t queued_;
+  std::size_t served_, queued_, active_ = 0;
   std::vector<std::thread> threads_;
   std::deque<std::function<void()>> jobs_, overflow_;
   bool shutdown_ = false;
@@ -657,6 +674,8 @@ HttpView::HttpView(const HttpOptions& options, const SnapshotBox& snapshots)
                       options_.address, options_.port));
     port_ = options_.port;
   }
+  // The accepting thread keeps its priority: it only accepts and queues, and a connection
+  // beyond the limits must reach the overflow thread's 503 at once.
   thread_ = std::thread([this] { server_->listen_after_bind(); });
   spdlog::info("web view on http://{}:{}/{}", options_.address, port_,
                options_.token.empty() ? "" : " (bearer token required)");
