@@ -62,6 +62,11 @@ function(add_service_test name timeout)
 endfunction()
 add_service_test(test_service 300)
 
+# The web view's model and renderings, without HTTP.
+add_executable(test_map_view test_map_view.cpp)
+target_link_libraries(test_map_view PRIVATE fabmap_test_support fabmap_server)
+gtest_discover_tests(test_map_view DISCOVERY_TIMEOUT 60)
+
 # The web view (http:) of the real server: promtool on /metrics, headless Chromium on the page.
 add_service_test(test_web_view 300)
 target_link_libraries(test_web_view PRIVATE PkgConfig::HTTPLIB)

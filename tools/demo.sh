@@ -38,9 +38,17 @@ name: demo-server
 model: model.fabmap
 database: map.db
 filter: {method: bailout}
+http: {port: 0}   # the read-only web view, on 127.0.0.1 and any free port (docs/WEB.md)
 EOF
 "$fabmap" serve --config "$out/server.yaml" 2> "$out/server.log" &
 server_pid=$!
+web=
+for _ in $(seq 100); do
+  web=$(grep -o 'web view on http://[0-9.:]*/' "$out/server.log" | head -1 | cut -d' ' -f4) || true
+  [ -n "$web" ] && break
+  sleep 0.1
+done
+echo "   the map live in a browser, while the demo runs: ${web:-(the web view did not start)}"
 
 echo "== 5. both robots stream at 5 Hz; bravo starts 5 s after alpha, which is then ahead of"
 echo "      it on the shared half of the loop (loop closures live)"
@@ -51,6 +59,14 @@ sleep 5
 "$fabmap" stream --robot bravo --images "$out/routes/bravo" --domain $domain --rate 5 \
   --out "$out/replies-bravo.csv" 2>&1 | sed -u 's/^/  [bravo] /'
 wait $alpha
+if [ -n "$web" ] && command -v chromium >/dev/null; then
+  sleep 1.5  # the view publishes every 100 ms; the page's history ticks every second
+  chromium --headless --no-sandbox --disable-gpu --hide-scrollbars --window-size=1400,1100 \
+    --user-data-dir="$out/.chromium" --virtual-time-budget=6000 \
+    --screenshot="$out/web-view.png" "$web" >/dev/null 2>&1 &&
+    echo "   the web view after both routes: $out/web-view.png" || true
+  rm -rf "$out/.chromium"
+fi
 
 echo "== 6. restart: stop the server, start it again; the map reloads from the database"
 kill -TERM "$server_pid"; wait "$server_pid" || true
@@ -98,7 +114,7 @@ if [ -f "$data/samples_GT.bmp" ] && [ "${FABMAP_DEMO_REAL:-1}" != 0 ]; then
   done
 fi
 echo "== done: summary in $out/summary.md; pictures: routes.png (Fig. 3), matched-*.png"
-echo "   (Figs. 6/7), pr-routes.png (full vs bail-out), race-*.png (Fig. 2)"
+echo "   (Figs. 6/7), pr-routes.png (full vs bail-out), race-*.png (Fig. 2), web-view.png (the page)"
 # The demo is also a CI test (demo.main_job): it must have produced what it announces.
 for f in summary.md routes.png pr-routes.png replies-alpha.csv replies-bravo.csv; do
   [ -s "$out/$f" ] || { echo "demo: $out/$f was not written" >&2; exit 1; }
