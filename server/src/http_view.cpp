@@ -152,6 +152,14 @@ void family(std::string& out, std::string_view name, std::string_view type, std:
   out += fmt::format("# HELP {} {}\n# TYPE {} {}\n", name, help, name, type);
 }
 
+// A family of one unlabelled sample.
+template <class T>
+void single(std::string& out, std::string_view name, std::string_view type, std::string_view help,
+            T value) {
+  family(out, name, type, help);
+  out += fmt::format("{} {}\n", name, value);
+}
+
 void histogram(std::string& out, std::string_view name, std::string_view help,
                const LatencyHistogram& h) {
   family(out, name, "histogram", help);
@@ -280,41 +288,32 @@ std::string metricsText(const ViewSnapshot& s) {
   family(out, "fabmap_build_info", "gauge", "The server, its version and its model (always 1).");
   out += fmt::format("fabmap_build_info{{server=\"{}\",version=\"{}\",model=\"{}\"}} 1\n",
                      labelValue(s.server), labelValue(s.version), labelValue(s.modelId));
-  family(out, "fabmap_requests_total", "counter",
-         "Requests answered since the server started (error replies included).");
-  out += fmt::format("fabmap_requests_total {}\n", s.replies);
+  single(out, "fabmap_requests_total", "counter",
+         "Requests answered since the server started (error replies included).", s.replies);
   family(out, "fabmap_replies_total", "counter", "Replies written, by status.");
   for (const auto& [status, n] : s.repliesByStatus)
     out += fmt::format("fabmap_replies_total{{status=\"{}\"}} {}\n", labelValue(status), n);
-  family(out, "fabmap_loop_closures_total", "counter", "Loop closures decided.");
-  out += fmt::format("fabmap_loop_closures_total {}\n", s.loopClosures);
-  family(out, "fabmap_verified_loop_closures_total", "counter",
-         "Loop closures that passed the geometric check.");
-  out += fmt::format("fabmap_verified_loop_closures_total {}\n", s.verifiedLoopClosures);
-  family(out, "fabmap_new_places_total", "counter", "Places made.");
-  out += fmt::format("fabmap_new_places_total {}\n", s.newPlaces);
-  family(out, "fabmap_localizations_total", "counter", "Localize-only requests answered.");
-  out += fmt::format("fabmap_localizations_total {}\n", s.localizations);
-  family(out, "fabmap_repeated_requests_total", "counter",
-         "Requests seen before, answered from the database.");
-  out += fmt::format("fabmap_repeated_requests_total {}\n", s.repeats);
-  family(out, "fabmap_hypotheses_total", "counter", "Place hypotheses scored, over all queries.");
-  out += fmt::format("fabmap_hypotheses_total {}\n", s.hypotheses);
-  family(out, "fabmap_bailout_survivors_total", "counter",
-         "Hypotheses that survived the bail-out to an exact likelihood, over all queries.");
-  out += fmt::format("fabmap_bailout_survivors_total {}\n", s.survivors);
-  family(out, "fabmap_raced_queries_total", "counter", "Queries the bail-out raced.");
-  out += fmt::format("fabmap_raced_queries_total {}\n", s.raced);
-  family(out, "fabmap_places", "gauge", "Places in the map.");
-  out += fmt::format("fabmap_places {}\n", s.places.size());
-  family(out, "fabmap_robots", "gauge", "Robots known to the server.");
-  out += fmt::format("fabmap_robots {}\n", s.robots.size());
-  family(out, "fabmap_observations", "gauge", "Map-changing observations stored.");
-  out += fmt::format("fabmap_observations {}\n", s.observations);
-  family(out, "fabmap_database_bytes", "gauge", "Size of the place database file.");
-  out += fmt::format("fabmap_database_bytes {}\n", s.databaseBytes);
-  family(out, "fabmap_uptime_seconds", "gauge", "Time since the server started.");
-  out += fmt::format("fabmap_uptime_seconds {}\n", number(static_cast<double>(s.uptimeMs) / 1e3));
+  single(out, "fabmap_loop_closures_total", "counter", "Loop closures decided.", s.loopClosures);
+  single(out, "fabmap_verified_loop_closures_total", "counter",
+         "Loop closures that passed the geometric check.", s.verifiedLoopClosures);
+  single(out, "fabmap_new_places_total", "counter", "Places made.", s.newPlaces);
+  single(out, "fabmap_localizations_total", "counter", "Localize-only requests answered.",
+         s.localizations);
+  single(out, "fabmap_repeated_requests_total", "counter",
+         "Requests seen before, answered from the database.", s.repeats);
+  single(out, "fabmap_hypotheses_total", "counter", "Place hypotheses scored, over all queries.",
+         s.hypotheses);
+  single(out, "fabmap_bailout_survivors_total", "counter",
+         "Hypotheses that survived the bail-out to an exact likelihood, over all queries.",
+         s.survivors);
+  single(out, "fabmap_raced_queries_total", "counter", "Queries the bail-out raced.", s.raced);
+  single(out, "fabmap_places", "gauge", "Places in the map.", s.places.size());
+  single(out, "fabmap_robots", "gauge", "Robots known to the server.", s.robots.size());
+  single(out, "fabmap_observations", "gauge", "Map-changing observations stored.", s.observations);
+  single(out, "fabmap_database_bytes", "gauge", "Size of the place database file.",
+         s.databaseBytes);
+  single(out, "fabmap_uptime_seconds", "gauge", "Time since the server started.",
+         number(static_cast<double>(s.uptimeMs) / 1e3));
   family(out, "fabmap_queue_depth", "gauge", "Requests of a robot waiting for the worker.");
   for (const RobotView& r : s.robots)
     out += fmt::format("fabmap_queue_depth{{robot=\"{}\"}} {}\n", labelValue(r.name), r.queueDepth);
@@ -653,7 +652,7 @@ HttpView::HttpView(const HttpOptions& options, const SnapshotBox& snapshots)
       [](const httplib::Request& req, httplib::Response& res, std::exception_ptr ep) {
         std::string what = "unknown error";
         try {
-          std::rethrow_exception(ep);
+          std::rethrow_exception(std::move(ep));
         } catch (const std::exception& e) {
           what = e.what();
         } catch (...) {
