@@ -57,10 +57,10 @@ std::uint16_t freeLoopbackPort() {
   a.sin_family = AF_INET;
   a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
   socklen_t n = sizeof a;
-  if (s < 0 || ::bind(s, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 ||
-      ::getsockname(s, reinterpret_cast<sockaddr*>(&a), &n) != 0)
-    throw Error("no free loopback port for the web view");
-  ::close(s);
+  const bool ok = s >= 0 && ::bind(s, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0 &&
+                  ::getsockname(s, reinterpret_cast<sockaddr*>(&a), &n) == 0;
+  if (s >= 0) ::close(s);
+  if (!ok) throw Error("no free loopback port for the web view");
   return ntohs(a.sin_port);
 }
 

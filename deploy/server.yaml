@@ -33,7 +33,7 @@ bailout:
 # http:
 #   address: 127.0.0.1      # keep it on loopback; TLS termination in front for anything else
 #   port: 8080              # 0: any free port (the log says which)
-#   token_file: web-token   # optional: the bearer token (>= 16 printable characters)
+#   token_file: web-token   # optional: the bearer token, >= 16 of A-Z a-z 0-9 - . _ ~
 #   max_connections: 4      # requests served at once; max_queued more wait, then 503
 #   max_queued: 32
 #   rate_per_second: 50     # per client address (token bucket of `burst`); beyond, 429

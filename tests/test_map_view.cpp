@@ -132,6 +132,33 @@ TEST(MapView, JsonEscapesWhatItQuotes) {
   EXPECT_NE(s.find(R"("server":"line\nbreak \"and\" \\ tab\t\u0001")"), std::string::npos) << s;
 }
 
+TEST(MapView, NamesItNeverAnsweredAreNotShown) {
+  MapView view("srv", "/db", "00ff", 400, 1, "full", 10);
+  wire::ReplyMsg bad;
+  bad.robot = "ghost";
+  bad.status = wire::kWrongVocabulary;
+  for (int i = 0; i < 100; ++i) view.recordReply(bad, true, 0.1, 0, 0);
+  view.setQueueDepth("ghost", 3);
+  view.recordReply(okReply("a", 0, wire::kNewPlace, 0), true, 1.0, 5, 1);
+  const auto s = view.snapshot(10);
+  ASSERT_EQ(s->robots.size(), 1u);
+  EXPECT_EQ(s->robots[0].name, "a");
+  EXPECT_EQ(s->replies, 101u);
+  EXPECT_EQ(metricsText(*s).find("ghost"), std::string::npos);
+  EXPECT_NE(metricsText(*s).find("fabmap_replies_total{status=\"wrong-vocabulary\"} 100"),
+            std::string::npos);
+}
+
+TEST(MapView, InvalidUtf8IsReplacedNotPassedOn) {
+  MapView view("bad \xff name \xc3", "/db", "00ff", 400, 1, "full", 10);
+  const auto s = view.snapshot(0);
+  EXPECT_NE(statusJson(*s).find("\"server\":\"bad \xEF\xBF\xBD name \xEF\xBF\xBD\""),
+            std::string::npos)
+      << statusJson(*s);
+  EXPECT_NE(metricsText(*s).find("server=\"bad \xEF\xBF\xBD name \xEF\xBF\xBD\""),
+            std::string::npos);
+}
+
 TEST(HttpView, TokensCompareWholly) {
   EXPECT_TRUE(constantTimeEqual("Bearer abcdefghijklmnop", "Bearer abcdefghijklmnop"));
   EXPECT_FALSE(constantTimeEqual("Bearer abcdefghijklmnop", "Bearer abcdefghijklmnoq"));

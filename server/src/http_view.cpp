@@ -23,7 +23,39 @@ namespace {
 
 // ---- JSON -------------------------------------------------------------------------------
 
-void appendString(std::string& out, std::string_view s) {
+// Bytes of the valid UTF-8 sequence at s[i] (1..4), or 0.
+std::size_t utf8Sequence(std::string_view s, std::size_t i) {
+  const auto c = static_cast<unsigned char>(s[i]);
+  std::size_t n = c < 0x80           ? 1
+                  : (c >> 5) == 0x6  ? 2
+                  : (c >> 4) == 0xe  ? 3
+                  : (c >> 3) == 0x1e ? 4
+                                     : 0;
+  if (n == 0 || i + n > s.size()) return 0;
+  for (std::size_t k = 1; k < n; ++k)
+    if ((static_cast<unsigned char>(s[i + k]) >> 6) != 0x2) return 0;
+  return n;
+}
+
+// `s` with every byte that does not start a valid UTF-8 sequence replaced by U+FFFD: JSON
+// and Prometheus both require UTF-8, and names come from configuration and robots.
+std::string validUtf8(std::string_view s) {
+  std::string out;
+  out.reserve(s.size());
+  for (std::size_t i = 0; i < s.size();) {
+    if (const std::size_t n = utf8Sequence(s, i)) {
+      out.append(s.substr(i, n));
+      i += n;
+    } else {
+      out += "\xEF\xBF\xBD";
+      ++i;
+    }
+  }
+  return out;
+}
+
+void appendString(std::string& out, std::string_view raw) {
+  const std::string s = validUtf8(raw);
   out += '"';
   for (const char c : s) {
     switch (c) {
@@ -120,6 +152,10 @@ class JsonOut {
   bool first_ = true;
 };
 
+std::string_view robotName(const ViewSnapshot& s, std::uint32_t index) {
+  return index < s.robots.size() ? std::string_view(s.robots[index].name) : "(other robots)";
+}
+
 std::string decisionName(std::uint8_t d) {
   return d == wire::kNewPlace ? "new-place" : d == wire::kLoopClosure ? "loop-closure" : "none";
 }
@@ -132,7 +168,8 @@ void percentiles(JsonOut& j, std::string_view name, const Percentiles& p) {
 
 // ---- Prometheus text format ---------------------------------------------------------------
 
-std::string labelValue(std::string_view v) {
+std::string labelValue(std::string_view raw) {
+  const std::string v = validUtf8(raw);
   std::string out;
   for (const char c : v) {
     if (c == '\\') {
@@ -190,11 +227,14 @@ class BoundedQueue : public httplib::TaskQueue {
   }
   void enqueue(std::function<void()> fn) override {
     {
-      std::lock_guard lock(mutex_);
+      std::unique_lock lock(mutex_);
       // Served or waiting, however far the (low-priority) threads have got.
       if (jobs_.size() + active_ < served_ + queued_) {
         jobs_.push_back(std::move(fn));
       } else {
+        // Beyond kMaxOverflow the accepting thread waits: connections then stay in the
+        // kernel's backlog (and are refused there), so a flood cannot exhaust descriptors.
+        room_.wait(lock, [&] { return overflow_.size() < kMaxOverflow || shutdown_; });
         overflow_.push_back(std::move(fn));
       }
     }
@@ -206,6 +246,7 @@ class BoundedQueue : public httplib::TaskQueue {
       shutdown_ = true;
     }
     cond_.notify_all();
+    room_.notify_all();
     for (auto& t : threads_) t.join();
   }
 
@@ -224,6 +265,7 @@ class BoundedQueue : public httplib::TaskQueue {
         jobs.pop_front();
         if (!overflow) ++active_;
       }
+      if (overflow) room_.notify_one();
       fn();  // each job serves one connection and closes its socket
       if (!overflow) {
         std::lock_guard lock(mutex_);
@@ -231,12 +273,13 @@ class BoundedQueue : public httplib::TaskQueue {
       }
     }
   }
+  static constexpr std::size_t kMaxOverflow = 256;
   std::size_t served_, queued_, active_ = 0;
   std::vector<std::thread> threads_;
   std::deque<std::function<void()>> jobs_, overflow_;
   bool shutdown_ = false;
   std::mutex mutex_;
-  std::condition_variable cond_;
+  std::condition_variable cond_, room_;
 };
 
 void jsonError(httplib::Response& res, int status, std::string_view message) {
@@ -381,7 +424,7 @@ std::optional<std::string> placeJson(const ViewSnapshot& s, std::uint32_t id) {
   const PlaceView& p = s.places[id];
   std::string out;
   JsonOut j(out);
-  j.open('{').field("id", id).field("creator", s.robots[p.creator].name);
+  j.open('{').field("id", id).field("creator", robotName(s, p.creator));
   j.field("observations", p.observations).field("words", p.words);
   // Every loop closure that touches the place, either way: a scan of the edges, on the
   // HTTP thread (a million edges take a few milliseconds).
@@ -446,6 +489,7 @@ std::string recentJson(const ViewSnapshot& s, std::size_t n) {
 }
 
 std::string graphJson(const ViewSnapshot& s, std::size_t limit) {
+  constexpr std::size_t kEdgesPerPlace = 4;
   const std::size_t k = s.places.size();
   const std::size_t first = k > limit ? k - limit : 0;
   std::string out;
@@ -453,17 +497,33 @@ std::string graphJson(const ViewSnapshot& s, std::size_t limit) {
   j.open('{').field("places", k).field("first", first);
   j.key("robots").open('[');
   for (const RobotView& r : s.robots) j.str(r.name);
+  j.str("(other robots)");  // the creator index of places of robots not shown
   j.close(']');
+  const auto other = static_cast<std::uint32_t>(s.robots.size());
   // Nodes as [id, creator index]: compact, the page holds thousands.
   j.key("nodes").open('[');
-  for (std::size_t id = first; id < k; ++id)
-    j.open('[').num(static_cast<std::uint64_t>(id)).num(s.places[id].creator).close(']');
+  for (std::size_t id = first; id < k; ++id) {
+    const std::uint32_t creator = s.places[id].creator;
+    j.open('[')
+        .num(static_cast<std::uint64_t>(id))
+        .num(creator < other ? creator : other)
+        .close(']');
+  }
   j.close(']');
-  std::size_t loops = 0;
-  j.key("edges").open('[');
-  for (std::size_t e = 0; e < s.edges.size(); ++e) {
+  // The newest loop closures among the shown places, at most kEdgesPerPlace per place: a
+  // robot patrolling one route adds them without end.
+  const std::size_t most = kEdgesPerPlace * (k - first);
+  std::vector<std::size_t> shown;
+  for (std::size_t e = s.edges.size(); e-- > 0 && shown.size() < most;) {
     const LoopEdge& edge = s.edges[e];
     if (edge.to < first || (edge.from != kNoPlace && edge.from < first)) continue;
+    shown.push_back(e);
+  }
+  std::reverse(shown.begin(), shown.end());
+  std::size_t loops = 0;
+  j.key("edges").open('[');
+  for (const std::size_t e : shown) {
+    const LoopEdge& edge = s.edges[e];
     ++loops;
     // [robot index, from (null: the robot had made no place yet), to]
     j.open('[').num(edge.robot);
@@ -486,9 +546,9 @@ std::string historyJson(const ViewSnapshot& s) {
   j.open('{').key("robots").open('[');
   for (const RobotView& r : s.robots) j.str(r.name);
   j.close(']').key("points").open('[');
-  for (const HistoryPoint& h : s.history) {
-    j.open('[').num(h.uptimeMs);
-    for (std::uint32_t n : h.places) j.num(n);
+  for (const auto& h : s.history) {
+    j.open('[').num(h->uptimeMs);
+    for (std::uint32_t n : h->places) j.num(n);
     j.close(']');
   }
   j.close(']').close('}');
@@ -557,6 +617,9 @@ HttpView::HttpView(const HttpOptions& options, const SnapshotBox& snapshots)
   const std::size_t queued = options_.maxQueued;
   svr.new_task_queue = [served, queued] { return new BoundedQueue(served, queued); };
   svr.set_keep_alive_max_count(1);
+  // The wait for a connection's first request is the keep-alive timeout in this version
+  // (5 s by default): an idle connection holds a serving thread that long.
+  svr.set_keep_alive_timeout(1);
   svr.set_read_timeout(std::chrono::seconds(2));
   svr.set_write_timeout(std::chrono::seconds(2));
   svr.set_payload_max_length(1024);
@@ -640,13 +703,16 @@ HttpView::HttpView(const HttpOptions& options, const SnapshotBox& snapshots)
       jsonError(res, 404, fmt::format("no place {}: the map has {} places", *id, s->places.size()));
     }
   });
-  svr.Get(".*", [](const httplib::Request& req, httplib::Response& res) {
-    jsonError(res, 404, fmt::format("no such path: {}", req.path.substr(0, 200)));
-  });
+
   // What the library itself refuses (a bad request line, a header over its limit, a body over
   // the payload limit) still gets a JSON body.
-  svr.set_error_handler([](const httplib::Request&, httplib::Response& res) {
-    if (res.body.empty()) jsonError(res, res.status, reasonOf(res.status));
+  svr.set_error_handler([](const httplib::Request& req, httplib::Response& res) {
+    if (!res.body.empty()) return;
+    if (res.status == 404) {
+      jsonError(res, 404, fmt::format("no such path: {}", req.path.substr(0, 200)));
+    } else {
+      jsonError(res, res.status, reasonOf(res.status));
+    }
   });
   svr.set_exception_handler(
       [](const httplib::Request& req, httplib::Response& res, std::exception_ptr ep) {
@@ -676,6 +742,10 @@ HttpView::HttpView(const HttpOptions& options, const SnapshotBox& snapshots)
   // The accepting thread keeps its priority: it only accepts and queues, and a connection
   // beyond the limits must reach the overflow thread's 503 at once.
   thread_ = std::thread([this] { server_->listen_after_bind(); });
+  // stop() does nothing before the listener runs: wait for it, so that the destructor
+  // always ends it.
+  for (int i = 0; i < 5000 && !server_->is_running(); ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
   spdlog::info("web view on http://{}:{}/{}", options_.address, port_,
                options_.token.empty() ? "" : " (bearer token required)");
 }

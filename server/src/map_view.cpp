@@ -55,6 +55,12 @@ MapView::MapView(std::string server, std::string database, std::string modelId,
   state_.method = std::move(method);
 }
 
+std::optional<std::uint32_t> MapView::findRobot(const std::string& name, bool add) {
+  if (auto it = robotIndex_.find(name); it != robotIndex_.end()) return it->second;
+  if (!add || state_.robots.size() >= kMaxRobots) return std::nullopt;
+  return robotIndex(name);
+}
+
 std::uint32_t MapView::robotIndex(const std::string& name) {
   auto [it, added] =
       robotIndex_.try_emplace(name, static_cast<std::uint32_t>(state_.robots.size()));
@@ -73,22 +79,23 @@ void MapView::load(const PersistentMap& map) {
   const PlaceIndex& places = map.filter().places();
   for (PlaceId id = 0; id < places.size(); ++id) {
     const PlaceModel& p = places.place(id);
-    state_.places.push_back({robotIndex(map.filter().creatorOf(id)), p.observations,
-                             static_cast<std::uint32_t>(p.counts.size())});
+    state_.places.push_back({findRobot(map.filter().creatorOf(id), true).value_or(kOtherRobots),
+                             p.observations, static_cast<std::uint32_t>(p.counts.size())});
   }
   // Observations come by robot, then sequence: each robot's own order, which is all an
   // edge needs (the place of that robot's previous observation).
   map.store().forEachObservation([&](const StoredObservation& o) {
     if (o.mode != Association::LoopClosure) return;
-    RobotView& robot = state_.robots[robotIndex(o.robot)];
-    const auto index = robotIndex_.at(o.robot);
+    const auto index = findRobot(o.robot, true);
+    if (!index) return;  // beyond kMaxRobots: in the totals only
+    RobotView& robot = state_.robots[*index];
     robot.lastSequence = std::max(robot.lastSequence, o.sequence);
     if (o.result.decision == Decision::NewPlace) {
       ++robot.newPlaces;
       robot.lastPlaceMade = o.result.place;
     } else if (o.result.decision == Decision::LoopClosure) {
       ++robot.loopClosures;
-      state_.edges.push_back({index, robot.lastPlace, o.result.place});
+      state_.edges.push_back({*index, robot.lastPlace, o.result.place});
     }
     robot.lastPlace = o.result.place;
   });
@@ -96,55 +103,62 @@ void MapView::load(const PersistentMap& map) {
 
 void MapView::recordReply(const wire::ReplyMsg& r, bool changesMap, double serverMs,
                           std::uint32_t placeWords, std::uint32_t placeObservations) {
-  const std::uint32_t index = robotIndex(r.robot);
-  RobotView& robot = state_.robots[index];
-  ++robot.requests;
   ++state_.replies;
   ++state_.repliesByStatus[statusIndex(r.status)].second;
   keepLast(serverWindow_, serverMs, kLatencyWindow);
   state_.serverSeconds.observe(serverMs / 1000.0);
+  // A robot is shown once the server has answered it; error replies to names it never
+  // answered (bad names, floods of made-up ones) count in the totals only.
+  const auto index = findRobot(r.robot, r.status == wire::kOk);
+  RobotView* robot = index ? &state_.robots[*index] : nullptr;
+  if (robot) ++robot->requests;
   if (r.status != wire::kOk) {
-    ++robot.errors;
+    if (robot) ++robot->errors;
   } else if (r.repeated) {
     ++state_.repeats;
   } else {
-    robot.lastSequence = std::max(robot.lastSequence, r.sequence);
     state_.hypotheses += r.hypotheses;
     state_.survivors += r.survivors;
     state_.raced += r.raced;
     keepLast(updateWindow_, r.computeMs, kLatencyWindow);
     state_.updateSeconds.observe(r.computeMs / 1000.0);
     if (!changesMap) {
-      ++robot.localizations;
       ++state_.localizations;
+      if (robot) ++robot->localizations;
     } else if (r.decision == wire::kNewPlace) {
-      ++robot.newPlaces;
       ++state_.newPlaces;
-      robot.lastPlaceMade = r.place;
       // Places are numbered in the order they are made: this is the next one.
       if (r.place == state_.places.size())
-        state_.places.push_back({index, placeObservations, placeWords});
-      robot.lastPlace = r.place;
+        state_.places.push_back({index.value_or(kOtherRobots), placeObservations, placeWords});
     } else if (r.decision == wire::kLoopClosure) {
-      ++robot.loopClosures;
       ++state_.loopClosures;
       state_.verifiedLoopClosures += r.verified;
-      state_.edges.push_back({index, robot.lastPlace, r.place});
       if (r.place < state_.places.size()) {
         PlaceView& p = state_.places.at(r.place);
         p.observations = placeObservations;
         p.words = placeWords;
       }
-      robot.lastPlace = r.place;
+    }
+    if (robot && changesMap) {
+      robot->lastSequence = std::max(robot->lastSequence, r.sequence);
+      if (r.decision == wire::kNewPlace) {
+        ++robot->newPlaces;
+        robot->lastPlaceMade = r.place;
+      } else if (r.decision == wire::kLoopClosure) {
+        ++robot->loopClosures;
+        state_.edges.push_back({*index, robot->lastPlace, r.place});
+      }
+      robot->lastPlace = r.place;
     }
   }
   recent_.push_back({0, serverMs, r});
   if (recent_.size() > recentLimit_) recent_.pop_front();
-  pendingStamps_.push_back(index);
+  if (index) pendingStamps_.push_back(*index);
 }
 
 void MapView::setQueueDepth(const std::string& robot, std::size_t depth) {
-  state_.robots[robotIndex(robot)].queueDepth = static_cast<std::uint32_t>(depth);
+  if (auto index = findRobot(robot, false))
+    state_.robots[*index].queueDepth = static_cast<std::uint32_t>(depth);
 }
 
 void MapView::setTotals(std::uint64_t observations, std::uint64_t databaseBytes) {
@@ -160,11 +174,11 @@ std::shared_ptr<const ViewSnapshot> MapView::snapshot(std::uint64_t uptimeMs) {
   for (auto it = recent_.rbegin(); it != recent_.rend() && it->uptimeMs == 0; ++it)
     it->uptimeMs = uptimeMs;
   state_.uptimeMs = uptimeMs;
-  if (history_.empty() || uptimeMs >= history_.back().uptimeMs + 1000) {
-    HistoryPoint h{uptimeMs, {}};
-    h.places.reserve(state_.robots.size());
+  if (history_.empty() || uptimeMs >= history_.back()->uptimeMs + 1000) {
+    auto h = std::make_shared<HistoryPoint>(HistoryPoint{uptimeMs, {}});
+    h->places.reserve(state_.robots.size());
     for (const RobotView& r : state_.robots)
-      h.places.push_back(static_cast<std::uint32_t>(r.newPlaces));
+      h->places.push_back(static_cast<std::uint32_t>(r.newPlaces));
     history_.push_back(std::move(h));
     if (history_.size() > kHistoryPoints) history_.pop_front();
   }

@@ -192,9 +192,12 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
         o.token.pop_back();
       if (o.token.size() < 16)
         r.fail("http.token_file", "the token must be at least 16 characters long");
+      // Characters that no URL or header decoding changes (`openssl rand -hex 24` makes one).
       for (const char ch : o.token)
-        if (ch < 0x21 || ch > 0x7e)
-          r.fail("http.token_file", "the token must be printable ASCII without spaces");
+        if (!std::isalnum(static_cast<unsigned char>(ch)) && ch != '-' && ch != '.' && ch != '_' &&
+            ch != '~')
+          r.fail("http.token_file",
+                 "the token may hold letters, digits and - . _ ~ only (openssl rand -hex 24)");
     }
     if (auto v = r.get<std::uint32_t>(h, "http", "max_connections")) {
       if (*v == 0 || *v > 64)

@@ -17,8 +17,10 @@
 // served at once and `maxQueued` wait, later connections get 503; every client address has a
 // token bucket (`ratePerSecond`, `burst`; 429 beyond); a request line or header line over
 // 8 KiB (the library's limit) or a body over 1 KiB is refused; connections are not kept
-// alive. With a token every path but `/` needs "Authorization: Bearer <token>" (compared in
-// constant time); the page itself holds no data and takes the token from its URL fragment.
+// alive. The number of header lines is not bounded by cpp-httplib 0.11.4: untrusted clients
+// belong behind a proxy (docs/SECURITY.md). With a token every path but `/` needs "Authorization:
+// Bearer <token>" (compared in constant time); the page itself holds no data and takes the token
+// from its URL fragment.
 
 #include <cstdint>
 #include <memory>

@@ -11,11 +11,13 @@
 // hundred pointers at a million places, not the tables.
 
 #include <array>
+#include <atomic>
 #include <chrono>
 #include <cstdint>
 #include <deque>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <unordered_map>
 #include <vector>
@@ -47,8 +49,13 @@ class ChunkedTable {
   std::vector<T>& writable(std::size_t chunk) {
     // use_count() may be stale upwards while a reader drops its copy (one needless copy);
     // never downwards, because only the owner makes copies.
-    if (chunks_[chunk].use_count() > 1)
+    if (chunks_[chunk].use_count() > 1) {
       chunks_[chunk] = std::make_shared<std::vector<T>>(*chunks_[chunk]);
+    } else {
+      // A reader's last release of this chunk (an acq_rel decrement) happens before the
+      // write below: use_count() is a relaxed load, the fence orders it.
+      std::atomic_thread_fence(std::memory_order_acquire);
+    }
     return *chunks_[chunk];
   }
   std::vector<std::shared_ptr<std::vector<T>>> chunks_;
@@ -67,12 +74,14 @@ struct LatencyHistogram {
 };
 
 struct PlaceView {
-  std::uint32_t creator = 0;  // index into ViewSnapshot::robots
+  std::uint32_t creator = 0;  // index into ViewSnapshot::robots, or kOtherRobots
   std::uint32_t observations = 0;
   std::uint32_t words = 0;  // distinct words of the place's model
 };
 
 inline constexpr std::uint32_t kNoPlace = 0xffffffffu;
+// The creator of a place made by a robot the view does not show (MapView::kMaxRobots).
+inline constexpr std::uint32_t kOtherRobots = 0xffffffffu;
 
 // A loop closure: `robot`, whose previous observation made or closed on place `from`
 // (kNoPlace for its first), observed place `to` again. Drawn as the robot's step from one
@@ -119,8 +128,8 @@ struct ViewSnapshot {
   ChunkedTable<PlaceView> places;
   ChunkedTable<LoopEdge> edges;
   std::vector<RobotView> robots;
-  std::vector<ReplyView> recent;  // newest last
-  std::vector<HistoryPoint> history;
+  std::vector<ReplyView> recent;                             // newest last
+  std::vector<std::shared_ptr<const HistoryPoint>> history;  // shared between snapshots
   // Every reply written since the server started, by status name.
   std::vector<std::pair<std::string, std::uint64_t>> repliesByStatus;
   std::uint64_t replies = 0, loopClosures = 0, newPlaces = 0, localizations = 0, repeats = 0;
@@ -134,6 +143,9 @@ class MapView {
  public:
   static constexpr std::size_t kLatencyWindow = 1024;
   static constexpr std::size_t kHistoryPoints = 600;
+  // Robots shown one by one; replies of others (a fleet larger than this, or names that only
+  // ever got error replies) count in the totals only.
+  static constexpr std::size_t kMaxRobots = 1024;
 
   // `recent`: replies kept for /api/recent. The server's fixed facts go into every snapshot.
   MapView(std::string server, std::string database, std::string modelId,
@@ -155,6 +167,8 @@ class MapView {
 
  private:
   std::uint32_t robotIndex(const std::string& name);
+  // The robot's index if it is shown or may be added now; nullopt otherwise.
+  std::optional<std::uint32_t> findRobot(const std::string& name, bool add);
   std::uint32_t statusIndex(std::int32_t status);
 
   ViewSnapshot state_;  // recent/history/percentile windows are kept below
@@ -162,7 +176,7 @@ class MapView {
   std::unordered_map<std::int32_t, std::uint32_t> statusIndex_;
   std::size_t recentLimit_;
   std::deque<ReplyView> recent_;
-  std::deque<HistoryPoint> history_;
+  std::deque<std::shared_ptr<const HistoryPoint>> history_;
   std::deque<double> updateWindow_, serverWindow_;
   std::vector<std::uint32_t> pendingStamps_;  // robots replied to since the last snapshot
 };
@@ -171,8 +185,12 @@ class MapView {
 class SnapshotBox {
  public:
   void publish(std::shared_ptr<const ViewSnapshot> s) {
-    std::lock_guard lock(mutex_);
-    latest_ = std::move(s);
+    {
+      std::lock_guard lock(mutex_);
+      latest_.swap(s);
+    }
+    // `s` now holds the previous snapshot: released here, outside the lock, so that a reader
+    // never waits for its destruction.
   }
   std::shared_ptr<const ViewSnapshot> latest() const {
     std::lock_guard lock(mutex_);
