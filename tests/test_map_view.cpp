@@ -47,19 +47,19 @@ TEST(ChunkedTable, ASnapshotKeepsItsValuesWhileTheOwnerWrites) {
 
 TEST(MapView, CountsRepliesAndDrawsEachRobotsSteps) {
   MapView view("srv", "/db", "00ff", 400, 2, "bailout", 3);
-  view.recordReply(okReply("a", 0, wire::kNewPlace, 0), true, 2.0, 12, 1);
-  view.recordReply(okReply("a", 1, wire::kNewPlace, 1), true, 2.0, 11, 1);
+  view.recordReply(okReply("a", 0, wire::kNewPlace, 0), 0, true, 2.0, 12, 1);
+  view.recordReply(okReply("a", 1, wire::kNewPlace, 1), 0, true, 2.0, 11, 1);
   const auto before = view.snapshot(1000);
-  view.recordReply(okReply("b", 0, wire::kLoopClosure, 0), true, 3.0, 15, 2);
-  view.recordReply(okReply("b", 1, wire::kLoopClosure, 1), true, 3.0, 14, 2);
-  view.recordReply(okReply("b", 2, wire::kNewPlace, 2), true, 3.0, 9, 1);
-  view.recordReply(okReply("a", 2, wire::kNewPlace, 0), false, 1.0, 0, 0);  // localize only
+  view.recordReply(okReply("b", 0, wire::kLoopClosure, 0), 0, true, 3.0, 15, 2);
+  view.recordReply(okReply("b", 1, wire::kLoopClosure, 1), 0, true, 3.0, 14, 2);
+  view.recordReply(okReply("b", 2, wire::kNewPlace, 2), 0, true, 3.0, 9, 1);
+  view.recordReply(okReply("a", 2, wire::kNewPlace, 0), 0, false, 1.0, 0, 0);  // localize only
   wire::ReplyMsg busy;
   busy.robot = "b";
   busy.sequence = 3;
   busy.status = wire::kBusy;
   busy.message = "queue full";
-  view.recordReply(busy, true, 0.1, 0, 0);
+  view.recordReply(busy, 0, true, 0.1, 0, 0);
   view.setQueueDepth("b", 5);
   const auto s = view.snapshot(2500);
 
@@ -103,7 +103,7 @@ TEST(MapView, CountsRepliesAndDrawsEachRobotsSteps) {
 
 TEST(MapView, MetricsAreValidPrometheusText) {
   MapView view("srv \"quoted\"\\", "/db", "00ff", 400, 1, "full", 10);
-  view.recordReply(okReply("a", 0, wire::kNewPlace, 0), true, 2.0, 12, 1);
+  view.recordReply(okReply("a", 0, wire::kNewPlace, 0), 0, true, 2.0, 12, 1);
   const std::string text = metricsText(*view.snapshot(10));
   // Every line is a comment (# HELP / # TYPE) or name{labels} value, label values escaped.
   const std::regex sample(
@@ -137,9 +137,9 @@ TEST(MapView, NamesItNeverAnsweredAreNotShown) {
   wire::ReplyMsg bad;
   bad.robot = "ghost";
   bad.status = wire::kWrongVocabulary;
-  for (int i = 0; i < 100; ++i) view.recordReply(bad, true, 0.1, 0, 0);
+  for (int i = 0; i < 100; ++i) view.recordReply(bad, 0, true, 0.1, 0, 0);
   view.setQueueDepth("ghost", 3);
-  view.recordReply(okReply("a", 0, wire::kNewPlace, 0), true, 1.0, 5, 1);
+  view.recordReply(okReply("a", 0, wire::kNewPlace, 0), 0, true, 1.0, 5, 1);
   const auto s = view.snapshot(10);
   ASSERT_EQ(s->robots.size(), 1u);
   EXPECT_EQ(s->robots[0].name, "a");

@@ -14,6 +14,7 @@
 
 #include "fabmap/map_client.hpp"
 #include "fabmap/place_store.hpp"
+#include "server_process.hpp"
 #include "store_support.hpp"
 
 namespace fabmap {
@@ -35,20 +36,14 @@ class ServiceTest : public ::testing::Test {
                                            "queue_per_robot: 8}\n"
                                         << "status_period_ms: 100\n"
                                         << "threads: 2\n";  // the threaded pass too
-    server_ = ::fork();
-    if (server_ == 0) {
-      const std::string config = (dir_ / "server.yaml").string();
-      ::execl(FABMAP_CLI, FABMAP_CLI, "--log-level", "warn", "serve", "--config", config.c_str(),
-              nullptr);
-      ::_exit(127);
-    }
+    server_ = new testing::ServerProcess(dir_ / "server.yaml");
+    server_->start();
   }
   static void TearDownTestSuite() {
-    ::kill(server_, SIGTERM);
-    int status = 0;
-    ::waitpid(server_, &status, 0);
+    const int status = server_->stop(SIGTERM);
     EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0)
         << "the server did not stop cleanly on SIGTERM (status " << status << ")";
+    delete server_;
     delete world_;
   }
 
@@ -85,12 +80,12 @@ class ServiceTest : public ::testing::Test {
 
   static testing::StoreWorld* world_;
   static std::filesystem::path dir_;
-  static pid_t server_;
+  static testing::ServerProcess* server_;
 };
 
 testing::StoreWorld* ServiceTest::world_ = nullptr;
 std::filesystem::path ServiceTest::dir_;
-pid_t ServiceTest::server_ = 0;
+testing::ServerProcess* ServiceTest::server_ = nullptr;
 
 TEST_F(ServiceTest, PublishesItsVocabularyAndStatus) {
   EXPECT_EQ(client().vocabularyId(), modelId(world_->model));

@@ -24,6 +24,7 @@
 #include "../cli/statistics.hpp"
 #include "fabmap/map_client.hpp"
 #include "fabmap/persistent_map.hpp"
+#include "server_process.hpp"
 #include "store_support.hpp"
 
 namespace fabmap {
@@ -39,36 +40,6 @@ struct Got {
   double ms;
 };
 
-class Server {
- public:
-  explicit Server(std::filesystem::path config) : config_(std::move(config)) {}
-  ~Server() {
-    if (pid_ > 0) kill(SIGKILL);
-  }
-  void start() {
-    const std::string c = config_.string();  // no allocation after fork in a threaded process
-    pid_ = ::fork();
-    if (pid_ < 0) throw std::runtime_error("fork failed");
-    if (pid_ == 0) {
-      ::execl(FABMAP_CLI, FABMAP_CLI, "--log-level", "error", "serve", "--config", c.c_str(),
-              nullptr);
-      ::_exit(127);
-    }
-  }
-  int kill(int signal) {
-    if (pid_ <= 0) return -1;
-    ::kill(pid_, signal);
-    int status = 0;
-    ::waitpid(pid_, &status, 0);
-    pid_ = 0;
-    return status;
-  }
-
- private:
-  std::filesystem::path config_;
-  pid_t pid_ = 0;
-};
-
 TEST(SoakTest, KilledServerLosesAndDuplicatesNothing) {
   const char* env = std::getenv("FABMAP_SOAK_SECONDS");
   const double seconds = env ? std::atof(env) : 40.0;
@@ -81,7 +52,7 @@ TEST(SoakTest, KilledServerLosesAndDuplicatesNothing) {
                                      << "database: map.db\nstatus_period_ms: 200\n";
 
   // The killer: uptimes uniform in [1, 4] s, downtimes in [0, 0.5] s.
-  Server server(dir / "server.yaml");
+  testing::ServerProcess server(dir / "server.yaml", "error");
   server.start();
   std::atomic<bool> robotsDone{false};
   int kills = 0;
@@ -94,7 +65,7 @@ TEST(SoakTest, KilledServerLosesAndDuplicatesNothing) {
       while (std::chrono::steady_clock::now() < until && !robotsDone)
         std::this_thread::sleep_for(std::chrono::milliseconds(10));
       if (robotsDone) return;
-      server.kill(SIGKILL);
+      server.stop(SIGKILL);
       ++kills;
       std::this_thread::sleep_for(std::chrono::duration<double>(downtime(random)));
       server.start();
@@ -147,7 +118,7 @@ TEST(SoakTest, KilledServerLosesAndDuplicatesNothing) {
     probe.waitForServer(std::chrono::seconds(60));
     EXPECT_EQ(probe.query(0, world.observation(0, 0), wire::kLocalizeOnly).status, wire::kOk);
   }
-  const int status = server.kill(SIGTERM);
+  const int status = server.stop(SIGTERM);
   EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << "status " << status;
   for (int r = 0; r < kRobots; ++r) ASSERT_EQ(failures[r], "") << "robot " << r;
 

@@ -18,6 +18,7 @@
 #include <thread>
 
 #include "fabmap/map_client.hpp"
+#include "server_process.hpp"
 #include "store_support.hpp"
 
 namespace fabmap {
@@ -101,21 +102,17 @@ class WebViewTest : public ::testing::Test {
         << "domain: " << kDomain << "\nmodel: model.fabmap\ndatabase: map.db\n"
         << "status_period_ms: 100\n"
         << "http: {port: " << port_ << ", token_file: token, rate_per_second: 100, burst: 200}\n";
+    server_ = new testing::ServerProcess(dir_ / "server.yaml");
     startServer();
   }
   static void TearDownTestSuite() {
     stopServer();
+    delete server_;
     delete world_;
   }
 
   static void startServer() {
-    server_ = ::fork();
-    if (server_ == 0) {
-      const std::string config = (dir_ / "server.yaml").string();
-      ::execl(FABMAP_CLI, FABMAP_CLI, "--log-level", "warn", "serve", "--config", config.c_str(),
-              nullptr);
-      ::_exit(127);
-    }
+    server_->start();
     // Ready when the view answers (it starts after the map has loaded).
     for (int i = 0; i < 300; ++i) {
       if (auto r = get("/api/status"); r && r->status == 200) return;
@@ -124,9 +121,7 @@ class WebViewTest : public ::testing::Test {
     FAIL() << "the web view did not answer on port " << port_;
   }
   static void stopServer() {
-    ::kill(server_, SIGTERM);
-    int status = 0;
-    ::waitpid(server_, &status, 0);
+    const int status = server_->stop(SIGTERM);
     EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0)
         << "the server did not stop cleanly on SIGTERM (status " << status << ")";
   }
@@ -195,13 +190,13 @@ class WebViewTest : public ::testing::Test {
 
   static testing::StoreWorld* world_;
   static std::filesystem::path dir_;
-  static pid_t server_;
+  static testing::ServerProcess* server_;
   static std::uint16_t port_;
 };
 
 testing::StoreWorld* WebViewTest::world_ = nullptr;
 std::filesystem::path WebViewTest::dir_;
-pid_t WebViewTest::server_ = 0;
+testing::ServerProcess* WebViewTest::server_ = nullptr;
 std::uint16_t WebViewTest::port_ = 0;
 
 TEST_F(WebViewTest, MetricsAndApiAgreeWithTheRepliesTheRobotsGot) {

@@ -234,7 +234,7 @@ void MapServer::reply(wire::ReplyMsg r, Clock::time_point received, bool changes
       words = static_cast<std::uint32_t>(places.place(r.place).counts.size());
       observations = places.place(r.place).observations;
     }
-    view_->recordReply(r, changesMap, r.serverMs, words, observations);
+    view_->recordReply(r, uptimeMs(), changesMap, r.serverMs, words, observations);
     viewChanged_ = true;
   }
   if (r.status != wire::kOk) {
@@ -291,12 +291,10 @@ void MapServer::publishStatus() {
   s.observations = map_->observations();
   s.requests = counters_.requests;
   s.errors = counters_.errors;
-  std::error_code ec;
-  s.databaseBytes = std::filesystem::file_size(config_.database / "data.mdb", ec);
+  s.databaseBytes = databaseBytes();
   s.database = config_.database.string();
   s.version = "fabmap 0.1.0";
-  s.uptimeMs = static_cast<std::uint64_t>(
-      std::chrono::duration_cast<std::chrono::milliseconds>(Clock::now() - started_).count());
+  s.uptimeMs = uptimeMs();
   try {
     wire::write(statusWriter_.get(), s);
   } catch (const dds::DdsError& e) {
@@ -305,12 +303,20 @@ void MapServer::publishStatus() {
   lastStatus_ = Clock::now();
 }
 
-void MapServer::publishView() {
+std::uint64_t MapServer::uptimeMs() const {
+  return static_cast<std::uint64_t>(
+      std::chrono::duration_cast<std::chrono::milliseconds>(Clock::now() - started_).count());
+}
+
+std::uint64_t MapServer::databaseBytes() const {
   std::error_code ec;
   const auto bytes = std::filesystem::file_size(config_.database / "data.mdb", ec);
-  view_->setTotals(map_->observations(), ec ? 0 : bytes);
-  snapshots_.publish(view_->snapshot(static_cast<std::uint64_t>(
-      std::chrono::duration_cast<std::chrono::milliseconds>(Clock::now() - started_).count())));
+  return ec ? 0 : bytes;
+}
+
+void MapServer::publishView() {
+  view_->setTotals(map_->observations(), databaseBytes());
+  snapshots_.publish(view_->snapshot(uptimeMs()));
   lastView_ = Clock::now();
   viewChanged_ = false;
 }

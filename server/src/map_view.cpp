@@ -101,8 +101,9 @@ void MapView::load(const PersistentMap& map) {
   });
 }
 
-void MapView::recordReply(const wire::ReplyMsg& r, bool changesMap, double serverMs,
-                          std::uint32_t placeWords, std::uint32_t placeObservations) {
+void MapView::recordReply(const wire::ReplyMsg& r, std::uint64_t uptimeMs, bool changesMap,
+                          double serverMs, std::uint32_t placeWords,
+                          std::uint32_t placeObservations) {
   ++state_.replies;
   ++state_.repliesByStatus[statusIndex(r.status)].second;
   keepLast(serverWindow_, serverMs, kLatencyWindow);
@@ -111,7 +112,10 @@ void MapView::recordReply(const wire::ReplyMsg& r, bool changesMap, double serve
   // answered (bad names, floods of made-up ones) count in the totals only.
   const auto index = findRobot(r.robot, r.status == wire::kOk);
   RobotView* robot = index ? &state_.robots[*index] : nullptr;
-  if (robot) ++robot->requests;
+  if (robot) {
+    ++robot->requests;
+    robot->lastReplyUptimeMs = uptimeMs;
+  }
   if (r.status != wire::kOk) {
     if (robot) ++robot->errors;
   } else if (r.repeated) {
@@ -151,9 +155,8 @@ void MapView::recordReply(const wire::ReplyMsg& r, bool changesMap, double serve
       robot->lastPlace = r.place;
     }
   }
-  recent_.push_back({0, serverMs, r});
+  recent_.push_back({uptimeMs, serverMs, r});
   if (recent_.size() > recentLimit_) recent_.pop_front();
-  if (index) pendingStamps_.push_back(*index);
 }
 
 void MapView::setQueueDepth(const std::string& robot, std::size_t depth) {
@@ -167,12 +170,6 @@ void MapView::setTotals(std::uint64_t observations, std::uint64_t databaseBytes)
 }
 
 std::shared_ptr<const ViewSnapshot> MapView::snapshot(std::uint64_t uptimeMs) {
-  // Replies recorded since the last snapshot are stamped with this snapshot's time: the
-  // worker publishes every 100 ms or so, finer than the page shows.
-  for (std::uint32_t index : pendingStamps_) state_.robots[index].lastReplyUptimeMs = uptimeMs;
-  pendingStamps_.clear();
-  for (auto it = recent_.rbegin(); it != recent_.rend() && it->uptimeMs == 0; ++it)
-    it->uptimeMs = uptimeMs;
   state_.uptimeMs = uptimeMs;
   if (history_.empty() || uptimeMs >= history_.back()->uptimeMs + 1000) {
     auto h = std::make_shared<HistoryPoint>(HistoryPoint{uptimeMs, {}});

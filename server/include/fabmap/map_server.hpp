@@ -66,7 +66,9 @@ class MapServer {
   void serveRound();
   void reply(wire::ReplyMsg reply, std::chrono::steady_clock::time_point received, bool changesMap);
   void publishStatus();
-  void publishView();  // a snapshot for the web view, when it is on
+  void publishView();                   // a snapshot for the web view, when it is on
+  std::uint64_t uptimeMs() const;       // since the server started
+  std::uint64_t databaseBytes() const;  // of the LMDB data file; 0 when it cannot be read
 
   ServerConfig config_;
   WorkerPool pool_;  // before map_: the map uses it until it is destroyed

@@ -103,8 +103,8 @@ struct RobotView {
 };
 
 struct ReplyView {
-  std::uint64_t uptimeMs = 0;
-  double serverMs = 0.0;  // received to written
+  std::uint64_t uptimeMs = 0;  // when it was written
+  double serverMs = 0.0;       // received to written
   wire::ReplyMsg reply;
 };
 
@@ -155,14 +155,15 @@ class MapView {
   // Rebuilds the places, edges and robots of a reopened map from its database.
   void load(const PersistentMap& map);
 
-  // One reply the worker wrote, to a map-changing request or not; `placeWords` and
-  // `placeObservations` describe the place it made or updated (ignored otherwise).
-  void recordReply(const wire::ReplyMsg& reply, bool changesMap, double serverMs,
-                   std::uint32_t placeWords, std::uint32_t placeObservations);
+  // One reply the worker wrote at `uptimeMs`, to a map-changing request or not;
+  // `placeWords` and `placeObservations` describe the place it made or updated (ignored
+  // otherwise).
+  void recordReply(const wire::ReplyMsg& reply, std::uint64_t uptimeMs, bool changesMap,
+                   double serverMs, std::uint32_t placeWords, std::uint32_t placeObservations);
   void setQueueDepth(const std::string& robot, std::size_t depth);
   void setTotals(std::uint64_t observations, std::uint64_t databaseBytes);
 
-  // A snapshot of now (also appends a history point when the last is a second old).
+  // A snapshot at `uptimeMs` (also appends a history point when the last is a second old).
   std::shared_ptr<const ViewSnapshot> snapshot(std::uint64_t uptimeMs);
 
  private:
@@ -178,7 +179,6 @@ class MapView {
   std::deque<ReplyView> recent_;
   std::deque<std::shared_ptr<const HistoryPoint>> history_;
   std::deque<double> updateWindow_, serverWindow_;
-  std::vector<std::uint32_t> pendingStamps_;  // robots replied to since the last snapshot
 };
 
 // The hand-off between the worker (publish) and HTTP threads (latest).
