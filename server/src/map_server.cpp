@@ -94,12 +94,13 @@ wire::ReplyMsg okReply(const MapAnswer& a, std::size_t mapPlaces) {
 
 MapServer::MapServer(const ServerConfig& config)
     : config_(config),
-      pool_(config.threads),
       map_(openMap(config)),
       vocabularyId_(map_->store().modelId()),
       endpoints_(config.domain, config.partition) {
-  map_->setWorkerPool(&pool_);
-  spdlog::info("likelihood pass on {} thread{}", pool_.threads(), pool_.threads() == 1 ? "" : "s");
+  pool_ = std::make_unique<WorkerPool>(config.threads);
+  map_->setWorkerPool(pool_.get());
+  spdlog::info("likelihood pass on {} thread{}", pool_->threads(),
+               pool_->threads() == 1 ? "" : "s");
   requestReader_ = endpoints_.makeReader(dds::TopicKind::Observation);
   try {
     localizeReader_ = endpoints_.makeReader(dds::TopicKind::Localize);
@@ -124,7 +125,7 @@ MapServer::MapServer(const ServerConfig& config)
   if (config_.http.enabled) {
     view_ = std::make_unique<MapView>(
         config_.name, config_.database.string(), formatModelId(vocabularyId_),
-        map_->store().model().vocabularySize(), pool_.threads(),
+        map_->store().model().vocabularySize(), pool_->threads(),
         toString(map_->parameters().filter.method), config_.http.recent);
     view_->load(*map_);
     publishView();

@@ -4,6 +4,7 @@
 #include <poll.h>
 #include <signal.h>
 #include <string.h>
+#include <sys/prctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -60,9 +61,14 @@ void writeAll(int fd, const std::string& text) {
 CheckReport checkInChildProcess(const std::filesystem::path& folder, bool full) {
   int fds[2];
   if (::pipe(fds) != 0) throw Error(fmt::format("pipe: {}", strerror(errno)));
+  const pid_t parent = ::getpid();
   const pid_t pid = ::fork();
   if (pid < 0) throw Error(fmt::format("fork: {}", strerror(errno)));
   if (pid == 0) {
+    // The check dies with the process that asked for it: a server killed while it opens its
+    // map must not leave a reader of the database (and of its output pipes) behind.
+    ::prctl(PR_SET_PDEATHSIG, SIGKILL);
+    if (::getppid() != parent) ::_exit(1);  // it died before the line above
     ::close(fds[0]);
     childMain(fds[1], folder, full);
   }

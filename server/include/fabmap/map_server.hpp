@@ -71,7 +71,10 @@ class MapServer {
   std::uint64_t databaseBytes() const;  // of the LMDB data file; 0 when it cannot be read
 
   ServerConfig config_;
-  WorkerPool pool_;  // before map_: the map uses it until it is destroyed
+  // Before map_ (the map uses it until it is destroyed), but started after it: opening the map
+  // reads the database in a forked child (verifyReadable), and a process forked while other
+  // threads run may inherit a lock one of them held (the sanitizers' allocator's, say).
+  std::unique_ptr<WorkerPool> pool_;
   std::unique_ptr<PersistentMap> map_;
   std::uint64_t vocabularyId_ = 0;
   dds::Endpoints endpoints_;

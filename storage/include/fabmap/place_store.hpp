@@ -253,7 +253,9 @@ namespace fabmap {
 // bit in a copy) can make it read outside its map and fault, which no error code reports.
 // These run the reading in a child process, so that such a database yields a report naming
 // the signal instead of taking the caller down. Call them before this process opens the
-// database (fork is taken while no other thread of the caller touches it).
+// database, and before it starts threads: the child is forked, and a lock another thread held
+// at that moment (an allocator's) would never be released in it. The child dies with the
+// caller (PR_SET_PDEATHSIG).
 //   full = true:  PlaceStore::check();  full = false: parse every record (what loading does).
 CheckReport checkInChildProcess(const std::filesystem::path& folder, bool full);
 // Throws StoreError with the first problem when checkInChildProcess(folder, false) finds any.
