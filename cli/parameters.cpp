@@ -41,6 +41,12 @@ void ParameterOptions::addTo(CLI::App& c) {
                 "verification: candidates tried, best posterior first [3]");
   g->add_option("--ransac-threshold", ransacThreshold,
                 "verification: RANSAC inlier distance, pixels [3]");
+  g->add_option("--consistent-min-inliers", consistentMinInliers,
+                "verification: inliers a candidate needs when it continues a loop closure of "
+                "the robot's last --consistent-steps observations, 0 = no allowance [12]");
+  g->add_option("--consistent-steps", consistentSteps,
+                "verification: how many observations back, and places away, a candidate "
+                "continues a loop closure [3]");
 }
 
 ModelParameters ParameterOptions::applyTo(ModelParameters p) const {

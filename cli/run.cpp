@@ -167,21 +167,30 @@ void runFilter(const RunOptions& o, SequenceRun& run) {
       repeated = a.repeated;
       r = repeated ? storedResult(a.observation.result) : std::move(*a.result);
     } else {
-      CandidateVerifier verifier{
-          verification.top, [&](PlaceId place) {
-            const auto t0 = std::chrono::steady_clock::now();
-            PairVerification v = placeFeatures.verify(features, place, verification);
-            run.checkMs.push_back(
-                std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
-                    .count());
-            return v;
-          }};
+      CandidateVerifier verifier = candidateVerifier(placeFeatures, features, verification);
+      verifier.check = [&, check = std::move(verifier.check)](PlaceId place, std::uint32_t needed) {
+        const auto t0 = std::chrono::steady_clock::now();
+        PairVerification v = check(place, needed);
+        run.checkMs.push_back(
+            std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
+                .count());
+        return v;
+      };
       r = filter->process(robot, run.sequence.observations[k], mode,
                           verifiable ? &verifier : nullptr);
       if (r.decision != Decision::None) placeFeatures.add(r.place, features);
     }
     const double ms =
         std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+    if (!r.verification.empty() && spdlog::should_log(spdlog::level::debug)) {
+      std::string checks;
+      for (const VerificationAttempt& a : r.verification)
+        checks +=
+            fmt::format(" place {} (p = {:.4f}): {} of {} correspondences, {} needed{};", a.place,
+                        a.posterior, a.check.inliers, a.check.correspondences, a.needed,
+                        a.consistent ? " (continues the previous loop closure)" : "");
+      spdlog::debug("{}: checked{}", run.sequence.names[k], checks);
+    }
     if (r.decision != Decision::None) {
       if (r.place >= run.placeImages.size()) run.placeImages.resize(r.place + 1);
       auto& images = run.placeImages[r.place];
@@ -192,7 +201,12 @@ void runFilter(const RunOptions& o, SequenceRun& run) {
             r.place, images.front() < n ? run.sequence.names[images.front()] : "?",
             r.posterior[r.place],
             r.verified
-                ? fmt::format(", verified with {} inliers", r.verification.back().check.inliers)
+                ? fmt::format(", verified with {} inliers{}", r.verification.back().check.inliers,
+                              r.verification.back().consistent
+                                  ? fmt::format(" ({} needed: it continues the previous loop "
+                                                "closure)",
+                                                r.verification.back().needed)
+                                  : "")
                 : "");
       }
     }
@@ -394,6 +408,11 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
   }
 
   if (!o.report.empty()) {
+    // Verified loop closures that needed only consistent_min_inliers.
+    std::size_t continued = 0;
+    for (const auto& q : run.queries)
+      continued += q.result.decision == Decision::LoopClosure && q.result.verified &&
+                   !q.result.verification.empty() && q.result.verification.back().consistent;
     auto out = fmt::output_file(o.report);
     out.print("{{\n");
     out.print("  \"queries\": {},\n", e.queries);
@@ -415,10 +434,12 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
     out.print("  \"verified_loop_closures\": {},\n", score.verifiedLoops);
     out.print(
         "  \"verification\": {{\"model\": {}, \"min_inliers\": {}, \"top\": {}, "
-        "\"ransac_threshold\": {}, \"verifiable_observations\": {}, \"checks\": {}, "
+        "\"ransac_threshold\": {}, \"consistent_min_inliers\": {}, \"consistent_steps\": {}, "
+        "\"loop_closures_continued\": {}, \"verifiable_observations\": {}, \"checks\": {}, "
         "\"median_check_ms\": {:.4f}, \"p99_check_ms\": {:.4f}}},\n",
         jsonString(toString(verification.model)), verification.minInliers, verification.top,
-        verification.ransacThreshold, verifiable, run.checkMs.size(),
+        verification.ransacThreshold, verification.consistentMinInliers,
+        verification.consistentSteps, continued, verifiable, run.checkMs.size(),
         run.checkMs.empty() ? 0.0 : median(run.checkMs),
         run.checkMs.empty() ? 0.0 : quantile(run.checkMs, 0.99));
     out.print("  \"mean_update_ms\": {:.6f},\n", meanMs);

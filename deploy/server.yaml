@@ -29,6 +29,14 @@ bailout:
   margin: 15
   bound: auto             # bennett | hoeffding | auto
   order: information-gain
+# Geometric verification of loop closures; absent keys keep the model's values (README).
+# verification:
+#   model: fundamental        # fundamental | homography | off
+#   min_inliers: 20
+#   top: 3                    # candidates tried, best posterior first
+#   ransac_threshold: 3       # pixels
+#   consistent_min_inliers: 12  # a candidate continuing a loop closure of the robot's last
+#   consistent_steps: 3         # 3 observations, within 3 places of it (0 = none)
 # The read-only web view and Prometheus metrics (docs/WEB.md); off without this section.
 # http:
 #   address: 127.0.0.1      # keep it on loopback; TLS termination in front for anything else

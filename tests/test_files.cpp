@@ -65,6 +65,8 @@ Model sampleModel(bool withVocabulary) {
   m.parameters.filter.pNew = 0.8;
   m.parameters.filter.excludeRecent = 7;
   m.parameters.filter.newPlace = NewPlaceMethod::MeanField;
+  m.parameters.verification.consistentMinInliers = 14;
+  m.parameters.verification.consistentSteps = 2;
   m.description = "test model";
   if (withVocabulary) {
     cv::Mat centers(64, 128, CV_32F);
@@ -89,6 +91,8 @@ TEST(ModelFile, RoundTrips) {
     EXPECT_EQ(back.parameters.placePrior, PlacePrior::Corrected);
     EXPECT_EQ(back.parameters.filter.excludeRecent, 7u);
     EXPECT_EQ(back.parameters.filter.newPlace, NewPlaceMethod::MeanField);
+    EXPECT_EQ(back.parameters.verification.consistentMinInliers, 14u);
+    EXPECT_EQ(back.parameters.verification.consistentSteps, 2u);
     EXPECT_EQ(back.description, "test model");
     ASSERT_EQ(back.vocabulary.has_value(), vocab);
     if (vocab) {

@@ -107,7 +107,7 @@ TEST(Filter, AVerifiedLoopClosureNeedsAPassingCheckOnATopCandidate) {
   };
   std::vector<PlaceId> asked;
   auto verifierPassing = [&](std::optional<PlaceId> passes) {
-    return CandidateVerifier{3, [&asked, passes](PlaceId place) {
+    return CandidateVerifier{3, 20, 0, 0, [&asked, passes](PlaceId place, std::uint32_t) {
                                asked.push_back(place);
                                PairVerification v;
                                v.correspondences = 40;
@@ -172,6 +172,97 @@ TEST(Filter, AVerifiedLoopClosureNeedsAPassingCheckOnATopCandidate) {
     EXPECT_TRUE(asked.empty());
     EXPECT_TRUE(r.verification.empty());
     EXPECT_EQ(r.decision, Decision::NewPlace);
+  }
+}
+
+TEST(Filter, ACandidateContinuingARecentLoopClosureNeedsFewerInliers) {
+  World w = makeWorld(3);
+  const ObservationModel model(w.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  FilterParameters p;
+  p.excludeRecent = 3;
+  auto build = [&] {
+    auto filter = std::make_unique<LocationFilter>(model, w.training, p);
+    for (int k = 0; k < 10; ++k)
+      filter->process("robot", w.sequence[k], Association::AlwaysNewPlace);
+    return filter;
+  };
+  // Querying sequence[k] (place k): place k has 15 inliers (30 for k = 2), between
+  // consistentMinInliers and minInliers, so it passes only where it continues a recent loop
+  // closure; every other candidate has 9.
+  std::vector<std::uint32_t> needed;
+  PlaceId target = 0;
+  const CandidateVerifier verifier{3, 20, 12, 3, [&](PlaceId place, std::uint32_t n) {
+                                     if (place == target) needed.push_back(n);
+                                     PairVerification v;
+                                     v.correspondences = 40;
+                                     v.inliers = place != target ? 9 : place == 2 ? 30 : 15;
+                                     v.passed = v.inliers >= n;
+                                     return v;
+                                   }};
+  auto closes = [&](LocationFilter& f, int k, const std::string& robot = "robot") {
+    target = static_cast<PlaceId>(k);
+    const FilterResult r = f.process(robot, w.sequence[k], Association::LoopClosure, &verifier);
+    return r.decision == Decision::LoopClosure ? std::optional<PlaceId>(r.place) : std::nullopt;
+  };
+  {  // Without a loop closure before, 15 inliers are not enough.
+    auto filter = build();
+    needed.clear();
+    EXPECT_EQ(closes(*filter, 4), std::nullopt);
+    ASSERT_FALSE(needed.empty());
+    EXPECT_EQ(needed.front(), 20u);
+  }
+  {  // After closing with place 2, place 3 (next on the route) needs 12: it closes.
+    auto filter = build();
+    ASSERT_EQ(closes(*filter, 2), std::optional<PlaceId>(2u));
+    needed.clear();
+    target = 3;
+    const FilterResult r =
+        filter->process("robot", w.sequence[3], Association::LoopClosure, &verifier);
+    EXPECT_EQ(r.decision, Decision::LoopClosure);
+    EXPECT_EQ(r.place, 3u);
+    ASSERT_FALSE(r.verification.empty());
+    EXPECT_TRUE(r.verification.back().consistent);
+    EXPECT_EQ(r.verification.back().needed, 12u);
+    EXPECT_EQ(r.verification.back().check.inliers, 15u);
+  }
+  {  // Place 6 is 4 places from 2, beyond the 3 steps: it needs 20 and fails.
+    auto filter = build();
+    ASSERT_EQ(closes(*filter, 2), std::optional<PlaceId>(2u));
+    needed.clear();
+    EXPECT_EQ(closes(*filter, 6), std::nullopt);
+    ASSERT_FALSE(needed.empty());
+    EXPECT_EQ(needed.front(), 20u);
+  }
+  {  // A new place in between: the closure two observations back still counts; after three
+     // more new places (beyond the 3 observations) it no longer does.
+    auto filter = build();
+    ASSERT_EQ(closes(*filter, 2), std::optional<PlaceId>(2u));
+    filter->process("robot", w.sequence[20], Association::AlwaysNewPlace);
+    EXPECT_EQ(closes(*filter, 4), std::optional<PlaceId>(4u));
+    for (int k : {21, 22, 23}) filter->process("robot", w.sequence[k], Association::AlwaysNewPlace);
+    needed.clear();
+    EXPECT_EQ(closes(*filter, 5), std::nullopt);
+    ASSERT_FALSE(needed.empty());
+    EXPECT_EQ(needed.front(), 20u);
+  }
+  {  // Another robot's loop closure says nothing about where this one is.
+    auto filter = build();
+    ASSERT_EQ(closes(*filter, 2, "other"), std::optional<PlaceId>(2u));
+    needed.clear();
+    EXPECT_EQ(closes(*filter, 3), std::nullopt);
+    EXPECT_EQ(needed.front(), 20u);
+  }
+  {  // consistentMinInliers = 0: no allowance.
+    auto filter = build();
+    CandidateVerifier strict = verifier;
+    strict.consistentMinInliers = 0;
+    target = 2;
+    ASSERT_EQ(filter->process("robot", w.sequence[2], Association::LoopClosure, &strict).place, 2u);
+    target = 3;
+    const FilterResult r =
+        filter->process("robot", w.sequence[3], Association::LoopClosure, &strict);
+    EXPECT_EQ(r.decision, Decision::NewPlace);
+    EXPECT_FALSE(r.verification.front().consistent);
   }
 }
 

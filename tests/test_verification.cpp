@@ -13,6 +13,7 @@
 #include <random>
 
 #include "fabmap/geometric_verification.hpp"
+#include "fabmap/location_filter.hpp"
 #include "fabmap/vocabulary.hpp"
 
 namespace fabmap {
@@ -254,6 +255,43 @@ std::vector<cv::Point3d> scene(std::uint64_t seed, bool planar) {
 // a third of outliers, and the degenerate ones where a whole family of matrices fits (a
 // camera that did not move, one that only turned, a planar scene): all must pass, as views
 // of one place; the same points with their second positions shuffled must not.
+TEST(Verification, TheCandidateVerifierChecksWithTheInliersTheFilterAsksFor) {
+  // 16 features of distinct words at the same positions in both images: 16 inliers.
+  ObservationFeatures f;
+  f.width = 640;
+  f.height = 480;
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<float> x(0, 640), y(0, 480);
+  for (WordId w = 0; w < 16; ++w) f.features.push_back({w * 7, x(rng), y(rng)});
+  PlaceFeatures places;
+  places.add(0, f);
+  VerificationOptions o;
+  o.minInliers = 20;
+  o.consistentMinInliers = 12;
+  const CandidateVerifier v = candidateVerifier(places, f, o);
+  EXPECT_EQ(v.minInliers, 20u);
+  EXPECT_EQ(v.consistentMinInliers, 12u);
+  EXPECT_EQ(v.consistentSteps, o.consistentSteps);
+  const PairVerification loose = v.check(0, 12), strict = v.check(0, 20);
+  EXPECT_TRUE(loose.passed);
+  EXPECT_GE(loose.inliers, 12u);
+  EXPECT_FALSE(strict.passed);
+  EXPECT_EQ(strict.correspondences, 16u);
+}
+
+TEST(Verification, ConsistencySettingsAreChecked) {
+  VerificationOptions o;
+  o.consistentMinInliers = 7;
+  EXPECT_THROW(o.validate(), Error);
+  o.consistentMinInliers = 21;  // above min inliers (20)
+  EXPECT_THROW(o.validate(), Error);
+  o.consistentMinInliers = 0;  // none
+  EXPECT_NO_THROW(o.validate());
+  o.consistentMinInliers = 12;
+  o.consistentSteps = 17;
+  EXPECT_THROW(o.validate(), Error);
+}
+
 TEST(Verification, FundamentalRansacPassesEveryTwoViewConfigurationOfOnePlace) {
   struct Case {
     const char* name;

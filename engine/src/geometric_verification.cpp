@@ -44,6 +44,12 @@ void VerificationOptions::validate() const {
   if (observationsPerPlace < 1 || observationsPerPlace > PlaceFeatures::kKept)
     throw Error(fmt::format("observations per place {} is outside 1..{}", observationsPerPlace,
                             PlaceFeatures::kKept));
+  if (consistentMinInliers != 0 && (consistentMinInliers < 8 || consistentMinInliers > minInliers))
+    throw Error(
+        fmt::format("consistent min inliers {} is outside 8..min inliers ({}), or 0 for none",
+                    consistentMinInliers, minInliers));
+  if (consistentSteps > 16)
+    throw Error(fmt::format("consistent steps {} is outside 0..16", consistentSteps));
   if (maxOccurrences < 1 || maxOccurrences > 4)
     throw Error(fmt::format("max occurrences {} is outside 1..4", maxOccurrences));
 }

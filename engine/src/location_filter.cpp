@@ -328,7 +328,18 @@ void LocationFilter::keepBelief(RobotState& state, const std::vector<double>& po
   }
 }
 
-void LocationFilter::verify(const CandidateVerifier& verifier, FilterResult& r) const {
+bool LocationFilter::near(PlaceId q, PlaceId j, std::uint32_t steps) const {
+  PlaceId back = q, ahead = q;
+  for (std::uint32_t s = 0; s < steps; ++s) {
+    back = meta_[back].previous;
+    ahead = meta_[ahead].next;
+    if (back == j || ahead == j) return true;
+  }
+  return false;
+}
+
+void LocationFilter::verify(const CandidateVerifier& verifier, const RobotState& state,
+                            FilterResult& r) const {
   // The top candidates among the eligible places, best posterior first (ties: lower id).
   const std::size_t top = std::max<std::uint32_t>(1, verifier.top);
   std::vector<PlaceId> candidates;
@@ -344,9 +355,39 @@ void LocationFilter::verify(const CandidateVerifier& verifier, FilterResult& r) 
   double mass = 0.0;
   for (PlaceId j : candidates) mass += r.posterior[j];
   if (candidates.empty() || mass < parameters_.loopThreshold) return;
+  // The place the robot closed a loop with most recently, if within its last consistentSteps
+  // observations: `recent` holds one place per observation, newest last, and those that are
+  // not places the robot made itself in that span are the ones it closed loops with.
+  std::optional<PlaceId> closedWith;
+  if (verifier.consistentMinInliers > 0 && verifier.consistentSteps > 0) {
+    const std::size_t span = std::min<std::size_t>(verifier.consistentSteps, state.recent.size());
+    std::vector<PlaceId> made;  // the robot's newest places, newest first
+    if (state.hasCreated) {
+      PlaceId p = state.lastCreated;
+      made.push_back(p);
+      while (made.size() < state.recent.size() && meta_[p].previous != p) {
+        p = meta_[p].previous;
+        made.push_back(p);
+      }
+    }
+    for (std::size_t g = 1; g <= span; ++g) {
+      const PlaceId q = state.recent[state.recent.size() - g];
+      if (q < meta_.size() && std::find(made.begin(), made.end(), q) == made.end()) {
+        closedWith = q;
+        break;
+      }
+    }
+  }
   for (PlaceId j : candidates) {
-    r.verification.push_back({j, r.posterior[j], verifier.check(j)});
-    if (r.verification.back().check.passed) {
+    VerificationAttempt a;
+    a.place = j;
+    a.posterior = r.posterior[j];
+    a.consistent = closedWith && near(*closedWith, j, verifier.consistentSteps);
+    a.needed = a.consistent ? std::min(verifier.consistentMinInliers, verifier.minInliers)
+                            : verifier.minInliers;
+    a.check = verifier.check(j, a.needed);
+    r.verification.push_back(a);
+    if (a.check.passed) {
       r.verified = true;
       r.candidate = j;
       return;
@@ -433,7 +474,7 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
   }
 
   r.candidate = r.best;
-  if (verifier != nullptr && verifier->check && r.hasBest) verify(*verifier, r);
+  if (verifier != nullptr && verifier->check && r.hasBest) verify(*verifier, *state, r);
 
   if (!changesMap) return r;
   const bool closes =
@@ -454,6 +495,17 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
   state->recent.push_back(r.place);
   while (state->recent.size() > parameters_.excludeRecent) state->recent.pop_front();
   return r;
+}
+
+CandidateVerifier candidateVerifier(const PlaceFeatures& features, const ObservationFeatures& query,
+                                    const VerificationOptions& options) {
+  return CandidateVerifier{options.top, options.minInliers, options.consistentMinInliers,
+                           options.consistentSteps,
+                           [&features, &query, &options](PlaceId place, std::uint32_t needed) {
+                             VerificationOptions o = options;
+                             o.minInliers = needed;
+                             return features.verify(query, place, o);
+                           }};
 }
 
 }  // namespace fabmap

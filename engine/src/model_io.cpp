@@ -77,6 +77,8 @@ proto::Model toProto(const Model& model) {
   p->set_min_inliers(mp.verification.minInliers);
   p->set_verify_top(mp.verification.top);
   p->set_ransac_threshold(mp.verification.ransacThreshold);
+  p->set_consistent_min_inliers(mp.verification.consistentMinInliers);
+  p->set_consistent_steps(mp.verification.consistentSteps);
   return m;
 }
 
@@ -165,6 +167,11 @@ Model fromProto(const proto::Model& m, const std::string& where) {
     mp.verification.minInliers = p.min_inliers();
     mp.verification.top = p.verify_top();
     mp.verification.ransacThreshold = p.ransac_threshold();
+    // A model written before temporal consistency existed has none: the maps made with it
+    // keep replaying to the answers they stored (retrain, or set it in the configuration).
+    mp.verification.consistentMinInliers =
+        p.has_consistent_min_inliers() ? p.consistent_min_inliers() : 0;
+    if (p.has_consistent_steps()) mp.verification.consistentSteps = p.consistent_steps();
   }
   try {
     mp.detector.validate();
@@ -200,6 +207,8 @@ ModelParameters ParameterOverrides::applyTo(ModelParameters p) const {
   if (minInliers) p.verification.minInliers = *minInliers;
   if (verifyTop) p.verification.top = *verifyTop;
   if (ransacThreshold) p.verification.ransacThreshold = *ransacThreshold;
+  if (consistentMinInliers) p.verification.consistentMinInliers = *consistentMinInliers;
+  if (consistentSteps) p.verification.consistentSteps = *consistentSteps;
   p.detector.validate();
   p.filter.validate();
   p.verification.validate();

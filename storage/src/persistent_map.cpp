@@ -44,9 +44,8 @@ CheckReport replayStore(const PlaceStore& store, const ModelParameters& paramete
           fmt::format("{} has history index {}, expected {}", where, o.index, i));
       break;
     }
-    const CandidateVerifier verifier{
-        parameters.verification.top,
-        [&](PlaceId place) { return features.verify(o.features, place, parameters.verification); }};
+    const CandidateVerifier verifier =
+        candidateVerifier(features, o.features, parameters.verification);
     const bool verifiable = parameters.verification.enabled() && !o.features.empty();
     const FilterResult r =
         filter.process(o.robot, o.words, o.mode, verifiable ? &verifier : nullptr);
@@ -178,9 +177,7 @@ MapAnswer PersistentMap::process(const std::string& robot, std::uint64_t sequenc
   }
 
   const VerificationOptions& verification = parameters_.verification;
-  const CandidateVerifier verifier{verification.top, [&](PlaceId place) {
-                                     return placeFeatures_.verify(features, place, verification);
-                                   }};
+  const CandidateVerifier verifier = candidateVerifier(placeFeatures_, features, verification);
   const bool verifiable = verification.enabled() && !features.empty();
   FilterResult r = filter_->process(robot, z, mode, verifiable ? &verifier : nullptr);
   StoredObservation& o = answer.observation;

@@ -174,6 +174,8 @@ proto::ObservationRecord toProto(const StoredObservation& o) {
     v->set_correspondences(a.check.correspondences);
     v->set_inliers(a.check.inliers);
     v->set_passed(a.check.passed);
+    v->set_needed(a.needed);
+    v->set_consistent(a.consistent);
   }
   res.set_verified(s.verified);
   res.set_verifiable(s.verifiable);
@@ -282,8 +284,11 @@ StoredObservation fromProto(const proto::ObservationRecord& r, std::uint32_t voc
   s.milliseconds = res.milliseconds();
   s.raced = res.raced();
   for (const auto& v : res.verification())
-    s.verification.push_back(
-        {v.place(), v.posterior(), {v.correspondences(), v.inliers(), v.passed()}});
+    s.verification.push_back({v.place(),
+                              v.posterior(),
+                              v.needed(),
+                              v.consistent(),
+                              {v.correspondences(), v.inliers(), v.passed()}});
   s.verified = res.verified();
   s.verifiable = res.verifiable();
   return o;

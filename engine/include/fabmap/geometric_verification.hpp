@@ -26,6 +26,11 @@ struct VerificationOptions {
   // Inliers a candidate needs. A fundamental matrix has 7 degrees of freedom: RANSAC fits 8-10
   // inliers to random correspondences easily, so the bar must be well above that.
   std::uint32_t minInliers = 20;
+  // Inliers a candidate needs when it continues the robot's previous loop closure: at most
+  // consistentSteps places from that place along its route (CandidateVerifier says why).
+  // 12: above the 8-10 inliers RANSAC fits to random correspondences. 0 = no allowance.
+  std::uint32_t consistentMinInliers = 12;
+  std::uint32_t consistentSteps = 3;
   // Candidates tried, best posterior first, when the best fails (1..32). FAB-MAP ranks the
   // right place first for most revisits; the next ones are mostly its temporal neighbours.
   std::uint32_t top = 3;

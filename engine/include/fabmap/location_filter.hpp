@@ -79,16 +79,36 @@ std::string toString(Decision decision);
 
 // The geometric check of loop-closure candidates, supplied by whoever holds the places'
 // features (a PlaceFeatures): called for at most `top` candidates, best posterior first, and
-// only when their summed posterior reaches the loop threshold. It must not touch the filter.
+// only when their summed posterior reaches the loop threshold, with the inliers the candidate
+// needs. It must not touch the filter.
+//
+// Temporal consistency (DBoW2's, Galvez-Lopez & Tardos 2012, Sec. V-C; ORB-SLAM's consistent
+// groups): when one of the robot's last `consistentSteps` observations closed a loop with
+// place q (the newest such), a candidate at most `consistentSteps` places from q along its
+// creator's route continues that loop closure, and needs `consistentMinInliers` instead of
+// `minInliers`. A robot that just recognised q is
+// expected next to q: that prior is what an isolated check lacks, and what lets the check
+// accept the fewer inliers of a revisit seen from further away without accepting them for an
+// unrelated look-alike. 0 = no allowance.
 struct CandidateVerifier {
   std::uint32_t top = 1;
-  std::function<PairVerification(PlaceId)> check;
+  std::uint32_t minInliers = 20;
+  std::uint32_t consistentMinInliers = 0;
+  std::uint32_t consistentSteps = 0;
+  std::function<PairVerification(PlaceId, std::uint32_t needed)> check;
 };
+
+// A verifier checking `query` against `features` with `options` (its top, inliers and
+// consistency settings). Both must outlive it.
+CandidateVerifier candidateVerifier(const PlaceFeatures& features, const ObservationFeatures& query,
+                                    const VerificationOptions& options);
 
 // One candidate's check, as the decision saw it.
 struct VerificationAttempt {
   PlaceId place = 0;
   double posterior = 0.0;
+  std::uint32_t needed = 0;  // inliers it needed
+  bool consistent = false;   // it continued the robot's previous loop closure (see above)
   PairVerification check;
   bool operator==(const VerificationAttempt&) const = default;
 };
@@ -196,7 +216,9 @@ class LocationFilter {
   // Keeps the largest masses of a posterior over k places (+ the new place's at index k).
   void keepBelief(RobotState& state, const std::vector<double>& posterior, double newPlace);
   // Checks the top candidates of r (see process) and fills r.verification/verified/candidate.
-  void verify(const CandidateVerifier& verifier, FilterResult& r) const;
+  void verify(const CandidateVerifier& verifier, const RobotState& state, FilterResult& r) const;
+  // Whether place `j` is at most `steps` places from `q` along q's creator's route.
+  bool near(PlaceId q, PlaceId j, std::uint32_t steps) const;
   // Fills prior_ (over places, summing to 1 over the eligible ones) from eligible_.
   void motionPrior(const RobotState& state);
   // Fills r.logLikelihood, r.newPlaceLogLikelihood and r.statistics.

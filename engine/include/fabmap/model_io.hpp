@@ -33,7 +33,8 @@ struct ParameterOverrides {
   std::optional<double> pTruePositive, pFalsePositive, pNew, motionWeight, neighbourBias,
       loopThreshold, epsilon, margin;
   std::optional<std::string> placePrior, newPlace, method, bound, order, verify;
-  std::optional<std::uint32_t> excludeRecent, samples, minInliers, verifyTop;
+  std::optional<std::uint32_t> excludeRecent, samples, minInliers, verifyTop, consistentMinInliers,
+      consistentSteps;
   std::optional<double> ransacThreshold;
   std::optional<std::uint64_t> samplesSeed;
   std::optional<bool> alwaysRace;
