@@ -28,7 +28,8 @@ struct RunOptions {
   // Two traversals: the first N images build the map (in --mode), the others only localize
   // (as another robot, so nothing of the first traversal is excluded as recent).
   std::size_t referenceCount = 0;
-  std::size_t tolerance = 0;  // eval: a match within this many frames of a true one counts
+  bool independentQueries = false;  // two traversals: no belief carried between queries
+  std::size_t tolerance = 0;        // eval: a match within this many frames of a true one counts
   // Persistence: the map lives in this database; observation k of the sequence is the
   // robot's sequence number k, so a second run over the same sequence resumes it.
   std::string db, durability = "synced";
@@ -151,6 +152,9 @@ void runFilter(const RunOptions& o, SequenceRun& run) {
                toString(run.parameters.filter.newPlace), toString(verification.model),
                run.map ? fmt::format(", map in '{}'", o.db) : "");
   const std::string queryRobot = o.robot + "-query";
+  // The query traversal is one robot localizing in the reference map: its belief and its
+  // verified matches carry from query to query (LocalizationTrack), unless asked otherwise.
+  LocalizationTrack queryTrack;
   run.first = o.start;
   ProgressBar bar("filter", stop - o.start);
   for (std::size_t k = o.start; k < stop; ++k) {
@@ -162,8 +166,10 @@ void runFilter(const RunOptions& o, SequenceRun& run) {
     const std::string& robot = reference ? o.robot : queryRobot;
     const ObservationFeatures& features = run.sequence.features[k];
     const bool verifiable = verification.enabled() && !features.empty();
+    LocalizationTrack* track = reference || o.independentQueries ? nullptr : &queryTrack;
     if (run.map) {
-      MapAnswer a = run.map->process(robot, k, run.sequence.observations[k], mode, features);
+      MapAnswer a =
+          run.map->process(robot, k, run.sequence.observations[k], mode, features, 0, track);
       repeated = a.repeated;
       r = repeated ? storedResult(a.observation.result) : std::move(*a.result);
     } else {
@@ -177,7 +183,7 @@ void runFilter(const RunOptions& o, SequenceRun& run) {
         return v;
       };
       r = filter->process(robot, run.sequence.observations[k], mode,
-                          verifiable ? &verifier : nullptr);
+                          verifiable ? &verifier : nullptr, track);
       if (r.decision != Decision::None) placeFeatures.add(r.place, features);
     }
     const double ms =
@@ -429,6 +435,8 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
               e.verifiedAt100Precision ? "true" : "false");
     out.print("  \"tolerance\": {},\n", o.tolerance);
     out.print("  \"reference_count\": {},\n", o.referenceCount);
+    if (o.referenceCount > 0)
+      out.print("  \"queries_tracked\": {},\n", o.independentQueries ? "false" : "true");
     out.print("  \"loop_closures\": {},\n", score.loops);
     out.print("  \"false_loop_closures\": {},\n", score.falseLoops);
     out.print("  \"verified_loop_closures\": {},\n", score.verifiedLoops);
@@ -563,6 +571,9 @@ void addSequenceOptions(CLI::App* c, RunOptions& o, bool requireOut) {
   c->add_option("--reference-count", o.referenceCount,
                 "two traversals: the first N images build the map, the others only localize "
                 "(eval scores them against places of the first N)");
+  c->add_flag("--independent-queries", o.independentQueries,
+              "with --reference-count: score each query on its own (by default the queries are "
+              "one robot localizing: its belief and verified matches carry to its next query)");
   auto* out = c->add_option("--out", o.out, "PDF per query: CSV rows query,hypothesis,posterior");
   if (requireOut) out->required();
   c->add_option("--top", o.top, "write only the N most likely places per query (0 = all)");

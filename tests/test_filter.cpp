@@ -296,6 +296,54 @@ TEST(Filter, LocalizeOnlyChangesNothing) {
   EXPECT_EQ(first.posterior, second.posterior);
 }
 
+TEST(Filter, ALocalizationTrackCarriesTheBeliefAndTheVerifiedMatches) {
+  World w = makeWorld(3);
+  const ObservationModel model(w.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  LocationFilter filter(model, w.training, FilterParameters{});
+  for (int k = 0; k < 10; ++k) filter.process("a", w.sequence[k], Association::AlwaysNewPlace);
+  // Without a track, a query is scored on its own: the same twice.
+  const FilterResult alone = filter.process("b", w.sequence[4], Association::LocalizeOnly);
+  // With one, the posterior after place 3 is the prior: place 4 (next on the route) gains.
+  LocalizationTrack track;
+  filter.process("b", w.sequence[3], Association::LocalizeOnly, nullptr, &track);
+  const FilterResult tracked =
+      filter.process("b", w.sequence[4], Association::LocalizeOnly, nullptr, &track);
+  EXPECT_EQ(filter.places().size(), 10u);
+  EXPECT_EQ(tracked.decision, Decision::None);
+  ASSERT_EQ(alone.best, 4u);
+  ASSERT_EQ(tracked.best, 4u);
+  EXPECT_GT(tracked.bestLogOdds, alone.bestLogOdds);  // the posteriors both round to 1
+  EXPECT_EQ(filter.process("b", w.sequence[4], Association::LocalizeOnly).posterior,
+            alone.posterior);
+  track.reset();
+  EXPECT_EQ(
+      filter.process("b", w.sequence[4], Association::LocalizeOnly, nullptr, &track).posterior,
+      alone.posterior);
+
+  // Verified matches: place k has 15 inliers (place 2: 30), enough only next to a recent one.
+  PlaceId target = 0;
+  const CandidateVerifier verifier{3, 20, 12, 3, [&](PlaceId place, std::uint32_t n) {
+                                     PairVerification v;
+                                     v.correspondences = 40;
+                                     v.inliers = place != target ? 9 : place == 2 ? 30 : 15;
+                                     v.passed = v.inliers >= n;
+                                     return v;
+                                   }};
+  auto localize = [&](int k, LocalizationTrack* t) {
+    target = static_cast<PlaceId>(k);
+    return filter.process("b", w.sequence[k], Association::LocalizeOnly, &verifier, t);
+  };
+  EXPECT_FALSE(localize(3, nullptr).verified);
+  track.reset();
+  ASSERT_TRUE(localize(2, &track).verified);
+  const FilterResult next = localize(3, &track);
+  EXPECT_TRUE(next.verified);
+  EXPECT_EQ(next.candidate, 3u);
+  EXPECT_TRUE(next.verification.back().consistent);
+  EXPECT_EQ(filter.places().size(), 10u);
+  EXPECT_FALSE(filter.robot("b").has_value());  // nothing of it kept in the filter
+}
+
 TEST(Filter, RejectsBadParametersAndObservations) {
   World w = makeWorld(6, 50);
   const ObservationModel model(w.tree, DetectorModel{}, PlacePrior::Marginal);

@@ -167,7 +167,7 @@ double LocationFilter::newPlaceLogLikelihood(const std::vector<ActiveWord>& acti
   return meanLogLikelihood(ll);
 }
 
-void LocationFilter::motionPrior(const RobotState& state) {
+void LocationFilter::motionPrior(const std::vector<std::pair<PlaceId, double>>& belief) {
   const std::size_t k = eligible_.size();
   prior_.assign(k, 0.0);
   const auto count = static_cast<std::size_t>(std::count(eligible_.begin(), eligible_.end(), 1));
@@ -176,7 +176,7 @@ void LocationFilter::motionPrior(const RobotState& state) {
   // Motion model: spread the previous belief over each place and its temporal neighbours.
   moved_.assign(k, 0.0);
   const double stay = 1.0 - parameters_.neighbourBias, step = parameters_.neighbourBias / 2.0;
-  for (const auto& [j, mass] : state.belief) {
+  for (const auto& [j, mass] : belief) {
     if (j >= k) continue;
     moved_[j] += stay * mass;
     moved_[meta_[j].previous] += step * mass;
@@ -307,24 +307,23 @@ std::optional<RobotSnapshot> LocationFilter::robot(const std::string& robot) con
                        state.lastCreated};
 }
 
-void LocationFilter::keepBelief(RobotState& state, const std::vector<double>& posterior,
-                                double newPlace) {
-  state.belief.clear();
+void LocationFilter::keepBelief(std::vector<std::pair<PlaceId, double>>& belief,
+                                const std::vector<double>& posterior, double newPlace) {
+  belief.clear();
   const std::size_t k = posterior.size();
   for (std::size_t j = 0; j <= k; ++j) {
     const double mass = j < k ? posterior[j] : newPlace;
-    if (mass >= kBeliefFloor) state.belief.emplace_back(static_cast<PlaceId>(j), mass);
+    if (mass >= kBeliefFloor) belief.emplace_back(static_cast<PlaceId>(j), mass);
   }
-  if (state.belief.size() > kBeliefEntries) {
+  if (belief.size() > kBeliefEntries) {
     // Largest masses first, ties by place id so that the choice is deterministic.
     auto larger = [](const auto& a, const auto& b) {
       return a.second != b.second ? a.second > b.second : a.first < b.first;
     };
-    std::nth_element(state.belief.begin(),
-                     state.belief.begin() + static_cast<std::ptrdiff_t>(kBeliefEntries),
-                     state.belief.end(), larger);
-    state.belief.resize(kBeliefEntries);
-    std::sort(state.belief.begin(), state.belief.end());
+    std::nth_element(belief.begin(), belief.begin() + static_cast<std::ptrdiff_t>(kBeliefEntries),
+                     belief.end(), larger);
+    belief.resize(kBeliefEntries);
+    std::sort(belief.begin(), belief.end());
   }
 }
 
@@ -338,7 +337,37 @@ bool LocationFilter::near(PlaceId q, PlaceId j, std::uint32_t steps) const {
   return false;
 }
 
-void LocationFilter::verify(const CandidateVerifier& verifier, const RobotState& state,
+std::optional<PlaceId> LocationFilter::recentClosure(const RobotState& state,
+                                                     const LocalizationTrack* track,
+                                                     std::uint32_t steps) const {
+  if (track != nullptr) {
+    const std::size_t span = std::min<std::size_t>(steps, track->matched_.size());
+    for (std::size_t g = 1; g <= span; ++g) {
+      const auto& q = track->matched_[track->matched_.size() - g];
+      if (q && *q < meta_.size()) return q;
+    }
+    return std::nullopt;
+  }
+  // `recent` holds one place per observation, newest last; those that are not places the
+  // robot made itself in that span are the ones it closed loops with.
+  const std::size_t span = std::min<std::size_t>(steps, state.recent.size());
+  std::vector<PlaceId> made;  // the robot's newest places, newest first
+  if (state.hasCreated) {
+    PlaceId p = state.lastCreated;
+    made.push_back(p);
+    while (made.size() < state.recent.size() && meta_[p].previous != p) {
+      p = meta_[p].previous;
+      made.push_back(p);
+    }
+  }
+  for (std::size_t g = 1; g <= span; ++g) {
+    const PlaceId q = state.recent[state.recent.size() - g];
+    if (q < meta_.size() && std::find(made.begin(), made.end(), q) == made.end()) return q;
+  }
+  return std::nullopt;
+}
+
+void LocationFilter::verify(const CandidateVerifier& verifier, std::optional<PlaceId> closedWith,
                             FilterResult& r) const {
   // The top candidates among the eligible places, best posterior first (ties: lower id).
   const std::size_t top = std::max<std::uint32_t>(1, verifier.top);
@@ -355,29 +384,6 @@ void LocationFilter::verify(const CandidateVerifier& verifier, const RobotState&
   double mass = 0.0;
   for (PlaceId j : candidates) mass += r.posterior[j];
   if (candidates.empty() || mass < parameters_.loopThreshold) return;
-  // The place the robot closed a loop with most recently, if within its last consistentSteps
-  // observations: `recent` holds one place per observation, newest last, and those that are
-  // not places the robot made itself in that span are the ones it closed loops with.
-  std::optional<PlaceId> closedWith;
-  if (verifier.consistentMinInliers > 0 && verifier.consistentSteps > 0) {
-    const std::size_t span = std::min<std::size_t>(verifier.consistentSteps, state.recent.size());
-    std::vector<PlaceId> made;  // the robot's newest places, newest first
-    if (state.hasCreated) {
-      PlaceId p = state.lastCreated;
-      made.push_back(p);
-      while (made.size() < state.recent.size() && meta_[p].previous != p) {
-        p = meta_[p].previous;
-        made.push_back(p);
-      }
-    }
-    for (std::size_t g = 1; g <= span; ++g) {
-      const PlaceId q = state.recent[state.recent.size() - g];
-      if (q < meta_.size() && std::find(made.begin(), made.end(), q) == made.end()) {
-        closedWith = q;
-        break;
-      }
-    }
-  }
   for (PlaceId j : candidates) {
     VerificationAttempt a;
     a.place = j;
@@ -396,9 +402,11 @@ void LocationFilter::verify(const CandidateVerifier& verifier, const RobotState&
 }
 
 FilterResult LocationFilter::process(const std::string& robot, const Observation& z,
-                                     Association mode, const CandidateVerifier* verifier) {
+                                     Association mode, const CandidateVerifier* verifier,
+                                     LocalizationTrack* track) {
   validateObservation(z, model_.vocabularySize(), "observation");
   const bool changesMap = mode != Association::LocalizeOnly;
+  if (changesMap) track = nullptr;
   RobotState unknownRobot;
   RobotState* state = &unknownRobot;
   if (changesMap) {
@@ -411,7 +419,7 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
   const std::size_t k = places_.size();
   eligible_.assign(k, 1);
   for (PlaceId id : state->recent) eligible_[id] = 0;
-  motionPrior(*state);
+  motionPrior(track != nullptr ? track->belief_ : state->belief);
   const double inf = std::numeric_limits<double>::infinity();
   std::vector<double>& mapLogPrior = mapLogPrior_;
   mapLogPrior.assign(k, -inf);
@@ -474,9 +482,23 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
   }
 
   r.candidate = r.best;
-  if (verifier != nullptr && verifier->check && r.hasBest) verify(*verifier, *state, r);
+  if (verifier != nullptr && verifier->check && r.hasBest) {
+    std::optional<PlaceId> closedWith;
+    if (verifier->consistentMinInliers > 0 && verifier->consistentSteps > 0)
+      closedWith = recentClosure(*state, track, verifier->consistentSteps);
+    verify(*verifier, closedWith, r);
+  }
 
-  if (!changesMap) return r;
+  if (!changesMap) {
+    if (track != nullptr) {
+      // The mass on "not in the map" is not kept: it would name the next place any robot
+      // adds. It joins the uniform share of the next prior.
+      keepBelief(track->belief_, r.posterior, 0.0);
+      track->matched_.push_back(r.verified ? std::optional<PlaceId>(r.candidate) : std::nullopt);
+      while (track->matched_.size() > 16) track->matched_.pop_front();
+    }
+    return r;
+  }
   const bool closes =
       verifier != nullptr && verifier->check
           ? r.verified
@@ -485,12 +507,12 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
     r.decision = Decision::LoopClosure;
     r.place = r.candidate;
     places_.addObservation(r.place, z);
-    keepBelief(*state, r.posterior, 0.0);
+    keepBelief(state->belief, r.posterior, 0.0);
   } else {
     r.decision = Decision::NewPlace;
     r.place = appendPlace(*state, placeFromObservation(z));
     // The new place (id k) is where the robot is.
-    keepBelief(*state, r.posterior, r.newPlacePosterior);
+    keepBelief(state->belief, r.posterior, r.newPlacePosterior);
   }
   state->recent.push_back(r.place);
   while (state->recent.size() > parameters_.excludeRecent) state->recent.pop_front();

@@ -152,7 +152,8 @@ std::optional<std::uint64_t> PersistentMap::lastSequence(const std::string& robo
 
 MapAnswer PersistentMap::process(const std::string& robot, std::uint64_t sequence,
                                  const Observation& z, Association mode,
-                                 const ObservationFeatures& features, std::uint64_t stampNs) {
+                                 const ObservationFeatures& features, std::uint64_t stampNs,
+                                 LocalizationTrack* track) {
   if (!failed_.empty()) throw StoreError(failed_);
   validateRobotName(robot);
   validateObservation(z, store_->model().vocabularySize(), "observation");
@@ -179,7 +180,7 @@ MapAnswer PersistentMap::process(const std::string& robot, std::uint64_t sequenc
   const VerificationOptions& verification = parameters_.verification;
   const CandidateVerifier verifier = candidateVerifier(placeFeatures_, features, verification);
   const bool verifiable = verification.enabled() && !features.empty();
-  FilterResult r = filter_->process(robot, z, mode, verifiable ? &verifier : nullptr);
+  FilterResult r = filter_->process(robot, z, mode, verifiable ? &verifier : nullptr, track);
   StoredObservation& o = answer.observation;
   o.features = features;
   o.robot = robot;

@@ -155,6 +155,25 @@ struct RobotSnapshot {
 inline constexpr std::size_t kBeliefEntries = 1024;
 inline constexpr double kBeliefFloor = 1e-12;
 
+// The state of a robot that localizes in a map without changing it, kept by the caller: with
+// it, LocalizeOnly queries form a recursive filter as FAB-MAP's mapping does (the previous
+// posterior, moved by the motion model, is the next prior) and verified matches give the
+// temporal consistency of CandidateVerifier. Without it each query is scored on its own.
+// Valid for one filter while its map does not change; reset() when it does or the robot is
+// somewhere else.
+class LocalizationTrack {
+ public:
+  void reset() {
+    belief_.clear();
+    matched_.clear();
+  }
+
+ private:
+  friend class LocationFilter;
+  std::vector<std::pair<PlaceId, double>> belief_;  // as RobotSnapshot::belief
+  std::deque<std::optional<PlaceId>> matched_;      // verified place per query, newest last
+};
+
 class LocationFilter {
  public:
   // `model` must outlive the filter. Sampling-set observations must be valid for it.
@@ -165,8 +184,10 @@ class LocationFilter {
   // place when its posterior reaches the loop threshold (FAB-MAP). With one, the top
   // candidates are gated by their summed posterior and a loop closes only on the first that
   // passes the geometric check; when none passes the observation is a new place.
+  // `track` (LocalizeOnly only, else ignored) carries the robot's state from query to query.
   FilterResult process(const std::string& robot, const Observation& z, Association mode,
-                       const CandidateVerifier* verifier = nullptr);
+                       const CandidateVerifier* verifier = nullptr,
+                       LocalizationTrack* track = nullptr);
 
   // Adds `z` as a new place made by `robot` without scoring it (bulk loading, benchmarks).
   PlaceId addPlace(const std::string& robot, const Observation& z);
@@ -214,13 +235,20 @@ class LocationFilter {
   RobotState& robotState(const std::string& robot);
   PlaceId appendPlace(RobotState& state, PlaceModel place);
   // Keeps the largest masses of a posterior over k places (+ the new place's at index k).
-  void keepBelief(RobotState& state, const std::vector<double>& posterior, double newPlace);
-  // Checks the top candidates of r (see process) and fills r.verification/verified/candidate.
-  void verify(const CandidateVerifier& verifier, const RobotState& state, FilterResult& r) const;
+  static void keepBelief(std::vector<std::pair<PlaceId, double>>& belief,
+                         const std::vector<double>& posterior, double newPlace);
+  // The place the robot closed a loop with (or, tracked, was verified at) most recently within
+  // its last `steps` observations.
+  std::optional<PlaceId> recentClosure(const RobotState& state, const LocalizationTrack* track,
+                                       std::uint32_t steps) const;
+  // Checks the top candidates of r (see process) and fills r.verification/verified/candidate;
+  // `closedWith` is recentClosure's answer.
+  void verify(const CandidateVerifier& verifier, std::optional<PlaceId> closedWith,
+              FilterResult& r) const;
   // Whether place `j` is at most `steps` places from `q` along q's creator's route.
   bool near(PlaceId q, PlaceId j, std::uint32_t steps) const;
   // Fills prior_ (over places, summing to 1 over the eligible ones) from eligible_.
-  void motionPrior(const RobotState& state);
+  void motionPrior(const std::vector<std::pair<PlaceId, double>>& belief);
   // Fills r.logLikelihood, r.newPlaceLogLikelihood and r.statistics.
   void score(const Observation& z, const std::vector<double>& mapLogPrior, FilterResult& r) const;
   const PlaceIndex& newPlaceIndex() const {

@@ -56,10 +56,10 @@ class PersistentMap {
   // `features` (optional: empty = words only) are checked against `z` and stored with the
   // observation; with verification on (parameters.verification) loop closures need a passing
   // geometric check against the candidate's stored features. Without features the answer is
-  // FAB-MAP's alone, marked unverifiable.
+  // FAB-MAP's alone, marked unverifiable. `track`: see LocationFilter::process (LocalizeOnly).
   MapAnswer process(const std::string& robot, std::uint64_t sequence, const Observation& z,
                     Association mode, const ObservationFeatures& features = {},
-                    std::uint64_t stampNs = 0);
+                    std::uint64_t stampNs = 0, LocalizationTrack* track = nullptr);
 
   const LocationFilter& filter() const { return *filter_; }
   LocationFilter& filter() { return *filter_; }
