@@ -73,6 +73,8 @@ printf 'model: m.fabmap\n' > "$work/no-db.yaml"
 expect_error "database: is required" "$fabmap" serve --config "$work/no-db.yaml"
 printf 'database: db\nfilter: {p_new: 1.5}\n' > "$work/bad-p.yaml"
 expect_error "p_new must be in (0, 1)" "$fabmap" serve --config "$work/bad-p.yaml"
+printf 'database: db\nlocalize_tracks: -1\n' > "$work/tracks.yaml"
+expect_error "localize_tracks" "$fabmap" serve --config "$work/tracks.yaml"
 printf 'domain: 5\ndatabase: db\nverification: {min_inliers: 20, consistent_min_inliers: 25}\n' > "$work/consistent.yaml"
 expect_error "consistent min inliers 25 is outside 8..min inliers (20)" "$fabmap" serve --config "$work/consistent.yaml"
 expect_error "consistent steps 40 is outside 0..16" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --consistent-steps 40

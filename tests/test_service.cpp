@@ -186,6 +186,41 @@ TEST_F(ServiceTest, MalformedRequestsGetAnErrorReplyAndChangeNothing) {
   EXPECT_NE(other.decision, wire::kNone);
 }
 
+TEST_F(ServiceTest, ALocalizingRobotIsTrackedAndAResendGetsTheSameAnswer) {
+  auto ask = [&](const std::string& robot, std::uint64_t sequence, std::size_t k) {
+    auto m = request(robot, sequence, world_->observation(1, k));
+    m.mode = wire::kLocalizeOnly;
+    const wire::ReplyMsg r = client().send(m);
+    EXPECT_EQ(r.status, wire::kOk) << r.message;
+    EXPECT_EQ(r.decision, wire::kNone);
+    return r;
+  };
+  auto same = [](const wire::ReplyMsg& a, const wire::ReplyMsg& b) {
+    if (a.top.size() != b.top.size() || a.newPlaceProbability != b.newPlaceProbability)
+      return false;
+    for (std::size_t i = 0; i < a.top.size(); ++i)
+      if (a.top[i].place != b.top[i].place || a.top[i].posterior != b.top[i].posterior)
+        return false;
+    return true;
+  };
+  for (std::uint64_t k = 0; k < 6; ++k)
+    ASSERT_EQ(client().send(request("mapper", k, world_->observation(1, k))).status, wire::kOk);
+  const wire::ReplyMsg first = ask("walker", 0, 0);
+  const wire::ReplyMsg second = ask("walker", 1, 1);
+  ASSERT_FALSE(second.top.empty());
+  // Its belief after the first query is the prior of the second: not what a stranger gets.
+  EXPECT_FALSE(same(second, ask("stranger", 0, 1)));
+  // A resend of the last query: answered from the state it first had, not twice filtered.
+  EXPECT_TRUE(same(ask("walker", 1, 1), second));
+  EXPECT_TRUE(same(ask("walker", 1, 1), second));
+  // An older sequence number: answered on its own (as a robot never seen before would be).
+  EXPECT_TRUE(same(ask("walker", 0, 0), ask("newcomer", 0, 0)));
+  EXPECT_TRUE(same(first, ask("another", 0, 0)));
+  // The track goes on from the last query as if the resends had not happened.
+  const wire::ReplyMsg third = ask("walker", 2, 2);
+  EXPECT_EQ(third.status, wire::kOk);
+}
+
 TEST_F(ServiceTest, TheLocalizeTopicTakesNoMapChanges) {
   // A localize-only client writes on fabmap_localize only (what a viewer's DDS Security
   // permissions grant): it gets answers, and a map-changing request there is refused.

@@ -197,7 +197,10 @@ wire::ReplyMsg MapServer::handle(const wire::ObservationMsg& m, dds::TopicKind t
   const Association mode =
       m.mode == wire::kLocalizeOnly ? Association::LocalizeOnly : Association::LoopClosure;
   try {
-    const MapAnswer a = map_->process(m.robot, m.sequence, m.words, mode, featuresOf(m), m.stampNs);
+    LocalizationTrack* track =
+        mode == Association::LocalizeOnly ? trackFor(m.robot, m.sequence) : nullptr;
+    const MapAnswer a =
+        map_->process(m.robot, m.sequence, m.words, mode, featuresOf(m), m.stampNs, track);
     counters_.repeats += a.repeated;
     return okReply(a, map_->filter().places().size());
   } catch (const StoreError& e) {
@@ -219,6 +222,35 @@ wire::ReplyMsg MapServer::handle(const wire::ObservationMsg& m, dds::TopicKind t
     spdlog::error("robot '{}' sequence {}: {}", m.robot, m.sequence, e.what());
     return errorReply(m, wire::kInternal, fmt::format("the request failed: {}", e.what()));
   }
+}
+
+LocalizationTrack* MapServer::trackFor(const std::string& robot, std::uint64_t sequence) {
+  if (config_.localizeTracks == 0) return nullptr;
+  auto it = tracks_.find(robot);
+  if (it == tracks_.end()) {
+    if (tracks_.size() >= config_.localizeTracks) {
+      auto oldest = std::min_element(
+          tracks_.begin(), tracks_.end(),
+          [](const auto& a, const auto& b) { return a.second.lastUsed < b.second.lastUsed; });
+      tracks_.erase(oldest);
+    }
+    it = tracks_.emplace(robot, Tracked{}).first;
+    it->second.lastSequence = sequence;
+    it->second.lastUsed = ++trackClock_;
+    return &it->second.track;
+  }
+  Tracked& t = it->second;
+  t.lastUsed = ++trackClock_;
+  if (sequence > t.lastSequence) {
+    t.before = t.track;
+    t.lastSequence = sequence;
+    return &t.track;
+  }
+  if (sequence == t.lastSequence) {
+    t.track = t.before;  // a resend: the answer it first got
+    return &t.track;
+  }
+  return nullptr;  // older than its last: answered on its own, the track left as it is
 }
 
 void MapServer::reply(wire::ReplyMsg r, Clock::time_point received, bool changesMap) {

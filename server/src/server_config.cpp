@@ -108,7 +108,7 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
   r.allowOnly(root, "",
               {"domain", "partition", "name", "model", "database", "durability",
                "batch_interval_ms", "status_period_ms", "top_places", "limits", "detector",
-               "filter", "bailout", "verification", "threads", "http"});
+               "filter", "bailout", "verification", "threads", "http", "localize_tracks"});
   ServerConfig c;
   const fs::path base = fs::absolute(file).parent_path();
   auto path = [&](const std::string& value) {
@@ -147,6 +147,11 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
     if (*v > 256)
       r.fail("threads", fmt::format("must be in [0, 256], 0 = every core (got {})", *v));
     c.threads = *v;
+  }
+  if (auto v = r.get<std::uint32_t>(root, "", "localize_tracks")) {
+    if (*v > 1000000)
+      r.fail("localize_tracks", fmt::format("must be at most 1000000 (got {})", *v));
+    c.localizeTracks = *v;
   }
   if (auto v = r.get<std::uint32_t>(root, "", "top_places")) {
     if (*v > 32) r.fail("top_places", fmt::format("must be at most 32 (got {})", *v));

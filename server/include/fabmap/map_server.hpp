@@ -81,6 +81,18 @@ class MapServer {
   dds::Entity requestReader_, localizeReader_, replyWriter_, vocabularyWriter_, statusWriter_;
   dds::Entity waitset_, requestsReady_, localizeReady_;
   std::unordered_map<std::string, std::deque<Pending>> queues_;
+  // Localize-only robots' filter state, in memory only (a restart starts them afresh).
+  struct Tracked {
+    LocalizationTrack track;
+    LocalizationTrack before;  // the track ahead of lastSequence's query: a resend gets it
+    std::uint64_t lastSequence = 0;
+    std::uint64_t lastUsed = 0;
+  };
+  // The track a localize-only query of `robot` numbered `sequence` uses (nullptr: none, for
+  // a sequence before the robot's last or with tracking off).
+  LocalizationTrack* trackFor(const std::string& robot, std::uint64_t sequence);
+  std::unordered_map<std::string, Tracked> tracks_;
+  std::uint64_t trackClock_ = 0;
   std::deque<std::string> turn_;  // robots with queued requests, in serving order
   ServerCounters counters_;
   std::chrono::steady_clock::time_point started_, lastStatus_, lastView_;

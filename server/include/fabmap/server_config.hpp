@@ -10,6 +10,7 @@
 //   batch_interval_ms: 100
 //   status_period_ms: 1000
 //   top_places: 10             # places per reply, at most 32
+//   localize_tracks: 1024      # localize-only robots tracked query to query (0 = none)
 //   limits: {max_words: 8192, max_features: 2048, queue_per_robot: 64}
 //   detector: {p_true_positive: 0.39, p_false_positive: 0}
 //   filter: {method: bailout, p_new: 0.9, motion_weight: 0.5, neighbour_bias: 0.5,
@@ -46,6 +47,10 @@ struct ServerConfig {
   StoreOptions store;
   std::chrono::milliseconds statusPeriod{1000};
   std::size_t topPlaces = 10;
+  // Localize-only robots whose filter state (LocalizationTrack) is kept between their queries,
+  // in memory: the least recently served is dropped beyond it. 0 = every localize-only query
+  // is answered on its own.
+  std::size_t localizeTracks = 1024;
   std::uint32_t maxWords = 8192;
   // Per observation. Real clients send the vocabulary's feature count (500 by default); the
   // limit bounds what one request can make the geometric check cost.
