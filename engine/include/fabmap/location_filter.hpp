@@ -159,8 +159,9 @@ inline constexpr double kBeliefFloor = 1e-12;
 // it, LocalizeOnly queries form a recursive filter as FAB-MAP's mapping does (the previous
 // posterior, moved by the motion model, is the next prior) and verified matches give the
 // temporal consistency of CandidateVerifier. Without it each query is scored on its own.
-// Valid for one filter while its map does not change; reset() when it does or the robot is
-// somewhere else.
+// Valid for the filter it was used with, also while other robots grow its map (place ids
+// are stable, and the mass on "not in the map" is not kept); reset() when the robot is
+// known to be somewhere else.
 class LocalizationTrack {
  public:
   void reset() {
