@@ -4,7 +4,8 @@ add_library(fabmap_test_support INTERFACE)
 target_include_directories(fabmap_test_support INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(fabmap_test_support INTERFACE fabmap_engine GTest::gtest GTest::gtest_main)
 target_compile_definitions(fabmap_test_support INTERFACE
-  FABMAP_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data")
+  FABMAP_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data"
+  FABMAP_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
 
 foreach(name likelihood chow_liu filter files vocabulary verification bailout)
   add_executable(test_${name} test_${name}.cpp)

@@ -4,6 +4,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -99,6 +100,22 @@ TEST(ModelFile, RoundTrips) {
       EXPECT_EQ(cv::norm(back.vocabulary->centers(), m.vocabulary->centers()), 0.0);
     }
   }
+}
+
+TEST(ModelFile, AModelFromBeforeTemporalConsistencyKeepsItsIdAndHasNone) {
+  // Written by the release before temporal consistency (tests/data): its databases name it
+  // by the hash of its payload, which reading and writing it again must reproduce.
+  const std::filesystem::path file =
+      std::filesystem::path(FABMAP_TEST_DATA) / "model-before-consistency.fabmap";
+  std::ifstream in(file, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  ASSERT_GT(bytes.size(), 32u);
+  const std::uint64_t payloadHash = fnv1a64(bytes.data() + 32, bytes.size() - 32);  // 32: envelope
+  const Model m = loadModel(file);
+  EXPECT_EQ(modelId(m), payloadHash);
+  EXPECT_EQ(m.parameters.verification.consistentMinInliers, 0u);
+  EXPECT_EQ(m.parameters.verification.consistentSteps, 0u);
+  EXPECT_TRUE(m.parameters.verification.enabled());
 }
 
 TEST(ModelFile, BadFilesGiveClearErrors) {

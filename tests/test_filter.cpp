@@ -245,11 +245,38 @@ TEST(Filter, ACandidateContinuingARecentLoopClosureNeedsFewerInliers) {
     ASSERT_FALSE(needed.empty());
     EXPECT_EQ(needed.front(), 20u);
   }
+  {  // Revisiting its own route: the places it closed with are told from the ones it made,
+     // even where they are among its newest (the window of exclude-recent holds both).
+    FilterParameters q = p;
+    q.excludeRecent = 10;
+    LocationFilter own(model, w.training, q);
+    for (int k = 0; k < 15; ++k) own.process("robot", w.sequence[k], Association::AlwaysNewPlace);
+    target = 6;  // place 6 has 15 inliers: it needs the allowance
+    const CandidateVerifier strong{3, 20, 12, 3, [&](PlaceId place, std::uint32_t n) {
+                                     PairVerification v;
+                                     v.correspondences = 40;
+                                     v.inliers = place == target ? (place == 6 ? 15 : 30) : 9;
+                                     v.passed = v.inliers >= n;
+                                     return v;
+                                   }};
+    for (int k : {4, 5}) {
+      target = static_cast<PlaceId>(k);
+      ASSERT_EQ(own.process("robot", w.sequence[k], Association::LoopClosure, &strong).place,
+                static_cast<PlaceId>(k));
+    }
+    target = 6;
+    const FilterResult r = own.process("robot", w.sequence[6], Association::LoopClosure, &strong);
+    EXPECT_EQ(r.decision, Decision::LoopClosure);
+    EXPECT_EQ(r.place, 6u);
+    ASSERT_FALSE(r.verification.empty());
+    EXPECT_EQ(r.verification.back().needed, 12u);
+  }
   {  // Another robot's loop closure says nothing about where this one is.
     auto filter = build();
     ASSERT_EQ(closes(*filter, 2, "other"), std::optional<PlaceId>(2u));
     needed.clear();
     EXPECT_EQ(closes(*filter, 3), std::nullopt);
+    ASSERT_FALSE(needed.empty());
     EXPECT_EQ(needed.front(), 20u);
   }
   {  // consistentMinInliers = 0: no allowance.
@@ -262,7 +289,8 @@ TEST(Filter, ACandidateContinuingARecentLoopClosureNeedsFewerInliers) {
     const FilterResult r =
         filter->process("robot", w.sequence[3], Association::LoopClosure, &strict);
     EXPECT_EQ(r.decision, Decision::NewPlace);
-    EXPECT_FALSE(r.verification.front().consistent);
+    ASSERT_FALSE(r.verification.empty());
+    EXPECT_EQ(r.verification.front().needed, 20u);
   }
 }
 
@@ -340,6 +368,11 @@ TEST(Filter, ALocalizationTrackCarriesTheBeliefAndTheVerifiedMatches) {
   EXPECT_TRUE(next.verified);
   EXPECT_EQ(next.candidate, 3u);
   EXPECT_TRUE(next.verification.back().consistent);
+  // Staying where it was verified: the same place continues the match.
+  const FilterResult stay = localize(3, &track);
+  EXPECT_TRUE(stay.verified);
+  EXPECT_EQ(stay.candidate, 3u);
+  EXPECT_EQ(stay.verification.back().needed, 12u);
   EXPECT_EQ(filter.places().size(), 10u);
   EXPECT_FALSE(filter.robot("b").has_value());  // nothing of it kept in the filter
 }

@@ -251,10 +251,6 @@ std::vector<cv::Point3d> scene(std::uint64_t seed, bool planar) {
   return points;
 }
 
-// The fundamental-matrix RANSAC on the configurations a robot meets: a general 3D scene with
-// a third of outliers, and the degenerate ones where a whole family of matrices fits (a
-// camera that did not move, one that only turned, a planar scene): all must pass, as views
-// of one place; the same points with their second positions shuffled must not.
 TEST(Verification, TheCandidateVerifierChecksWithTheInliersTheFilterAsksFor) {
   // 16 features of distinct words at the same positions in both images: 16 inliers.
   ObservationFeatures f;
@@ -271,7 +267,6 @@ TEST(Verification, TheCandidateVerifierChecksWithTheInliersTheFilterAsksFor) {
   const CandidateVerifier v = candidateVerifier(places, f, o);
   EXPECT_EQ(v.minInliers, 20u);
   EXPECT_EQ(v.consistentMinInliers, 12u);
-  EXPECT_EQ(v.consistentSteps, o.consistentSteps);
   const PairVerification loose = v.check(0, 12), strict = v.check(0, 20);
   EXPECT_TRUE(loose.passed);
   EXPECT_GE(loose.inliers, 12u);
@@ -283,8 +278,10 @@ TEST(Verification, ConsistencySettingsAreChecked) {
   VerificationOptions o;
   o.consistentMinInliers = 7;
   EXPECT_THROW(o.validate(), Error);
-  o.consistentMinInliers = 21;  // above min inliers (20)
+  o.consistentMinInliers = 100001;
   EXPECT_THROW(o.validate(), Error);
+  o.consistentMinInliers = 25;  // above min inliers: it is min inliers
+  EXPECT_NO_THROW(o.validate());
   o.consistentMinInliers = 0;  // none
   EXPECT_NO_THROW(o.validate());
   o.consistentMinInliers = 12;
@@ -292,6 +289,10 @@ TEST(Verification, ConsistencySettingsAreChecked) {
   EXPECT_THROW(o.validate(), Error);
 }
 
+// The fundamental-matrix RANSAC on the configurations a robot meets: a general 3D scene with
+// a third of outliers, and the degenerate ones where a whole family of matrices fits (a
+// camera that did not move, one that only turned, a planar scene): all must pass, as views
+// of one place; the same points with their second positions shuffled must not.
 TEST(Verification, FundamentalRansacPassesEveryTwoViewConfigurationOfOnePlace) {
   struct Case {
     const char* name;

@@ -44,10 +44,10 @@ void VerificationOptions::validate() const {
   if (observationsPerPlace < 1 || observationsPerPlace > PlaceFeatures::kKept)
     throw Error(fmt::format("observations per place {} is outside 1..{}", observationsPerPlace,
                             PlaceFeatures::kKept));
-  if (consistentMinInliers != 0 && (consistentMinInliers < 8 || consistentMinInliers > minInliers))
-    throw Error(
-        fmt::format("consistent min inliers {} is outside 8..min inliers ({}), or 0 for none",
-                    consistentMinInliers, minInliers));
+  // Above min inliers it is min inliers (a check never asks for more).
+  if (consistentMinInliers != 0 && (consistentMinInliers < 8 || consistentMinInliers > 100000))
+    throw Error(fmt::format("consistent min inliers {} is outside 8..100000, or 0 for none",
+                            consistentMinInliers));
   if (consistentSteps > 16)
     throw Error(fmt::format("consistent steps {} is outside 0..16", consistentSteps));
   if (maxOccurrences < 1 || maxOccurrences > 4)

@@ -328,6 +328,7 @@ void LocationFilter::keepBelief(std::vector<std::pair<PlaceId, double>>& belief,
 }
 
 bool LocationFilter::near(PlaceId q, PlaceId j, std::uint32_t steps) const {
+  if (j == q) return true;  // (a localizing robot may stay where it was verified)
   PlaceId back = q, ahead = q;
   for (std::uint32_t s = 0; s < steps; ++s) {
     back = meta_[back].previous;
@@ -348,21 +349,20 @@ std::optional<PlaceId> LocationFilter::recentClosure(const RobotState& state,
     }
     return std::nullopt;
   }
-  // `recent` holds one place per observation, newest last; those that are not places the
-  // robot made itself in that span are the ones it closed loops with.
+  // `recent` holds one place per observation, newest last. The places the robot made in that
+  // span are the newest of its route, in order: walking back, an entry that is the next one
+  // expected of the route is a place it made, any other a place it closed a loop with.
   const std::size_t span = std::min<std::size_t>(steps, state.recent.size());
-  std::vector<PlaceId> made;  // the robot's newest places, newest first
-  if (state.hasCreated) {
-    PlaceId p = state.lastCreated;
-    made.push_back(p);
-    while (made.size() < state.recent.size() && meta_[p].previous != p) {
-      p = meta_[p].previous;
-      made.push_back(p);
-    }
-  }
+  std::optional<PlaceId> expect;
+  if (state.hasCreated) expect = state.lastCreated;
   for (std::size_t g = 1; g <= span; ++g) {
     const PlaceId q = state.recent[state.recent.size() - g];
-    if (q < meta_.size() && std::find(made.begin(), made.end(), q) == made.end()) return q;
+    if (q >= meta_.size()) continue;
+    if (expect && q == *expect) {
+      expect = meta_[q].previous != q ? std::optional<PlaceId>(meta_[q].previous) : std::nullopt;
+      continue;
+    }
+    return q;
   }
   return std::nullopt;
 }

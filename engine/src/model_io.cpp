@@ -167,12 +167,11 @@ Model fromProto(const proto::Model& m, const std::string& where) {
     mp.verification.minInliers = p.min_inliers();
     mp.verification.top = p.verify_top();
     mp.verification.ransacThreshold = p.ransac_threshold();
-    // A model written before temporal consistency existed has none: the maps made with it
-    // keep replaying to the answers they stored (retrain, or set it in the configuration).
-    mp.verification.consistentMinInliers =
-        p.has_consistent_min_inliers() ? p.consistent_min_inliers() : 0;
-    if (p.has_consistent_steps()) mp.verification.consistentSteps = p.consistent_steps();
   }
+  // A model written before temporal consistency existed has none (0, 0): the maps made with
+  // it keep replaying to the answers they stored (retrain, or set it in the configuration).
+  mp.verification.consistentMinInliers = p.consistent_min_inliers();
+  mp.verification.consistentSteps = p.consistent_steps();
   try {
     mp.detector.validate();
     mp.filter.validate();
