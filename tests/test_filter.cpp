@@ -31,6 +31,25 @@ World makeWorld(std::uint64_t seed, std::uint32_t v = 400) {
   return w;
 }
 
+// The first 10 observations of `w` as places 0..9 of "robot", each made without a check.
+std::unique_ptr<LocationFilter> tenPlaces(const ObservationModel& model, const World& w,
+                                          const FilterParameters& p) {
+  auto filter = std::make_unique<LocationFilter>(model, w.training, p);
+  for (int k = 0; k < 10; ++k) filter->process("robot", w.sequence[k], Association::AlwaysNewPlace);
+  return filter;
+}
+
+// A check of 40 correspondences: `targetInliers` inliers for the place `target`, 9 (below any
+// bar) for every other; passed when they reach what the filter asks for.
+PairVerification targetCheck(PlaceId place, std::uint32_t needed, PlaceId target,
+                             std::uint32_t targetInliers) {
+  PairVerification v;
+  v.correspondences = 40;
+  v.inliers = place == target ? targetInliers : 9;
+  v.passed = v.inliers >= needed;
+  return v;
+}
+
 double total(const FilterResult& r) {
   return std::accumulate(r.posterior.begin(), r.posterior.end(), r.newPlacePosterior);
 }
@@ -99,12 +118,7 @@ TEST(Filter, AVerifiedLoopClosureNeedsAPassingCheckOnATopCandidate) {
   const ObservationModel model(w.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
   FilterParameters p;
   p.excludeRecent = 3;
-  auto build = [&] {
-    auto filter = std::make_unique<LocationFilter>(model, w.training, p);
-    for (int k = 0; k < 10; ++k)
-      filter->process("robot", w.sequence[k], Association::AlwaysNewPlace);
-    return filter;
-  };
+  auto build = [&] { return tenPlaces(model, w, p); };
   std::vector<PlaceId> asked;
   auto verifierPassing = [&](std::optional<PlaceId> passes) {
     return CandidateVerifier{3, 20, 0, 0, [&asked, passes](PlaceId place, std::uint32_t) {
@@ -180,12 +194,7 @@ TEST(Filter, ACandidateContinuingARecentLoopClosureNeedsFewerInliers) {
   const ObservationModel model(w.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
   FilterParameters p;
   p.excludeRecent = 3;
-  auto build = [&] {
-    auto filter = std::make_unique<LocationFilter>(model, w.training, p);
-    for (int k = 0; k < 10; ++k)
-      filter->process("robot", w.sequence[k], Association::AlwaysNewPlace);
-    return filter;
-  };
+  auto build = [&] { return tenPlaces(model, w, p); };
   // Querying sequence[k] (place k): place k has 15 inliers (30 for k = 2), between
   // consistentMinInliers and minInliers, so it passes only where it continues a recent loop
   // closure; every other candidate has 9.
@@ -193,11 +202,7 @@ TEST(Filter, ACandidateContinuingARecentLoopClosureNeedsFewerInliers) {
   PlaceId target = 0;
   const CandidateVerifier verifier{3, 20, 12, 3, [&](PlaceId place, std::uint32_t n) {
                                      if (place == target) needed.push_back(n);
-                                     PairVerification v;
-                                     v.correspondences = 40;
-                                     v.inliers = place != target ? 9 : place == 2 ? 30 : 15;
-                                     v.passed = v.inliers >= n;
-                                     return v;
+                                     return targetCheck(place, n, target, target == 2 ? 30 : 15);
                                    }};
   auto closes = [&](LocationFilter& f, int k, const std::string& robot = "robot") {
     target = static_cast<PlaceId>(k);
@@ -253,11 +258,7 @@ TEST(Filter, ACandidateContinuingARecentLoopClosureNeedsFewerInliers) {
     for (int k = 0; k < 15; ++k) own.process("robot", w.sequence[k], Association::AlwaysNewPlace);
     target = 6;  // place 6 has 15 inliers: it needs the allowance
     const CandidateVerifier strong{3, 20, 12, 3, [&](PlaceId place, std::uint32_t n) {
-                                     PairVerification v;
-                                     v.correspondences = 40;
-                                     v.inliers = place == target ? (place == 6 ? 15 : 30) : 9;
-                                     v.passed = v.inliers >= n;
-                                     return v;
+                                     return targetCheck(place, n, target, target == 6 ? 15 : 30);
                                    }};
     for (int k : {4, 5}) {
       target = static_cast<PlaceId>(k);
@@ -351,11 +352,7 @@ TEST(Filter, ALocalizationTrackCarriesTheBeliefAndTheVerifiedMatches) {
   // Verified matches: place k has 15 inliers (place 2: 30), enough only next to a recent one.
   PlaceId target = 0;
   const CandidateVerifier verifier{3, 20, 12, 3, [&](PlaceId place, std::uint32_t n) {
-                                     PairVerification v;
-                                     v.correspondences = 40;
-                                     v.inliers = place != target ? 9 : place == 2 ? 30 : 15;
-                                     v.passed = v.inliers >= n;
-                                     return v;
+                                     return targetCheck(place, n, target, target == 2 ? 30 : 15);
                                    }};
   auto localize = [&](int k, LocalizationTrack* t) {
     target = static_cast<PlaceId>(k);
