@@ -77,6 +77,7 @@ void Dense(benchmark::State& state) {
 BENCHMARK(Sparse)
     ->Arg(1000)
     ->Arg(10000)
+    ->Arg(100000)
     ->Unit(benchmark::kMillisecond)
     ->Repetitions(5)
     ->ReportAggregatesOnly();

@@ -7,6 +7,7 @@ add_library(fabmap_engine STATIC
   src/place_model.cpp
   src/dense_likelihood.cpp
   src/place_index.cpp
+  src/postings_list.cpp
   src/location_filter.cpp
   src/concentration_bounds.cpp
   src/bailout_search.cpp

@@ -287,16 +287,18 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     for (std::size_t s = 0; s < sets.size(); ++s) {
       const PlaceIndex& index = *sets[s].index;
       SetState& st = state[s];
-      const auto postings = index.postings(q);
+      const PostingsList& postings = index.postings(q);
       if (postings.empty() || st.aliveList.empty()) continue;
       const BinValue* last = &bins[binStart[k]];
-      const auto observations = index.observationCounts();
-      for (const auto& p : postings) {
-        if (!st.alive[p.place]) continue;
-        const std::uint32_t m = observations[p.place];
-        if (last->m != m || last->n != p.count) last = &binOf(k, m, p.count);
-        st.partial[p.place] += last->present - last->absent;
-      }
+      const std::uint32_t* const observations = index.observationCounts().data();
+      const std::uint8_t* const alive = st.alive.data();
+      double* const partial = st.partial.data();
+      postings.forEach([&](PlaceId place, std::uint32_t count) FABMAP_INLINE_CALLBACK {
+        if (!alive[place]) return;
+        const std::uint32_t m = observations[place];
+        if (last->m != m || last->n != count) last = &binOf(k, m, count);
+        partial[place] += last->present - last->absent;
+      });
       work += postings.size();
     }
     processed = k + 1;
@@ -357,21 +359,15 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       const PlaceIndex& index = *sets[s].index;
       SetState& st = state[s];
       for (PlaceId i : st.aliveList) {
-        const PlaceModel& place = index.place(i);
-        auto c = place.counts.begin();
+        const std::uint32_t m = index.observationCounts()[i];
         auto r = remaining.begin();
-        while (c != place.counts.end() && r != remaining.end()) {
-          if (c->word < r->first) {
-            ++c;
-          } else if (r->first < c->word) {
-            ++r;
-          } else {
-            const BinValue& b = binOf(r->second, place.observations, c->count);
-            st.partial[i] += b.present - b.absent;
-            ++c;
-            ++r;
-          }
-        }
+        index.forEachWord(i, [&](WordId word, std::uint32_t count) {
+          while (r != remaining.end() && r->first < word) ++r;
+          if (r == remaining.end() || r->first != word) return;
+          const BinValue& b = binOf(r->second, m, count);
+          st.partial[i] += b.present - b.absent;
+          ++r;
+        });
       }
     }
   }

@@ -87,19 +87,11 @@ std::vector<PlaceIndex::Group> PlaceIndex::groups() const {
 }
 
 void PlaceIndex::insertPosting(WordId q, PlaceId id, std::uint32_t count) {
-  auto& list = postings_[q];
-  auto it = std::lower_bound(list.begin(), list.end(), id,
-                             [](const Posting& p, PlaceId place) { return p.place < place; });
-  if (it != list.end() && it->place == id) {
-    it->count = count;
-  } else {
-    list.insert(it, {id, count});
-    ++postingsVolume_;
-  }
+  if (postings_[q].set(id, count)) ++postingsVolume_;
 }
 
 PlaceId PlaceIndex::add(PlaceModel place) {
-  const PlaceId id = static_cast<PlaceId>(places_.size());
+  const PlaceId id = static_cast<PlaceId>(counts_.size());
   checkPlace(place);
   for (const auto& c : place.counts) {
     insertPosting(c.word, id, c.count);
@@ -108,13 +100,14 @@ PlaceId PlaceIndex::add(PlaceModel place) {
   enterGroup(place.observations);
   placeCorrection_.push_back(allAbsentCorrection(place));
   observations_.push_back(place.observations);
-  places_.push_back(std::move(place));
+  counts_.emplace_back(place.counts);
   return id;
 }
 
 void PlaceIndex::addObservation(PlaceId id, const Observation& z) {
   validateObservation(z, model_.vocabularySize(), "observation folded into a place");
-  PlaceModel& place = places_.at(id);
+  if (id >= counts_.size()) throw Error(fmt::format("no place {} to fold an observation into", id));
+  PlaceModel place = this->place(id);
   for (const auto& c : place.counts) changeBin(c.word, place.observations, c.count, -1);
   leaveGroup(place.observations);
   place.add(z);
@@ -123,6 +116,7 @@ void PlaceIndex::addObservation(PlaceId id, const Observation& z) {
   for (WordId q : z) insertPosting(q, id, place.countOf(q));
   for (const auto& c : place.counts) changeBin(c.word, place.observations, c.count, +1);
   placeCorrection_[id] = allAbsentCorrection(place);
+  counts_[id] = PackedCounts(place.counts);
 }
 
 void PlaceIndex::logLikelihoods(const Observation& z, std::vector<double>& out,
@@ -145,7 +139,7 @@ void PlaceIndex::logLikelihoods(std::span<const ActiveWord> active, std::vector<
     }
     base.emplace_back(m, sum);
   }
-  const auto n = static_cast<PlaceId>(places_.size());
+  const auto n = static_cast<PlaceId>(counts_.size());
   out.resize(n);
   std::size_t work = n;
   for (const auto& w : active) work += postings_[w.word].size();
@@ -176,7 +170,8 @@ void PlaceIndex::logLikelihoodsOf(std::span<const ActiveWord> active,
   for (PlaceId i = begin; i < end; ++i) out[i] = baseOf(observations_[i]) + placeCorrection_[i];
 
   // Per active word, a correction for each place that saw the word. The correction depends
-  // on (m, n) only, and nearly all postings share a few pairs: remember the last ones.
+  // on (m, n) only, and nearly all postings share a few pairs: the last one is checked first,
+  // then a few remembered ones, before it is computed.
   struct Memo {
     std::uint32_t m, n;
     double value;
@@ -184,42 +179,41 @@ void PlaceIndex::logLikelihoodsOf(std::span<const ActiveWord> active,
   for (const auto& w : active) {
     std::array<Memo, 4> memo{};
     std::size_t memoSize = 0, memoNext = 0;
-    const auto& list = postings_[w.word];
-    auto it = begin == 0 ? list.begin()
-                         : std::lower_bound(
-                               list.begin(), list.end(), begin,
-                               [](const Posting& p, PlaceId place) { return p.place < place; });
-    for (; it != list.end() && it->place < end; ++it) {
-      const Posting& p = *it;
-      const std::uint32_t m = observations_[p.place];
-      double correction = 0.0;
-      bool found = false;
-      for (std::size_t k = 0; k < memoSize; ++k) {
-        if (memo[k].m == m && memo[k].n == p.count) {
-          correction = memo[k].value;
-          found = true;
-          break;
-        }
-      }
-      if (!found) {
-        correction = model_.termLog(w.word, w.present, w.parentPresent, m, p.count) -
-                     model_.termLog(w.word, w.present, w.parentPresent, m, 0) -
-                     (model_.termLog(w.word, false, false, m, p.count) -
-                      model_.termLog(w.word, false, false, m, 0));
-        memo[memoNext] = {m, p.count, correction};
-        memoNext = (memoNext + 1) % memo.size();
-        memoSize = std::min(memoSize + 1, memo.size());
-      }
-      out[p.place] += correction;
-    }
+    auto lookUp = [&](std::uint32_t m, std::uint32_t n) {
+      for (std::size_t k = 0; k < memoSize; ++k)
+        if (memo[k].m == m && memo[k].n == n) return memo[k].value;
+      const double value = model_.termLog(w.word, w.present, w.parentPresent, m, n) -
+                           model_.termLog(w.word, w.present, w.parentPresent, m, 0) -
+                           (model_.termLog(w.word, false, false, m, n) -
+                            model_.termLog(w.word, false, false, m, 0));
+      memo[memoNext] = {m, n, value};
+      memoNext = (memoNext + 1) % memo.size();
+      memoSize = std::min(memoSize + 1, memo.size());
+      return value;
+    };
+    std::uint32_t lastM = 0, lastN = 0;  // no posting has n = 0
+    double last = 0.0;
+    double* const sums = out.data();
+    const std::uint32_t* const observations = observations_.data();
+    postings_[w.word].forEach(
+        begin, end, [&](PlaceId place, std::uint32_t count) FABMAP_INLINE_CALLBACK {
+          const std::uint32_t m = observations[place];
+          if (m != lastM || count != lastN) {
+            last = lookUp(m, count);
+            lastM = m;
+            lastN = count;
+          }
+          sums[place] += last;
+        });
   }
 }
 
 std::size_t PlaceIndex::memoryBytes() const {
-  std::size_t bytes =
-      places_.size() * (sizeof(PlaceModel) + sizeof(double) + sizeof(std::uint32_t));
-  for (const auto& p : places_) bytes += p.counts.capacity() * sizeof(WordCount);
-  for (const auto& list : postings_) bytes += list.capacity() * sizeof(Posting);
+  std::size_t bytes = counts_.capacity() * sizeof(PackedCounts) +
+                      observations_.capacity() * sizeof(std::uint32_t) +
+                      placeCorrection_.capacity() * sizeof(double);
+  for (const auto& c : counts_) bytes += c.memoryBytes();
+  for (const auto& list : postings_) bytes += sizeof(PostingsList) + list.memoryBytes();
   for (const auto& bins : histogram_) bytes += bins.capacity() * sizeof(WordBin);
   return bytes;
 }

@@ -264,8 +264,8 @@ void MapServer::reply(wire::ReplyMsg r, Clock::time_point received, bool changes
     std::uint32_t words = 0, observations = 0;
     const PlaceIndex& places = map_->filter().places();
     if (r.status == wire::kOk && changesMap && r.place < places.size()) {
-      words = static_cast<std::uint32_t>(places.place(r.place).counts.size());
-      observations = places.place(r.place).observations;
+      words = static_cast<std::uint32_t>(places.wordsOf(r.place));
+      observations = places.observationCounts()[r.place];
     }
     view_->recordReply(r, uptimeMs(), changesMap, r.serverMs, words, observations);
     viewChanged_ = true;

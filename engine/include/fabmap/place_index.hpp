@@ -19,6 +19,7 @@
 
 #include "fabmap/observation_model.hpp"
 #include "fabmap/place_model.hpp"
+#include "fabmap/postings_list.hpp"
 #include "fabmap/worker_pool.hpp"
 
 namespace fabmap {
@@ -45,8 +46,15 @@ class PlaceIndex {
   // Loop closure: folds `z` into place `id`'s model and updates the index.
   void addObservation(PlaceId id, const Observation& z);
 
-  std::size_t size() const { return places_.size(); }
-  const PlaceModel& place(PlaceId id) const { return places_[id]; }
+  std::size_t size() const { return counts_.size(); }
+  // Place `id`'s model, unpacked from its compact form (postings_list.hpp).
+  PlaceModel place(PlaceId id) const { return {observations_[id], counts_[id].unpack()}; }
+  // Calls f(word, count) for each word place `id` saw, ascending, without unpacking it.
+  template <typename F>
+  void forEachWord(PlaceId id, F&& f) const {
+    counts_[id].forEach(std::forward<F>(f));
+  }
+  std::size_t wordsOf(PlaceId id) const { return counts_[id].size(); }
   const ObservationModel& model() const { return model_; }
 
   // ln p(Z | L_i) for every place i, written to out[i] (out is resized). With a pool of
@@ -57,14 +65,11 @@ class PlaceIndex {
   void logLikelihoods(std::span<const ActiveWord> active, std::vector<double>& out,
                       WorkerPool* pool = nullptr) const;
 
-  // Bytes held by the place models, postings and per-place sums, for benchmarks.
+  // Bytes held by the place models, postings and per-place sums, for benchmarks (capacity,
+  // not counting the allocator's own overhead).
   std::size_t memoryBytes() const;
 
   // --- What the bail-out search reads (kept up to date as places change). ---
-  struct Posting {
-    PlaceId place;
-    std::uint32_t count;  // n_q of that place
-  };
   // How many places saw word q exactly n times in m observations (sorted by m, then n).
   struct WordBin {
     std::uint32_t m, n, places;
@@ -75,7 +80,8 @@ class PlaceIndex {
     double allAbsent;      // A(m) = sum_q ln p(z_q = 0 | z_p = 0, theta_q(m, 0))
   };
 
-  std::span<const Posting> postings(WordId q) const { return postings_[q]; }
+  // The places that saw word q, ascending, with n_q.
+  const PostingsList& postings(WordId q) const { return postings_[q]; }
   std::size_t postingsVolume() const { return postingsVolume_; }  // sum of all lists' lengths
   // m of every place, compact: what a postings walk reads per entry.
   std::span<const std::uint32_t> observationCounts() const { return observations_; }
@@ -102,10 +108,10 @@ class PlaceIndex {
                         PlaceId end, std::vector<double>& out) const;
 
   const ObservationModel& model_;
-  std::vector<PlaceModel> places_;
-  std::vector<std::uint32_t> observations_;  // places_[i].observations
+  std::vector<PackedCounts> counts_;         // per place: its word counts
+  std::vector<std::uint32_t> observations_;  // per place: m
   std::vector<double> placeCorrection_;      // C_i
-  std::vector<std::vector<Posting>> postings_;
+  std::vector<PostingsList> postings_;
   std::size_t postingsVolume_ = 0;
   std::vector<std::vector<WordBin>> histogram_;
   std::map<std::uint32_t, ObservationGroup> groups_;
