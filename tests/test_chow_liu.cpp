@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <numeric>
 #include <set>
 
@@ -116,6 +117,44 @@ TEST(ChowLiu, RejectsBadInput) {
   cyclic.parent = {0, 2, 1};
   cyclic.marginal = cyclic.givenParent0 = cyclic.givenParent1 = {0.5, 0.5, 0.5};
   EXPECT_THROW(cyclic.validate(), Error);
+}
+
+
+// The sparse sampler against the tree's exact law: every word's marginal and every
+// parent-child joint within 5 standard errors, over trees whose probabilities spread over
+// several classes of the sampler (and from 1e-4 to 0.999, the generator's limits).
+TEST(TreeSampler, DrawsTheTreesMarginalsAndParentChildJoints) {
+  for (std::uint64_t seed : {1, 2, 3}) {
+    std::mt19937_64 rng(seed);
+    SyntheticTreeOptions o;
+    o.minMarginal = 0.002;
+    o.maxMarginal = 0.5;
+    o.minCoupling = 0.0;
+    o.maxCoupling = 0.9;
+    const ChowLiuTree tree = randomChowLiuTree(60, rng, o);
+    const TreeSampler sampler(tree);
+    constexpr int kSamples = 200000;
+    std::vector<int> present(tree.size(), 0), both(tree.size(), 0);
+    for (int k = 0; k < kSamples; ++k) {
+      const Observation z = sampler.sample(rng);
+      ASSERT_TRUE(std::is_sorted(z.begin(), z.end()));
+      ASSERT_EQ(std::adjacent_find(z.begin(), z.end()), z.end());
+      for (WordId q : z) {
+        ++present[q];
+        if (q != tree.root && std::binary_search(z.begin(), z.end(), tree.parent[q])) ++both[q];
+      }
+    }
+    auto expectNear = [&](double count, double p, const char* what, WordId q) {
+      const double sd = std::sqrt(p * (1 - p) / kSamples);
+      EXPECT_NEAR(count / kSamples, p, 5 * sd + 1e-12) << what << " of word " << q << ", seed "
+                                                       << seed;
+    };
+    for (WordId q = 0; q < tree.size(); ++q) {
+      expectNear(present[q], tree.marginal[q], "marginal", q);
+      if (q != tree.root)
+        expectNear(both[q], tree.marginal[tree.parent[q]] * tree.givenParent1[q], "joint", q);
+    }
+  }
 }
 
 }  // namespace

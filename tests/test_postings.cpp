@@ -59,6 +59,19 @@ void randomOperations(std::uint64_t seed, std::size_t operations) {
     ASSERT_EQ(list.size(), reference.size());
   }
   ASSERT_EQ(contents(list), contents(reference));
+  // Walked in consecutive ranges from a cursor: the same postings, each once.
+  for (int r = 0; r < 5; ++r) {
+    PlaceId at = static_cast<PlaceId>(rng() % (next + 2));
+    const PlaceId from = at;
+    auto cursor = list.cursorAt(at);
+    std::vector<std::pair<PlaceId, std::uint32_t>> walked;
+    while (at <= next) {
+      const PlaceId to = at + 1 + static_cast<PlaceId>(rng() % 200000);
+      list.walk(cursor, to, [&](PlaceId p, std::uint32_t n) { walked.emplace_back(p, n); });
+      at = to;
+    }
+    ASSERT_EQ(walked, contents(reference, from));
+  }
   for (int r = 0; r < 50; ++r) {
     const PlaceId a = static_cast<PlaceId>(rng() % (next + 2)),
                   b = static_cast<PlaceId>(rng() % (next + 2));

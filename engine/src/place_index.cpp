@@ -169,42 +169,49 @@ void PlaceIndex::logLikelihoodsOf(std::span<const ActiveWord> active,
   };
   for (PlaceId i = begin; i < end; ++i) out[i] = baseOf(observations_[i]) + placeCorrection_[i];
 
-  // Per active word, a correction for each place that saw the word. The correction depends
-  // on (m, n) only, and nearly all postings share a few pairs: the last one is checked first,
-  // then a few remembered ones, before it is computed.
-  struct Memo {
-    std::uint32_t m, n;
-    double value;
-  };
-  for (const auto& w : active) {
-    std::array<Memo, 4> memo{};
-    std::size_t memoSize = 0, memoNext = 0;
-    auto lookUp = [&](std::uint32_t m, std::uint32_t n) {
-      for (std::size_t k = 0; k < memoSize; ++k)
-        if (memo[k].m == m && memo[k].n == n) return memo[k].value;
-      const double value = model_.termLog(w.word, w.present, w.parentPresent, m, n) -
-                           model_.termLog(w.word, w.present, w.parentPresent, m, 0) -
-                           (model_.termLog(w.word, false, false, m, n) -
-                            model_.termLog(w.word, false, false, m, 0));
-      memo[memoNext] = {m, n, value};
-      memoNext = (memoNext + 1) % memo.size();
-      memoSize = std::min(memoSize + 1, memo.size());
-      return value;
-    };
-    std::uint32_t lastM = 0, lastN = 0;  // no posting has n = 0
-    double last = 0.0;
-    double* const sums = out.data();
-    const std::uint32_t* const observations = observations_.data();
-    postings_[w.word].forEach(
-        begin, end, [&](PlaceId place, std::uint32_t count) FABMAP_INLINE_CALLBACK {
-          const std::uint32_t m = observations[place];
-          if (m != lastM || count != lastN) {
-            last = lookUp(m, count);
-            lastM = m;
-            lastN = count;
-          }
-          sums[place] += last;
-        });
+  // Per active word, a correction for each place that saw the word. It depends on the
+  // place's (m, n) only, and the word's histogram lists every (m, n) its places have: the
+  // corrections are computed once per bin. A word all of whose places share one bin (every
+  // word of a map whose places were seen once) adds one constant and reads no m at all.
+  std::vector<std::vector<double>> corrections(active.size());
+  std::vector<PostingsList::Cursor> cursors(active.size());
+  for (std::size_t k = 0; k < active.size(); ++k) {
+    const ActiveWord& w = active[k];
+    for (const WordBin& b : histogram_[w.word]) {
+      corrections[k].push_back(model_.termLog(w.word, w.present, w.parentPresent, b.m, b.n) -
+                               model_.termLog(w.word, w.present, w.parentPresent, b.m, 0) -
+                               (model_.termLog(w.word, false, false, b.m, b.n) -
+                                model_.termLog(w.word, false, false, b.m, 0)));
+    }
+    if (begin > 0) cursors[k] = postings_[w.word].cursorAt(begin);
+  }
+  double* const sums = out.data();
+  const std::uint32_t* const observations = observations_.data();
+  // A large map is walked in tiles of places, every word's postings in a tile before the next
+  // tile: the sums and m of a tile's places stay in cache instead of being fetched from memory
+  // once per posting. Each place still sums its words in the same order.
+  constexpr PlaceId kTile = 1 << 15;
+  for (PlaceId tile = begin; tile < end; tile = tile + std::min(kTile, end - tile)) {
+    const PlaceId tileEnd = tile + std::min(kTile, end - tile);
+    for (std::size_t k = 0; k < active.size(); ++k) {
+      const auto& bins = histogram_[active[k].word];
+      const double* const value = corrections[k].data();
+      if (bins.size() == 1) {
+        const double only = value[0];
+        postings_[active[k].word].walkPlaces(
+            cursors[k], tileEnd, [&](PlaceId place) FABMAP_INLINE_CALLBACK { sums[place] += only; });
+        continue;
+      }
+      const WordBin* const bin = bins.data();
+      const std::size_t nBins = bins.size();
+      postings_[active[k].word].walk(
+          cursors[k], tileEnd, [&](PlaceId place, std::uint32_t count) FABMAP_INLINE_CALLBACK {
+            const std::uint32_t m = observations[place];
+            std::size_t b = 0;
+            while (b + 1 < nBins && (bin[b].m != m || bin[b].n != count)) ++b;
+            sums[place] += value[b];
+          });
+    }
   }
 }
 

@@ -28,6 +28,24 @@ std::size_t PostingsList::blockAtOrAfter(PlaceId place) const {
   return lo;
 }
 
+PostingsList::Cursor PostingsList::cursorAt(PlaceId place) const {
+  Cursor c;
+  c.block = blockAtOrAfter(place);
+  if (c.block == blocks_.size()) {
+    c.entry = offset_.size();
+    return c;
+  }
+  const PlaceId first = blocks_[c.block].first;
+  const auto begin = offset_.begin() + blocks_[c.block].start;
+  const auto end = offset_.begin() + static_cast<std::ptrdiff_t>(blockEnd(c.block));
+  c.entry = place <= first ? blocks_[c.block].start
+                           : static_cast<std::size_t>(
+                                 std::lower_bound(begin, end,
+                                                  static_cast<std::uint16_t>(place - first)) -
+                                 offset_.begin());
+  return c;
+}
+
 std::uint32_t PostingsList::largeCount(PlaceId place) const {
   const auto it = std::lower_bound(large_.begin(), large_.end(), place,
                                    [](const auto& e, PlaceId p) { return e.first < p; });

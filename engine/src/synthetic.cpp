@@ -1,6 +1,7 @@
 #include "fabmap/synthetic.hpp"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <numeric>
 
@@ -87,6 +88,74 @@ std::vector<Observation> sampleObservations(const ChowLiuTree& tree, std::size_t
   return out;
 }
 
+TreeSampler::TreeSampler(const ChowLiuTree& tree)
+    : tree_(tree), children_(treeChildren(tree)), position_(tree.size()),
+      drawn_((tree.size() + 63) / 64, 0), present_((tree.size() + 63) / 64, 0),
+      settled_(tree.size(), 0) {
+  order_ = topologicalOrder(tree);
+  for (std::uint32_t i = 0; i < order_.size(); ++i) position_[order_[i]] = i;
+  // Classes by powers of two: a candidate is kept with probability p / top > 1/2, so the draws
+  // cost at most about twice the words drawn, plus one skip per class.
+  std::vector<ProbabilityClass> byExponent(64);
+  for (WordId q = 0; q < tree.size(); ++q) {
+    const double p = tree.pPresentGivenParent(q, false);
+    int exponent = 0;
+    std::frexp(p, &exponent);  // p in [2^(e-1), 2^e)
+    const auto k = static_cast<std::size_t>(std::clamp(-exponent, 0, 63));
+    byExponent[k].words.push_back(q);
+    byExponent[k].top = std::max(byExponent[k].top, p);
+  }
+  for (auto& c : byExponent)
+    if (!c.words.empty()) classes_.push_back(std::move(c));
+}
+
+Observation TreeSampler::sample(std::mt19937_64& rng) const {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (const auto& c : classes_) {
+    const double logMiss = std::log1p(-c.top);
+    for (double i = -1;;) {
+      i += 1 + std::floor(std::log(1.0 - unit(rng)) / logMiss);  // the next index drawn
+      if (!(i < static_cast<double>(c.words.size()))) break;
+      const WordId q = c.words[static_cast<std::size_t>(i)];
+      if (unit(rng) * c.top < tree_.pPresentGivenParent(q, false)) {
+        const std::uint32_t pos = position_[q];
+        drawn_[pos / 64] |= std::uint64_t{1} << (pos % 64);
+      }
+    }
+  }
+  ++stamp_;
+  std::size_t count = 0;
+  for (std::size_t block = 0; block < drawn_.size(); ++block) {
+    for (std::uint64_t bits = drawn_[block]; bits != 0; bits &= bits - 1) {
+      const WordId q = order_[block * 64 + static_cast<std::size_t>(std::countr_zero(bits))];
+      // Not settled: its parent is absent (a present parent settles its children), so s_q
+      // decides, and it is 1.
+      if (settled_[q] == stamp_) continue;
+      settled_[q] = stamp_;
+      stack_.assign(1, q);
+      while (!stack_.empty()) {
+        const WordId x = stack_.back();
+        stack_.pop_back();
+        present_[x / 64] |= std::uint64_t{1} << (x % 64);
+        ++count;
+        for (WordId child : children_.of(x)) {
+          settled_[child] = stamp_;
+          if (unit(rng) < tree_.pPresentGivenParent(child, true)) stack_.push_back(child);
+        }
+      }
+    }
+    drawn_[block] = 0;
+  }
+  Observation z;
+  z.reserve(count);
+  for (std::size_t block = 0; block < present_.size(); ++block) {
+    for (std::uint64_t bits = present_[block]; bits != 0; bits &= bits - 1)
+      z.push_back(static_cast<WordId>(block * 64 + static_cast<std::size_t>(std::countr_zero(bits))));
+    present_[block] = 0;
+  }
+  return z;
+}
+
 }  // namespace fabmap
 
 namespace fabmap {
@@ -96,6 +165,7 @@ World makeWorld(const WorldOptions& o) {
   const ChowLiuTree generator = randomChowLiuTree(
       o.vocabularySize, rng,
       optionsForWordsPerObservation(o.vocabularySize, o.wordsPerObservation / o.detection));
+  const TreeSampler sampler(generator);
   std::bernoulli_distribution detect(o.detection), revisit(o.revisitShare);
   auto observe = [&](const Observation& appearance) {
     Observation z;
@@ -103,25 +173,51 @@ World makeWorld(const WorldOptions& o) {
       if (detect(rng)) z.push_back(q);
     return z;
   };
-  auto appearances = [&](std::size_t n) { return sampleObservations(generator, n, rng); };
   World w;
-  for (const auto& a : appearances(o.training)) w.training.push_back(observe(a));
-  const auto mapped = appearances(o.places);
-  for (const auto& a : mapped) w.map.push_back(observe(a));
-  std::vector<Observation> seen;  // appearances of the places queried so far (sequence mode)
+  w.training.reserve(o.training);
+  for (std::uint32_t i = 0; i < o.training; ++i) w.training.push_back(observe(sampler.sample(rng)));
+  if (!o.sequence) {
+    // Which places the queries revisit is drawn first, so that only those places'
+    // appearances are kept while the map is made (all of a million would take gigabytes).
+    w.revisits.assign(o.queries, -1);
+    for (auto& j : w.revisits) {
+      if (revisit(rng) && o.places > 0)
+        j = std::uniform_int_distribution<std::int64_t>(0, o.places - 1)(rng);
+    }
+    std::vector<std::int64_t> wanted(w.revisits);
+    std::sort(wanted.begin(), wanted.end());
+    wanted.erase(std::unique(wanted.begin(), wanted.end()), wanted.end());
+    std::vector<Observation> kept(wanted.size());
+    w.map.reserve(o.places);
+    for (std::uint32_t i = 0; i < o.places; ++i) {
+      Observation a = sampler.sample(rng);
+      w.map.push_back(observe(a));
+      const auto it = std::lower_bound(wanted.begin(), wanted.end(), std::int64_t{i});
+      if (it != wanted.end() && *it == i) kept[it - wanted.begin()] = std::move(a);
+    }
+    for (const std::int64_t j : w.revisits) {
+      if (j < 0) {
+        w.queries.push_back(observe(sampler.sample(rng)));
+      } else {
+        const auto at = std::lower_bound(wanted.begin(), wanted.end(), j) - wanted.begin();
+        w.queries.push_back(observe(kept[at]));
+      }
+    }
+    return w;
+  }
+  for (std::uint32_t i = 0; i < o.places; ++i) w.map.push_back(observe(sampler.sample(rng)));
+  std::vector<Observation> seen;  // appearances of the places queried so far
   for (std::uint32_t k = 0; k < o.queries; ++k) {
-    const bool again = revisit(rng) && (o.sequence ? !seen.empty() : !mapped.empty());
-    if (again) {
-      const std::size_t pool = o.sequence ? seen.size() : mapped.size();
-      const std::size_t j = std::uniform_int_distribution<std::size_t>(0, pool - 1)(rng);
-      w.queries.push_back(observe(o.sequence ? seen[j] : mapped[j]));
+    if (revisit(rng) && !seen.empty()) {
+      const std::size_t j = std::uniform_int_distribution<std::size_t>(0, seen.size() - 1)(rng);
+      w.queries.push_back(observe(seen[j]));
       w.revisits.push_back(static_cast<std::int64_t>(j));
-      if (o.sequence) seen.push_back(seen[j]);
+      seen.push_back(seen[j]);
     } else {
-      const Observation a = appearances(1).front();
+      const Observation a = sampler.sample(rng);
       w.queries.push_back(observe(a));
       w.revisits.push_back(-1);
-      if (o.sequence) seen.push_back(a);
+      seen.push_back(a);
     }
   }
   return w;

@@ -69,6 +69,24 @@ class PostingsList {
     forEach(0, ~PlaceId{0}, std::forward<F>(f));
   }
 
+  // A position in the list, for walking it in consecutive ranges of places (a pass over a
+  // large map tile by tile, so that its per-place arrays stay in cache).
+  struct Cursor {
+    std::size_t block = 0, entry = 0;  // the next posting to visit
+  };
+  Cursor cursorAt(PlaceId place) const;  // at the first posting with a place >= `place`
+  // Calls f(place, count) for the postings from `cursor` with a place < end, and leaves the
+  // cursor at the first one not visited.
+  template <typename F>
+  void walk(Cursor& cursor, PlaceId end, F&& f) const {
+    walkEntries<true>(cursor, end, std::forward<F>(f));
+  }
+  // As walk, calling f(place) only: for a word every place of which has the same count.
+  template <typename F>
+  void walkPlaces(Cursor& cursor, PlaceId end, F&& f) const {
+    walkEntries<false>(cursor, end, std::forward<F>(f));
+  }
+
   std::size_t memoryBytes() const {
     return blocks_.capacity() * sizeof(Block) + offset_.capacity() * sizeof(std::uint16_t) +
            count_.capacity() + large_.capacity() * sizeof(large_[0]);
@@ -88,6 +106,39 @@ class PostingsList {
   static constexpr std::uint8_t kLarge = 255;  // the count is in large_
   static constexpr std::uint32_t kMaxOffset = 0xFFFF;
 
+  template <bool kCounts, typename F>
+  void walkEntries(Cursor& cursor, PlaceId end, F&& f) const {
+    const std::uint16_t* offset = offset_.data();
+    const std::uint8_t* count = count_.data();
+    const std::size_t blocks = blocks_.size();
+    auto visit = [&](std::size_t i, PlaceId place) FABMAP_INLINE_CALLBACK {
+      if constexpr (kCounts) {
+        f(place, count[i] != kLarge ? std::uint32_t{count[i]} : largeCount(place));
+      } else {
+        f(place);
+      }
+    };
+    for (; cursor.block < blocks; ++cursor.block) {
+      const PlaceId first = blocks_[cursor.block].first;
+      const std::size_t stop =
+          cursor.block + 1 < blocks ? blocks_[cursor.block + 1].start : offset_.size();
+      std::size_t i = std::max<std::size_t>(cursor.entry, blocks_[cursor.block].start);
+      if (first + offset[stop - 1] < end) {  // the rest of the block: no checks
+        for (; i < stop; ++i) visit(i, first + offset[i]);
+        cursor.entry = stop;
+        continue;
+      }
+      for (; i < stop; ++i) {
+        const PlaceId place = first + offset[i];
+        if (place >= end) {
+          cursor.entry = i;
+          return;
+        }
+        visit(i, place);
+      }
+      cursor.entry = stop;
+    }
+  }
   std::size_t blockEnd(std::size_t b) const {
     return b + 1 < blocks_.size() ? blocks_[b + 1].start : offset_.size();
   }

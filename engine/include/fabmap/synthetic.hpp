@@ -36,6 +36,36 @@ std::vector<Observation> sampleObservations(const ChowLiuTree& tree, std::size_t
 // Words visited root first, each after its parent.
 std::vector<WordId> topologicalOrder(const ChowLiuTree& tree);
 
+// Draws observations from p(Z) of a tree in time proportional to the words present and V/64,
+// not to V: what makes a million-place world quick to build. Exact, as ancestral sampling is,
+// with another use of the random stream. Each word q has two independent draws, s_q with
+// p(z_q = 1 | parent absent) and t_q with p(z_q = 1 | parent present), and z_q is the one its
+// parent's value selects. The words with s_q = 1 are drawn by geometric skips over classes of
+// similar probability (then thinned to each word's own); taken in topological order, each one
+// whose parent is absent is present, and the t draws of its descendants follow depth first.
+class TreeSampler {
+ public:
+  explicit TreeSampler(const ChowLiuTree& tree);  // `tree` must outlive the sampler
+  Observation sample(std::mt19937_64& rng) const;
+
+ private:
+  struct ProbabilityClass {
+    double top = 0.0;           // the largest probability of its words
+    std::vector<WordId> words;  // each with p(z = 1 | parent absent) in (top / 2, top]
+  };
+  const ChowLiuTree& tree_;
+  TreeChildren children_;
+  std::vector<std::uint32_t> position_;  // of each word in a topological order
+  std::vector<WordId> order_;            // the words in that order
+  std::vector<ProbabilityClass> classes_;
+  // Scratch of one draw: the positions drawn by s, the words present (bitmaps), the words
+  // whose value is settled (== stamp_), the depth-first stack.
+  mutable std::vector<std::uint64_t> drawn_, present_;
+  mutable std::vector<std::uint64_t> settled_;
+  mutable std::uint64_t stamp_ = 0;
+  mutable std::vector<WordId> stack_;
+};
+
 }  // namespace fabmap
 
 namespace fabmap {
