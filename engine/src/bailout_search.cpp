@@ -293,6 +293,15 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       const std::uint32_t* const observations = index.observationCounts().data();
       const std::uint8_t* const alive = st.alive.data();
       double* const partial = st.partial.data();
+      if (binStart[k + 1] - binStart[k] == 1) {  // every place with the word has one (m, n)
+        const double only = last->present - last->absent;
+        PostingsList::Cursor all;
+        postings.walkPlaces(all, ~PlaceId{0}, [&](PlaceId place) FABMAP_INLINE_CALLBACK {
+          if (alive[place]) partial[place] += only;
+        });
+        work += postings.size();
+        continue;
+      }
       postings.forEach([&](PlaceId place, std::uint32_t count) FABMAP_INLINE_CALLBACK {
         if (!alive[place]) return;
         const std::uint32_t m = observations[place];
