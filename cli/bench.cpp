@@ -151,12 +151,15 @@ void scaleSetting(const BenchOptions& o) {
                  mBail = quantile(bail.ms, 0.5);
     auto row = [&](const char* name, const Timed& t, double med, const std::string& surv,
                    const std::string& feat, const std::string& extra) {
-      fmt::print("| {} | {} | {} | {:.3f} | {:.3f} | {:.1f}x | {:.2f}x | {} | {} | {:.0f} | {} |\n",
-                 k, name, t.ms.size(), med, quantile(t.ms, 0.99), mDense / med, mFull / med, surv,
-                 feat, bytes, extra);
+      const std::string vsDense =
+          dense.ms.empty() ? std::string("-") : fmt::format("{:.1f}x", mDense / med);
+      fmt::print("| {} | {} | {} | {:.3f} | {:.3f} | {} | {:.2f}x | {} | {} | {:.0f} | {} |\n", k,
+                 name, t.ms.size(), med, quantile(t.ms, 0.99), vsDense, mFull / med, surv, feat,
+                 bytes, extra);
     };
-    row("dense", dense, mDense, fmt::format("{:.0f}", hyp), fmt::format("{}", o.vocabularySize),
-        "- | -");
+    if (!dense.ms.empty())  // --dense-queries 0: no dense row
+      row("dense", dense, mDense, fmt::format("{:.0f}", hyp), fmt::format("{}", o.vocabularySize),
+          "- | -");
     row("full", full, mFull, fmt::format("{:.0f}", hyp), fmt::format("{}", o.vocabularySize),
         "- | -");
     row("bailout", bail, mBail,
