@@ -119,7 +119,6 @@ TEST(ChowLiu, RejectsBadInput) {
   EXPECT_THROW(cyclic.validate(), Error);
 }
 
-
 // The sparse sampler against the tree's exact law: every word's marginal and every
 // parent-child joint within 5 standard errors, over trees whose probabilities spread over
 // several classes of the sampler (and from 1e-4 to 0.999, the generator's limits).
@@ -146,8 +145,8 @@ TEST(TreeSampler, DrawsTheTreesMarginalsAndParentChildJoints) {
     }
     auto expectNear = [&](double count, double p, const char* what, WordId q) {
       const double sd = std::sqrt(p * (1 - p) / kSamples);
-      EXPECT_NEAR(count / kSamples, p, 5 * sd + 1e-12) << what << " of word " << q << ", seed "
-                                                       << seed;
+      EXPECT_NEAR(count / kSamples, p, 5 * sd + 1e-12)
+          << what << " of word " << q << ", seed " << seed;
     };
     for (WordId q = 0; q < tree.size(); ++q) {
       expectNear(present[q], tree.marginal[q], "marginal", q);

@@ -12,8 +12,7 @@
 namespace fabmap {
 namespace {
 
-std::vector<std::pair<PlaceId, std::uint32_t>> contents(const PostingsList& list,
-                                                        PlaceId begin = 0,
+std::vector<std::pair<PlaceId, std::uint32_t>> contents(const PostingsList& list, PlaceId begin = 0,
                                                         PlaceId end = ~PlaceId{0}) {
   std::vector<std::pair<PlaceId, std::uint32_t>> out;
   list.forEach(begin, end, [&](PlaceId p, std::uint32_t n) { out.emplace_back(p, n); });

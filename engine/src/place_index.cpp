@@ -198,8 +198,9 @@ void PlaceIndex::logLikelihoodsOf(std::span<const ActiveWord> active,
       const double* const value = corrections[k].data();
       if (bins.size() == 1) {
         const double only = value[0];
-        postings_[active[k].word].walkPlaces(
-            cursors[k], tileEnd, [&](PlaceId place) FABMAP_INLINE_CALLBACK { sums[place] += only; });
+        postings_[active[k].word].walkPlaces(cursors[k], tileEnd,
+                                             [&](PlaceId place)
+                                                 FABMAP_INLINE_CALLBACK { sums[place] += only; });
         continue;
       }
       const WordBin* const bin = bins.data();

@@ -38,11 +38,11 @@ PostingsList::Cursor PostingsList::cursorAt(PlaceId place) const {
   const PlaceId first = blocks_[c.block].first;
   const auto begin = offset_.begin() + blocks_[c.block].start;
   const auto end = offset_.begin() + static_cast<std::ptrdiff_t>(blockEnd(c.block));
-  c.entry = place <= first ? blocks_[c.block].start
-                           : static_cast<std::size_t>(
-                                 std::lower_bound(begin, end,
-                                                  static_cast<std::uint16_t>(place - first)) -
-                                 offset_.begin());
+  c.entry = place <= first
+                ? blocks_[c.block].start
+                : static_cast<std::size_t>(
+                      std::lower_bound(begin, end, static_cast<std::uint16_t>(place - first)) -
+                      offset_.begin());
   return c;
 }
 
@@ -94,7 +94,8 @@ void PostingsList::splitIfLarge(std::size_t b) {
   const std::size_t mid = start + (end - start) / 2;
   const std::uint16_t base = offset_[mid];
   roomForOne(blocks_);
-  for (std::size_t i = mid; i < end; ++i) offset_[i] = static_cast<std::uint16_t>(offset_[i] - base);
+  for (std::size_t i = mid; i < end; ++i)
+    offset_[i] = static_cast<std::uint16_t>(offset_[i] - base);
   blocks_.insert(blocks_.begin() + static_cast<std::ptrdiff_t>(b + 1),
                  Block{blocks_[b].first + base, static_cast<std::uint32_t>(mid)});
 }

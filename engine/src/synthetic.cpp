@@ -89,8 +89,11 @@ std::vector<Observation> sampleObservations(const ChowLiuTree& tree, std::size_t
 }
 
 TreeSampler::TreeSampler(const ChowLiuTree& tree)
-    : tree_(tree), children_(treeChildren(tree)), position_(tree.size()),
-      drawn_((tree.size() + 63) / 64, 0), present_((tree.size() + 63) / 64, 0),
+    : tree_(tree),
+      children_(treeChildren(tree)),
+      position_(tree.size()),
+      drawn_((tree.size() + 63) / 64, 0),
+      present_((tree.size() + 63) / 64, 0),
       settled_(tree.size(), 0) {
   order_ = topologicalOrder(tree);
   for (std::uint32_t i = 0; i < order_.size(); ++i) position_[order_[i]] = i;
@@ -150,7 +153,8 @@ Observation TreeSampler::sample(std::mt19937_64& rng) const {
   z.reserve(count);
   for (std::size_t block = 0; block < present_.size(); ++block) {
     for (std::uint64_t bits = present_[block]; bits != 0; bits &= bits - 1)
-      z.push_back(static_cast<WordId>(block * 64 + static_cast<std::size_t>(std::countr_zero(bits))));
+      z.push_back(
+          static_cast<WordId>(block * 64 + static_cast<std::size_t>(std::countr_zero(bits))));
     present_[block] = 0;
   }
   return z;
