@@ -112,6 +112,26 @@ TEST(PostingsList, InsertionsBeforeEveryBlockSplitItInsteadOfGrowingIt) {
   });
 }
 
+TEST(PostingsList, WalksThePlacesOfEveryPostingInRangesFromACursor) {
+  PostingsList list;
+  std::vector<PlaceId> expected;
+  for (PlaceId p = 5; p < 400000; p += 1 + p % 977) {
+    list.set(p, 1 + p % 300);
+    expected.push_back(p);
+  }
+  for (PlaceId step : {1u, 1000u, 65536u, 200000u}) {
+    std::vector<PlaceId> walked;
+    PostingsList::Cursor cursor = list.cursorAt(0);
+    for (PlaceId end = step; end < 400000 + step; end += step) {
+      list.walkPlaces(cursor, end, [&](PlaceId p) {
+        EXPECT_LT(p, end);
+        walked.push_back(p);
+      });
+    }
+    EXPECT_EQ(walked, expected) << "ranges of " << step;
+  }
+}
+
 TEST(PostingsList, RefusesACountOfZero) {
   PostingsList list;
   EXPECT_THROW(list.set(3, 0), Error);

@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 #include <algorithm>
+#include <cassert>
 #include <chrono>
 #include <cmath>
 #include <random>
@@ -261,6 +262,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   auto binOf = [&](std::size_t k, std::uint32_t m, std::uint32_t n) -> const BinValue& {
     for (std::uint32_t b = binStart[k]; b + 1 < binStart[k + 1]; ++b)
       if (bins[b].m == m && bins[b].n == n) return bins[b];
+    assert(bins[binStart[k + 1] - 1].m == m && bins[binStart[k + 1] - 1].n == n);
     return bins[binStart[k + 1] - 1];  // the histogram guarantees the bin exists
   };
 

@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 #include <algorithm>
 #include <array>
+#include <cassert>
 #include <cmath>
 
 namespace fabmap {
@@ -203,14 +204,23 @@ void PlaceIndex::logLikelihoodsOf(std::span<const ActiveWord> active,
                                                  FABMAP_INLINE_CALLBACK { sums[place] += only; });
         continue;
       }
-      const WordBin* const bin = bins.data();
-      const std::size_t nBins = bins.size();
+      // The bin of the previous posting first (most share it), else a binary search: a
+      // frequent word of a map with many revisits has many bins.
+      std::size_t last = 0;
+      auto binOf = [&bins](std::uint32_t m, std::uint32_t n) {
+        const auto it =
+            std::lower_bound(bins.begin(), bins.end(), std::pair{m, n},
+                             [](const WordBin& b, std::pair<std::uint32_t, std::uint32_t> key) {
+                               return std::pair{b.m, b.n} < key;
+                             });
+        assert(it != bins.end() && it->m == m && it->n == n);  // the histogram lists every bin
+        return static_cast<std::size_t>(it - bins.begin());
+      };
       postings_[active[k].word].walk(
           cursors[k], tileEnd, [&](PlaceId place, std::uint32_t count) FABMAP_INLINE_CALLBACK {
             const std::uint32_t m = observations[place];
-            std::size_t b = 0;
-            while (b + 1 < nBins && (bin[b].m != m || bin[b].n != count)) ++b;
-            sums[place] += value[b];
+            if (bins[last].m != m || bins[last].n != count) last = binOf(m, count);
+            sums[place] += value[last];
           });
     }
   }

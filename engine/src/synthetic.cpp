@@ -102,6 +102,7 @@ TreeSampler::TreeSampler(const ChowLiuTree& tree)
   std::vector<ProbabilityClass> byExponent(64);
   for (WordId q = 0; q < tree.size(); ++q) {
     const double p = tree.pPresentGivenParent(q, false);
+    if (!(p > 0.0)) continue;  // never present without its parent (an invalid tree has p = 0)
     int exponent = 0;
     std::frexp(p, &exponent);  // p in [2^(e-1), 2^e)
     const auto k = static_cast<std::size_t>(std::clamp(-exponent, 0, 63));

@@ -78,9 +78,9 @@ std::uint32_t MapView::statusIndex(std::int32_t status) {
 void MapView::load(const PersistentMap& map) {
   const PlaceIndex& places = map.filter().places();
   for (PlaceId id = 0; id < places.size(); ++id) {
-    const PlaceModel& p = places.place(id);
     state_.places.push_back({findRobot(map.filter().creatorOf(id), true).value_or(kOtherRobots),
-                             p.observations, static_cast<std::uint32_t>(p.counts.size())});
+                             places.observationCounts()[id],
+                             static_cast<std::uint32_t>(places.wordsOf(id))});
   }
   // Observations come by robot, then sequence: each robot's own order, which is all an
   // edge needs (the place of that robot's previous observation).

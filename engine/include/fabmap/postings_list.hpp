@@ -40,6 +40,7 @@ class PostingsList {
   bool set(PlaceId place, std::uint32_t count);
 
   // Calls f(place, count) for every posting with begin <= place < end, in place order.
+  // Place id 0xFFFFFFFF is reserved: the open-ended walks below end before it.
   template <typename F>
   void forEach(PlaceId begin, PlaceId end, F&& f) const {
     const std::uint16_t* offset = offset_.data();
@@ -91,7 +92,7 @@ class PostingsList {
     return blocks_.capacity() * sizeof(Block) + offset_.capacity() * sizeof(std::uint16_t) +
            count_.capacity() + large_.capacity() * sizeof(large_[0]);
   }
-  // Blocks, for tests: every block's offsets fit 16 bits and its places ascend.
+  // How many blocks the list is cut into (for tests of the block sizes).
   std::size_t blocks() const { return blocks_.size(); }
 
   // Entries a block takes by appending; an insertion in the middle may grow one to twice

@@ -46,12 +46,14 @@ std::vector<WordId> topologicalOrder(const ChowLiuTree& tree);
 class TreeSampler {
  public:
   explicit TreeSampler(const ChowLiuTree& tree);  // `tree` must outlive the sampler
+  // Not safe to call from several threads at once: it uses the sampler's scratch.
   Observation sample(std::mt19937_64& rng) const;
 
  private:
   struct ProbabilityClass {
     double top = 0.0;           // the largest probability of its words
-    std::vector<WordId> words;  // each with p(z = 1 | parent absent) in (top / 2, top]
+    std::vector<WordId> words;  // p(z = 1 | parent absent) in (top / 2, top] (the last class:
+                                // at most top)
   };
   const ChowLiuTree& tree_;
   TreeChildren children_;
