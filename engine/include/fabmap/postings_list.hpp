@@ -43,27 +43,8 @@ class PostingsList {
   // Place id 0xFFFFFFFF is reserved: the open-ended walks below end before it.
   template <typename F>
   void forEach(PlaceId begin, PlaceId end, F&& f) const {
-    const std::uint16_t* offset = offset_.data();
-    const std::uint8_t* count = count_.data();
-    const std::size_t blocks = blocks_.size();
-    for (std::size_t b = begin == 0 ? 0 : blockAtOrAfter(begin); b < blocks; ++b) {
-      const PlaceId first = blocks_[b].first;
-      if (first >= end) return;
-      const std::size_t stop = b + 1 < blocks ? blocks_[b + 1].start : offset_.size();
-      if (first >= begin && first + offset[stop - 1] < end) {  // the whole block: no checks
-        for (std::size_t i = blocks_[b].start; i < stop; ++i) {
-          const PlaceId place = first + offset[i];
-          f(place, count[i] != kLarge ? std::uint32_t{count[i]} : largeCount(place));
-        }
-        continue;
-      }
-      for (std::size_t i = blocks_[b].start; i < stop; ++i) {
-        const PlaceId place = first + offset[i];
-        if (place < begin) continue;
-        if (place >= end) return;
-        f(place, count[i] != kLarge ? std::uint32_t{count[i]} : largeCount(place));
-      }
-    }
+    Cursor cursor = begin == 0 ? Cursor{} : cursorAt(begin);
+    walk(cursor, end, std::forward<F>(f));
   }
   template <typename F>
   void forEach(F&& f) const {
