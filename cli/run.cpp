@@ -29,6 +29,7 @@ struct RunOptions {
   // (as another robot, so nothing of the first traversal is excluded as recent).
   std::size_t referenceCount = 0;
   bool independentQueries = false;  // two traversals: no belief carried between queries
+  PrRanking ranking;                // of the PR curve
   std::size_t tolerance = 0;        // eval: a match within this many frames of a true one counts
   // Persistence: the map lives in this database; observation k of the sequence is the
   // robot's sequence number k, so a second run over the same sequence resumes it.
@@ -340,6 +341,7 @@ Score scoreRun(const SequenceRun& run, const GroundTruth& gt, const RunOptions& 
     q.hasTrueMatch = m.hasTrueMatch(k);
     q.hasCandidate = r.hasBest;
     q.verified = r.verified;
+    if (r.verified && !r.verification.empty()) q.inliers = r.verification.back().check.inliers;
     const PlaceId candidate = r.verified ? r.candidate : r.best;
     q.posterior = r.hasBest && candidate < r.posterior.size() ? r.posterior[candidate] : 0.0;
     q.score = r.bestLogOdds;
@@ -360,7 +362,7 @@ Score scoreRun(const SequenceRun& run, const GroundTruth& gt, const RunOptions& 
     }
     outcomes.push_back(q);
   }
-  score.pr = evaluatePrecisionRecall(outcomes);
+  score.pr = evaluatePrecisionRecall(outcomes, o.ranking);
   score.outcomes = std::move(outcomes);
   score.meanMs =
       std::accumulate(run.updateMs.begin(), run.updateMs.end(), 0.0) / std::max<std::size_t>(1, n);
@@ -384,9 +386,14 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
   const VerificationOptions& verification = run.parameters.verification;
   std::size_t verifiable = 0;
   for (const auto& q : run.queries) verifiable += q.verifiable;
-  const std::string ranking = verifiable > 0
-                                  ? "verified loop closures first, then the best place's log-odds"
-                                  : "the best place's log-odds";
+  const std::string ranking =
+      verifiable == 0 ? "the best place's log-odds"
+      : o.ranking.strongInliers > 0
+          ? fmt::format(
+                "verified loop closures with at least {} inliers, then the other verified "
+                "ones, then unverified candidates; by the best place's log-odds within each",
+                o.ranking.strongInliers)
+          : "verified loop closures first, then the best place's log-odds";
   spdlog::info(
       "{} queries, {} with a true match (tolerance {} frames{}): recall at 100% precision {} "
       "(at 99%: {}), recall@1 {}, recall@5 {}, average precision {:.3f}; {} loop closures, {} "
@@ -433,6 +440,8 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
     out.print("  \"log_odds_threshold_at_100_precision\": {:.9g},\n", e.thresholdAt100Precision);
     out.print("  \"threshold_at_100_precision_verified\": {},\n",
               e.verifiedAt100Precision ? "true" : "false");
+    out.print("  \"threshold_at_100_precision_strong\": {},\n",
+              e.strongAt100Precision ? "true" : "false");
     out.print("  \"tolerance\": {},\n", o.tolerance);
     out.print("  \"reference_count\": {},\n", o.referenceCount);
     if (o.referenceCount > 0)
@@ -503,10 +512,11 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
     out.print("  \"pr_curve\": [");
     for (std::size_t i = 0; i < e.curve.size(); ++i) {
       out.print(
-          "{}\n    {{\"verified\": {}, \"log_odds\": {:.9g}, \"precision\": {:.6f}, "
-          "\"recall\": {:.6f}}}",
-          i ? "," : "", e.curve[i].verified ? "true" : "false", e.curve[i].threshold,
-          e.curve[i].precision, e.curve[i].recall);
+          "{}\n    {{\"verified\": {}, \"strong\": {}, \"log_odds\": {:.9g}, "
+          "\"precision\": {:.6f}, \"recall\": {:.6f}}}",
+          i ? "," : "", e.curve[i].verified ? "true" : "false",
+          e.curve[i].strong ? "true" : "false", e.curve[i].threshold, e.curve[i].precision,
+          e.curve[i].recall);
     }
     out.print("\n  ],\n  \"best_matches\": [");
     const std::size_t first = o.referenceCount;
@@ -522,10 +532,13 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
       out.print(
           "{}\n    {{\"query\": {}, \"image\": {}, \"best_place\": {}, \"posterior\": {:.6g}, "
           "\"verified\": {}, \"checked\": {}, \"inliers\": {}, \"correspondences\": {}, "
-          "\"correct\": {}, \"has_true_match\": {}, \"decision\": \"{}\"}}",
+          "\"needed\": {}, \"log_odds\": {}, \"correct\": {}, \"has_true_match\": {}, "
+          "\"decision\": \"{}\"}}",
           k > first ? "," : "", k, jsonString(run.sequence.names[k]),
           r.hasBest ? std::to_string(candidate) : "null", q.posterior,
           r.verified ? "true" : "false", r.verification.size(), inliers, correspondences,
+          r.verified ? r.verification.back().needed : 0,
+          std::isfinite(r.bestLogOdds) ? fmt::format("{:.6g}", r.bestLogOdds) : "null",
           q.correct ? "true" : "false", q.hasTrueMatch ? "true" : "false", toString(r.decision));
     }
     out.print("\n  ]\n}}\n");
@@ -624,6 +637,10 @@ void addRunCommands(CLI::App& app) {
       ->required();
   e->add_option("--tolerance", ev->tolerance,
                 "a match within this many frames of a true match counts as correct")
+      ->capture_default_str();
+  e->add_option("--rank-strong-inliers", ev->ranking.strongInliers,
+                "PR ranking: verified loop closures with at least this many inliers rank above "
+                "the other verified ones (0 = one verified tier)")
       ->capture_default_str();
   e->add_option("--report", ev->report, "JSON report to write");
   e->add_option("--plot", ev->plot, "precision-recall curve PNG to write");

@@ -321,5 +321,37 @@ TEST(Evaluation, PrecisionRecallByHand) {
   EXPECT_EQ(png.cols, 800);
 }
 
+TEST(Evaluation, VerifiedLoopClosuresRankByTheirEvidenceTier) {
+  // Verified: right with 35 and 22 inliers, wrong with 13 (a continued closure) though its
+  // log-odds is the highest, right with 12; one unverified right candidate.
+  auto verified = [](double score, bool correct, std::uint32_t inliers) {
+    QueryOutcome q{true, 1.0, correct, true};
+    q.verified = true;
+    q.inliers = inliers;
+    q.score = score;
+    return q;
+  };
+  std::vector<QueryOutcome> q = {verified(30, true, 35),
+                                 verified(20, true, 22),
+                                 verified(90, false, 13),
+                                 verified(10, true, 12),
+                                 {true, 0.5, true, true}};
+  q[4].score = 40;
+  // Strong tier (>= 20 inliers) first: the two right ones, then the wrong one.
+  const PrEvaluation tiers = evaluatePrecisionRecall(q);
+  EXPECT_DOUBLE_EQ(tiers.recallAt100Precision, 0.4);
+  EXPECT_TRUE(tiers.strongAt100Precision);
+  ASSERT_EQ(tiers.curve.size(), 5u);
+  EXPECT_TRUE(tiers.curve[0].strong);
+  EXPECT_EQ(tiers.curve[0].threshold, 30);
+  EXPECT_FALSE(tiers.curve[2].strong);
+  EXPECT_EQ(tiers.curve[2].threshold, 90);
+  EXPECT_FALSE(tiers.curve[4].verified);
+  // One verified tier: the wrong closure's log-odds puts it first.
+  const PrEvaluation flat = evaluatePrecisionRecall(q, PrRanking{0});
+  EXPECT_DOUBLE_EQ(flat.recallAt100Precision, 0.0);
+  EXPECT_EQ(flat.curve[0].threshold, 90);
+}
+
 }  // namespace
 }  // namespace fabmap

@@ -113,6 +113,28 @@ TEST(Filter, RevisitClosesTheLoopAndUpdatesThePlace) {
   EXPECT_EQ(filter.places().place(2).observations, 2u);
 }
 
+TEST(Filter, AnObservationOfNoWordsNeverClosesALoop) {
+  World w = makeWorld(3);
+  const ObservationModel model(w.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  FilterParameters p;
+  p.excludeRecent = 1;
+  LocationFilter filter(model, w.training, p);
+  for (int k = 0; k < 5; ++k) filter.process("robot", w.sequence[k], Association::AlwaysNewPlace);
+  filter.process("robot", Observation{}, Association::AlwaysNewPlace);  // place 5: blank
+  filter.process("robot", w.sequence[6], Association::AlwaysNewPlace);
+  // The blank place is the confident best match of another blank view...
+  const FilterResult blank = filter.process("robot", Observation{}, Association::LoopClosure);
+  ASSERT_TRUE(blank.hasBest);
+  EXPECT_EQ(blank.best, 5u);
+  EXPECT_GE(blank.bestPosterior, p.loopThreshold);
+  // ...and still not a loop closure.
+  EXPECT_EQ(blank.decision, Decision::NewPlace);
+  EXPECT_EQ(filter.places().size(), 8u);
+  // A real revisit still closes.
+  const FilterResult again = filter.process("robot", w.sequence[2], Association::LoopClosure);
+  EXPECT_EQ(again.decision, Decision::LoopClosure);
+}
+
 TEST(Filter, AVerifiedLoopClosureNeedsAPassingCheckOnATopCandidate) {
   World w = makeWorld(3);
   const ObservationModel model(w.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);

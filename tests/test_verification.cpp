@@ -289,6 +289,26 @@ TEST(Verification, ConsistencySettingsAreChecked) {
   EXPECT_THROW(o.validate(), Error);
 }
 
+// A passing check reports about as many inliers as the best model explains, not as many as
+// the first model that reached min_inliers (the local optimisation): the count ranks verified
+// loop closures. Reference: the same RANSAC run to the end (asked for every correspondence).
+TEST(Verification, APassingCheckReportsTheInliersOfARefinedModel) {
+  VerificationOptions o;
+  for (std::uint64_t seed = 1; seed <= 6; ++seed) {
+    for (double outliers : {0.2, 0.5}) {
+      TwoViews v = project(scene(seed, false), 0.15, {0.8, 0.05, 0.6}, seed, outliers);
+      const PairVerification first = verifyPair(v.a, v.b, o);
+      VerificationOptions exhaustive = o;
+      exhaustive.minInliers = static_cast<std::uint32_t>(v.a.features.size());
+      const PairVerification best = verifyPair(v.a, v.b, exhaustive);
+      ASSERT_TRUE(first.passed) << "seed " << seed;
+      EXPECT_GE(first.inliers, best.inliers * 9 / 10)
+          << "seed " << seed << ", outliers " << outliers << ": " << first.inliers
+          << " reported, the best model explains " << best.inliers;
+    }
+  }
+}
+
 // The fundamental-matrix RANSAC on the configurations a robot meets: a general 3D scene with
 // a third of outliers, and the degenerate ones where a whole family of matrices fits (a
 // camera that did not move, one that only turned, a planar scene): all must pass, as views

@@ -9,7 +9,8 @@
 
 namespace fabmap {
 
-PrEvaluation evaluatePrecisionRecall(const std::vector<QueryOutcome>& outcomes) {
+PrEvaluation evaluatePrecisionRecall(const std::vector<QueryOutcome>& outcomes,
+                                     const PrRanking& ranking) {
   PrEvaluation e;
   e.queries = outcomes.size();
   std::vector<const QueryOutcome*> detections;
@@ -17,30 +18,35 @@ PrEvaluation evaluatePrecisionRecall(const std::vector<QueryOutcome>& outcomes) 
     e.queriesWithTrueMatch += o.hasTrueMatch;
     if (o.hasCandidate) detections.push_back(&o);
   }
+  auto strong = [&](const QueryOutcome* q) {
+    return q->verified && ranking.strongInliers > 0 && q->inliers >= ranking.strongInliers;
+  };
   std::stable_sort(detections.begin(), detections.end(),
-                   [](const QueryOutcome* a, const QueryOutcome* b) {
+                   [&](const QueryOutcome* a, const QueryOutcome* b) {
                      if (a->verified != b->verified) return a->verified;
+                     if (strong(a) != strong(b)) return strong(a);
                      return a->score > b->score;
                    });
   std::size_t tp = 0, fp = 0;
   double precisionSum = 0.0;
   for (std::size_t i = 0; i < detections.size();) {
     const double t = detections[i]->score;
-    const bool verified = detections[i]->verified;
+    const bool verified = detections[i]->verified, isStrong = strong(detections[i]);
     const std::size_t tpBefore = tp;
-    for (;
-         i < detections.size() && detections[i]->score == t && detections[i]->verified == verified;
+    for (; i < detections.size() && detections[i]->score == t &&
+           detections[i]->verified == verified && strong(detections[i]) == isStrong;
          ++i)
       (detections[i]->correct ? tp : fp) += 1;
     const double precision = static_cast<double>(tp) / static_cast<double>(tp + fp);
     const double recall =
         e.queriesWithTrueMatch ? static_cast<double>(tp) / e.queriesWithTrueMatch : 0.0;
-    e.curve.push_back({t, precision, recall, verified});
+    e.curve.push_back({t, precision, recall, verified, isStrong});
     precisionSum += precision * static_cast<double>(tp - tpBefore);
     if (fp == 0) {
       e.recallAt100Precision = recall;
       e.thresholdAt100Precision = t;
       e.verifiedAt100Precision = verified;
+      e.strongAt100Precision = isStrong;
     }
     if (precision >= 0.99) e.recallAt99Precision = std::max(e.recallAt99Precision, recall);
   }

@@ -247,8 +247,78 @@ bool epipolarInlier(const Mat3& f, const cv::Point2f& x1, const cv::Point2f& x2,
   return d * d <= threshold2 * (a2 * a2 + b2 * b2);
 }
 
+// The least-squares fundamental matrix through the correspondences `mask` marks (the
+// normalised 8-point algorithm, Hartley & Zisserman 11.2), in pixel coordinates; false when
+// fewer than 8 are marked.
+bool leastSquaresFundamental(const std::vector<cv::Point2f>& pa, const std::vector<cv::Point2f>& pb,
+                             const std::vector<std::uint8_t>& mask, Mat3& f) {
+  std::vector<cv::Point2f> ia, ib;
+  for (std::size_t i = 0; i < mask.size(); ++i)
+    if (mask[i]) ia.push_back(pa[i]), ib.push_back(pb[i]);
+  if (ia.size() < 8) return false;
+  std::vector<cv::Point2d> na, nb;
+  const Normalisation ta = normalise(ia, na), tb = normalise(ib, nb);
+  cv::Matx<double, 9, 9> ata = cv::Matx<double, 9, 9>::zeros();
+  for (std::size_t i = 0; i < na.size(); ++i) {
+    const double u1 = na[i].x, v1 = na[i].y, u2 = nb[i].x, v2 = nb[i].y;
+    const double row[9] = {u2 * u1, u2 * v1, u2, v2 * u1, v2 * v1, v2, u1, v1, 1.0};
+    for (int r = 0; r < 9; ++r)
+      for (int c = 0; c < 9; ++c) ata(r, c) += row[r] * row[c];
+  }
+  cv::Mat values, vectors;
+  if (!cv::eigen(cv::Mat(ata), values, vectors)) return false;
+  Mat3 g;
+  for (int k = 0; k < 9; ++k) g[k] = vectors.at<double>(8, k);  // smallest eigenvalue's
+  f = denormalise(rankTwo(g), ta, tb);
+  return true;
+}
+
+// Local optimisation of a found model (LO-RANSAC, Chum, Matas & Kittler 2003): refits F by
+// least squares to its inliers and to random halves of them (the inner RANSAC on non-minimal
+// samples), keeps whichever explains the most features, and repeats while that grows. The first
+// model to reach min_inliers is found from 7 points and usually explains fewer features than
+// the scene's best: the count a passing check reports is evidence (the PR ranking of
+// verified loop closures uses it), so it should not depend on which sample came first.
+template <typename FeatureCount>
+void refineInliers(const std::vector<cv::Point2f>& pa, const std::vector<cv::Point2f>& pb,
+                   double threshold2, FeatureCount features, std::vector<std::uint8_t>& mask,
+                   std::mt19937_64& rng) {
+  constexpr int kRounds = 4, kInner = 10;
+  std::uint32_t best = features(mask);
+  std::vector<std::uint8_t> current(mask.size()), subset(mask.size());
+  auto tryModel = [&](const std::vector<std::uint8_t>& fitOn) {
+    Mat3 f;
+    if (!leastSquaresFundamental(pa, pb, fitOn, f)) return false;
+    for (std::size_t i = 0; i < pa.size(); ++i)
+      current[i] = epipolarInlier(f, pa[i], pb[i], threshold2);
+    const std::uint32_t count = features(current);
+    if (count <= best) return false;
+    best = count;
+    mask = current;
+    return true;
+  };
+  for (int round = 0; round < kRounds; ++round) {
+    bool better = tryModel(mask);
+    // Inner RANSAC on non-minimal samples of the inliers (half of them, at least 8).
+    std::vector<std::size_t> in;
+    for (std::size_t i = 0; i < mask.size(); ++i)
+      if (mask[i]) in.push_back(i);
+    const std::size_t take = std::max<std::size_t>(8, in.size() / 2);
+    if (in.size() > take) {
+      for (int k = 0; k < kInner; ++k) {
+        std::shuffle(in.begin(), in.end(), rng);
+        std::fill(subset.begin(), subset.end(), 0);
+        for (std::size_t t = 0; t < take; ++t) subset[in[t]] = 1;
+        better = tryModel(subset) || better;
+      }
+    }
+    if (!better) return;
+  }
+}
+
 // The RANSAC itself: fills `mask` with the inliers of the first model whose inliers, counted
-// by `features`, reach `needed`, or of the best model when none does.
+// by `features`, reach `needed` (then refined, see refineInliers), or of the best model when
+// none does.
 template <typename FeatureCount>
 void fundamentalRansac(const std::vector<cv::Point2f>& pa, const std::vector<cv::Point2f>& pb,
                        double threshold, int maxIterations, std::uint32_t needed,
@@ -286,7 +356,10 @@ void fundamentalRansac(const std::vector<cv::Point2f>& pa, const std::vector<cv:
       if (count <= bestCount) continue;
       bestCount = count;
       mask = current;
-      if (count >= needed && features(mask) >= needed) return;
+      if (count >= needed && features(mask) >= needed) {
+        refineInliers(pa, pb, threshold2, features, mask, rng);
+        return;
+      }
       const double w = static_cast<double>(count) / static_cast<double>(n);
       const double miss = 1.0 - std::pow(w, 7);
       if (miss <= 0.0) return;

@@ -500,7 +500,8 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
     return r;
   }
   const bool closes =
-      verifier != nullptr && verifier->check
+      z.empty() ? false
+      : verifier != nullptr && verifier->check
           ? r.verified
           : r.hasBest && r.bestPosterior > 0.0 && r.bestPosterior >= parameters_.loopThreshold;
   if (mode == Association::LoopClosure && closes) {

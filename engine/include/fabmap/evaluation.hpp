@@ -41,11 +41,22 @@ struct QueryOutcome {
   double posterior = 0.0;     // of the candidate (the verified place, else the best)
   bool correct = false;       // ground truth marks it (any image of it) as the same place
   bool hasTrueMatch = false;  // the query has a true match among earlier images
-  // Ranks the queries for the curve: verified loop closures above every unverified candidate,
-  // then the best place's log-odds (FilterResult::bestLogOdds), which keeps the order where
-  // posteriors round to 1.
+  // Ranks the queries for the curve, in three tiers of evidence: verified loop closures whose
+  // check found at least the strong-inlier count (PrRanking), then the other verified ones,
+  // then every unverified candidate; within a tier by the best place's log-odds
+  // (FilterResult::bestLogOdds, which keeps the order where posteriors round to 1).
   bool verified = false;
+  std::uint32_t inliers = 0;  // of the passing check, when verified
   double score = 0.0;
+};
+
+// A verified loop closure with at least `strongInliers` inliers ranks above the other verified
+// ones: its geometry alone says it is right. The default, 20, is above the most inliers that
+// pairs of unrelated real photographs reach at the default settings (16, docs/RESULTS.md);
+// loop closures continuing a previous one are accepted from 12 (a level unrelated pairs do
+// reach) because the temporal prior backs them, and rank below. 0 = one verified tier.
+struct PrRanking {
+  std::uint32_t strongInliers = 20;
 };
 
 struct PrPoint {
@@ -53,6 +64,7 @@ struct PrPoint {
   double precision;
   double recall;
   bool verified = false;  // the point's queries are verified loop closures
+  bool strong = false;    // with at least PrRanking::strongInliers inliers
 };
 
 struct PrEvaluation {
@@ -60,7 +72,8 @@ struct PrEvaluation {
   std::size_t queriesWithTrueMatch = 0;
   double recallAt100Precision = 0.0;
   double thresholdAt100Precision = 1.0;  // lowest threshold with no false positive
-  bool verifiedAt100Precision = false;   // that threshold is among the verified tier
+  bool verifiedAt100Precision = false;   // that threshold is among the verified tiers
+  bool strongAt100Precision = false;     // among the strong verified tier
   double recallAt99Precision = 0.0;      // highest recall with precision >= 99%
   // Area under the PR curve (average precision: precision summed at each true positive,
   // over the queries with a true match).
@@ -68,7 +81,8 @@ struct PrEvaluation {
   std::vector<PrPoint> curve;  // one point per distinct (tier, threshold), decreasing
 };
 
-PrEvaluation evaluatePrecisionRecall(const std::vector<QueryOutcome>& outcomes);
+PrEvaluation evaluatePrecisionRecall(const std::vector<QueryOutcome>& outcomes,
+                                     const PrRanking& ranking = {});
 
 struct PrSeries {
   std::string label;

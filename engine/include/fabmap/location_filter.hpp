@@ -185,6 +185,9 @@ class LocationFilter {
   // place when its posterior reaches the loop threshold (FAB-MAP). With one, the top
   // candidates are gated by their summed posterior and a loop closes only on the first that
   // passes the geometric check; when none passes the observation is a new place.
+  // An observation of no words never closes a loop (it is a new place, its PDF is still
+  // given): a blank wall or a covered lens is evidence of absence only, which the posterior
+  // can make confident (RTAB-Map ignores such "bad signatures" for loop closure too).
   // `track` (LocalizeOnly only, else ignored) carries the robot's state from query to query.
   FilterResult process(const std::string& robot, const Observation& z, Association mode,
                        const CandidateVerifier* verifier = nullptr,
