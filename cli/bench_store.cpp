@@ -97,7 +97,19 @@ void run(const StoreBenchOptions& o) {
       for (int r = 0; r < o.repeats; ++r) {
         const auto t0 = Clock::now();
         LocationFilter filter(om, model.samplingSet, model.parameters.filter);
-        for (const auto& z : world.map) filter.addPlace("mapper", z);
+        // In batches, as a reload does (PlaceIndex::add of a span).
+        std::vector<std::string> creators;
+        std::vector<PlaceModel> batch;
+        for (std::size_t i = 0; i < world.map.size(); ++i) {
+          validateObservation(world.map[i], model.vocabularySize(), "observation");
+          batch.push_back(placeFromObservation(world.map[i]));
+          creators.emplace_back("mapper");
+          if (batch.size() == 8192 || i + 1 == world.map.size()) {
+            filter.restorePlaces(creators, batch);
+            batch.clear();
+            creators.clear();
+          }
+        }
         memory.push_back(ms(t0, Clock::now()));
       }
     }

@@ -255,5 +255,65 @@ TEST(PlaceIndex, ThreadedPassEqualsTheSingleThreadedOneToTheBit) {
   }
 }
 
+// A reload adds places in batches: the index must be the one adding them one by one builds
+// (the restart tests compare answers bit for bit).
+TEST(PlaceIndex, AddingPlacesInBulkBuildsTheSameIndex) {
+  std::mt19937_64 rng(9);
+  const std::uint32_t v = 800;
+  const ChowLiuTree tree = randomTree(v, rng);
+  const ObservationModel model(tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  std::vector<PlaceModel> places;
+  for (int i = 0; i < 700; ++i)
+    places.push_back(placeFromObservation(randomObservation(v, 0.2, rng)));
+  for (std::uint32_t m = 2; m < 6; ++m)
+    for (int i = 0; i < 30; ++i) places.push_back(randomPlace(v, m, rng));
+  std::shuffle(places.begin(), places.end(), rng);
+  PlaceIndex one(model), bulk(model);
+  for (const auto& p : places) one.add(p);
+  const std::span<const PlaceModel> all(places);
+  EXPECT_EQ(bulk.add(all.subspan(0, 1)), 0u);
+  EXPECT_EQ(bulk.add(all.subspan(1, 500)), 1u);
+  EXPECT_EQ(bulk.add(all.subspan(501, 0)), 501u);
+  EXPECT_EQ(bulk.add(all.subspan(501)), 501u);
+  ASSERT_EQ(bulk.size(), one.size());
+  EXPECT_EQ(bulk.postingsVolume(), one.postingsVolume());
+  for (WordId q = 0; q < v; ++q) {
+    const auto a = one.histogram(q), b = bulk.histogram(q);
+    ASSERT_EQ(a.size(), b.size()) << "word " << q;
+    for (std::size_t i = 0; i < a.size(); ++i)
+      EXPECT_TRUE(a[i].m == b[i].m && a[i].n == b[i].n && a[i].places == b[i].places);
+  }
+  for (PlaceId i = 0; i < one.size(); ++i) {
+    EXPECT_EQ(bulk.placeCorrection(i), one.placeCorrection(i));
+    EXPECT_EQ(bulk.place(i).counts, one.place(i).counts);
+  }
+  // Loop closures afterwards, then queries: the same to the bit.
+  for (PlaceId i = 0; i < 40; ++i) {
+    const Observation z = randomObservation(v, 0.2, rng);
+    one.addObservation(i * 11, z);
+    bulk.addObservation(i * 11, z);
+  }
+  for (int k = 0; k < 5; ++k) {
+    const Observation z = randomObservation(v, 0.2, rng);
+    std::vector<double> a, b;
+    one.logLikelihoods(z, a);
+    bulk.logLikelihoods(z, b);
+    EXPECT_EQ(a, b);
+  }
+  // An invalid model anywhere in a batch: an error naming its id, and nothing added.
+  std::vector<PlaceModel> bad(places.begin(), places.begin() + 3);
+  bad[2].counts.push_back({v + 5, 1});
+  const std::size_t before = bulk.size(), volume = bulk.postingsVolume();
+  try {
+    bulk.add(std::span<const PlaceModel>(bad));
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("place " + std::to_string(before + 2)), std::string::npos)
+        << e.what();
+  }
+  EXPECT_EQ(bulk.size(), before);
+  EXPECT_EQ(bulk.postingsVolume(), volume);
+}
+
 }  // namespace
 }  // namespace fabmap

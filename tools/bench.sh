@@ -29,7 +29,8 @@ echo "== Filter update: dense, full and bail-out (scale and anchor settings)"
   --anchor --plot "$root/docs/images/update-time-vs-map-size.png"
 
 echo "== Place database: reload time, size, commits/s synced and batched (on this disk)"
-/usr/bin/time -f "bench-store: peak RSS %M KiB" \
+# As the server runs under deploy/fabmap-server.service: malloc on transparent huge pages.
+GLIBC_TUNABLES=glibc.malloc.hugetlb=1 /usr/bin/time -f "bench-store: peak RSS %M KiB" \
   "$fabmap" --log-level warn bench-store --places 10000,100000 --commits 2000 \
   --dir "$root/out/bench-store"
 rm -rf "$root/out/bench-store"

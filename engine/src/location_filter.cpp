@@ -250,12 +250,27 @@ void LocationFilter::score(const Observation& z, const std::vector<double>& mapL
 
 PlaceId LocationFilter::appendPlace(RobotState& state, PlaceModel place) {
   const PlaceId id = places_.add(std::move(place));
+  linkPlace(state, id);
+  return id;
+}
+
+void LocationFilter::linkPlace(RobotState& state, PlaceId id) {
   const PlaceId previous = state.hasCreated ? state.lastCreated : id;
   meta_.push_back({state.index, previous, id});
   if (state.hasCreated) meta_[previous].next = id;
   state.hasCreated = true;
   state.lastCreated = id;
-  return id;
+}
+
+PlaceId LocationFilter::restorePlaces(std::span<const std::string> creators,
+                                      std::span<const PlaceModel> places) {
+  if (creators.size() != places.size())
+    throw Error(
+        fmt::format("restorePlaces: {} creators for {} places", creators.size(), places.size()));
+  const PlaceId first = places_.add(places);
+  for (std::size_t k = 0; k < places.size(); ++k)
+    linkPlace(robotState(creators[k]), static_cast<PlaceId>(first + k));
+  return first;
 }
 
 PlaceId LocationFilter::addPlace(const std::string& robot, const Observation& z) {

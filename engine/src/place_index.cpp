@@ -105,6 +105,49 @@ PlaceId PlaceIndex::add(PlaceModel place) {
   return id;
 }
 
+PlaceId PlaceIndex::add(std::span<const PlaceModel> places) {
+  const PlaceId first = static_cast<PlaceId>(counts_.size());
+  for (std::size_t k = 0; k < places.size(); ++k) {
+    try {
+      checkPlace(places[k]);
+    } catch (const Error& e) {
+      throw Error(fmt::format("place {}: {}", first + k, e.what()));
+    }
+  }
+  // A counting sort of the postings by word, then each word's run in place order.
+  const std::size_t v = model_.vocabularySize();
+  std::vector<std::size_t> start(v + 1, 0);
+  for (const PlaceModel& p : places)
+    for (const auto& c : p.counts) ++start[c.word + 1];
+  for (std::size_t q = 0; q < v; ++q) start[q + 1] += start[q];
+  struct Entry {
+    PlaceId id;
+    std::uint32_t m, n;
+  };
+  std::vector<Entry> entries(start[v]);
+  {
+    std::vector<std::size_t> next(start.begin(), start.end() - 1);
+    for (std::size_t k = 0; k < places.size(); ++k)
+      for (const auto& c : places[k].counts)
+        entries[next[c.word]++] = {static_cast<PlaceId>(first + k), places[k].observations,
+                                   c.count};
+  }
+  for (std::size_t q = 0; q < v; ++q) {
+    for (std::size_t i = start[q]; i < start[q + 1]; ++i) {
+      const Entry& e = entries[i];
+      insertPosting(static_cast<WordId>(q), e.id, e.n);
+      changeBin(static_cast<WordId>(q), e.m, e.n, +1);
+    }
+  }
+  for (const PlaceModel& p : places) {
+    enterGroup(p.observations);
+    placeCorrection_.push_back(allAbsentCorrection(p));
+    observations_.push_back(p.observations);
+    counts_.emplace_back(p.counts);
+  }
+  return first;
+}
+
 void PlaceIndex::addObservation(PlaceId id, const Observation& z) {
   validateObservation(z, model_.vocabularySize(), "observation folded into a place");
   if (id >= counts_.size()) throw Error(fmt::format("no place {} to fold an observation into", id));

@@ -77,18 +77,35 @@ void PersistentMap::load() {
   const double filterMs =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   std::vector<std::uint64_t> created;
+  // Places go into the index in batches (PlaceIndex::add of a span builds it a word at a
+  // time, several times faster than place by place); a batch bounds the memory it takes.
+  constexpr std::size_t kBatch = 8192;
+  std::vector<std::string> creators;
+  std::vector<PlaceModel> models;
+  double indexMs = 0;
+  auto flush = [&] {
+    const auto t0 = std::chrono::steady_clock::now();
+    try {
+      filter->restorePlaces(creators, models);
+    } catch (const Error& e) {
+      throw StoreError(fmt::format("place database '{}', {}", store_->path().string(), e.what()));
+    }
+    creators.clear();
+    models.clear();
+    indexMs +=
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  };
   store_->forEachPlace([&](StoredPlace& p) {
     if (p.id != created.size())
       throw StoreError(fmt::format("place database '{}': place {} is missing (next is {})",
                                    store_->path().string(), created.size(), p.id));
-    try {
-      filter->restorePlace(p.creator, std::move(p.model));
-    } catch (const Error& e) {
-      throw StoreError(fmt::format("place database '{}', place {}: {}", store_->path().string(),
-                                   p.id, e.what()));
-    }
+    creators.push_back(std::move(p.creator));
+    models.push_back(std::move(p.model));
     created.push_back(p.createdNs);
+    if (models.size() == kBatch) flush();
   });
+  if (!models.empty()) flush();
+  const auto placesDone = std::chrono::steady_clock::now();
   std::unordered_map<std::string, RobotProgress> robots;
   std::uint64_t total = 0;
   store_->forEachRobot([&](const StoredRobot& r) {
@@ -138,10 +155,14 @@ void PersistentMap::load() {
   load_.robots = robots_.size();
   load_.milliseconds =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  const double placesMs =
+      std::chrono::duration<double, std::milli>(placesDone - start).count() - filterMs;
   spdlog::info(
-      "loaded {} places and {} robots from '{}' in {:.0f} ms ({:.0f} ms of it making "
-      "the filter and its new-place models)",
-      load_.places, load_.robots, store_->path().string(), load_.milliseconds, filterMs);
+      "loaded {} places and {} robots from '{}' in {:.0f} ms ({:.0f} ms making the filter and "
+      "its new-place models, {:.0f} ms reading the places and {:.0f} ms indexing them, {:.0f} "
+      "ms the robots and the observations' features)",
+      load_.places, load_.robots, store_->path().string(), load_.milliseconds, filterMs,
+      placesMs - indexMs, indexMs, load_.milliseconds - placesMs - filterMs);
 }
 
 std::optional<std::uint64_t> PersistentMap::lastSequence(const std::string& robot) const {

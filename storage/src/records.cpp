@@ -77,15 +77,16 @@ std::string seal(const google::protobuf::MessageLite& message) {
 
 void unseal(std::string_view table, std::string_view key, std::string_view value,
             google::protobuf::MessageLite& message) {
-  const std::string where = describeKey(table, key);
-  if (value.size() < 8) bad(where, fmt::format("record of {} bytes is truncated", value.size()));
+  // The key is described only for an error: every record of a reload comes through here.
+  if (value.size() < 8)
+    bad(describeKey(table, key), fmt::format("record of {} bytes is truncated", value.size()));
   const std::size_t n = value.size() - 8;
   std::uint64_t sum = 0;
   for (int i = 7; i >= 0; --i) sum = (sum << 8) | static_cast<unsigned char>(value[n + i]);
   if (fnv1a64(value.data(), n) != sum)
-    bad(where, "record is damaged (its checksum does not match its bytes)");
+    bad(describeKey(table, key), "record is damaged (its checksum does not match its bytes)");
   if (!message.ParseFromArray(value.data(), static_cast<int>(n)))
-    bad(where, "record does not parse as its Protobuf message");
+    bad(describeKey(table, key), "record does not parse as its Protobuf message");
 }
 
 proto::Mode toProto(Association mode) {

@@ -7,6 +7,7 @@
 #include <functional>
 #include <limits>
 #include <optional>
+#include <span>
 #include <string>
 #include <unordered_map>
 #include <utility>
@@ -198,6 +199,9 @@ class LocationFilter {
   // Appends a place with its whole model, made by `creator` (reloading a stored map: call in
   // place-id order, then restoreRobot for each robot). Throws Error on an invalid model.
   PlaceId restorePlace(const std::string& creator, PlaceModel place);
+  // The same for consecutive places at once (PlaceIndex::add of a span: much faster for a
+  // large map); creators[k] made places[k]. Nothing changes when a model is invalid.
+  PlaceId restorePlaces(std::span<const std::string> creators, std::span<const PlaceModel> places);
   // Replaces a robot's state; throws Error when it names places the map does not have.
   void restoreRobot(const std::string& robot, const RobotSnapshot& snapshot);
   // The state of a robot that changed the map; nullopt for one that never did.
@@ -238,6 +242,7 @@ class LocationFilter {
 
   RobotState& robotState(const std::string& robot);
   PlaceId appendPlace(RobotState& state, PlaceModel place);
+  void linkPlace(RobotState& state, PlaceId id);  // its route: after the creator's last place
   // Keeps the largest masses of a posterior over k places (+ the new place's at index k).
   static void keepBelief(std::vector<std::pair<PlaceId, double>>& belief,
                          const std::vector<double>& posterior, double newPlace);

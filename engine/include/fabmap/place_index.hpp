@@ -43,6 +43,12 @@ class PlaceIndex {
   explicit PlaceIndex(const ObservationModel& model);
 
   PlaceId add(PlaceModel place);
+  // Adds `places` as ids size(), size() + 1, ...: the same index as adding them one by one,
+  // built a word at a time (each postings list and histogram written in one run instead of
+  // ~300 scattered appends per place: what a reload spends its time on). Every model is
+  // checked before anything changes; an Error names the offending place's id. Returns the
+  // first id.
+  PlaceId add(std::span<const PlaceModel> places);
   // Loop closure: folds `z` into place `id`'s model and updates the index.
   void addObservation(PlaceId id, const Observation& z);
 
