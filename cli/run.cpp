@@ -5,6 +5,7 @@
 #include <spdlog/spdlog.h>
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <numeric>
 #include <optional>
 
@@ -524,10 +525,15 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
       const FilterResult& r = run.queries[k].result;
       const QueryOutcome& q = score.outcomes[k - first];
       const PlaceId candidate = r.verified ? r.candidate : r.best;
+      // The passing check when verified (what the ranking used), else the best one tried.
       std::uint32_t inliers = 0, correspondences = 0;
       for (const auto& a : r.verification) {
         if (a.check.inliers >= inliers) correspondences = a.check.correspondences;
         inliers = std::max(inliers, a.check.inliers);
+      }
+      if (r.verified) {
+        inliers = r.verification.back().check.inliers;
+        correspondences = r.verification.back().check.correspondences;
       }
       out.print(
           "{}\n    {{\"query\": {}, \"image\": {}, \"best_place\": {}, \"posterior\": {:.6g}, "

@@ -69,7 +69,8 @@ std::vector<WordFeature> byWord(const ObservationFeatures& f) {
 // two point-to-epipolar-line distances (what OpenCV's FM_RANSAC measures), adaptive
 // iterations at 99.9% confidence. Written here rather than called from OpenCV because a check
 // only needs to know whether some model explains min_inliers features: it stops at the first
-// that does, which is what a passing check costs; OpenCV's runs on to the best model.
+// that does, which is what a passing check costs (then refines that one model, below, for an
+// inlier count worth ranking by); OpenCV's runs on to the best model.
 
 using Mat3 = std::array<double, 9>;  // row-major
 

@@ -114,6 +114,13 @@ PlaceId PlaceIndex::add(std::span<const PlaceModel> places) {
       throw Error(fmt::format("place {}: {}", first + k, e.what()));
     }
   }
+  // Room first (growing geometrically), so that running out of memory changes less.
+  auto room = [n = places.size()](auto& v) {
+    if (v.capacity() < v.size() + n) v.reserve(std::max(v.size() + n, 2 * v.capacity()));
+  };
+  room(counts_);
+  room(observations_);
+  room(placeCorrection_);
   // A counting sort of the postings by word, then each word's run in place order.
   const std::size_t v = model_.vocabularySize();
   std::vector<std::size_t> start(v + 1, 0);

@@ -61,10 +61,10 @@ struct PairVerification {
 // options.maxOccurrences times in each; fewer than the model's minimal set, or than
 // options.minInliers, fail without RANSAC. Inliers are counted as features (a feature in
 // several inlying pairs counts once). The fundamental-matrix RANSAC stops at the first model
-// whose inliers reach options.minInliers, so a passing check reports that model's inliers
-// (at least minInliers, not necessarily the most any model has); a failing one reports its
-// best model's. Deterministic: both RANSACs (ours, OpenCV's for the homography) have fixed
-// seeds.
+// whose inliers reach options.minInliers and refines it (LO-RANSAC: least-squares refits while
+// they explain more features), so a passing check reports about as many inliers as the best
+// model explains, and never fewer than minInliers; a failing one reports its best model's.
+// Deterministic: both RANSACs (ours, OpenCV's for the homography) have fixed seeds.
 PairVerification verifyPair(const ObservationFeatures& query, const ObservationFeatures& stored,
                             const VerificationOptions& options);
 
