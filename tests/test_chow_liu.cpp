@@ -24,11 +24,8 @@ std::set<std::pair<WordId, WordId>> edges(const ChowLiuTree& t) {
 TEST(ChowLiu, RecoversAKnownTreeFromItsSamples) {
   for (std::uint64_t seed : {1, 2, 3}) {
     std::mt19937_64 rng(seed);
-    SyntheticTreeOptions o;
-    o.minMarginal = 0.1;
-    o.maxMarginal = 0.4;
-    o.minCoupling = 0.5;
-    o.maxCoupling = 0.9;
+    const SyntheticTreeOptions o{
+        .minMarginal = 0.1, .maxMarginal = 0.4, .minCoupling = 0.5, .maxCoupling = 0.9};
     const ChowLiuTree truth = randomChowLiuTree(40, rng, o);
     const auto samples = sampleObservations(truth, 20000, rng);
     const ChowLiuTree learned = learnChowLiuTree(samples, 40);
@@ -125,11 +122,8 @@ TEST(ChowLiu, RejectsBadInput) {
 TEST(TreeSampler, DrawsTheTreesMarginalsAndParentChildJoints) {
   for (std::uint64_t seed : {1, 2, 3}) {
     std::mt19937_64 rng(seed);
-    SyntheticTreeOptions o;
-    o.minMarginal = 0.002;
-    o.maxMarginal = 0.5;
-    o.minCoupling = 0.0;
-    o.maxCoupling = 0.9;
+    const SyntheticTreeOptions o{
+        .minMarginal = 0.002, .maxMarginal = 0.5, .minCoupling = 0.0, .maxCoupling = 0.9};
     const ChowLiuTree tree = randomChowLiuTree(60, rng, o);
     const TreeSampler sampler(tree);
     constexpr int kSamples = 200000;

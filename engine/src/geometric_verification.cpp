@@ -251,13 +251,20 @@ bool epipolarInlier(const Mat3& f, const cv::Point2f& x1, const cv::Point2f& x2,
 // The least-squares fundamental matrix through the correspondences `mask` marks (the
 // normalised 8-point algorithm, Hartley & Zisserman 11.2), in pixel coordinates; false when
 // fewer than 8 are marked.
-bool leastSquaresFundamental(const std::vector<cv::Point2f>& pa, const std::vector<cv::Point2f>& pb,
-                             const std::vector<std::uint8_t>& mask, Mat3& f) {
+// Buffers of the refits, kept across the calls of one refinement.
+struct FitScratch {
   std::vector<cv::Point2f> ia, ib;
+  std::vector<cv::Point2d> na, nb;
+};
+
+bool leastSquaresFundamental(const std::vector<cv::Point2f>& pa, const std::vector<cv::Point2f>& pb,
+                             const std::vector<std::uint8_t>& mask, FitScratch& scratch, Mat3& f) {
+  auto& [ia, ib, na, nb] = scratch;
+  ia.clear();
+  ib.clear();
   for (std::size_t i = 0; i < mask.size(); ++i)
     if (mask[i]) ia.push_back(pa[i]), ib.push_back(pb[i]);
   if (ia.size() < 8) return false;
-  std::vector<cv::Point2d> na, nb;
   const Normalisation ta = normalise(ia, na), tb = normalise(ib, nb);
   cv::Matx<double, 9, 9> ata = cv::Matx<double, 9, 9>::zeros();
   for (std::size_t i = 0; i < na.size(); ++i) {
@@ -287,9 +294,11 @@ void refineInliers(const std::vector<cv::Point2f>& pa, const std::vector<cv::Poi
   constexpr int kRounds = 4, kInner = 10;
   std::uint32_t best = features(mask);
   std::vector<std::uint8_t> current(mask.size()), subset(mask.size());
+  std::vector<std::size_t> in;
+  FitScratch scratch;
   auto tryModel = [&](const std::vector<std::uint8_t>& fitOn) {
     Mat3 f;
-    if (!leastSquaresFundamental(pa, pb, fitOn, f)) return false;
+    if (!leastSquaresFundamental(pa, pb, fitOn, scratch, f)) return false;
     for (std::size_t i = 0; i < pa.size(); ++i)
       current[i] = epipolarInlier(f, pa[i], pb[i], threshold2);
     const std::uint32_t count = features(current);
@@ -301,7 +310,7 @@ void refineInliers(const std::vector<cv::Point2f>& pa, const std::vector<cv::Poi
   for (int round = 0; round < kRounds; ++round) {
     bool better = tryModel(mask);
     // Inner RANSAC on non-minimal samples of the inliers (half of them, at least 8).
-    std::vector<std::size_t> in;
+    in.clear();
     for (std::size_t i = 0; i < mask.size(); ++i)
       if (mask[i]) in.push_back(i);
     const std::size_t take = std::max<std::size_t>(8, in.size() / 2);

@@ -514,11 +514,10 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
     }
     return r;
   }
-  const bool closes =
-      z.empty() ? false
-      : verifier != nullptr && verifier->check
-          ? r.verified
-          : r.hasBest && r.bestPosterior > 0.0 && r.bestPosterior >= parameters_.loopThreshold;
+  const bool closes = !z.empty() && (verifier != nullptr && verifier->check
+                                         ? r.verified
+                                         : r.hasBest && r.bestPosterior > 0.0 &&
+                                               r.bestPosterior >= parameters_.loopThreshold);
   if (mode == Association::LoopClosure && closes) {
     r.decision = Decision::LoopClosure;
     r.place = r.candidate;

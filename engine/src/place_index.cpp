@@ -98,11 +98,15 @@ PlaceId PlaceIndex::add(PlaceModel place) {
     insertPosting(c.word, id, c.count);
     changeBin(c.word, place.observations, c.count, +1);
   }
+  appendPerPlace(place);
+  return id;
+}
+
+void PlaceIndex::appendPerPlace(const PlaceModel& place) {
   enterGroup(place.observations);
   placeCorrection_.push_back(allAbsentCorrection(place));
   observations_.push_back(place.observations);
   counts_.emplace_back(place.counts);
-  return id;
 }
 
 PlaceId PlaceIndex::add(std::span<const PlaceModel> places) {
@@ -146,12 +150,7 @@ PlaceId PlaceIndex::add(std::span<const PlaceModel> places) {
       changeBin(static_cast<WordId>(q), e.m, e.n, +1);
     }
   }
-  for (const PlaceModel& p : places) {
-    enterGroup(p.observations);
-    placeCorrection_.push_back(allAbsentCorrection(p));
-    observations_.push_back(p.observations);
-    counts_.emplace_back(p.counts);
-  }
+  for (const PlaceModel& p : places) appendPerPlace(p);
   return first;
 }
 

@@ -107,6 +107,8 @@ class PlaceIndex {
   void enterGroup(std::uint32_t m);
   void leaveGroup(std::uint32_t m);
   void insertPosting(WordId q, PlaceId id, std::uint32_t count);
+  // The per-place arrays and the observation group of a place whose postings are in.
+  void appendPerPlace(const PlaceModel& place);
   void changeBin(WordId q, std::uint32_t m, std::uint32_t n, int delta);
   // The pass over places [begin, end), given the per-m bases.
   void logLikelihoodsOf(std::span<const ActiveWord> active,
