@@ -1,4 +1,4 @@
-// fabmap db stats|check|export|import|backup: the place database without a server.
+// fabmap db stats|check|diff|export|import|backup: the place database without a server.
 
 #include <fmt/chrono.h>
 #include <fmt/format.h>
@@ -7,6 +7,7 @@
 #include "commands.hpp"
 #include "fabmap/persistent_map.hpp"
 #include "fabmap/place_store.hpp"
+#include "fabmap/store_diff.hpp"
 #include "parameters.hpp"
 
 namespace fabmap::cli {
@@ -38,9 +39,10 @@ void printStats(const std::string& path, bool json) {
         "{{\"path\": \"{}\", \"schema_version\": {}, \"model_id\": \"{}\", "
         "\"created_unix_ns\": {}, \"vocabulary_size\": {}, \"places\": {}, "
         "\"place_observations\": {}, \"observations\": {}, \"robots\": {}, \"file_bytes\": {}, "
-        "\"used_bytes\": {}, \"transaction\": {}}}\n",
+        "\"used_bytes\": {}, \"transaction\": {}, \"term\": {}, \"log_index\": {}}}\n",
         path, s.schemaVersion, formatModelId(s.modelId), s.createdNs, s.vocabularySize, s.places,
-        s.placeObservations, s.observations, s.robots, s.fileBytes, s.usedBytes, s.transactionId);
+        s.placeObservations, s.observations, s.robots, s.fileBytes, s.usedBytes, s.transactionId,
+        s.term, s.observations);
     return;
   }
   fmt::print("database        {}\n", path);
@@ -49,6 +51,8 @@ void printStats(const std::string& path, bool json) {
   fmt::print("created         {} by {}\n", formatTime(s.createdNs), s.createdBy);
   fmt::print("places          {} ({} observations folded in)\n", s.places, s.placeObservations);
   fmt::print("observations    {}\n", s.observations);
+  fmt::print("replication     term {}, log index {} (entries 0 to {})\n", s.term, s.observations,
+             s.observations == 0 ? std::string("none") : std::to_string(s.observations - 1));
   fmt::print("robots          {}\n", s.robots);
   store->forEachRobot([](const StoredRobot& r) {
     fmt::print("  {:<14}{} observations, last sequence {}\n", r.name, r.observations,
@@ -104,6 +108,23 @@ void addDbCommand(CLI::App& app) {
                   "the model's parameters and the options below) and compare the decisions");
   parameters->addTo(*check);
   check->callback([path, replay, parameters] { runCheck(*path, *replay, *parameters); });
+
+  auto other = std::make_shared<std::string>();
+  auto* diff = db->add_subcommand(
+      "diff", "compare two databases record by record (exit status 1 when they differ)");
+  diff->add_option("A", *path, "database folder")->required();
+  diff->add_option("B", *other, "database folder")->required();
+  diff->callback([path, other] {
+    const auto a = openVerified(*path);
+    const auto b = openVerified(*other);
+    const StoreDiff d = diffStores(*a, *b);
+    for (const auto& line : d.differences) fmt::print("differs: {}\n", line);
+    if (!d.equal())
+      throw Error(fmt::format("'{}' and '{}' differ in {} record(s){}", *path, *other, d.count,
+                              d.count > d.differences.size() ? " (first ones shown)" : ""));
+    fmt::print("equal: {} places, {} observations, {} robots (terms {} and {})\n", d.a.places,
+               d.a.observations, d.a.robots, a->term(), b->term());
+  });
 
   auto file = std::make_shared<std::string>();
   auto format = std::make_shared<std::string>("binary");

@@ -10,7 +10,7 @@ set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${FABMAP_WEB_PAGE
 file(READ ${FABMAP_WEB_PAGE_FILE} FABMAP_WEB_PAGE)
 configure_file(src/web_page.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/web_page.cpp @ONLY)
 
-add_library(fabmap_server STATIC src/server_config.cpp src/map_server.cpp src/map_view.cpp
+add_library(fabmap_server STATIC src/server_config.cpp src/map_server.cpp src/replication.cpp src/map_view.cpp
   src/http_view.cpp ${CMAKE_CURRENT_BINARY_DIR}/web_page.cpp)
 target_include_directories(fabmap_server
   PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>)

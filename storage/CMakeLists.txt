@@ -10,6 +10,7 @@ add_library(fabmap_storage STATIC
   src/export.cpp
   src/isolated_check.cpp
   src/persistent_map.cpp
+  src/store_diff.cpp
 )
 target_include_directories(fabmap_storage
   PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>

@@ -20,17 +20,34 @@ dds_entity_t check(dds_entity_t rc, const std::string& what) {
 
 namespace {
 
-void setTopicQos(const Qos& qos, TopicKind kind) {
+enum class Side { Topic, Writer, Reader };
+
+void setTopicQos(const Qos& qos, TopicKind kind, Side side) {
   dds_qset_reliability(qos.get(), DDS_RELIABILITY_RELIABLE, DDS_SECS(1));
   switch (kind) {
+    case TopicKind::Reply:
+      // Replies come from one server at a time: a standby that takes over writes with a
+      // higher strength, and a stale primary's replies are not read.
+      dds_qset_ownership(qos.get(), DDS_OWNERSHIP_EXCLUSIVE);
+      [[fallthrough]];
     case TopicKind::Observation:
     case TopicKind::Localize:
-    case TopicKind::Reply:
+    case TopicKind::CatchUp:
       dds_qset_durability(qos.get(), DDS_DURABILITY_VOLATILE);
       dds_qset_history(qos.get(), DDS_HISTORY_KEEP_LAST, 64);
       break;
+    case TopicKind::Log:
+      // A standby must see every entry in order (a gap is caught up from the primary's
+      // database); the writer keeps enough to repair losses without blocking the primary.
+      dds_qset_durability(qos.get(), DDS_DURABILITY_VOLATILE);
+      if (side == Side::Reader)
+        dds_qset_history(qos.get(), DDS_HISTORY_KEEP_ALL, 0);
+      else
+        dds_qset_history(qos.get(), DDS_HISTORY_KEEP_LAST, 4096);
+      break;
     case TopicKind::Vocabulary:
     case TopicKind::Status:
+    case TopicKind::ServerState:
       dds_qset_durability(qos.get(), DDS_DURABILITY_TRANSIENT_LOCAL);
       dds_qset_history(qos.get(), DDS_HISTORY_KEEP_LAST, 1);
       break;
@@ -51,6 +68,12 @@ const char* topicName(TopicKind kind) {
       return "fabmap_vocabulary";
     case TopicKind::Status:
       return "fabmap_status";
+    case TopicKind::ServerState:
+      return "fabmap_server";
+    case TopicKind::Log:
+      return "fabmap_log";
+    case TopicKind::CatchUp:
+      return "fabmap_catchup";
   }
   return "?";
 }
@@ -67,7 +90,7 @@ Endpoints::Endpoints(dds_domainid_t domain, const std::string& partition) {
 }
 
 dds_entity_t Endpoints::topic(TopicKind kind) const {
-  static_assert(static_cast<int>(TopicKind::Status) + 1 == kTopicKinds);
+  static_assert(static_cast<int>(TopicKind::CatchUp) + 1 == kTopicKinds);
   std::lock_guard lock(topicsMutex_);
   Entity& topic = topics_[static_cast<int>(kind)];
   if (topic.get() > 0) return topic.get();
@@ -86,25 +109,36 @@ dds_entity_t Endpoints::topic(TopicKind kind) const {
     case TopicKind::Status:
       descriptor = &fabmap_wire_MapStatus_desc;
       break;
+    case TopicKind::ServerState:
+      descriptor = &fabmap_wire_ServerState_desc;
+      break;
+    case TopicKind::Log:
+      descriptor = &fabmap_wire_LogEntry_desc;
+      break;
+    case TopicKind::CatchUp:
+      descriptor = &fabmap_wire_CatchUpRequest_desc;
+      break;
   }
   Qos qos;
-  setTopicQos(qos, kind);
+  setTopicQos(qos, kind, Side::Topic);
   topic = Entity(
       check(dds_create_topic(participant_.get(), descriptor, topicName(kind), qos.get(), nullptr),
             fmt::format("cannot create topic {}", topicName(kind))));
   return topic.get();
 }
 
-Entity Endpoints::makeWriter(TopicKind kind) const {
+Entity Endpoints::makeWriter(TopicKind kind, const QosAdjust& adjust) const {
   Qos qos;
-  setTopicQos(qos, kind);
+  setTopicQos(qos, kind, Side::Writer);
+  if (adjust) adjust(qos.get());
   return Entity(check(dds_create_writer(publisher_.get(), topic(kind), qos.get(), nullptr),
                       fmt::format("cannot create a writer for {}", topicName(kind))));
 }
 
-Entity Endpoints::makeReader(TopicKind kind) const {
+Entity Endpoints::makeReader(TopicKind kind, const QosAdjust& adjust) const {
   Qos qos;
-  setTopicQos(qos, kind);
+  setTopicQos(qos, kind, Side::Reader);
+  if (adjust) adjust(qos.get());
   return Entity(check(dds_create_reader(subscriber_.get(), topic(kind), qos.get(), nullptr),
                       fmt::format("cannot create a reader for {}", topicName(kind))));
 }

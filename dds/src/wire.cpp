@@ -47,6 +47,18 @@ std::string statusName(std::int32_t status) {
   return fmt::format("status-{}", status);
 }
 
+std::string roleName(std::uint8_t role) {
+  switch (role) {
+    case kStarting:
+      return "starting";
+    case kStandby:
+      return "standby";
+    case kPrimary:
+      return "primary";
+  }
+  return fmt::format("role-{}", role);
+}
+
 namespace {
 
 void writeSample(dds_entity_t writer, const void* sample, const char* what) {
@@ -187,6 +199,103 @@ void write(dds_entity_t writer, const StatusMsg& m) {
   copyString(s.version, m.version);
   s.uptime_ms = m.uptimeMs;
   writeSample(writer, &s, "map status");
+}
+
+void write(dds_entity_t writer, const ServerStateMsg& m) {
+  fabmap_wire_ServerState s{};
+  copyString(s.server, m.server);
+  s.vocabulary_id = m.vocabularyId;
+  s.term = m.term;
+  s.role = m.role;
+  s.priority = m.priority;
+  s.log_index = m.logIndex;
+  s.log_digest = m.logDigest;
+  copyString(s.following, m.following);
+  writeSample(writer, &s, "server state");
+}
+
+void write(dds_entity_t writer, const LogEntryMsg& m) {
+  fabmap_wire_LogEntry s{};
+  copyString(s.server, m.server);
+  s.term = m.term;
+  copyString(s.to, m.to);
+  s.kind = m.kind;
+  s.index = m.index;
+  s.digest = m.digest;
+  s.observation = toSample(m.observation);
+  s.decision = m.decision;
+  s.place = m.place;
+  writeSample(writer, &s, "log entry");
+}
+
+void write(dds_entity_t writer, const CatchUpMsg& m) {
+  fabmap_wire_CatchUpRequest s{};
+  copyString(s.standby, m.standby);
+  copyString(s.primary, m.primary);
+  s.from_index = m.fromIndex;
+  s.digest = m.digest;
+  s.count = m.count;
+  writeSample(writer, &s, "catch-up request");
+}
+
+std::vector<LogEntryMsg> takeLogEntries(dds_entity_t reader) {
+  std::vector<LogEntryMsg> out;
+  drain<fabmap_wire_LogEntry>(reader, true, [&](const fabmap_wire_LogEntry& s) {
+    LogEntryMsg m;
+    m.server = readString(s.server);
+    m.term = s.term;
+    m.to = readString(s.to);
+    m.kind = s.kind;
+    m.index = s.index;
+    m.digest = s.digest;
+    m.observation = fromSample(s.observation);
+    m.decision = s.decision;
+    m.place = s.place;
+    out.push_back(std::move(m));
+  });
+  return out;
+}
+
+std::vector<CatchUpMsg> takeCatchUps(dds_entity_t reader) {
+  std::vector<CatchUpMsg> out;
+  drain<fabmap_wire_CatchUpRequest>(reader, true, [&](const fabmap_wire_CatchUpRequest& s) {
+    out.push_back({readString(s.standby), readString(s.primary), s.from_index, s.digest, s.count});
+  });
+  return out;
+}
+
+std::vector<ServerStateSample> takeServerStates(dds_entity_t reader) {
+  std::vector<ServerStateSample> out;
+  constexpr int kBatch = 64;
+  for (;;) {
+    void* samples[kBatch] = {};
+    dds_sample_info_t infos[kBatch];
+    const int n = dds_take(reader, samples, infos, kBatch, kBatch);
+    dds::check(n, "cannot read from DDS");
+    for (int i = 0; i < n; ++i) {
+      ServerStateSample sample;
+      sample.handle = infos[i].instance_handle;
+      const auto& s = *static_cast<const fabmap_wire_ServerState*>(samples[i]);
+      if (infos[i].valid_data) {
+        ServerStateMsg& m = sample.state;
+        m.server = readString(s.server);
+        m.vocabularyId = s.vocabulary_id;
+        m.term = s.term;
+        m.role = s.role;
+        m.priority = s.priority;
+        m.logIndex = s.log_index;
+        m.logDigest = s.log_digest;
+        m.following = readString(s.following);
+      }
+      // An invalid sample announces a change of instance state: the key is filled in.
+      sample.valid = infos[i].valid_data;
+      sample.alive = infos[i].instance_state == DDS_IST_ALIVE;
+      if (!infos[i].valid_data) sample.state.server = readString(s.server);
+      if (infos[i].valid_data || !sample.alive) out.push_back(std::move(sample));
+    }
+    dds_return_loan(reader, samples, n);
+    if (n < kBatch) return out;
+  }
 }
 
 std::vector<ObservationMsg> takeObservations(dds_entity_t reader) {

@@ -1,5 +1,7 @@
 #include "fabmap/map_server.hpp"
 
+#include "requests.hpp"
+
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
@@ -47,16 +49,6 @@ wire::ReplyMsg errorReply(const wire::ObservationMsg& request, std::int32_t stat
   r.message = std::move(message);
   if (r.message.size() > wire::kMaxMessage) r.message.resize(wire::kMaxMessage);
   return r;
-}
-
-ObservationFeatures featuresOf(const wire::ObservationMsg& m) {
-  ObservationFeatures f;
-  if (m.features.empty()) return f;
-  f.width = m.imageWidth;
-  f.height = m.imageHeight;
-  f.features.reserve(m.features.size());
-  for (const auto& w : m.features) f.features.push_back({w.word, w.x, w.y});
-  return f;
 }
 
 wire::ReplyMsg okReply(const MapAnswer& a, std::size_t mapPlaces) {
@@ -108,9 +100,11 @@ MapServer::MapServer(const ServerConfig& config)
     // A secured server whose permissions predate fabmap_localize still serves the rest.
     spdlog::warn("{}: localize-only clients on it will not be served", e.what());
   }
-  replyWriter_ = endpoints_.makeWriter(dds::TopicKind::Reply);
   vocabularyWriter_ = endpoints_.makeWriter(dds::TopicKind::Vocabulary);
-  statusWriter_ = endpoints_.makeWriter(dds::TopicKind::Status);
+  if (!replicating()) {
+    makeReplyWriter(0);
+    statusWriter_ = endpoints_.makeWriter(dds::TopicKind::Status);
+  }
   waitset_ = dds::Entity(dds::check(dds_create_waitset(endpoints_.participant()), "waitset"));
   requestsReady_ = dds::Entity(
       dds::check(dds_create_readcondition(requestReader_.get(), DDS_ANY_STATE), "read condition"));
@@ -122,6 +116,7 @@ MapServer::MapServer(const ServerConfig& config)
   }
   wire::write(vocabularyWriter_.get(), vocabularyMessage(map_->store().model(), vocabularyId_));
   started_ = Clock::now();
+  if (replicating()) startReplication();
   if (config_.http.enabled) {
     view_ = std::make_unique<MapView>(
         config_.name, config_.database.string(), formatModelId(vocabularyId_),
@@ -202,6 +197,7 @@ wire::ReplyMsg MapServer::handle(const wire::ObservationMsg& m, dds::TopicKind t
     const MapAnswer a =
         map_->process(m.robot, m.sequence, m.words, mode, featuresOf(m), m.stampNs, track);
     counters_.repeats += a.repeated;
+    if (replicating() && mode != Association::LocalizeOnly && !a.repeated) publishLog(a, m);
     return okReply(a, map_->filter().places().size());
   } catch (const StoreError& e) {
     ++counters_.errors;
@@ -256,6 +252,7 @@ LocalizationTrack* MapServer::trackFor(const std::string& robot, std::uint64_t s
 void MapServer::reply(wire::ReplyMsg r, Clock::time_point received, bool changesMap) {
   r.serverMs = std::chrono::duration<double, std::milli>(Clock::now() - received).count();
   try {
+    if (replyWriter_.get() <= 0) return;  // no longer primary: the new one answers the resend
     wire::write(replyWriter_.get(), r);
   } catch (const dds::DdsError& e) {
     spdlog::warn("reply to robot '{}' sequence {} not sent: {}", r.robot, r.sequence, e.what());
@@ -315,6 +312,8 @@ void MapServer::serveRound() {
 }
 
 void MapServer::publishStatus() {
+  lastStatus_ = Clock::now();
+  if (statusWriter_.get() <= 0) return;  // a standby: the primary's status is the map's
   wire::StatusMsg s;
   s.server = config_.name;
   s.vocabularyId = vocabularyId_;
@@ -333,7 +332,6 @@ void MapServer::publishStatus() {
   } catch (const dds::DdsError& e) {
     spdlog::warn("map status not published: {}", e.what());
   }
-  lastStatus_ = Clock::now();
 }
 
 std::uint64_t MapServer::uptimeMs() const {
@@ -356,14 +354,23 @@ void MapServer::publishView() {
 
 void MapServer::run(const std::atomic<bool>& stop) {
   while (!stop.load()) {
-    const dds_duration_t timeout = turn_.empty() ? DDS_MSECS(100) : 0;
+    // A replicating server also wakes for its lease checks and announcements.
+    const dds_duration_t idle = replicating() ? DDS_MSECS(20) : DDS_MSECS(100);
+    const dds_duration_t timeout = turn_.empty() ? idle : 0;
     dds::check(dds_waitset_wait(waitset_.get(), nullptr, 0, timeout), "waitset wait");
-    for (auto& request : wire::takeObservations(requestReader_.get()))
-      enqueue(std::move(request), dds::TopicKind::Observation);
-    if (localizeReader_.get() > 0)
-      for (auto& request : wire::takeObservations(localizeReader_.get()))
-        enqueue(std::move(request), dds::TopicKind::Localize);
-    serveRound();
+    auto take = [&](dds_entity_t reader, dds::TopicKind topic) {
+      for (auto& request : wire::takeObservations(reader)) {
+        if (role_ == wire::kPrimary) {
+          enqueue(std::move(request), topic);
+        } else {
+          held_.push_back({std::move(request), topic, Clock::now()});
+        }
+      }
+    };
+    take(requestReader_.get(), dds::TopicKind::Observation);
+    if (localizeReader_.get() > 0) take(localizeReader_.get(), dds::TopicKind::Localize);
+    if (replicating()) replicationStep();
+    if (role_ == wire::kPrimary) serveRound();
     if (Clock::now() - lastStatus_ >= config_.statusPeriod) publishStatus();
     // A snapshot at most every 100 ms while replies go out, every second when idle (uptime).
     if (view_) {

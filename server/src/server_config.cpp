@@ -105,10 +105,11 @@ namespace {
 
 ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
   const Reader r(file);
-  r.allowOnly(root, "",
-              {"domain", "partition", "name", "model", "database", "durability",
-               "batch_interval_ms", "status_period_ms", "top_places", "limits", "detector",
-               "filter", "bailout", "verification", "threads", "http", "localize_tracks"});
+  r.allowOnly(
+      root, "",
+      {"domain", "partition", "name", "model", "database", "durability", "batch_interval_ms",
+       "status_period_ms", "top_places", "limits", "detector", "filter", "bailout", "verification",
+       "threads", "http", "localize_tracks", "replication"});
   ServerConfig c;
   const fs::path base = fs::absolute(file).parent_path();
   auto path = [&](const std::string& value) {
@@ -172,6 +173,28 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
     if (auto v = r.get<std::uint32_t>(limits, "limits", "queue_per_robot")) {
       if (*v == 0) r.fail("limits.queue_per_robot", "must be at least 1");
       c.queuePerRobot = *v;
+    }
+  }
+  if (const YAML::Node rep = root["replication"]) {
+    r.allowOnly(rep, "replication", {"role", "priority", "lease_ms"});
+    ReplicationOptions& o = c.replication;
+    o.role = ReplicationRole::Auto;
+    if (auto v = r.get<std::string>(rep, "replication", "role")) {
+      try {
+        o.role = parseReplicationRole(*v);
+      } catch (const Error& e) {
+        r.fail("replication.role", e.what());
+      }
+    }
+    if (auto v = r.get<int>(rep, "replication", "priority")) {
+      if (*v < 0 || *v > 1000)
+        r.fail("replication.priority", fmt::format("must be in [0, 1000] (got {})", *v));
+      o.priority = *v;
+    }
+    if (auto v = r.get<std::uint32_t>(rep, "replication", "lease_ms")) {
+      if (*v < 100 || *v > 60000)
+        r.fail("replication.lease_ms", fmt::format("must be in [100, 60000] (got {})", *v));
+      o.lease = std::chrono::milliseconds(*v);
     }
   }
   if (const YAML::Node h = root["http"]) {

@@ -117,36 +117,63 @@ void PersistentMap::load() {
     robots[r.name] = {r.lastSequence, r.observations};
     total += r.observations;
   });
-  // The features of every stored observation, per place, in history order (newest last).
+  // The features of every stored observation, per place, in history order (newest last), and
+  // the replication log.
   PlaceFeatures placeFeatures;
   std::size_t withFeatures = 0, stored = 0;
-  if (parameters_.verification.enabled()) {
-    std::vector<std::tuple<std::uint64_t, PlaceId, ObservationFeatures>> history;
+  const bool verifying = parameters_.verification.enabled();
+  std::vector<LogPosition> log;
+  std::vector<std::string> names;
+  std::unordered_map<std::string, std::uint32_t> ids;
+  {
+    struct Entry {
+      std::uint64_t index;
+      PlaceId place;
+      ObservationFeatures features;
+      std::uint32_t robot;
+      std::uint64_t sequence, hash;
+    };
+    std::vector<Entry> history;
     store_->forEachObservation([&](const StoredObservation& o) {
       if (o.result.place >= created.size())
         throw StoreError(fmt::format(
             "place database '{}': observation (robot '{}', sequence {}) "
             "names place {}, but the map has {}",
             store_->path().string(), o.robot, o.sequence, o.result.place, created.size()));
-      history.emplace_back(o.index, o.result.place, o.features);
+      auto [it, added] = ids.try_emplace(o.robot, static_cast<std::uint32_t>(names.size()));
+      if (added) names.push_back(o.robot);
+      history.push_back({o.index, o.result.place, verifying ? o.features : ObservationFeatures{},
+                         it->second, o.sequence, entryHash(o)});
     });
     std::sort(history.begin(), history.end(),
-              [](const auto& a, const auto& b) { return std::get<0>(a) < std::get<0>(b); });
-    for (auto& [index, place, features] : history) {
-      withFeatures += !features.empty();
-      placeFeatures.add(place, std::move(features));
+              [](const auto& a, const auto& b) { return a.index < b.index; });
+    log.reserve(history.size());
+    for (auto& e : history) {
+      if (e.index != log.size())
+        throw StoreError(
+            fmt::format("place database '{}': observation index {} is missing (next "
+                        "is {}): run fabmap db check",
+                        store_->path().string(), log.size(), e.index));
+      log.push_back(
+          {e.robot, e.sequence, chainDigest(log.empty() ? 0 : log.back().digest, e.hash)});
+      if (!verifying) continue;
+      withFeatures += !e.features.empty();
+      placeFeatures.add(e.place, std::move(e.features));
     }
-    stored = history.size();
-    if (stored > withFeatures) {
-      spdlog::warn(
-          "{} of {} stored observations have no features (sent without, or stored before "
-          "schema 2): their places cannot be verified, so loop closures onto them need "
-          "verification off (--verify off, or verification: {{model: off}} in the server's "
-          "configuration)",
-          stored - withFeatures, stored);
-    }
+    stored = verifying ? history.size() : 0;
+  }
+  if (stored > withFeatures) {
+    spdlog::warn(
+        "{} of {} stored observations have no features (sent without, or stored before "
+        "schema 2): their places cannot be verified, so loop closures onto them need "
+        "verification off (--verify off, or verification: {{model: off}} in the server's "
+        "configuration)",
+        stored - withFeatures, stored);
   }
   filter_ = std::move(filter);
+  log_ = std::move(log);
+  logRobots_ = std::move(names);
+  logRobotIds_ = std::move(ids);
   placeFeatures_ = std::move(placeFeatures);
   placeCreatedNs_ = std::move(created);
   robots_ = std::move(robots);
@@ -163,6 +190,50 @@ void PersistentMap::load() {
       "ms the robots and the observations' features)",
       load_.places, load_.robots, store_->path().string(), load_.milliseconds, filterMs,
       placesMs - indexMs, indexMs, load_.milliseconds - placesMs - filterMs);
+}
+
+std::uint64_t entryHash(const StoredObservation& o) {
+  // FNV-1a over the fields, with lengths so that no two different entries concatenate alike.
+  std::uint64_t h = 0xcbf29ce484222325ull;
+  auto bytes = [&](const void* data, std::size_t n) {
+    const auto* p = static_cast<const unsigned char*>(data);
+    for (std::size_t i = 0; i < n; ++i) h = (h ^ p[i]) * 0x100000001b3ull;
+  };
+  auto number = [&](std::uint64_t v) { bytes(&v, sizeof v); };
+  number(o.robot.size());
+  bytes(o.robot.data(), o.robot.size());
+  number(o.sequence);
+  number(o.words.size());
+  for (const WordId w : o.words) number(w);
+  number(static_cast<std::uint64_t>(o.result.decision));
+  number(o.result.place);
+  return h;
+}
+
+std::uint64_t chainDigest(std::uint64_t previous, std::uint64_t entryHash) {
+  // splitmix64 of the pair: order matters, and a zero digest means an empty log in practice.
+  std::uint64_t x = previous * 0x9E3779B97F4A7C15ull ^ entryHash;
+  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ull;
+  x = (x ^ (x >> 27)) * 0x94d049bb133111ebull;
+  return x ^ (x >> 31);
+}
+
+void PersistentMap::appendLog(const StoredObservation& o) {
+  auto [it, added] =
+      logRobotIds_.try_emplace(o.robot, static_cast<std::uint32_t>(logRobots_.size()));
+  if (added) logRobots_.push_back(o.robot);
+  log_.push_back({it->second, o.sequence, chainDigest(lastDigest(), entryHash(o))});
+}
+
+StoredObservation PersistentMap::logEntry(std::uint64_t index) const {
+  const LogPosition& p = log_.at(index);
+  auto o = store_->findObservation(logRobots_[p.robot], p.sequence);
+  if (!o)
+    throw StoreError(
+        fmt::format("place database '{}': log entry {} (robot '{}', sequence {}) "
+                    "is not stored",
+                    store_->path().string(), index, logRobots_[p.robot], p.sequence));
+  return std::move(*o);
 }
 
 std::optional<std::uint64_t> PersistentMap::lastSequence(const std::string& robot) const {
@@ -279,6 +350,7 @@ MapAnswer PersistentMap::process(const std::string& robot, std::uint64_t sequenc
     if (verification.enabled()) placeFeatures_.add(r.place, features);
     robots_[robot] = progress;
     ++observations_;
+    appendLog(o);
   }
   answer.result = std::move(r);
   return answer;

@@ -19,6 +19,7 @@ namespace {
 
 constexpr const char* kInfoKey = "info";
 constexpr const char* kModelKey = "model";
+constexpr const char* kTermKey = "term";  // 8 bytes, little-endian
 
 std::size_t fileSize(const fs::path& file) {
   std::error_code ec;
@@ -376,6 +377,37 @@ void PlaceStore::sync() {
   if (!options_.readOnly) env_->sync();
 }
 
+std::uint64_t PlaceStore::term() const {
+  const lmdb::Txn txn(*env_, true);
+  return readTerm(txn);
+}
+
+std::uint64_t PlaceStore::readTerm(const lmdb::Txn& txn) const {
+  const auto value = txn.get(meta_, kTermKey);
+  if (!value) return 0;
+  if (value->size() != 8)
+    throw StoreError(fmt::format("place database '{}': meta record '{}' has {} bytes, not 8",
+                                 path_.string(), kTermKey, value->size()));
+  std::uint64_t term = 0;
+  for (int i = 7; i >= 0; --i) term = (term << 8) | static_cast<unsigned char>((*value)[i]);
+  return term;
+}
+
+void PlaceStore::setTerm(std::uint64_t term) {
+  const std::uint64_t current = this->term();
+  if (term < current)
+    throw StoreError(fmt::format("place database '{}': term {} is older than its term {}",
+                                 path_.string(), term, current));
+  if (term == current) return;
+  std::string bytes(8, '\0');
+  for (int i = 0; i < 8; ++i) bytes[i] = static_cast<char>((term >> (8 * i)) & 0xff);
+  std::lock_guard lock(writeMutex_);
+  lmdb::Txn txn(*env_, false);
+  txn.put(meta_, kTermKey, bytes);
+  txn.commit();
+  env_->sync();
+}
+
 std::optional<StoredObservation> PlaceStore::findObservation(const std::string& robot,
                                                              std::uint64_t sequence) const {
   lmdb::Txn txn(*env_, true);
@@ -482,6 +514,7 @@ StoreStats PlaceStore::stats() const {
   s.fileBytes = fileSize(path_ / "data.mdb");
   s.usedBytes = (info2.me_last_pgno + 1) * static_cast<std::size_t>(stat.ms_psize);
   s.transactionId = info2.me_last_txnid;
+  s.term = readTerm(txn);
   return s;
 }
 

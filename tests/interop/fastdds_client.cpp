@@ -93,8 +93,10 @@ int main(int argc, char** argv) {
   };
   DataWriter* writer = publisher->create_datawriter(
       observations, qos(DATAWRITER_QOS_DEFAULT, VOLATILE_DURABILITY_QOS, 64));
-  DataReader* replyReader = subscriber->create_datareader(
-      replies, qos(DATAREADER_QOS_DEFAULT, VOLATILE_DURABILITY_QOS, 64));
+  // fabmap_reply has exclusive ownership (the primary of the newest term is read).
+  DataReaderQos replyQos = qos(DATAREADER_QOS_DEFAULT, VOLATILE_DURABILITY_QOS, 64);
+  replyQos.ownership().kind = EXCLUSIVE_OWNERSHIP_QOS;
+  DataReader* replyReader = subscriber->create_datareader(replies, replyQos);
   DataReaderQos vocabularyQos = qos(DATAREADER_QOS_DEFAULT, TRANSIENT_LOCAL_DURABILITY_QOS, 1);
   // The centres are an unbounded sequence: let the reader grow its samples.
   vocabularyQos.endpoint().history_memory_policy =

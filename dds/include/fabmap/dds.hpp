@@ -5,6 +5,7 @@
 #include <dds/dds.h>
 
 #include <chrono>
+#include <functional>
 #include <mutex>
 #include <string>
 #include <utility>
@@ -64,22 +65,38 @@ class Qos {
 // Observation carries both modes; Localize carries localize-only requests, so that DDS
 // Security permissions can let a robot ask where it is without letting it change the map
 // (deploy/security/).
-enum class TopicKind { Observation, Localize, Reply, Vocabulary, Status };
-inline constexpr int kTopicKinds = 5;
+// ServerState, Log and CatchUp are between servers only (replication).
+enum class TopicKind {
+  Observation,
+  Localize,
+  Reply,
+  Vocabulary,
+  Status,
+  ServerState,
+  Log,
+  CatchUp
+};
+inline constexpr int kTopicKinds = 8;
 const char* topicName(TopicKind kind);
 
 // The service's endpoints on one participant: a publisher and a subscriber in `partition`,
 // and the topics, each created when first used (with DDS Security, creating a topic the
 // participant's permissions do not name is refused). Readers and writers get the topic's QoS:
-//   observation, localize, reply: reliable, volatile, keep last 64 per instance (robot)
-//   vocabulary, status: reliable, transient-local, keep last 1 (late joiners get the last)
+//   observation, localize, reply: reliable, volatile, keep last 64 per instance (robot);
+//     reply has EXCLUSIVE ownership (the strongest live writer of a robot's replies is read)
+//   vocabulary, status, server state: reliable, transient-local, keep last 1 (late joiners
+//     get the last)
+//   log: reliable, volatile, writers keep the last 4096, readers keep all
+//   catch-up: reliable, volatile, keep last 64
+// `adjust` may add to the QoS (a writer's ownership strength, its liveliness lease).
 class Endpoints {
  public:
   Endpoints(dds_domainid_t domain, const std::string& partition);
 
   dds_entity_t participant() const { return participant_.get(); }
-  Entity makeWriter(TopicKind kind) const;
-  Entity makeReader(TopicKind kind) const;
+  using QosAdjust = std::function<void(dds_qos_t*)>;
+  Entity makeWriter(TopicKind kind, const QosAdjust& adjust = {}) const;
+  Entity makeReader(TopicKind kind, const QosAdjust& adjust = {}) const;
 
  private:
   dds_entity_t topic(TopicKind kind) const;

@@ -101,16 +101,61 @@ struct StatusMsg {
   std::uint64_t uptimeMs = 0;
 };
 
+enum Role : std::uint8_t { kStarting = 0, kStandby = 1, kPrimary = 2 };
+std::string roleName(std::uint8_t role);  // "starting", "standby", "primary"
+
+struct ServerStateMsg {
+  std::string server;
+  std::uint64_t vocabularyId = 0, term = 0;
+  std::uint8_t role = kStarting;
+  std::int32_t priority = 0;
+  std::uint64_t logIndex = 0, logDigest = 0;
+  std::string following;
+};
+
+enum LogKind : std::uint8_t { kLogEntry = 0, kLogDiverged = 1 };
+
+struct LogEntryMsg {
+  std::string server;
+  std::uint64_t term = 0;
+  std::string to;  // empty: the live log
+  std::uint8_t kind = kLogEntry;
+  std::uint64_t index = 0, digest = 0;
+  ObservationMsg observation;
+  std::uint8_t decision = kNone;
+  std::uint32_t place = 0;
+};
+
+struct CatchUpMsg {
+  std::string standby, primary;
+  std::uint64_t fromIndex = 0, digest = 0;
+  std::uint32_t count = 0;
+};
+
 // Throw dds::DdsError when the write fails (bounds are the caller's to respect: a message
 // over them is refused by the serializer).
 void write(dds_entity_t writer, const ObservationMsg& m);
 void write(dds_entity_t writer, const ReplyMsg& m);
 void write(dds_entity_t writer, const VocabularyMsg& m);
 void write(dds_entity_t writer, const StatusMsg& m);
+void write(dds_entity_t writer, const ServerStateMsg& m);
+void write(dds_entity_t writer, const LogEntryMsg& m);
+void write(dds_entity_t writer, const CatchUpMsg& m);
 
 // Every sample with data available now, removed from the reader.
 std::vector<ObservationMsg> takeObservations(dds_entity_t reader);
 std::vector<ReplyMsg> takeReplies(dds_entity_t reader);
+std::vector<LogEntryMsg> takeLogEntries(dds_entity_t reader);
+std::vector<CatchUpMsg> takeCatchUps(dds_entity_t reader);
+// Server states taken now: a valid sample's state, or (valid false: for a server whose writer
+// is gone, its liveliness lost or its instance disposed) `alive` false with only `server`.
+struct ServerStateSample {
+  ServerStateMsg state;
+  bool valid = true;
+  bool alive = true;
+  dds_instance_handle_t handle = 0;
+};
+std::vector<ServerStateSample> takeServerStates(dds_entity_t reader);
 // The latest sample (left in the reader), if any.
 std::optional<VocabularyMsg> readVocabulary(dds_entity_t reader);
 std::optional<StatusMsg> readStatus(dds_entity_t reader);

@@ -17,6 +17,7 @@
 #include <atomic>
 #include <chrono>
 #include <deque>
+#include <map>
 #include <memory>
 #include <string>
 #include <unordered_map>
@@ -44,12 +45,16 @@ class MapServer {
   void run(const std::atomic<bool>& stop);
 
   // Validates and answers one request now (what run() does for each). `topic` is the one it
-  // came on: fabmap_localize takes localize-only requests only.
+  // came on: fabmap_localize takes localize-only requests only. A primary of a replicated
+  // map writes each new map-changing observation on fabmap_log before it returns.
   wire::ReplyMsg handle(const wire::ObservationMsg& request,
                         dds::TopicKind topic = dds::TopicKind::Observation);
 
   const PersistentMap& map() const { return *map_; }
   const ServerCounters& counters() const { return counters_; }
+  // Replication (replication.hpp): wire::kPrimary for a lone server.
+  std::uint8_t role() const { return role_; }
+  std::uint64_t term() const { return term_; }
   // The web view's port (the configured one, or the one chosen for port 0); 0 when it is off.
   std::uint16_t httpPort() const { return http_ ? http_->port() : 0; }
 
@@ -69,6 +74,25 @@ class MapServer {
   void publishView();                   // a snapshot for the web view, when it is on
   std::uint64_t uptimeMs() const;       // since the server started
   std::uint64_t databaseBytes() const;  // of the LMDB data file; 0 when it cannot be read
+
+  // Replication (replication.cpp; the rules are in replication.hpp).
+  bool replicating() const { return config_.replication.role != ReplicationRole::Off; }
+  void startReplication();
+  void replicationStep();  // states, elections, the log, catch-up: once per loop
+  void takeServerStates();
+  void announce();
+  void becomePrimary();
+  void becomeStandby(const std::string& primary);
+  void followLog();
+  bool applyEntry(const wire::LogEntryMsg& entry);  // false: the entry was refused
+  void requestCatchUp();
+  void answerCatchUps();
+  void rebuildDatabase();
+  void publishLog(const MapAnswer& answer, const wire::ObservationMsg& request);
+  void makeReplyWriter(std::uint64_t strength);
+  // The best live server of `role` (nullptr: none), ranked by term, log length, priority, name.
+  const wire::ServerStateMsg* bestPeer(std::uint8_t role) const;
+  std::uint64_t newestTerm() const;  // of this server and every server seen
 
   ServerConfig config_;
   // Before map_ (the map uses it until it is destroyed), but started after it: opening the map
@@ -102,6 +126,25 @@ class MapServer {
   bool viewChanged_ = false;
   SnapshotBox snapshots_;
   std::unique_ptr<HttpView> http_;
+
+  std::uint8_t role_ = wire::kPrimary;
+  std::uint64_t term_ = 0;
+  std::uint64_t replyStrength_ = 0;  // of replyWriter_
+  std::string following_;            // a standby's primary
+  struct Peer {
+    wire::ServerStateMsg state;
+    bool alive = true;
+    std::chrono::steady_clock::time_point seen;
+  };
+  std::map<std::string, Peer> peers_;
+  std::unordered_map<dds_instance_handle_t, std::string> peerHandles_;
+  dds::Entity serverStateWriter_, serverStateReader_, logWriter_, logReader_, catchUpWriter_,
+      catchUpReader_, serverStatesReady_, logReady_, catchUpReady_;
+  std::map<std::uint64_t, wire::LogEntryMsg> pendingLog_;  // received, not yet applied
+  bool catchingUp_ = false;
+  std::chrono::steady_clock::time_point catchUpSent_, behindSince_, listenUntil_, lastAnnounce_;
+  std::deque<Pending> held_;  // requests seen while not primary, served on taking over
+  std::uint64_t applied_ = 0, mismatches_ = 0;
 };
 
 }  // namespace fabmap

@@ -22,6 +22,8 @@
 //   http: {enabled: true, address: 127.0.0.1, port: 8080, token_file: token,
 //          max_connections: 4, max_queued: 32, rate_per_second: 50, burst: 100, recent: 50}
 //                              # the read-only web view (http_view.hpp); off without `http`
+//   replication: {role: auto, priority: 0, lease_ms: 1000}
+//                              # a primary and hot standbys (replication.hpp); off without it
 // Every key is optional but `database`; absent filter keys keep the model's values. An
 // unknown key, a value of the wrong type or out of range is an Error naming the file and key.
 
@@ -35,6 +37,7 @@
 #include "fabmap/http_view.hpp"
 #include "fabmap/model_io.hpp"
 #include "fabmap/place_store.hpp"
+#include "fabmap/replication.hpp"
 
 namespace fabmap {
 
@@ -60,6 +63,7 @@ struct ServerConfig {
   unsigned threads = 0;
   ParameterOverrides parameters;
   HttpOptions http;  // off unless the file has an `http` section
+  ReplicationOptions replication;  // off unless the file has a `replication` section
 };
 
 // Relative paths in the file are taken relative to the file's folder.

@@ -47,6 +47,13 @@ std::unique_ptr<PlaceStore> openOrCreateStore(const std::filesystem::path& folde
 // (a map built without faults from the same observations must be the stored one).
 CheckReport replayStore(const PlaceStore& store, const ModelParameters& parameters);
 
+// The replication log (server/include/fabmap/replication.hpp) is the map-changing
+// observations in the order they were applied; entry k is the observation with index k.
+// Two logs are equal up to entry k when their digests of entry k are: the digest chains each
+// entry's robot, sequence, words, decision and place onto the digest of the one before.
+std::uint64_t entryHash(const StoredObservation& o);
+std::uint64_t chainDigest(std::uint64_t previous, std::uint64_t entryHash);
+
 class PersistentMap {
  public:
   // The filter uses `parameters` (usually the stored model's, with overrides applied).
@@ -77,6 +84,13 @@ class PersistentMap {
   // The last stored sequence number of `robot`, if it has stored any.
   std::optional<std::uint64_t> lastSequence(const std::string& robot) const;
 
+  // The replication log: its length, the digest through entry `index` (< logSize()), the
+  // digest of the whole log (0 when empty), and entry `index` as stored.
+  std::uint64_t logSize() const { return log_.size(); }
+  std::uint64_t logDigest(std::uint64_t index) const { return log_.at(index).digest; }
+  std::uint64_t lastDigest() const { return log_.empty() ? 0 : log_.back().digest; }
+  StoredObservation logEntry(std::uint64_t index) const;
+
  private:
   struct RobotProgress {
     std::uint64_t lastSequence = 0;
@@ -96,6 +110,14 @@ class PersistentMap {
   std::vector<std::uint64_t> placeCreatedNs_;
   std::unordered_map<std::string, RobotProgress> robots_;
   std::uint64_t observations_ = 0;  // map-changing observations stored
+  struct LogPosition {
+    std::uint32_t robot;  // in logRobots_
+    std::uint64_t sequence, digest;
+  };
+  std::vector<LogPosition> log_;
+  std::vector<std::string> logRobots_;
+  std::unordered_map<std::string, std::uint32_t> logRobotIds_;
+  void appendLog(const StoredObservation& o);
   // Set when a commit failed and the map could not be reloaded: memory may hold what the
   // database does not, so every later call refuses until the map is opened again.
   std::string failed_;

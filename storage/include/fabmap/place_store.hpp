@@ -133,6 +133,7 @@ struct StoreStats {
   std::uint64_t placeObservations = 0;  // sum of m
   std::size_t fileBytes = 0, usedBytes = 0;
   std::size_t transactionId = 0;
+  std::uint64_t term = 0;  // replication: the newest term the server served or followed
 };
 
 struct RecordCounts {
@@ -181,6 +182,12 @@ class PlaceStore {
   // Makes every commit so far durable (Batched mode; a no-op cost in Synced mode).
   void sync();
 
+  // Replication (server/include/fabmap/replication.hpp): the newest term this database's
+  // server served or followed, 0 for one never replicated. setTerm commits (synced) before
+  // it returns, so a restarted server never serves an old term again; it refuses to go back.
+  std::uint64_t term() const;
+  void setTerm(std::uint64_t term);
+
   std::optional<StoredObservation> findObservation(const std::string& robot,
                                                    std::uint64_t sequence) const;
   std::optional<StoredRobot> findRobot(const std::string& robot) const;
@@ -217,6 +224,7 @@ class PlaceStore {
   void visitRobots(const lmdb::Txn& txn,
                    const std::function<void(const StoredRobot&)>& visit) const;
   void startFlusher();
+  std::uint64_t readTerm(const lmdb::Txn& txn) const;
 
   std::filesystem::path path_;
   StoreOptions options_;
