@@ -77,6 +77,9 @@ target_compile_definitions(test_web_view PRIVATE FABMAP_ARTIFACTS="${CMAKE_BINAR
 # Soak and kill: four robots at 10 Hz, the server killed with SIGKILL at random moments.
 add_service_test(test_soak 600)
 
+# Failover: a primary and a hot standby, the primary SIGKILLed 20 times under four robots.
+add_service_test(test_failover 900)
+
 # 10% random packet loss on a loopback of the test's own network namespace (root).
 add_test(NAME service.packet_loss
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/packet_loss.sh $<TARGET_FILE:fabmap>

@@ -33,6 +33,10 @@ class ServerProcess {
       ::_exit(127);
     }
   }
+  // Sends `signal` without waiting (SIGSTOP, SIGCONT).
+  void signal(int signal) {
+    if (pid_ > 0) ::kill(pid_, signal);
+  }
   // Sends `signal` and waits for the process: its wait status, or -1 when none was running.
   int stop(int signal) {
     if (pid_ <= 0) return -1;
