@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Packet loss: inside a network namespace this test makes (unshare -n: a loopback of its
 # own, nothing else), 10% of the UDP packets on loopback are dropped at random, and a robot
-# streams to the real server over Cyclone DDS. Every request must still complete (DDS
-# retransmits, the client resends), with the same decisions as without loss; the round
-# trips with and without loss are reported.
+# streams to the real server over Cyclone DDS, with a hot standby replicating it. Every
+# request must still complete (DDS retransmits, the client resends), with the same decisions
+# as without loss, and the standby must end with the primary's map (fabmap db diff); the
+# round trips with and without loss are reported.
 # The loss is tc netem ("loss 10%") where the kernel has it, else an nftables rule dropping
 # each packet with probability 1/10 (numgen random): the same loss model. Needs root.
 # Usage: packet_loss.sh FABMAP WORKDIR DOMAIN [OBSERVATIONS]
@@ -21,8 +22,8 @@ fi
 cd "$work"
 ip link set lo up
 export CYCLONEDDS_URI="file://$root/deploy/cyclonedds-loopback.xml"
-server_pid=
-trap '[ -n "$server_pid" ] && kill -9 "$server_pid" 2>/dev/null || true' EXIT
+server_pid= standby_pid=
+trap 'for p in $server_pid $standby_pid; do kill -9 "$p" 2>/dev/null || true; done' EXIT
 
 "$fabmap" --log-level warn simulate --vocab-size 300 --observations 300 \
   --words-per-observation 12 --seed 5 --out training.words
@@ -32,18 +33,37 @@ trap '[ -n "$server_pid" ] && kill -9 "$server_pid" 2>/dev/null || true' EXIT
   >route.words
 "$fabmap" --log-level warn train --words training.words --out model.fabmap
 
-run() {  # NAME: serve a fresh map, stream the route, stop
-  printf 'domain: %s\nmodel: model.fabmap\ndatabase: %s.db\n' "$domain" "$1" >"$1.yaml"
+observations() { "$fabmap" db stats "$1" --json | sed 's/.*, "observations": \([0-9]*\).*/\1/'; }
+run() {  # NAME: serve a fresh map with a standby, stream the route, stop
+  printf 'domain: %s\nname: %s\nmodel: model.fabmap\ndatabase: %s.db\n%s\n' "$domain" "$1" "$1" \
+    'replication: {role: primary, priority: 10}' >"$1.yaml"
+  printf 'domain: %s\nname: %s-standby\nmodel: model.fabmap\ndatabase: %s-standby.db\n%s\n' \
+    "$domain" "$1" "$1" 'replication: {role: standby, priority: 5}' >"$1-standby.yaml"
+  "$fabmap" --log-level warn serve --config "$1-standby.yaml" 2>"$1-standby.log" &
+  standby_pid=$!
   "$fabmap" --log-level warn serve --config "$1.yaml" 2>"$1-server.log" &
   server_pid=$!
   "$fabmap" --log-level info stream --robot robot --words route.words --domain "$domain" \
     --rate 20 --timeout-ms 500 --attempts 40 --out "$1.csv" --wait-ms 30000 2>"$1-client.log" ||
     fail "$1: the stream failed: $(tail -n 3 "$1-client.log")"
+  # The standby holds every entry once the log has crossed the lossy loopback.
+  for _ in $(seq 300); do
+    [ "$(observations "$1-standby.db")" -eq "$n" ] && break
+    sleep 0.1
+  done
+  kill -TERM "$standby_pid"  # first: stopping the primary first would make it take over
+  wait "$standby_pid" || fail "$1: the standby did not stop cleanly"
+  standby_pid=
   kill -TERM "$server_pid"
   wait "$server_pid" || fail "$1: the server did not stop cleanly"
   server_pid=
   [ "$(awk -F, 'NR > 1 && $3 == "ok"' "$1.csv" | wc -l)" -eq "$n" ] ||
     fail "$1: expected $n ok replies"
+  "$fabmap" db diff "$1.db" "$1-standby.db" >"$1-diff.txt" ||
+    fail "$1: the standby's map differs: $(cat "$1-diff.txt")"
+  if grep -q "taking over" "$1-standby.log"; then
+    fail "$1: the standby took over from a live primary: $(cat "$1-standby.log")"
+  fi
 }
 stats() {  # CSV -> "median p99 max" of round_trip_ms (column 11)
   awk -F, 'NR > 1 { print $11 }' "$1" | sort -g | awk '{ v[NR] = $1 }
@@ -91,3 +111,4 @@ echo "loss model: $how"
 echo "round trip without loss: median $cm ms, p99 $cp ms, max $cx ms; $(resends clean) resends"
 echo "round trip with 10% loss: median $lm ms, p99 $lp ms, max $lx ms; $(resends lossy) resends;" \
   "all $n requests completed, decisions identical"
+echo "standby: $(cat clean-diff.txt) without loss; $(cat lossy-diff.txt) with 10% loss"

@@ -19,7 +19,8 @@ trap cleanup EXIT
 fail() { echo "FAIL: $*" >&2; exit 1; }
 uri() { echo "file://$work/$1"; }
 
-bash "$root/deploy/security/make-fleet.sh" fleet --robots robot-1 --viewers viewer-1 \
+bash "$root/deploy/security/make-fleet.sh" fleet --servers server,standby --robots robot-1 \
+  --viewers viewer-1 \
   --domain "$domain-$((domain + 1))" --days 2 >/dev/null
 bash "$root/deploy/security/make-fleet.sh" rogue --robots robot-1 --domain "$domain" \
   --days 2 >/dev/null
@@ -62,9 +63,10 @@ start_capture() {  # FILE DOMAIN: Cyclone's ports of the domain, on loopback onl
 }
 stop_capture() { sleep 0.5; kill -INT "$capture_pid"; wait "$capture_pid" 2>/dev/null || true; }
 
-serve() {  # CONFIG_URI DOMAIN DB
+serve() {  # CONFIG_URI DOMAIN DB [REPLICATION_YAML]
   printf 'domain: %s\nmodel: model.fabmap\ndatabase: %s\nstatus_period_ms: 200\n' "$2" "$3" \
     >"$3.yaml"
+  [ $# -lt 4 ] || printf '%s\n' "$4" >>"$3.yaml"
   CYCLONEDDS_URI=$1 "$fabmap" --log-level warn serve --config "$3.yaml" 2>"$3.log" &
   server_pid=$!
   pids+=("$server_pid")
@@ -78,8 +80,14 @@ stream() {  # CONFIG_URI ROBOT OUT [args...]
 ok_replies() { awk -F, 'NR > 1 && $3 == "ok"' "$1" | wc -l; }
 median_ms() { awk -F, 'NR > 1 { print $11 }' "$1" | sort -g | awk '{ v[NR] = $1 } END { print v[int((NR + 1) / 2)] }'; }
 
-# --- secured server; the robot builds the map while the traffic is captured -----------------
-serve "$(uri fleet/cyclonedds-server.xml)" "$domain" secure.db
+# --- secured primary and standby; the robot builds the map while the traffic is captured ----
+serve "$(uri fleet/cyclonedds-standby.xml)" "$domain" standby.db \
+  'name: standby
+replication: {role: standby, priority: 5}'
+standby_pid=$server_pid
+serve "$(uri fleet/cyclonedds-server.xml)" "$domain" secure.db \
+  'name: server
+replication: {role: primary, priority: 10}'
 [ $capture -eq 1 ] && start_capture secure.pcap "$domain"
 CYCLONEDDS_URI=$plain "$probe" "$domain" 12 >probe-plain.txt 2>probe-plain.err &
 probe_plain=$!
@@ -96,6 +104,10 @@ stream "$(uri fleet/cyclonedds-robot-1.xml)" robot-1 robot.csv --wait-ms 20000
 n=$(ok_replies robot.csv)
 [ "$n" -eq 20 ] || fail "robot-1 got $n ok replies of 20"
 wait $probe_plain $probe_rogue $probe_viewer
+# The replication log is the servers' own: a robot's certificate cannot write it.
+CYCLONEDDS_URI=$(uri fleet/cyclonedds-robot-1.xml) "$probe" "$domain" write-log >probe-log.txt
+grep -q '^log refused: .*not allowed by DDS Security' probe-log.txt ||
+  fail "robot-1 could write the replication log: $(cat probe-log.txt)"
 echo "passive readers while robot-1 streamed: plain [$(cat probe-plain.txt)]," \
   "rogue CA [$(cat probe-rogue.txt)], viewer-1 [$(cat probe-viewer.txt)]"
 grep -q '^replies 0 vocabulary 0 status 0$' probe-plain.txt ||
@@ -129,14 +141,20 @@ for who in plain rogue forged; do
     fail "$who participant: unexpected error: $(cat intruder-$who.err)"
 done
 
+# The standby first (stopping the primary first would make it take over).
+kill -TERM "$standby_pid"
+wait "$standby_pid" || fail "the secured standby did not stop cleanly: $(cat standby.db.log)"
 kill -TERM "$server_pid"
 wait "$server_pid" || fail "the secured server did not stop cleanly: $(cat secure.db.log)"
+"$fabmap" db diff secure.db standby.db >diff.txt ||
+  fail "the standby's map differs from the primary's: $(cat diff.txt)"
 places=$("$fabmap" db stats secure.db --json | sed 's/.*"places": \([0-9]*\).*/\1/')
 robots=$("$fabmap" db stats secure.db --json | sed 's/.*"robots": \([0-9]*\).*/\1/')
 stored=$("$fabmap" db stats secure.db --json | sed 's/.*, "observations": \([0-9]*\).*/\1/')
 [ "$robots" -eq 1 ] || fail "the map has $robots robots, only robot-1 may add (viewer, intruders)"
 [ "$stored" -eq 20 ] || fail "the map holds $stored observations, robot-1 sent 20"
-echo "secured map: $places places, $robots robot (robot-1); viewer answered 20 localize-only" \
+echo "secured map: $places places, $robots robot (robot-1), the same in the secured standby" \
+  "($(cat diff.txt)); robot-1 refused the replication log; viewer answered 20 localize-only" \
   "queries and was refused map changes; plain, rogue-CA and self-permitted participants" \
   "found no server"
 

@@ -2,11 +2,14 @@
 // says (no security, a rogue CA, a valid identity) and counts what it can read of the
 // service for a while. Prints "replies R vocabulary V status S".
 // Usage: security_probe DOMAIN SECONDS
+//        security_probe DOMAIN write-log: tries to write on the servers' replication log;
+//        prints "log refused: <reason>" or "log written" (exit status 0 either way)
 
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <exception>
+#include <string>
 #include <thread>
 
 #include "fabmap/dds.hpp"
@@ -20,6 +23,19 @@ int main(int argc, char** argv) {
   try {
     using namespace fabmap;
     dds::Endpoints endpoints(std::atoi(argv[1]), "fabmap");
+    if (std::string(argv[2]) == "write-log") {
+      try {
+        dds::Entity log = endpoints.makeWriter(dds::TopicKind::Log);
+        wire::LogEntryMsg forged;
+        forged.server = "intruder";
+        forged.index = 0;
+        wire::write(log.get(), forged);
+        std::printf("log written\n");
+      } catch (const dds::DdsError& e) {
+        std::printf("log refused: %s\n", e.what());
+      }
+      return 0;
+    }
     dds::Entity replies = endpoints.makeReader(dds::TopicKind::Reply);
     dds::Entity vocabulary = endpoints.makeReader(dds::TopicKind::Vocabulary);
     dds::Entity status = endpoints.makeReader(dds::TopicKind::Status);

@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
 # make-fleet.sh - DDS Security (OMG DDS-Security 1.1, Cyclone DDS 0.10 builtin plugins) for a
-# fabmap fleet: one map server, map-building robots and localize-only viewers.
+# fabmap fleet: map servers (a primary and hot standbys), map-building robots and
+# localize-only viewers.
 #
 # Usage:
-#   deploy/security/make-fleet.sh OUTDIR [--robots robot-1,robot-2,...] [--viewers viewer-1,...]
+#   deploy/security/make-fleet.sh OUTDIR [--servers server,...] [--robots robot-1,robot-2,...]
+#                                 [--viewers viewer-1,...]
 #                                 [--domain N | --domain MIN-MAX] [--partition P] [--days N]
 #                                 [--org O] [--force | --reuse-ca]
 #
+#   --servers   map servers (default: server); only they may use the replication topics
 #   --robots    map-building robots (default: robot-1)
 #   --viewers   localize-only clients (default: none)
 #   --domain    DDS domain id, or an inclusive range such as 60-69 (default 0); written into
@@ -30,12 +33,14 @@
 #       no unauthenticated participants, join access control, discovery/liveliness/RTPS
 #       messages encrypted; topics "fabmap_*": discovery/liveliness protection, read and
 #       write access control, metadata and data encrypted. Any other topic is refused.
-#   for each participant NAME (server, each robot, each viewer):
+#   for each participant NAME (each server, each robot, each viewer):
 #     identity_NAME.pem, identity_NAME_key.pem  certificate "CN=NAME,O=<org>" from the identity CA
 #     permissions_NAME.xml, permissions_NAME.p7s  what NAME may publish and subscribe, in the
 #                                               partition, on the domain(s); default DENY:
 #       server: publishes fabmap_reply, fabmap_vocabulary, fabmap_status;
-#               subscribes fabmap_observation, fabmap_localize
+#               subscribes fabmap_observation, fabmap_localize;
+#               publishes and subscribes the replication topics fabmap_server, fabmap_log,
+#               fabmap_catchup (a robot's or viewer's certificate cannot even create them)
 #       robot:  publishes fabmap_observation, fabmap_localize;
 #               subscribes fabmap_reply, fabmap_vocabulary, fabmap_status
 #       viewer: publishes fabmap_localize;
@@ -75,11 +80,12 @@ usage() { sed -n '2,23p' "$0" | sed 's/^# \{0,1\}//'; exit "${1:-0}"; }
 
 PLUGIN_DIR=${FABMAP_DDS_SECURITY_PLUGIN_DIR:-/usr/lib/x86_64-linux-gnu/libddsc0debian}
 
-outdir="" robots="robot-1" viewers="" domain="0" partition="fabmap" days="365"
+outdir="" servers="server" robots="robot-1" viewers="" domain="0" partition="fabmap" days="365"
 org="fabmap fleet" mode="new"
 while (($#)); do
   case "$1" in
     -h|--help) usage 0 ;;
+    --servers) servers=${2?--servers needs a value}; shift 2 ;;
     --robots) robots=${2?--robots needs a value}; shift 2 ;;
     --viewers) viewers=${2?--viewers needs a value}; shift 2 ;;
     --domain) domain=${2?--domain needs a value}; shift 2 ;;
@@ -113,9 +119,17 @@ fi
 [[ $org =~ ^[A-Za-z0-9._\ -]+$ && $org != " "* && $org != *" " ]] ||
   die "--org must match [A-Za-z0-9._ -]+ without leading/trailing blanks"
 
+IFS=, read -r -a server_list <<<"$servers"
 IFS=, read -r -a robot_list <<<"$robots"
 IFS=, read -r -a viewer_list <<<"$viewers"
-declare -A role=([server]=server)
+declare -A role=()
+for n in "${server_list[@]}"; do
+  [[ -n $n ]] || continue
+  [[ $n =~ ^[A-Za-z0-9._-]+$ ]] || die "participant name '$n' must match [A-Za-z0-9._-]+"
+  [[ -z ${role[$n]:-} ]] || die "participant name '$n' given twice"
+  role[$n]=server
+done
+((${#role[@]} > 0)) || die "--servers needs at least one name"
 for n in "${robot_list[@]}"; do
   [[ -n $n ]] || continue
   [[ $n =~ ^[A-Za-z0-9._-]+$ ]] || die "participant name '$n' must match [A-Za-z0-9._-]+"
@@ -128,8 +142,8 @@ for n in "${viewer_list[@]}"; do
   [[ -z ${role[$n]:-} ]] || die "participant name '$n' given twice"
   role[$n]=viewer
 done
-names=(server)
-for n in "${robot_list[@]}" "${viewer_list[@]}"; do
+names=()
+for n in "${server_list[@]}" "${robot_list[@]}" "${viewer_list[@]}"; do
   if [[ -n $n ]]; then names+=("$n"); fi
 done
 
@@ -261,8 +275,9 @@ for n in "${names[@]}"; do
   subject=${subject#subject=}
 
   case ${role[$n]} in
-    server) pub=(fabmap_reply fabmap_vocabulary fabmap_status)
-            sub=(fabmap_observation fabmap_localize) ;;
+    server) pub=(fabmap_reply fabmap_vocabulary fabmap_status fabmap_server fabmap_log
+                 fabmap_catchup)
+            sub=(fabmap_observation fabmap_localize fabmap_server fabmap_log fabmap_catchup) ;;
     robot)  pub=(fabmap_observation fabmap_localize)
             sub=(fabmap_reply fabmap_vocabulary fabmap_status) ;;
     viewer) pub=(fabmap_localize)
@@ -337,7 +352,6 @@ EOF
 done
 
 echo "fleet in $outdir: domain $domain, partition '$partition', valid until $not_after"
-echo "  server: export CYCLONEDDS_URI=file://$outdir/cyclonedds-server.xml"
-for n in "${names[@]:1}"; do
+for n in "${names[@]}"; do
   echo "  ${role[$n]} $n: export CYCLONEDDS_URI=file://$outdir/cyclonedds-$n.xml"
 done
