@@ -49,3 +49,10 @@ bailout:
 #   rate_per_second: 50     # per client address (token bucket of `burst`); beyond, 429
 #   burst: 100
 #   recent: 50              # replies kept for /api/recent and the page
+# A primary and hot standbys (docs/RELIABILITY.md, "Failover"); off without this section.
+# Give every server of the partition its own `name` and database.
+# replication:
+#   role: auto              # primary | standby | auto (primary/auto: may serve at start when no
+#                           # live primary is seen for a lease; standby: only takes over)
+#   priority: 0             # 0..1000: higher wins among servers of the same term and log
+#   lease_ms: 1000          # DDS liveliness lease: a standby takes over within about this

@@ -6,6 +6,7 @@
 
 #include "fabmap/lmdb.hpp"
 #include "fabmap/persistent_map.hpp"
+#include "fabmap/store_diff.hpp"
 #include "model.pb.h"
 #include "store.pb.h"
 #include "store_support.hpp"
@@ -93,6 +94,65 @@ TEST_P(StoreTest, ReopenedMapAnswersLikeTheMapThatNeverClosed) {
 INSTANTIATE_TEST_SUITE_P(Methods, StoreTest,
                          ::testing::Values(LikelihoodMethod::Full, LikelihoodMethod::Bailout),
                          [](const auto& info) { return toString(info.param); });
+
+TEST(Store, TheReplicationLogSurvivesAReopenAndTwoReplicasCompareEqual) {
+  // Two maps fed the same observations in the same order hold the same log (digest by
+  // digest), before and after a reopen, and diffStores finds them equal; one more
+  // observation in one of them is a difference it names, and the digests part there.
+  const StoreWorld world = storeWorld(7);
+  const auto dbA = freshFolder("log-a"), dbB = freshFolder("log-b");
+  std::vector<std::uint64_t> digests;
+  {
+    auto a = openMap(dbA, world.model);
+    auto b = openMap(dbB, world.model);
+    feed(world, 0, 30, [&](int robot, std::uint64_t s, const Observation& z) {
+      a->process(kRobots[robot], s, z, Association::LoopClosure);
+      b->process(kRobots[robot], s, z, Association::LoopClosure);
+      ASSERT_EQ(a->lastDigest(), b->lastDigest());
+      digests.push_back(a->lastDigest());
+    });
+    EXPECT_EQ(a->logSize(), 60u);
+    const StoredObservation e = a->logEntry(17);
+    EXPECT_EQ(e.index, 17u);
+    EXPECT_EQ(chainDigest(a->logDigest(16), entryHash(e)), a->logDigest(17));
+  }
+  {
+    auto a = openMap(dbA, world.model);
+    ASSERT_EQ(a->logSize(), digests.size());
+    for (std::size_t i = 0; i < digests.size(); ++i) ASSERT_EQ(a->logDigest(i), digests[i]) << i;
+    const StoreDiff same = diffStores(a->store(), *PlaceStore::open(dbB));
+    EXPECT_TRUE(same.equal()) << (same.differences.empty() ? "" : same.differences.front());
+    EXPECT_EQ(same.a.observations, 60u);
+    a->process("gamma", 0, world.observation(0, 3), Association::LoopClosure);
+    EXPECT_NE(a->lastDigest(), digests.back());
+    const StoreDiff differ = diffStores(a->store(), *PlaceStore::open(dbB));
+    EXPECT_FALSE(differ.equal());
+    bool named = false;
+    for (const auto& d : differ.differences)
+      named |= d.find("observation (robot 'gamma', sequence 0): only in the first") !=
+               std::string::npos;
+    EXPECT_TRUE(named);
+  }
+  std::filesystem::remove_all(dbA);
+  std::filesystem::remove_all(dbB);
+}
+
+TEST(Store, TheTermIsKeptAndNeverGoesBack) {
+  const StoreWorld world = storeWorld(7);
+  const auto db = freshFolder("term");
+  {
+    auto store = PlaceStore::create(db, world.model);
+    EXPECT_EQ(store->term(), 0u);
+    store->setTerm(3);
+    store->setTerm(3);
+    EXPECT_THROW(store->setTerm(2), StoreError);
+  }
+  auto store = PlaceStore::open(db);
+  EXPECT_EQ(store->term(), 3u);
+  EXPECT_EQ(store->stats().term, 3u);
+  EXPECT_TRUE(store->check().ok());
+  std::filesystem::remove_all(db);
+}
 
 TEST(Store, RepeatedSequenceReturnsTheStoredAnswerAndChangesNothing) {
   const StoreWorld world = storeWorld();

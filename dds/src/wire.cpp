@@ -222,7 +222,7 @@ void write(dds_entity_t writer, const LogEntryMsg& m) {
   s.kind = m.kind;
   s.index = m.index;
   s.digest = m.digest;
-  s.observation = toSample(m.observation);
+  s.request = toSample(m.observation);
   s.decision = m.decision;
   s.place = m.place;
   writeSample(writer, &s, "log entry");
@@ -248,7 +248,7 @@ std::vector<LogEntryMsg> takeLogEntries(dds_entity_t reader) {
     m.kind = s.kind;
     m.index = s.index;
     m.digest = s.digest;
-    m.observation = fromSample(s.observation);
+    m.observation = fromSample(s.request);
     m.decision = s.decision;
     m.place = s.place;
     out.push_back(std::move(m));
