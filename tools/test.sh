@@ -27,4 +27,4 @@ export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 # eval.rtabmap_samples is the same engine path as store.real_sequence_roundtrip on the same
 # images; the soak runs shorter (its figures come from the release build).
 cd "$sanitize"
-FABMAP_SOAK_SECONDS=20 ctest --output-on-failure --timeout 900 -E '^eval\.rtabmap_samples$' "$@"
+FABMAP_SOAK_SECONDS=20 FABMAP_FAILOVER_KILLS=8 ctest --output-on-failure --timeout 900 -E '^eval\.rtabmap_samples$' "$@"
