@@ -69,8 +69,7 @@ class ServerWatch {
         primary = &s;
     if (primary == nullptr) return std::nullopt;
     for (const auto& [name, s] : seen)
-      if (s.alive && s.state.role == wire::kStandby &&
-          s.state.following == primary->state.server &&
+      if (s.alive && s.state.role == wire::kStandby && s.state.following == primary->state.server &&
           s.state.logIndex + 8 >= primary->state.logIndex)
         return primary->state.server;
     return std::nullopt;
@@ -179,7 +178,8 @@ TEST(FailoverTest, KilledPrimariesLoseAndDuplicateNothing) {
     servers.at(*primary)->start();
   }
   // Both settled again, a little more traffic, then the robots stop.
-  EXPECT_TRUE(waitFor([&] { return watch.settledPrimary().has_value(); }, std::chrono::seconds(60)));
+  EXPECT_TRUE(
+      waitFor([&] { return watch.settledPrimary().has_value(); }, std::chrono::seconds(60)));
   std::this_thread::sleep_for(std::chrono::seconds(1));
   stopRobots = true;
   for (auto& t : robots) t.join();
@@ -347,9 +347,8 @@ TEST(FailoverTest, AStalePrimaryThatComesBackYields) {
   a.start();
   ServerWatch watch(kDomain);
   std::map<std::string, ServerWatch::Seen> seen;
-  ASSERT_TRUE(waitFor(
-      [&] { return (seen = watch.poll())["a"].state.role == wire::kPrimary; },
-      std::chrono::seconds(60)));
+  ASSERT_TRUE(waitFor([&] { return (seen = watch.poll())["a"].state.role == wire::kPrimary; },
+                      std::chrono::seconds(60)));
   b.start();
   ASSERT_TRUE(waitFor([&] { return watch.settledPrimary() == std::optional<std::string>("a"); },
                       std::chrono::seconds(60)));
@@ -378,7 +377,8 @@ TEST(FailoverTest, AStalePrimaryThatComesBackYields) {
   EXPECT_EQ(seen["a"].state.following, "b");
   EXPECT_EQ(a.stop(SIGTERM), 0);
   EXPECT_EQ(b.stop(SIGTERM), 0);
-  const StoreDiff diff = diffStores(*PlaceStore::open(dir / "a.db"), *PlaceStore::open(dir / "b.db"));
+  const StoreDiff diff =
+      diffStores(*PlaceStore::open(dir / "a.db"), *PlaceStore::open(dir / "b.db"));
   for (const auto& d : diff.differences) ADD_FAILURE() << "db diff: " << d;
   EXPECT_EQ(diff.a.observations, 60u);
   std::filesystem::remove_all(dir);

@@ -129,8 +129,8 @@ TEST(Store, TheReplicationLogSurvivesAReopenAndTwoReplicasCompareEqual) {
     EXPECT_FALSE(differ.equal());
     bool named = false;
     for (const auto& d : differ.differences)
-      named |= d.find("observation (robot 'gamma', sequence 0): only in the first") !=
-               std::string::npos;
+      named |=
+          d.find("observation (robot 'gamma', sequence 0): only in the first") != std::string::npos;
     EXPECT_TRUE(named);
   }
   std::filesystem::remove_all(dbA);

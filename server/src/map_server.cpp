@@ -252,7 +252,6 @@ LocalizationTrack* MapServer::trackFor(const std::string& robot, std::uint64_t s
 void MapServer::reply(wire::ReplyMsg r, Clock::time_point received, bool changesMap) {
   r.serverMs = std::chrono::duration<double, std::milli>(Clock::now() - received).count();
   try {
-    if (replyWriter_.get() <= 0) return;  // no longer primary: the new one answers the resend
     wire::write(replyWriter_.get(), r);
   } catch (const dds::DdsError& e) {
     spdlog::warn("reply to robot '{}' sequence {} not sent: {}", r.robot, r.sequence, e.what());
@@ -363,13 +362,22 @@ void MapServer::run(const std::atomic<bool>& stop) {
         if (role_ == wire::kPrimary) {
           enqueue(std::move(request), topic);
         } else {
-          held_.push_back({std::move(request), topic, Clock::now()});
+          hold({std::move(request), topic, Clock::now()});
         }
       }
     };
     take(requestReader_.get(), dds::TopicKind::Observation);
     if (localizeReader_.get() > 0) take(localizeReader_.get(), dds::TopicKind::Localize);
-    if (replicating()) replicationStep();
+    if (replicating()) {
+      try {
+        replicationStep();
+      } catch (const std::exception& e) {
+        // What a peer sends or a failed write must not stop the server: the next round retries.
+        // Without a map (a rebuild that could not reopen one) there is nothing to serve.
+        if (!map_) throw;
+        spdlog::error("replication: {}", e.what());
+      }
+    }
     if (role_ == wire::kPrimary) serveRound();
     if (Clock::now() - lastStatus_ >= config_.statusPeriod) publishStatus();
     // A snapshot at most every 100 ms while replies go out, every second when idle (uptime).

@@ -74,16 +74,30 @@ wire::LogEntryMsg entryOf(const StoredObservation& o, std::uint64_t modelId) {
 
 }  // namespace
 
+namespace {
+
+constexpr std::size_t kMaxPendingEntries = 65536;             // ahead of the applied log
+constexpr std::size_t kMaxHeldBytes = std::size_t{64} << 20;  // requests held by a standby
+
+std::size_t bytesOf(const wire::ObservationMsg& m) {
+  return sizeof m + m.robot.size() + m.words.size() * sizeof(std::uint32_t) +
+         m.features.size() * sizeof(wire::FeatureMsg);
+}
+
+}  // namespace
+
 void MapServer::startReplication() {
   const ReplicationOptions& o = config_.replication;
   serverStateWriter_ = endpoints_.makeWriter(dds::TopicKind::ServerState, [&](dds_qos_t* q) {
     dds_qset_liveliness(q, DDS_LIVELINESS_AUTOMATIC, DDS_MSECS(o.lease.count()));
   });
-  serverStateReader_ = endpoints_.makeReader(dds::TopicKind::ServerState);
+  // A server's own states, entries and requests are not for itself.
+  auto notLocal = [](dds_qos_t* q) { dds_qset_ignorelocal(q, DDS_IGNORELOCAL_PARTICIPANT); };
+  serverStateReader_ = endpoints_.makeReader(dds::TopicKind::ServerState, notLocal);
   logWriter_ = endpoints_.makeWriter(dds::TopicKind::Log);
-  logReader_ = endpoints_.makeReader(dds::TopicKind::Log);
+  logReader_ = endpoints_.makeReader(dds::TopicKind::Log, notLocal);
   catchUpWriter_ = endpoints_.makeWriter(dds::TopicKind::CatchUp);
-  catchUpReader_ = endpoints_.makeReader(dds::TopicKind::CatchUp);
+  catchUpReader_ = endpoints_.makeReader(dds::TopicKind::CatchUp, notLocal);
   auto attach = [&](dds::Entity& condition, const dds::Entity& reader, dds_attach_t id) {
     condition = dds::Entity(
         dds::check(dds_create_readcondition(reader.get(), DDS_ANY_STATE), "read condition"));
@@ -113,6 +127,15 @@ void MapServer::makeReplyWriter(std::uint64_t strength) {
   replyStrength_ = strength;
 }
 
+void MapServer::hold(Pending request) {
+  heldBytes_ += bytesOf(request.request);
+  held_.push_back(std::move(request));
+  while (!held_.empty() && (heldBytes_ > kMaxHeldBytes || held_.size() > 4096)) {
+    heldBytes_ -= bytesOf(held_.front().request);
+    held_.pop_front();
+  }
+}
+
 void MapServer::announce() {
   wire::ServerStateMsg s;
   s.server = config_.name;
@@ -133,6 +156,7 @@ void MapServer::announce() {
 
 void MapServer::takeServerStates() {
   const auto now = Clock::now();
+  const auto lease = config_.replication.lease;
   for (auto& sample : wire::takeServerStates(serverStateReader_.get())) {
     std::string name = sample.state.server;
     if (sample.valid) {
@@ -150,12 +174,22 @@ void MapServer::takeServerStates() {
       spdlog::info("replication: server '{}' ({}) is gone", name, wire::roleName(peer.state.role));
     peer.alive = sample.alive;
   }
-  // Silence for two leases counts as gone, whatever DDS liveliness says (a hung process).
-  for (auto& [name, peer] : peers_)
-    if (peer.alive && now - peer.seen > 2 * config_.replication.lease) {
-      spdlog::info("replication: nothing from server '{}' for two leases: taken as gone", name);
+  // Silence for two leases counts as gone, whatever DDS liveliness says (a hung process);
+  // after ten, the server is forgotten.
+  for (auto it = peers_.begin(); it != peers_.end();) {
+    Peer& peer = it->second;
+    if (peer.alive && now - peer.seen > 2 * lease) {
+      spdlog::info("replication: nothing from server '{}' for two leases: taken as gone",
+                   it->first);
       peer.alive = false;
     }
+    if (!peer.alive && now - peer.seen > 10 * lease) {
+      std::erase_if(peerHandles_, [&](const auto& h) { return h.second == it->first; });
+      it = peers_.erase(it);
+    } else {
+      ++it;
+    }
+  }
 }
 
 const wire::ServerStateMsg* MapServer::bestPeer(std::uint8_t role) const {
@@ -163,6 +197,8 @@ const wire::ServerStateMsg* MapServer::bestPeer(std::uint8_t role) const {
   for (const auto& [name, peer] : peers_) {
     if (!peer.alive || peer.state.role != role || peer.state.vocabularyId != vocabularyId_)
       continue;
+    // A primary of an older term than this server's is stale: never followed.
+    if (role == wire::kPrimary && peer.state.term < term_) continue;
     if (best == nullptr ||
         (role == wire::kPrimary ? primaryRank(peer.state) > primaryRank(*best)
                                 : electionRank(peer.state) > electionRank(*best)))
@@ -186,36 +222,80 @@ void MapServer::replicationStep() {
   me.term = term_;
   me.priority = config_.replication.priority;
   me.logIndex = map_->logSize();
-  const wire::ServerStateMsg* primary = bestPeer(wire::kPrimary);
   if (role_ == wire::kPrimary) {
-    if (primary != nullptr && primaryRank(*primary) > primaryRank(me)) {
+    wire::takeLogEntries(logReader_.get());  // a primary follows no log
+    const wire::ServerStateMsg* rival = bestPeer(wire::kPrimary);
+    std::uint64_t newer = 0;
+    for (const auto& [name, peer] : peers_)
+      if (peer.alive && peer.state.vocabularyId == vocabularyId_)
+        newer = std::max(newer, peer.state.term);
+    if (rival != nullptr && primaryRank(*rival) > primaryRank(me)) {
       spdlog::warn(
           "replication: server '{}' is primary under term {} (this one: term {}): stopping "
           "answering and rejoining as its standby",
-          primary->server, primary->term, term_);
-      becomeStandby(primary->server);
+          rival->server, rival->term, term_);
+      becomeStandby(rival->server);
+    } else if (newer > term_) {
+      spdlog::warn("replication: a server has seen term {} (this primary's: {}): stepping down",
+                   newer, term_);
+      stepDown();
     } else {
       answerCatchUps();
     }
   } else {
-    while (!held_.empty() && (now - held_.front().received > 2 * lease || held_.size() > 4096))
+    wire::takeCatchUps(catchUpReader_.get());  // only a primary answers them
+    while (!held_.empty() && now - held_.front().received > 2 * lease) {
+      heldBytes_ -= bytesOf(held_.front().request);
       held_.pop_front();
+    }
+    // Ready for a takeover: the reply writer robots will read then.
+    if (replyStrength_ != newestTerm() + 1) makeReplyWriter(newestTerm() + 1);
+    const wire::ServerStateMsg* primary = bestPeer(wire::kPrimary);
     if (primary != nullptr) {
+      primaryLostAt_ = {};
       if (role_ != wire::kStandby || following_ != primary->server) becomeStandby(primary->server);
       followLog();
     } else if (role_ == wire::kStandby && !following_.empty()) {
-      // Our primary is gone: the best live standby takes over, with what it holds.
+      // Our primary is gone: the best live standby takes over, with what it holds. The others'
+      // states are compared once they announced after the loss (their logs as they ended).
       followLog();
       me.logIndex = map_->logSize();
-      const wire::ServerStateMsg* rival = bestPeer(wire::kStandby);
-      if (rival == nullptr || electionRank(me) > electionRank(*rival)) {
+      if (primaryLostAt_ == Clock::time_point{}) {
+        primaryLostAt_ = now;
+        announce();
+      }
+      // With other standbys, their states announced after the loss are waited for (a quarter
+      // lease, at most a lease); alone, this one takes over at once.
+      bool rivals = false, refreshed = true, best = true;
+      for (const auto& [name, peer] : peers_) {
+        if (!peer.alive || peer.state.role != wire::kStandby ||
+            peer.state.vocabularyId != vocabularyId_)
+          continue;
+        rivals = true;
+        refreshed &= peer.seen >= primaryLostAt_;
+        if (electionRank(peer.state) > electionRank(me)) best = false;
+      }
+      const auto waited = now - primaryLostAt_;
+      const bool fresh = !rivals || (waited >= lease / 4 && (refreshed || waited >= lease));
+      if (fresh && best && mismatches_ == 0) {
         spdlog::warn("replication: primary '{}' is gone; taking over with {} log entries",
                      following_, me.logIndex);
         becomePrimary();
       }
-    } else if (role_ == wire::kStarting && now >= listenUntil_) {
-      const wire::ServerStateMsg* rival = bestPeer(wire::kStarting);
-      if (rival == nullptr || electionRank(me) > electionRank(*rival)) becomePrimary();
+    } else {
+      wire::takeLogEntries(logReader_.get());  // no primary to follow yet
+    }
+    if (role_ == wire::kStarting && primary == nullptr && now >= listenUntil_) {
+      // The best of the servers starting, and of the standbys that would take over (they
+      // followed a primary), serves.
+      bool best = true;
+      for (const auto& [name, peer] : peers_) {
+        if (!peer.alive || peer.state.vocabularyId != vocabularyId_) continue;
+        const bool candidate = peer.state.role == wire::kStarting ||
+                               (peer.state.role == wire::kStandby && !peer.state.following.empty());
+        if (candidate && electionRank(peer.state) > electionRank(me)) best = false;
+      }
+      if (best) becomePrimary();
     }
   }
   if (now - lastAnnounce_ >= lease / 4) announce();
@@ -229,6 +309,7 @@ void MapServer::becomePrimary() {
   following_.clear();
   pendingLog_.clear();
   catchingUp_ = false;
+  primaryLostAt_ = {};
   if (replyStrength_ != term_) makeReplyWriter(term_);
   statusWriter_ = endpoints_.makeWriter(dds::TopicKind::Status);
   announce();
@@ -238,7 +319,18 @@ void MapServer::becomePrimary() {
       term_, map_->filter().places().size(), map_->logSize(), held_.size());
   for (auto& p : held_) enqueue(std::move(p.request), p.topic);
   held_.clear();
+  heldBytes_ = 0;
   publishStatus();
+}
+
+void MapServer::stepDown() {
+  role_ = wire::kStarting;
+  following_.clear();
+  statusWriter_.reset();
+  queues_.clear();
+  turn_.clear();
+  listenUntil_ = Clock::now() + config_.replication.lease;
+  announce();
 }
 
 void MapServer::becomeStandby(const std::string& primary) {
@@ -254,6 +346,7 @@ void MapServer::becomeStandby(const std::string& primary) {
   if (replyStrength_ != term_ + 1) makeReplyWriter(term_ + 1);
   pendingLog_.clear();
   catchingUp_ = false;
+  verified_ = false;
   spdlog::info("replication: standby of '{}' (term {}, its log {} entries, ours {})", primary,
                peer.state.term, peer.state.logIndex, map_->logSize());
   announce();
@@ -261,36 +354,55 @@ void MapServer::becomeStandby(const std::string& primary) {
 }
 
 void MapServer::followLog() {
+  bool diverged = false;
   for (auto& e : wire::takeLogEntries(logReader_.get())) {
     if (e.server != following_ || (!e.to.empty() && e.to != config_.name)) continue;
-    if (e.kind == wire::kLogDiverged) {
-      rebuildDatabase();
-      return;
+    if (!e.to.empty() && catchingUp_) {
+      // An answer to our request: the primary found our log a prefix of its own, or not.
+      if (e.kind == wire::kLogDiverged && e.index == catchUpFrom_) diverged = true;
+      if (e.kind == wire::kLogCaughtUp && e.index >= catchUpFrom_) {
+        verified_ = true;
+        catchingUp_ = false;
+      }
+      if (e.kind == wire::kLogEntry && e.index == catchUpFrom_) verified_ = true;
     }
-    if (e.index >= map_->logSize()) pendingLog_.emplace(e.index, std::move(e));
+    if (e.kind != wire::kLogEntry) continue;
+    const std::uint64_t have = map_->logSize();
+    if (e.index >= have && e.index < have + kMaxPendingEntries)
+      pendingLog_.emplace(e.index, std::move(e));
+  }
+  if (diverged) {
+    rebuildDatabase();
+    return;
   }
   while (!pendingLog_.empty() && pendingLog_.begin()->first <= map_->logSize()) {
     auto node = pendingLog_.extract(pendingLog_.begin());
     if (node.key() < map_->logSize()) continue;
     if (!applyEntry(node.mapped())) {
-      pendingLog_.insert(std::move(node));  // tried again next round
+      // Dropped: the catch-up from the database brings it again.
+      verified_ = false;
       break;
     }
   }
   const auto now = Clock::now();
-  const auto it = peers_.find(following_);
   const std::uint64_t have = map_->logSize();
-  const bool behind =
-      !pendingLog_.empty() || (it != peers_.end() && it->second.state.logIndex > have);
+  if (catchingUp_ && have >= catchUpEnd_) catchingUp_ = false;  // the batch is in: next one
   if (catchingUp_ && now - catchUpSent_ > 2 * config_.replication.lease) catchingUp_ = false;
-  if (!behind) {
-    behindSince_ = {};
-    catchingUp_ = false;
-    return;
+  const auto it = peers_.find(following_);
+  bool behind = !pendingLog_.empty();
+  if (it != peers_.end()) {
+    const wire::ServerStateMsg& p = it->second.state;
+    behind |= p.logIndex > have;
+    // The primary's announced log must be a prefix of ours where ours reaches it.
+    if (p.logIndex > 0 && p.logIndex <= have && map_->logDigest(p.logIndex - 1) != p.logDigest)
+      verified_ = false;
   }
-  if (behindSince_ == Clock::time_point{}) behindSince_ = now;
-  // Live entries in flight arrive within milliseconds; a gap that lasts is caught up.
-  if (!catchingUp_ && now - behindSince_ >= std::chrono::milliseconds(100)) requestCatchUp();
+  if (!behind) behindSince_ = {};
+  if (behind && behindSince_ == Clock::time_point{}) behindSince_ = now;
+  // Live entries in flight arrive within milliseconds; a gap that lasts is caught up, and a
+  // log not yet confirmed to be a prefix of the primary's is checked.
+  const bool gap = behind && now - behindSince_ >= std::chrono::milliseconds(100);
+  if (!catchingUp_ && (!verified_ || gap)) requestCatchUp();
 }
 
 bool MapServer::applyEntry(const wire::LogEntryMsg& e) {
@@ -313,12 +425,19 @@ bool MapServer::applyEntry(const wire::LogEntryMsg& e) {
   const StoredResult& r = a.observation.result;
   if (a.repeated || wireDecision(r.decision) != e.decision || r.place != e.place ||
       map_->lastDigest() != e.digest) {
-    ++mismatches_;
     spdlog::error(
         "replication: log entry {} (robot '{}', sequence {}) gives {} {}{} here, the primary's "
         "answer is decision {} place {}: the maps differ (same model and settings on both?)",
         e.index, m.robot, m.sequence, toString(r.decision), r.place,
         a.repeated ? " (already stored)" : "", static_cast<int>(e.decision), e.place);
+    if (rebuiltAfterMismatch_) {
+      // Rebuilt from the primary's log once already and still different: this server cannot
+      // replicate it (other filter settings?). It never takes over with such a map.
+      ++mismatches_;
+    } else {
+      mismatched_ = true;
+      verified_ = false;  // the catch-up finds the digests apart and has the map rebuilt
+    }
   }
   return true;
 }
@@ -338,13 +457,19 @@ void MapServer::requestCatchUp() {
     return;
   }
   catchingUp_ = true;
+  catchUpFrom_ = r.fromIndex;
+  catchUpEnd_ = r.fromIndex + r.count;
   catchUpSent_ = Clock::now();
   spdlog::debug("replication: asked '{}' for its log from entry {}", following_, r.fromIndex);
 }
 
 void MapServer::answerCatchUps() {
-  for (const auto& r : wire::takeCatchUps(catchUpReader_.get())) {
-    if (r.primary != config_.name) continue;
+  // One request per standby per round, the newest: a standby has one outstanding at a time,
+  // and a flood of requests costs one answer each round.
+  std::map<std::string, wire::CatchUpMsg> requests;
+  for (auto& r : wire::takeCatchUps(catchUpReader_.get()))
+    if (r.primary == config_.name) requests[r.standby] = std::move(r);
+  for (const auto& [standby, r] : requests) {
     const std::uint64_t have = map_->logSize();
     wire::LogEntryMsg head;
     head.server = config_.name;
@@ -371,6 +496,11 @@ void MapServer::answerCatchUps() {
         e.to = head.to;
         e.digest = map_->logDigest(i);
         wire::write(logWriter_.get(), e);
+      }
+      if (end == have) {
+        head.kind = wire::kLogCaughtUp;
+        head.index = end;
+        wire::write(logWriter_.get(), head);
       }
     } catch (const std::exception& e) {
       spdlog::error("replication: catch-up of standby '{}' from entry {} failed: {}", r.standby,
@@ -400,26 +530,45 @@ void MapServer::publishLog(const MapAnswer& answer, const wire::ObservationMsg& 
 void MapServer::rebuildDatabase() {
   namespace fs = std::filesystem;
   const fs::path folder = config_.database;
-  const fs::path aside = fs::path(folder.string() + ".diverged");
+  const fs::path fresh = fs::path(folder.string() + ".rebuilding");
+  const fs::path aside =
+      fs::path(fmt::format("{}.diverged-{}", folder.string(), unixNowNs() / 1000000000ull));
   spdlog::warn(
       "replication: this database ({} log entries) holds entries primary '{}' does not: it is "
       "set aside as '{}' and rebuilt from the primary's log",
       map_->logSize(), following_, aside.string());
+  if (mismatched_) rebuiltAfterMismatch_ = true;
+  mismatched_ = false;
   const Model model = map_->store().model();
   const ModelParameters parameters = map_->parameters();
+  // The new database is made beside the old one first: a failure here changes nothing.
+  fs::remove_all(fresh);
+  {
+    auto store = PlaceStore::create(fresh, model, config_.store);
+    store->setTerm(term_);
+    if (store->modelId() != vocabularyId_)
+      throw Error(fmt::format("rebuilt database '{}' has model {}, not {}", fresh.string(),
+                              formatModelId(store->modelId()), formatModelId(vocabularyId_)));
+  }
   map_.reset();
-  std::error_code ec;
-  fs::remove_all(aside, ec);
-  fs::rename(folder, aside);
-  auto store = PlaceStore::create(folder, model, config_.store);
-  store->setTerm(term_);
-  if (store->modelId() != vocabularyId_)
-    throw Error(fmt::format("rebuilt database '{}' has model {}, not {}", folder.string(),
-                            formatModelId(store->modelId()), formatModelId(vocabularyId_)));
-  map_ = std::make_unique<PersistentMap>(std::move(store), parameters, config_.topPlaces);
+  try {
+    fs::rename(folder, aside);
+    fs::rename(fresh, folder);
+  } catch (const fs::filesystem_error& e) {
+    if (!fs::exists(folder) && fs::exists(aside)) fs::rename(aside, folder);
+    map_ = std::make_unique<PersistentMap>(PlaceStore::open(folder, config_.store), parameters,
+                                           config_.topPlaces);
+    map_->setWorkerPool(pool_.get());
+    throw Error(fmt::format("cannot swap in the rebuilt database: {}", e.what()));
+  }
+  map_ = std::make_unique<PersistentMap>(PlaceStore::open(folder, config_.store), parameters,
+                                         config_.topPlaces);
   map_->setWorkerPool(pool_.get());
+  tracks_.clear();
+  if (view_) view_->load(*map_);
   pendingLog_.clear();
   catchingUp_ = false;
+  verified_ = false;
   announce();
   requestCatchUp();
 }

@@ -113,7 +113,7 @@ struct ServerStateMsg {
   std::string following;
 };
 
-enum LogKind : std::uint8_t { kLogEntry = 0, kLogDiverged = 1 };
+enum LogKind : std::uint8_t { kLogEntry = 0, kLogDiverged = 1, kLogCaughtUp = 2 };
 
 struct LogEntryMsg {
   std::string server;

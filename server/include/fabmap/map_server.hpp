@@ -141,10 +141,19 @@ class MapServer {
   dds::Entity serverStateWriter_, serverStateReader_, logWriter_, logReader_, catchUpWriter_,
       catchUpReader_, serverStatesReady_, logReady_, catchUpReady_;
   std::map<std::uint64_t, wire::LogEntryMsg> pendingLog_;  // received, not yet applied
+  // The outstanding catch-up request: entries [catchUpFrom_, catchUpEnd_).
   bool catchingUp_ = false;
-  std::chrono::steady_clock::time_point catchUpSent_, behindSince_, listenUntil_, lastAnnounce_;
+  std::uint64_t catchUpFrom_ = 0, catchUpEnd_ = 0;
+  // A catch-up answer confirmed that this standby's log is a prefix of its primary's.
+  bool verified_ = false;
+  bool mismatched_ = false, rebuiltAfterMismatch_ = false;
+  std::chrono::steady_clock::time_point catchUpSent_, behindSince_, listenUntil_, lastAnnounce_,
+      primaryLostAt_;
   std::deque<Pending> held_;  // requests seen while not primary, served on taking over
+  std::size_t heldBytes_ = 0;
   std::uint64_t applied_ = 0, mismatches_ = 0;
+  void stepDown();  // a primary that sees a newer term: stops answering, listens again
+  void hold(Pending request);
 };
 
 }  // namespace fabmap
