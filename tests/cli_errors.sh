@@ -95,6 +95,9 @@ printf 'database: db\nhttp: {token_file: short-token}\n' > "$work/http-short.yam
 expect_error "at least 16 characters" "$fabmap" serve --config "$work/http-short.yaml"
 printf 'database: db\nhttp: {rate_per_second: 0}\n' > "$work/http-rate.yaml"
 expect_error "http.rate_per_second: must be in (0, 100000]" "$fabmap" serve --config "$work/http-rate.yaml"
+# Booleans read as booleans (the error is the port's, after them).
+printf 'database: db\nreplication: {sync_replies: false}\nhttp: {enabled: false, port: 70000}\n' > "$work/bools.yaml"
+expect_error "http.port: must be in [0, 65535]" "$fabmap" serve --config "$work/bools.yaml"
 printf 'database: db\nreplication: {role: leader}\n' > "$work/role.yaml"
 expect_error "replication.role: unknown replication role 'leader'" "$fabmap" serve --config "$work/role.yaml"
 printf 'database: db\nreplication: {lease_ms: 10}\n' > "$work/lease.yaml"

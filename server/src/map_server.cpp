@@ -306,7 +306,15 @@ void MapServer::serveRound() {
       turn_.push_back(robot);
     }
     const bool changesMap = p.request.mode == wire::kLocalizeAndAdd;
-    reply(handle(p.request, p.topic), p.received, changesMap);
+    wire::ReplyMsg r = handle(p.request, p.topic);
+    if (replicating() && config_.replication.syncReplies && role_ == wire::kPrimary && changesMap &&
+        r.status == wire::kOk && !r.repeated) {
+      // Held until a standby holds the entry (releaseWithheld): a robot is never told of an
+      // observation that only this server has.
+      withheld_.push_back({map_->logSize() - 1, std::move(r), p.received, Clock::now()});
+    } else {
+      reply(std::move(r), p.received, changesMap);
+    }
   }
 }
 
@@ -379,6 +387,7 @@ void MapServer::run(const std::atomic<bool>& stop) {
       }
     }
     if (role_ == wire::kPrimary) serveRound();
+    if (!withheld_.empty()) releaseWithheld();
     if (Clock::now() - lastStatus_ >= config_.statusPeriod) publishStatus();
     // A snapshot at most every 100 ms while replies go out, every second when idle (uptime).
     if (view_) {

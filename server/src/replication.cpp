@@ -323,7 +323,37 @@ void MapServer::becomePrimary() {
   publishStatus();
 }
 
+void MapServer::releaseWithheld() {
+  if (role_ != wire::kPrimary) {
+    withheld_.clear();  // no longer primary: robots resend, the new primary answers
+    return;
+  }
+  bool followed = false;
+  std::uint64_t held = 0;  // entries the best live standby of this term holds
+  for (const auto& [name, peer] : peers_) {
+    if (!peer.alive || peer.state.role != wire::kStandby || peer.state.following != config_.name ||
+        peer.state.term != term_)
+      continue;
+    followed = true;
+    held = std::max(held, peer.state.logIndex);
+  }
+  const auto now = Clock::now();
+  while (!withheld_.empty()) {
+    Withheld& w = withheld_.front();
+    const bool timedOut = now - w.since > config_.replication.lease;
+    if (followed && w.index >= held && !timedOut) break;
+    if (timedOut && followed && ++unacknowledged_ % 100 == 1)
+      spdlog::warn(
+          "replication: no standby acknowledged log entry {} within a lease: replied anyway "
+          "({} such replies)",
+          w.index, unacknowledged_);
+    reply(std::move(w.reply), w.received, true);
+    withheld_.pop_front();
+  }
+}
+
 void MapServer::stepDown() {
+  withheld_.clear();
   role_ = wire::kStarting;
   following_.clear();
   statusWriter_.reset();
@@ -334,7 +364,9 @@ void MapServer::stepDown() {
 }
 
 void MapServer::becomeStandby(const std::string& primary) {
+  withheld_.clear();
   const Peer& peer = peers_.at(primary);
+  const bool starting = role_ == wire::kStarting;
   role_ = wire::kStandby;
   following_ = primary;
   term_ = std::max(term_, peer.state.term);
@@ -347,6 +379,9 @@ void MapServer::becomeStandby(const std::string& primary) {
   pendingLog_.clear();
   catchingUp_ = false;
   verified_ = false;
+  if (config_.replication.role == ReplicationRole::Primary && starting)
+    spdlog::warn("replication: configured primary, but '{}' is primary under term {}: following it",
+                 primary, peer.state.term);
   spdlog::info("replication: standby of '{}' (term {}, its log {} entries, ours {})", primary,
                peer.state.term, peer.state.logIndex, map_->logSize());
   announce();
@@ -375,6 +410,7 @@ void MapServer::followLog() {
     rebuildDatabase();
     return;
   }
+  const std::uint64_t before = map_->logSize();
   while (!pendingLog_.empty() && pendingLog_.begin()->first <= map_->logSize()) {
     auto node = pendingLog_.extract(pendingLog_.begin());
     if (node.key() < map_->logSize()) continue;
@@ -386,6 +422,7 @@ void MapServer::followLog() {
   }
   const auto now = Clock::now();
   const std::uint64_t have = map_->logSize();
+  if (have > before) announce();  // the primary's withheld replies wait for this
   if (catchingUp_ && have >= catchUpEnd_) catchingUp_ = false;  // the batch is in: next one
   if (catchingUp_ && now - catchUpSent_ > 2 * config_.replication.lease) catchingUp_ = false;
   const auto it = peers_.find(following_);

@@ -42,7 +42,7 @@ class Reader {
     if (!node) return std::nullopt;
     const std::string name = prefix.empty() ? key : prefix + "." + key;
     try {
-      if constexpr (std::is_unsigned_v<T>) {
+      if constexpr (std::is_unsigned_v<T> && !std::is_same_v<T, bool>) {
         // yaml-cpp reads "-1" into an unsigned as a huge value: refuse it here.
         const auto value = node.as<long long>();
         if (value < 0) fail(name, fmt::format("must not be negative (got {})", value));
@@ -176,8 +176,9 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
     }
   }
   if (const YAML::Node rep = root["replication"]) {
-    r.allowOnly(rep, "replication", {"role", "priority", "lease_ms"});
+    r.allowOnly(rep, "replication", {"role", "priority", "lease_ms", "sync_replies"});
     ReplicationOptions& o = c.replication;
+    if (auto v = r.get<bool>(rep, "replication", "sync_replies")) o.syncReplies = *v;
     o.role = ReplicationRole::Auto;
     if (auto v = r.get<std::string>(rep, "replication", "role")) {
       try {

@@ -153,6 +153,16 @@ class MapServer {
   std::size_t heldBytes_ = 0;
   std::uint64_t applied_ = 0, mismatches_ = 0;
   void stepDown();  // a primary that sees a newer term: stops answering, listens again
+  // Replies to new map-changing observations, until a live standby of this primary's term
+  // announces a log that holds them (replication.syncReplies), or a lease has passed.
+  struct Withheld {
+    std::uint64_t index;
+    wire::ReplyMsg reply;
+    std::chrono::steady_clock::time_point received, since;
+  };
+  std::deque<Withheld> withheld_;
+  void releaseWithheld();
+  std::uint64_t unacknowledged_ = 0;  // replies released on the timeout
   void hold(Pending request);
 };
 

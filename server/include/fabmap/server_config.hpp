@@ -22,7 +22,7 @@
 //   http: {enabled: true, address: 127.0.0.1, port: 8080, token_file: token,
 //          max_connections: 4, max_queued: 32, rate_per_second: 50, burst: 100, recent: 50}
 //                              # the read-only web view (http_view.hpp); off without `http`
-//   replication: {role: auto, priority: 0, lease_ms: 1000}
+//   replication: {role: auto, priority: 0, lease_ms: 1000, sync_replies: true}
 //                              # a primary and hot standbys (replication.hpp); off without it
 // Every key is optional but `database`; absent filter keys keep the model's values. An
 // unknown key, a value of the wrong type or out of range is an Error naming the file and key.
@@ -62,7 +62,7 @@ struct ServerConfig {
   // Threads of the exact likelihood pass, the worker's included (0 = every core).
   unsigned threads = 0;
   ParameterOverrides parameters;
-  HttpOptions http;  // off unless the file has an `http` section
+  HttpOptions http;                // off unless the file has an `http` section
   ReplicationOptions replication;  // off unless the file has a `replication` section
 };
 
