@@ -56,3 +56,5 @@ bailout:
 #                           # live primary is seen for a lease; standby: only takes over)
 #   priority: 0             # 0..1000: higher wins among servers of the same term and log
 #   lease_ms: 1000          # DDS liveliness lease: a standby takes over within about this
+#   sync_replies: true      # reply to a new observation once a standby holds it (at once with
+#                           # no standby; after a lease anyway)
