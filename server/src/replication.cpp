@@ -341,7 +341,10 @@ void MapServer::releaseWithheld() {
   while (!withheld_.empty()) {
     Withheld& w = withheld_.front();
     const bool timedOut = now - w.since > config_.replication.lease;
-    if (followed && w.index >= held && !timedOut) break;
+    // A standby still catching up from far behind is not waited for: a robot's reply would
+    // wait for the whole catch-up (the window is open meanwhile, as without a standby).
+    const bool inReach = held + config_.replication.catchUpBatch >= w.index;
+    if (followed && inReach && w.index >= held && !timedOut) break;
     if (timedOut && followed && ++unacknowledged_ % 100 == 1)
       spdlog::warn(
           "replication: no standby acknowledged log entry {} within a lease: replied anyway "
