@@ -92,6 +92,14 @@ std::filesystem::path writeConfig(const std::filesystem::path& dir, const std::s
   return file;
 }
 
+// A fresh folder holding the world's model, for the servers' configurations.
+std::filesystem::path folderWithModel(const std::string& name, const testing::StoreWorld& world) {
+  const auto dir = testing::freshFolder(name);
+  std::filesystem::create_directories(dir);
+  saveModel(world.model, dir / "model.fabmap");
+  return dir;
+}
+
 bool waitFor(const std::function<bool()>& done, std::chrono::seconds timeout) {
   const auto deadline = Clock::now() + timeout;
   while (Clock::now() < deadline) {
@@ -112,9 +120,7 @@ TEST(FailoverTest, KilledPrimariesLoseAndDuplicateNothing) {
   const char* env = std::getenv("FABMAP_FAILOVER_KILLS");
   const int wantedKills = env ? std::atoi(env) : 20;
   const testing::StoreWorld world = testing::storeWorld(13);
-  const auto dir = testing::freshFolder("failover");
-  std::filesystem::create_directories(dir);
-  saveModel(world.model, dir / "model.fabmap");
+  const auto dir = folderWithModel("failover", world);
   const std::vector<std::string> names{"server-a", "server-b"};
   std::map<std::string, std::unique_ptr<testing::ServerProcess>> servers;
   for (const auto& n : names)
@@ -285,9 +291,7 @@ TEST(FailoverTest, KilledPrimariesLoseAndDuplicateNothing) {
 TEST(FailoverTest, TwoPrimariesAtOnceLeaveOneMap) {
   constexpr dds_domainid_t kDomain = 42;
   const testing::StoreWorld world = testing::storeWorld(17);
-  const auto dir = testing::freshFolder("split-brain");
-  std::filesystem::create_directories(dir);
-  saveModel(world.model, dir / "model.fabmap");
+  const auto dir = folderWithModel("split-brain", world);
   testing::ServerProcess high(writeConfig(dir, "high", kDomain, "primary", 20), "error");
   testing::ServerProcess low(writeConfig(dir, "low", kDomain, "primary", 10), "error");
   high.start();
@@ -339,9 +343,7 @@ TEST(FailoverTest, AStalePrimaryThatComesBackYields) {
   // sees the newer term, stops answering and catches up as a standby.
   constexpr dds_domainid_t kDomain = 43;
   const testing::StoreWorld world = testing::storeWorld(19);
-  const auto dir = testing::freshFolder("stale-primary");
-  std::filesystem::create_directories(dir);
-  saveModel(world.model, dir / "model.fabmap");
+  const auto dir = folderWithModel("stale-primary", world);
   testing::ServerProcess a(writeConfig(dir, "a", kDomain, "auto", 20), "error");
   testing::ServerProcess b(writeConfig(dir, "b", kDomain, "auto", 10), "error");
   a.start();
