@@ -307,10 +307,11 @@ void MapServer::serveRound() {
     }
     const bool changesMap = p.request.mode == wire::kLocalizeAndAdd;
     wire::ReplyMsg r = handle(p.request, p.topic);
+    // A new map-changing answer is held until a standby holds its entry (releaseWithheld), so
+    // a robot is never told of an observation only this server has; so is the stored answer
+    // to a resend while entries are held (it may be one of them: it waits for them all).
     if (replicating() && config_.replication.syncReplies && role_ == wire::kPrimary && changesMap &&
-        r.status == wire::kOk && !r.repeated) {
-      // Held until a standby holds the entry (releaseWithheld): a robot is never told of an
-      // observation that only this server has.
+        r.status == wire::kOk && (!r.repeated || !withheld_.empty())) {
       withheld_.push_back({map_->logSize() - 1, std::move(r), p.received, Clock::now()});
     } else {
       reply(std::move(r), p.received, changesMap);
@@ -388,6 +389,9 @@ void MapServer::run(const std::atomic<bool>& stop) {
     }
     if (role_ == wire::kPrimary) serveRound();
     if (!withheld_.empty()) releaseWithheld();
+    // The end of a round: a replication step that finds this more than a lease ago knows the
+    // process was frozen (answering requests is not counted).
+    lastStep_ = Clock::now();
     if (Clock::now() - lastStatus_ >= config_.statusPeriod) publishStatus();
     // A snapshot at most every 100 ms while replies go out, every second when idle (uptime).
     if (view_) {

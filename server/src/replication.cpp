@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <filesystem>
 #include <limits>
+#include <optional>
 #include <tuple>
 
 #include "fabmap/map_server.hpp"
@@ -145,7 +146,7 @@ void MapServer::announce() {
   s.priority = config_.replication.priority;
   s.logIndex = map_->logSize();
   s.logDigest = map_->lastDigest();
-  s.following = following_;
+  s.following = barred() ? std::string() : following_;
   try {
     wire::write(serverStateWriter_.get(), s);
   } catch (const dds::DdsError& e) {
@@ -175,9 +176,12 @@ void MapServer::takeServerStates() {
     peer.alive = sample.alive;
   }
   // Silence for two leases counts as gone, whatever DDS liveliness says (a hung process);
-  // after ten, the server is forgotten.
+  // after ten, the server is forgotten. When this server's own loop was what stalled, the
+  // silence was its own: the peers are given a fresh lease.
+  const bool stalled = lastStep_ != Clock::time_point{} && now - lastStep_ > lease;
   for (auto it = peers_.begin(); it != peers_.end();) {
     Peer& peer = it->second;
+    if (stalled && peer.alive) peer.seen = now;
     if (peer.alive && now - peer.seen > 2 * lease) {
       spdlog::info("replication: nothing from server '{}' for two leases: taken as gone",
                    it->first);
@@ -217,6 +221,14 @@ void MapServer::replicationStep() {
   takeServerStates();
   const auto now = Clock::now();
   const auto lease = config_.replication.lease;
+  const bool stalled = lastStep_ != Clock::time_point{} && now - lastStep_ > lease;
+  if (stalled && role_ == wire::kPrimary && !peers_.empty()) {
+    // Frozen for more than a lease (SIGSTOP, a paused VM): a standby may have taken over.
+    spdlog::warn(
+        "replication: this primary did not run for more than a lease: listening before "
+        "it answers again");
+    stepDown();
+  }
   wire::ServerStateMsg me;
   me.server = config_.name;
   me.term = term_;
@@ -269,7 +281,7 @@ void MapServer::replicationStep() {
       bool rivals = false, refreshed = true, best = true;
       for (const auto& [name, peer] : peers_) {
         if (!peer.alive || peer.state.role != wire::kStandby ||
-            peer.state.vocabularyId != vocabularyId_)
+            peer.state.vocabularyId != vocabularyId_ || peer.state.following.empty())
           continue;
         rivals = true;
         refreshed &= peer.seen >= primaryLostAt_;
@@ -277,10 +289,18 @@ void MapServer::replicationStep() {
       }
       const auto waited = now - primaryLostAt_;
       const bool fresh = !rivals || (waited >= lease / 4 && (refreshed || waited >= lease));
-      if (fresh && best && mismatches_ == 0) {
+      if (fresh && best && !barred() && caughtUp_) {
         spdlog::warn("replication: primary '{}' is gone; taking over with {} log entries",
                      following_, me.logIndex);
         becomePrimary();
+      } else if (fresh && best && !barred()) {
+        // Never caught up with it (joined or rebuilt late): others may hold more. Listen, and
+        // serve only if no better server shows up.
+        spdlog::warn(
+            "replication: primary '{}' is gone before this standby caught up ({} log "
+            "entries): listening for a better server",
+            following_, me.logIndex);
+        stepDown();
       }
     } else {
       wire::takeLogEntries(logReader_.get());  // no primary to follow yet
@@ -310,6 +330,7 @@ void MapServer::becomePrimary() {
   pendingLog_.clear();
   catchingUp_ = false;
   primaryLostAt_ = {};
+  becamePrimaryAt_ = Clock::now();
   if (replyStrength_ != term_) makeReplyWriter(term_);
   statusWriter_ = endpoints_.makeWriter(dds::TopicKind::Status);
   announce();
@@ -328,16 +349,25 @@ void MapServer::releaseWithheld() {
     withheld_.clear();  // no longer primary: robots resend, the new primary answers
     return;
   }
-  bool followed = false;
-  std::uint64_t held = 0;  // entries the best live standby of this term holds
-  for (const auto& [name, peer] : peers_) {
-    if (!peer.alive || peer.state.role != wire::kStandby || peer.state.following != config_.name ||
-        peer.state.term != term_)
-      continue;
-    followed = true;
-    held = std::max(held, peer.state.logIndex);
-  }
+  // A standby holds the entries below its announced log length when that log is a prefix of
+  // this one (digests equal); one whose log differs holds nothing. Just after a takeover the
+  // standbys still announce the old primary: they are waited for (a lease at most) too.
   const auto now = Clock::now();
+  const bool takingOver = now - becamePrimaryAt_ < config_.replication.lease;
+  bool followed = false;
+  std::uint64_t held = 0;
+  for (const auto& [name, peer] : peers_) {
+    const wire::ServerStateMsg& p = peer.state;
+    if (!peer.alive || p.role != wire::kStandby || p.vocabularyId != vocabularyId_ ||
+        p.following.empty())
+      continue;
+    const bool ours = p.following == config_.name && p.term == term_;
+    if (!ours && !takingOver) continue;
+    followed = true;
+    if (ours && p.logIndex <= map_->logSize() &&
+        (p.logIndex == 0 || map_->logDigest(p.logIndex - 1) == p.logDigest))
+      held = std::max(held, p.logIndex);
+  }
   while (!withheld_.empty()) {
     Withheld& w = withheld_.front();
     const bool timedOut = now - w.since > config_.replication.lease;
@@ -393,6 +423,7 @@ void MapServer::becomeStandby(const std::string& primary) {
 
 void MapServer::followLog() {
   bool diverged = false;
+  std::optional<std::uint64_t> endOfLog;  // where the primary said its log ends
   for (auto& e : wire::takeLogEntries(logReader_.get())) {
     if (e.server != following_ || (!e.to.empty() && e.to != config_.name)) continue;
     if (!e.to.empty() && catchingUp_) {
@@ -401,6 +432,7 @@ void MapServer::followLog() {
       if (e.kind == wire::kLogCaughtUp && e.index >= catchUpFrom_) {
         verified_ = true;
         catchingUp_ = false;
+        endOfLog = e.index;
       }
       if (e.kind == wire::kLogEntry && e.index == catchUpFrom_) verified_ = true;
     }
@@ -409,40 +441,54 @@ void MapServer::followLog() {
     if (e.index >= have && e.index < have + kMaxPendingEntries)
       pendingLog_.emplace(e.index, std::move(e));
   }
-  if (diverged) {
+  if (diverged && !barred()) {
     rebuildDatabase();
     return;
   }
+  const auto now = Clock::now();
   const std::uint64_t before = map_->logSize();
-  while (!pendingLog_.empty() && pendingLog_.begin()->first <= map_->logSize()) {
-    auto node = pendingLog_.extract(pendingLog_.begin());
-    if (node.key() < map_->logSize()) continue;
-    if (!applyEntry(node.mapped())) {
-      // Dropped: the catch-up from the database brings it again.
-      verified_ = false;
-      break;
+  if (now >= retryAfter_) {
+    while (!pendingLog_.empty() && pendingLog_.begin()->first <= map_->logSize()) {
+      auto node = pendingLog_.extract(pendingLog_.begin());
+      if (node.key() < map_->logSize()) continue;
+      if (!applyEntry(node.mapped())) {
+        // Dropped: the catch-up from the database brings it again, after a lease (a full disk
+        // or a failed map must not make this standby flood the primary). Until the log
+        // reaches the primary's end again, it does not take over.
+        pendingLog_.clear();
+        caughtUp_ = false;
+        catchingUp_ = false;
+        retryAfter_ = now + config_.replication.lease;
+        break;
+      }
     }
   }
-  const auto now = Clock::now();
   const std::uint64_t have = map_->logSize();
   if (have > before) announce();  // the primary's withheld replies wait for this
   if (catchingUp_ && have >= catchUpEnd_) catchingUp_ = false;  // the batch is in: next one
   if (catchingUp_ && now - catchUpSent_ > 2 * config_.replication.lease) catchingUp_ = false;
+  if (endOfLog && verified_ && have >= *endOfLog) caughtUp_ = true;
   const auto it = peers_.find(following_);
   bool behind = !pendingLog_.empty();
   if (it != peers_.end()) {
     const wire::ServerStateMsg& p = it->second.state;
     behind |= p.logIndex > have;
-    // The primary's announced log must be a prefix of ours where ours reaches it.
-    if (p.logIndex > 0 && p.logIndex <= have && map_->logDigest(p.logIndex - 1) != p.logDigest)
-      verified_ = false;
+    // The primary's announced log must be a prefix of ours where ours reaches it (a barred
+    // standby's log differs by now: it only follows).
+    if (!barred() && p.logIndex > 0 && p.logIndex <= have) {
+      if (map_->logDigest(p.logIndex - 1) != p.logDigest) {
+        verified_ = false;
+      } else if (verified_ && p.logIndex == have) {
+        caughtUp_ = true;
+      }
+    }
   }
   if (!behind) behindSince_ = {};
   if (behind && behindSince_ == Clock::time_point{}) behindSince_ = now;
   // Live entries in flight arrive within milliseconds; a gap that lasts is caught up, and a
   // log not yet confirmed to be a prefix of the primary's is checked.
   const bool gap = behind && now - behindSince_ >= std::chrono::milliseconds(100);
-  if (!catchingUp_ && (!verified_ || gap)) requestCatchUp();
+  if (!catchingUp_ && now >= retryAfter_ && ((!verified_ && !barred()) || gap)) requestCatchUp();
 }
 
 bool MapServer::applyEntry(const wire::LogEntryMsg& e) {
@@ -472,9 +518,17 @@ bool MapServer::applyEntry(const wire::LogEntryMsg& e) {
         a.repeated ? " (already stored)" : "", static_cast<int>(e.decision), e.place);
     if (rebuiltAfterMismatch_) {
       // Rebuilt from the primary's log once already and still different: this server cannot
-      // replicate it (other filter settings?). It never takes over with such a map.
+      // replicate it (other filter settings?). It keeps following, never takes over, and
+      // nobody waits for it or defers to it.
+      if (!barred())
+        spdlog::critical(
+            "replication: this standby's answers differ from primary '{}' even after a "
+            "rebuild: it will never take over (check that both run the same settings)",
+            following_);
       ++mismatches_;
-    } else {
+    } else if (verified_) {
+      // (On a log not yet confirmed a prefix, the difference is the divergence the catch-up
+      // is about to report.)
       mismatched_ = true;
       verified_ = false;  // the catch-up finds the digests apart and has the map rebuilt
     }
@@ -609,6 +663,7 @@ void MapServer::rebuildDatabase() {
   pendingLog_.clear();
   catchingUp_ = false;
   verified_ = false;
+  caughtUp_ = false;
   announce();
   requestCatchUp();
 }

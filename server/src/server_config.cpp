@@ -177,6 +177,10 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
   }
   if (const YAML::Node rep = root["replication"]) {
     r.allowOnly(rep, "replication", {"role", "priority", "lease_ms", "sync_replies"});
+    // Servers name each other on the wire (string<64>): a longer name would be cut there.
+    if (c.name.empty() || c.name.size() > 64)
+      r.fail("name", fmt::format("a replicating server's name must be 1 to 64 bytes (got {})",
+                                 c.name.size()));
     ReplicationOptions& o = c.replication;
     if (auto v = r.get<bool>(rep, "replication", "sync_replies")) o.syncReplies = *v;
     o.role = ReplicationRole::Auto;

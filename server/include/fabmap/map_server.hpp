@@ -146,7 +146,14 @@ class MapServer {
   std::uint64_t catchUpFrom_ = 0, catchUpEnd_ = 0;
   // A catch-up answer confirmed that this standby's log is a prefix of its primary's.
   bool verified_ = false;
+  // The log reached the primary's end once since this standby joined or rebuilt: it may take
+  // over. Cleared when an entry cannot be applied.
+  bool caughtUp_ = false;
   bool mismatched_ = false, rebuiltAfterMismatch_ = false;
+  // Barred: its answers differ from the primary's even after a rebuild; it never takes over
+  // and announces that it follows no one (so nobody waits for it or defers to it).
+  bool barred() const { return mismatches_ > 0; }
+  std::chrono::steady_clock::time_point retryAfter_, lastStep_, becamePrimaryAt_;
   std::chrono::steady_clock::time_point catchUpSent_, behindSince_, listenUntil_, lastAnnounce_,
       primaryLostAt_;
   std::deque<Pending> held_;  // requests seen while not primary, served on taking over

@@ -12,9 +12,10 @@
 //   a request is answered, so its log is always confirmed a prefix of the primary's after it
 //   joins or rebuilds; it also checks the primary's announced digest against its own. A
 //   standby whose log is not a prefix (a stale primary's entries that never reached anyone)
-//   is told so: it sets its database aside (<database>.diverged-<unix seconds>) and rebuilds
-//   from the primary's log. A standby whose own answer to an entry differs from the
-//   primary's rebuilds once; if it differs again it keeps replicating but never takes over.
+//   is told so: it swaps in a new, empty database, sets the old one aside
+//   (<database>.diverged-<unix seconds>) and refills it from the primary's log. A standby whose
+//   own answer to an entry differs from the primary's rebuilds once; if it differs again it
+//   keeps following but never takes over, and announces that it follows no one.
 // - Roles and terms: every server announces its state on fabmap_server with automatic DDS
 //   liveliness of `lease`. A starting server that sees a live primary (of a term not older
 //   than its own) becomes its standby; with none for a lease, the best candidate (newest
@@ -23,9 +24,11 @@
 //   answers. A standby that sees its primary's liveliness lost (or nothing from it for two
 //   leases) takes over the same way when it is the best live standby, once the other
 //   standbys' states announced after the loss are in (a quarter lease, at most a lease; at once
-//   when it is alone). A primary that sees a better primary (newer term; at the same term,
-//   better priority or name) stops answering and rejoins as its standby; one that sees any
-//   server of a newer term steps down and listens again.
+//   when it is alone), and only if its log reached the primary's end since it joined (else it
+//   listens like a starting server). A primary that sees a better primary (newer term; at the
+//   same term, better priority or name) stops answering and rejoins as its standby; one that
+//   sees any server of a newer term, or whose own process was frozen for over a lease, steps
+//   down and listens again.
 // - Replies: fabmap_reply has EXCLUSIVE ownership and the primary writes with strength =
 //   term, so robots read the newest primary; a standby writes no reply. Robots resend
 //   unanswered requests; a standby keeps the requests it saw (while standby) for two leases and
@@ -33,8 +36,10 @@
 //   replicated log, so nothing is applied twice.
 // - Synchronous replies (sync_replies, on by default): the primary answers a new map-changing
 //   observation once a live standby of its term announces a log that holds it, so a robot is
-//   never told of an observation only the primary has. With no standby following it, it
-//   answers at once; when none acknowledges within a lease, it answers anyway (logged).
+//   never told of an observation only the primary has (a standby counts only where its
+//   announced digest is the primary's; a resend's stored answer waits behind held replies).
+//   With no standby in reach (following it, at most a catch-up batch behind), it answers at
+//   once; when none acknowledges within a lease, it answers anyway (logged).
 // Not guaranteed: with sync_replies off, or past that lease, an observation the primary
 // committed and replied to, whose log sample had not reached a standby when the primary died,
 // is lost with it (its robot got an answer the new primary does not hold; the old primary's
