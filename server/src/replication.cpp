@@ -137,7 +137,7 @@ void MapServer::hold(Pending request) {
   }
 }
 
-void MapServer::announce() {
+wire::ServerStateMsg MapServer::ownState() const {
   wire::ServerStateMsg s;
   s.server = config_.name;
   s.vocabularyId = vocabularyId_;
@@ -147,6 +147,11 @@ void MapServer::announce() {
   s.logIndex = map_->logSize();
   s.logDigest = map_->lastDigest();
   s.following = barred() ? std::string() : following_;
+  return s;
+}
+
+void MapServer::announce() {
+  const wire::ServerStateMsg s = ownState();
   try {
     wire::write(serverStateWriter_.get(), s);
   } catch (const dds::DdsError& e) {
@@ -155,7 +160,7 @@ void MapServer::announce() {
   lastAnnounce_ = Clock::now();
 }
 
-void MapServer::takeServerStates() {
+void MapServer::takeServerStates(bool stalled) {
   const auto now = Clock::now();
   const auto lease = config_.replication.lease;
   for (auto& sample : wire::takeServerStates(serverStateReader_.get())) {
@@ -178,7 +183,6 @@ void MapServer::takeServerStates() {
   // Silence for two leases counts as gone, whatever DDS liveliness says (a hung process);
   // after ten, the server is forgotten. When this server's own loop was what stalled, the
   // silence was its own: the peers are given a fresh lease.
-  const bool stalled = lastStep_ != Clock::time_point{} && now - lastStep_ > lease;
   for (auto it = peers_.begin(); it != peers_.end();) {
     Peer& peer = it->second;
     if (stalled && peer.alive) peer.seen = now;
@@ -218,10 +222,10 @@ std::uint64_t MapServer::newestTerm() const {
 }
 
 void MapServer::replicationStep() {
-  takeServerStates();
   const auto now = Clock::now();
   const auto lease = config_.replication.lease;
   const bool stalled = lastStep_ != Clock::time_point{} && now - lastStep_ > lease;
+  takeServerStates(stalled);
   if (stalled && role_ == wire::kPrimary && !peers_.empty()) {
     // Frozen for more than a lease (SIGSTOP, a paused VM): a standby may have taken over.
     spdlog::warn(
@@ -229,11 +233,7 @@ void MapServer::replicationStep() {
         "it answers again");
     stepDown();
   }
-  wire::ServerStateMsg me;
-  me.server = config_.name;
-  me.term = term_;
-  me.priority = config_.replication.priority;
-  me.logIndex = map_->logSize();
+  wire::ServerStateMsg me = ownState();  // ranked against the peers as they see it
   if (role_ == wire::kPrimary) {
     wire::takeLogEntries(logReader_.get());  // a primary follows no log
     const wire::ServerStateMsg* rival = bestPeer(wire::kPrimary);

@@ -193,20 +193,20 @@ void PersistentMap::load() {
 }
 
 std::uint64_t entryHash(const StoredObservation& o) {
-  // FNV-1a over the fields, with lengths so that no two different entries concatenate alike.
+  // A value at a time (a reload hashes every stored observation: ~300 words each), with the
+  // lengths so that no two different entries run together alike.
   std::uint64_t h = 0xcbf29ce484222325ull;
-  auto bytes = [&](const void* data, std::size_t n) {
-    const auto* p = static_cast<const unsigned char*>(data);
-    for (std::size_t i = 0; i < n; ++i) h = (h ^ p[i]) * 0x100000001b3ull;
+  auto add = [&](std::uint64_t v) {
+    h = (h ^ v) * 0x9E3779B97F4A7C15ull;
+    h ^= h >> 32;
   };
-  auto number = [&](std::uint64_t v) { bytes(&v, sizeof v); };
-  number(o.robot.size());
-  bytes(o.robot.data(), o.robot.size());
-  number(o.sequence);
-  number(o.words.size());
-  for (const WordId w : o.words) number(w);
-  number(static_cast<std::uint64_t>(o.result.decision));
-  number(o.result.place);
+  add(o.robot.size());
+  add(fnv1a64(o.robot.data(), o.robot.size()));
+  add(o.sequence);
+  add(o.words.size());
+  for (const WordId w : o.words) add(w);
+  add(static_cast<std::uint64_t>(o.result.decision));
+  add(o.result.place);
   return h;
 }
 

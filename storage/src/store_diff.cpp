@@ -12,9 +12,7 @@ namespace fabmap {
 namespace {
 
 std::uint64_t fnv(const std::string& bytes) {
-  std::uint64_t h = 0xcbf29ce484222325ull;
-  for (const char c : bytes) h = (h ^ static_cast<unsigned char>(c)) * 0x100000001b3ull;
-  return h;
+  return fnv1a64(bytes.data(), bytes.size());
 }
 
 // The comparable part of each record, hashed through its Protobuf form (deterministic for one

@@ -78,8 +78,9 @@ class MapServer {
   // Replication (replication.cpp; the rules are in replication.hpp).
   bool replicating() const { return config_.replication.role != ReplicationRole::Off; }
   void startReplication();
-  void replicationStep();  // states, elections, the log, catch-up: once per loop
-  void takeServerStates();
+  void replicationStep();               // states, elections, the log, catch-up: once per loop
+  void takeServerStates(bool stalled);  // stalled: this process did not run for a lease
+  wire::ServerStateMsg ownState() const;
   void announce();
   void becomePrimary();
   void becomeStandby(const std::string& primary);
