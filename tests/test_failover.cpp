@@ -344,8 +344,8 @@ TEST(FailoverTest, AStalePrimaryThatComesBackYields) {
   constexpr dds_domainid_t kDomain = 43;
   const testing::StoreWorld world = testing::storeWorld(19);
   const auto dir = folderWithModel("stale-primary", world);
-  testing::ServerProcess a(writeConfig(dir, "a", kDomain, "auto", 20), "error");
-  testing::ServerProcess b(writeConfig(dir, "b", kDomain, "auto", 10), "error");
+  testing::ServerProcess a(writeConfig(dir, "a", kDomain, "auto", 20), "warn");
+  testing::ServerProcess b(writeConfig(dir, "b", kDomain, "auto", 10), "warn");
   a.start();
   ServerWatch watch(kDomain);
   std::map<std::string, ServerWatch::Seen> seen;

@@ -176,8 +176,19 @@ void MapServer::takeServerStates(bool stalled) {
       peer.state = sample.state;
       peer.seen = now;
     }
-    if (peer.alive && !sample.alive)
+    if (peer.alive && !sample.alive) {
+      // Just after this process was frozen (SIGSTOP, a paused VM) its DDS threads find every
+      // peer's lease expired before the peer's traffic is read again: such a loss is the
+      // freeze's, not the peer's (believed, a standby would take over from a live primary).
+      // Silence (below) still catches a peer really gone.
+      if (now - stalledAt_ < 2 * lease) {
+        spdlog::info("replication: server '{}' reported gone just after this process was "
+                     "frozen: not believed, its silence decides",
+                     name);
+        continue;
+      }
       spdlog::info("replication: server '{}' ({}) is gone", name, wire::roleName(peer.state.role));
+    }
     peer.alive = sample.alive;
   }
   // Silence for two leases counts as gone, whatever DDS liveliness says (a hung process);
@@ -225,6 +236,7 @@ void MapServer::replicationStep() {
   const auto now = Clock::now();
   const auto lease = config_.replication.lease;
   const bool stalled = lastStep_ != Clock::time_point{} && now - lastStep_ > lease;
+  if (stalled) stalledAt_ = now;
   takeServerStates(stalled);
   if (stalled && role_ == wire::kPrimary && !peers_.empty()) {
     // Frozen for more than a lease (SIGSTOP, a paused VM): a standby may have taken over.

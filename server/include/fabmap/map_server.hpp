@@ -155,6 +155,7 @@ class MapServer {
   // and announces that it follows no one (so nobody waits for it or defers to it).
   bool barred() const { return mismatches_ > 0; }
   std::chrono::steady_clock::time_point retryAfter_, lastStep_, becamePrimaryAt_;
+  std::chrono::steady_clock::time_point stalledAt_;  // when this process last found itself frozen
   std::chrono::steady_clock::time_point catchUpSent_, behindSince_, listenUntil_, lastAnnounce_,
       primaryLostAt_;
   std::deque<Pending> held_;  // requests seen while not primary, served on taking over
