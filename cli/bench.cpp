@@ -30,7 +30,7 @@ struct BenchOptions {
   std::uint32_t queries = 200, denseQueries = 6, training = 5000, samples = 2000;
   std::uint64_t seed = 1;
   std::string plot, exportDir;
-  bool anchor = false, scale = true, fullQueries = true;
+  bool anchor = false, scale = true, fullQueries = true, prune = true;
   double epsilon = 1e-5, margin = 15;
   unsigned threads = 0;  // the multi-threaded rows (0 = every core; 1 = none)
 };
@@ -92,6 +92,7 @@ void scaleSetting(const BenchOptions& o) {
     p.samples = o.samples;
     p.bailout.epsilon = o.epsilon;
     p.bailout.margin = o.margin;
+    p.bailout.prune = o.prune;
     LocationFilter filter(model, world.training, p);
     for (const auto& z : world.map) filter.addPlace("map", z);
     const double bytes = static_cast<double>(filter.places().memoryBytes()) / k;
@@ -103,7 +104,7 @@ void scaleSetting(const BenchOptions& o) {
     WorkerPool pool(o.threads);
     const bool threaded = pool.threads() > 1;
     std::size_t differ = 0, threadsDiffer = 0;
-    double maxDiff = 0, survivors = 0, features = 0, raced = 0;
+    double maxDiff = 0, survivors = 0, features = 0, raced = 0, sure = 0, dropped = 0;
     for (std::size_t q = 0; q < world.queries.size() && q < o.queries; ++q) {
       auto timed = [&](LikelihoodMethod method, Timed& into) {
         filter.setLikelihoodMethod(method);
@@ -130,6 +131,8 @@ void scaleSetting(const BenchOptions& o) {
         bailBits = bitsOf(rb.posterior);
         survivors += rb.statistics.survivors;
         raced += rb.statistics.raced;
+        sure += static_cast<double>(rb.statistics.surelyDiscarded);
+        dropped += static_cast<double>(rb.statistics.hypotheses - rb.statistics.survivors);
         features += rb.statistics.meanFeatures;
       }
       if (threaded) {
@@ -163,7 +166,8 @@ void scaleSetting(const BenchOptions& o) {
     row("full", full, mFull, fmt::format("{:.0f}", hyp), fmt::format("{}", o.vocabularySize),
         "- | -");
     row("bailout", bail, mBail,
-        fmt::format("{:.1f} (raced {:.0f}%)", survivors / nq, 100 * raced / nq),
+        fmt::format("{:.1f} (raced {:.0f}%, {:.0f}% of drops sure)", survivors / nq,
+                    100 * raced / nq, dropped > 0 ? 100 * sure / dropped : 0.0),
         fmt::format("{:.1f}", features / nq),
         fmt::format("{} of {} | {:.2g}", differ, full.ms.size(), maxDiff));
     if (threaded) {
@@ -303,6 +307,8 @@ void addBenchCommand(CLI::App& app) {
   c->add_flag("--anchor,!--no-anchor", o->anchor, "also run the anchor (openFABMAP) setting");
   c->add_flag("--scale,!--no-scale", o->scale, "run the scale setting");
   c->add_flag("!--no-full", o->fullQueries, "time one full query only (profiling the bail-out)");
+  c->add_flag("!--no-prune", o->prune,
+              "bail-out by Bennett's bound alone, without the sure (MaxScore) bound");
   c->callback([o] {
     if (o->scale) scaleSetting(*o);
     if (o->anchor || !o->exportDir.empty()) anchorSetting(*o);

@@ -220,6 +220,75 @@ TEST(Bailout, MissesTheBestAtMostEpsilonOfTheTime) {
       << missed << " of " << queries << " queries lost their best hypothesis";
 }
 
+// The sure (MaxScore) bound, alone: with epsilon so small that Bennett's threshold drops
+// nothing, every discarded place must end more than C below the best place of the exact
+// calculation, whatever the query. Deterministic: no epsilon to allow for.
+TEST(Bailout, TheSureBoundDropsOnlyPlacesFarBelowTheBest) {
+  const double margin = 5.0;
+  std::size_t sure = 0, discarded = 0, queries = 0;
+  for (std::uint64_t seed = 1; seed <= 3; ++seed) {
+    std::mt19937_64 rng(seed);
+    const std::uint32_t v = 1500;
+    const ChowLiuTree tree = randomChowLiuTree(v, rng, optionsForWordsPerObservation(v, 60 / 0.39));
+    const auto appearances = sampleObservations(tree, 400, rng);
+    std::bernoulli_distribution detect(0.39);
+    auto observe = [&](const Observation& e) {
+      Observation z;
+      for (WordId q : e)
+        if (detect(rng)) z.push_back(q);
+      return z;
+    };
+    std::vector<Observation> training;
+    for (int i = 0; i < 200; ++i) training.push_back(observe(appearances[i]));
+    const ObservationModel model(learnChowLiuTree(training, v), DetectorModel{0.39, 0.0},
+                                 PlacePrior::Marginal);
+    FilterParameters full, pruned;
+    pruned.method = LikelihoodMethod::Bailout;
+    pruned.bailout.epsilon = 1e-300;
+    pruned.bailout.margin = margin;
+    pruned.bailout.policy = BoundPolicy::Bennett;
+    pruned.bailout.alwaysRace = true;
+    LocationFilter a(model, training, full), b(model, training, pruned);
+    for (int i = 200; i < 400; ++i) {
+      const Observation z = observe(appearances[i]);
+      a.process("map", z, Association::AlwaysNewPlace);
+      b.process("map", z, Association::AlwaysNewPlace);
+    }
+    for (int t = 0; t < 40; ++t) {
+      // Revisits and, one in four, places never seen.
+      const auto& e = t % 4 == 3
+                          ? appearances[std::uniform_int_distribution<int>(0, 199)(rng)]
+                          : appearances[200 + std::uniform_int_distribution<int>(0, 199)(rng)];
+      const Observation z = observe(e);
+      const FilterResult ra = a.process("query", z, Association::LocalizeOnly);
+      const FilterResult rb = b.process("query", z, Association::LocalizeOnly);
+      ++queries;
+      ASSERT_TRUE(rb.statistics.raced);
+      sure += rb.statistics.surelyDiscarded;
+      discarded += rb.statistics.hypotheses - rb.statistics.survivors;
+      // The leader may be a sampling-set place, whose share of the new place's mass is at
+      // most the new place's posterior.
+      double best = ra.newPlacePosterior;
+      for (double p : ra.posterior) best = std::max(best, p);
+      ASSERT_EQ(ra.posterior.size(), rb.posterior.size());
+      for (std::size_t i = 0; i < ra.posterior.size(); ++i) {
+        if (ra.posterior[i] == 0.0) continue;
+        if (rb.posterior[i] == 0.0) {
+          // Dropped: its exact posterior is more than C below the best hypothesis'.
+          EXPECT_LT(std::log(ra.posterior[i]) - std::log(best), -margin + 1e-9)
+              << "seed " << seed << " query " << t << " place " << i;
+        } else {
+          EXPECT_NEAR(ra.logLikelihood[i], rb.logLikelihood[i],
+                      1e-9 * std::abs(ra.logLikelihood[i]));
+        }
+      }
+    }
+  }
+  EXPECT_EQ(sure, discarded) << "Bennett's threshold dropped places it should not have";
+  EXPECT_GT(discarded, queries * 50)
+      << "the sure bound must drop places for the test to mean anything";
+}
+
 TEST(Bailout, RejectsBadOptions) {
   BailoutOptions o;
   o.epsilon = 0;

@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 #include <algorithm>
+#include <array>
 #include <cassert>
 #include <chrono>
 #include <cmath>
@@ -221,19 +222,33 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     range[k] = hi > lo ? hi - lo : 0.0;
   }
   binStart[nA] = static_cast<std::uint32_t>(bins.size());
+  // What a place can still gain from the words after k, at most: per word the largest
+  // correction of any (m, n) bin it has (0 for a place without the word). The sure cut
+  // below drops a place whose score plus this cannot come within C of an exact score.
+  std::vector<double> suffixGain(nA + 1, 0.0);
   for (std::size_t k = nA; k-- > 0;) {
     suffixVariance[k] = suffixVariance[k + 1] + variance[k];
     suffixMax[k] = std::max(suffixMax[k + 1], range[k]);
     suffixRange2[k] = suffixRange2[k + 1] + range[k] * range[k];
+    double gain = 0.0;
+    for (std::uint32_t b = binStart[k]; b < binStart[k + 1]; ++b)
+      gain = std::max(gain, bins[b].present - bins[b].absent);
+    suffixGain[k] = suffixGain[k + 1] + gain;
   }
 
   // The inactive words come first: their factors are known in closed form, per group
   // A(m) minus the active words' all-absent terms, per place C_i.
-  std::vector<double> groupSum(nG);
+  std::vector<double> groupSum(nG), fullGroupSum(nG);
   for (std::size_t j = 0; j < nG; ++j) {
     groupSum[j] = allAbsent[j];
     for (std::size_t k = 0; k < nA; ++k) groupSum[j] -= absentBase[k * nG + j];
+    fullGroupSum[j] = groupSum[j];
+    for (std::size_t k = 0; k < nA; ++k) fullGroupSum[j] += without[k * nG + j];
   }
+  // Active word -> its position in the race, to finish one place exactly from its own words.
+  std::vector<std::int32_t>& position = position_;
+  position.assign(model_.vocabularySize(), -1);
+  for (std::size_t k = 0; k < nA; ++k) position[active[k].word] = static_cast<std::int32_t>(k);
   std::vector<SetState>& state = scratch_;
   state.resize(sets.size());
   std::size_t aliveTotal = 0;
@@ -281,73 +296,137 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   }
   const double meanPlaceWords = places > 0 ? volume / places : 0.0;
 
+  // Place i's partial sum with the rest of its own words from position `next` on added
+  // (in its word order, as a postings walk would).
+  auto finished = [&](std::size_t s, PlaceId i, std::size_t next) {
+    const PlaceIndex& index = *sets[s].index;
+    const std::uint32_t m = index.observationCounts()[i];
+    double value = state[s].partial[i];
+    index.forEachWord(i, [&](WordId word, std::uint32_t count) {
+      const std::int32_t k = position[word];
+      if (k < 0 || static_cast<std::size_t>(k) < next) return;
+      const BinValue& b = binOf(static_cast<std::size_t>(k), m, count);
+      value += b.present - b.absent;
+    });
+    return value;
+  };
+  double sureLeader = -inf;  // the best exact score found so far
+
   std::size_t work = 0, processed = 0;
   double discardedFeatures = 0;  // active features evaluated by the discarded hypotheses
-  for (std::size_t k = 0; k < nA; ++k) {
-    const WordId q = active[k].word;
-    for (std::size_t j = 0; j < nG; ++j) groupSum[j] += without[k * nG + j];
+  // The words up to the next check are walked together, a tile of places at a time (every
+  // word's postings in a tile before the next tile): a large map's per-place sums then stay
+  // in cache instead of being fetched once per posting. Each place still sums its words in
+  // race order, so the result is the same as walking word by word.
+  constexpr PlaceId kTile = 1 << 15;
+  std::vector<PostingsList::Cursor> cursors;
+  for (std::size_t k = 0; k < nA;) {
+    // The batch [k, end): where the word-by-word race would check or finish next.
+    std::size_t end = k;
+    bool finish = false;
+    while (end < nA) {
+      for (std::size_t s = 0; s < sets.size(); ++s)
+        if (!state[s].aliveList.empty()) work += sets[s].index->postings(active[end].word).size();
+      ++end;
+      if (end == nA) break;
+      // Once few survive, finishing each survivor from its own word list costs less than the
+      // remaining postings: finish them exactly, no more checks.
+      if (static_cast<double>(aliveTotal) * meanPlaceWords <
+          static_cast<double>(postingsAfter[end])) {
+        finish = true;
+        break;
+      }
+      // Check when the work since the last check pays several times for a pass over the
+      // survivors (an early check, with Delta still large, discards little).
+      if (work >= 4 * aliveTotal) break;
+    }
+    for (std::size_t j = k; j < end; ++j)
+      for (std::size_t g = 0; g < nG; ++g) groupSum[g] += without[j * nG + g];
     for (std::size_t s = 0; s < sets.size(); ++s) {
       const PlaceIndex& index = *sets[s].index;
       SetState& st = state[s];
-      const PostingsList& postings = index.postings(q);
-      if (postings.empty() || st.aliveList.empty()) continue;
-      const BinValue* last = &bins[binStart[k]];
+      if (st.aliveList.empty()) continue;
       const std::uint32_t* const observations = index.observationCounts().data();
       const std::uint8_t* const alive = st.alive.data();
       double* const partial = st.partial.data();
-      if (binStart[k + 1] - binStart[k] == 1) {  // every place with the word has one (m, n)
-        const double only = last->present - last->absent;
-        PostingsList::Cursor all;
-        postings.walkPlaces(all, ~PlaceId{0}, [&](PlaceId place) FABMAP_INLINE_CALLBACK {
-          if (alive[place]) partial[place] += only;
-        });
-        work += postings.size();
-        continue;
+      cursors.assign(end - k, PostingsList::Cursor{});
+      const PlaceId places = static_cast<PlaceId>(index.size());
+      for (PlaceId tile = 0; tile < places; tile += std::min(kTile, places - tile)) {
+        const PlaceId tileEnd = tile + std::min(kTile, places - tile);
+        for (std::size_t j = k; j < end; ++j) {
+          const PostingsList& postings = index.postings(active[j].word);
+          if (postings.empty()) continue;
+          PostingsList::Cursor& cursor = cursors[j - k];
+          const BinValue* last = &bins[binStart[j]];
+          if (binStart[j + 1] - binStart[j] == 1) {  // every place with the word has one (m, n)
+            const double only = last->present - last->absent;
+            postings.walkPlaces(cursor, tileEnd, [&](PlaceId place) FABMAP_INLINE_CALLBACK {
+              if (alive[place]) partial[place] += only;
+            });
+            continue;
+          }
+          postings.walk(cursor, tileEnd,
+                        [&](PlaceId place, std::uint32_t count) FABMAP_INLINE_CALLBACK {
+                          if (!alive[place]) return;
+                          const std::uint32_t m = observations[place];
+                          if (last->m != m || last->n != count) last = &binOf(j, m, count);
+                          partial[place] += last->present - last->absent;
+                        });
+        }
       }
-      postings.forEach([&](PlaceId place, std::uint32_t count) FABMAP_INLINE_CALLBACK {
-        if (!alive[place]) return;
-        const std::uint32_t m = observations[place];
-        if (last->m != m || last->n != count) last = &binOf(k, m, count);
-        partial[place] += last->present - last->absent;
-      });
-      work += postings.size();
     }
-    processed = k + 1;
-    if (k + 1 == nA) break;
-
-    // Once few survive, merging each survivor's word list with the remaining active words
-    // costs less than the remaining postings: finish them exactly, no more checks.
-    if (static_cast<double>(aliveTotal) * (meanPlaceWords + static_cast<double>(nA - k - 1)) <
-        static_cast<double>(postingsAfter[k + 1])) {
-      break;
-    }
-    // Check when the work since the last check pays several times for a pass over the
-    // survivors (an early check, with Delta still large, discards little).
-    if (work < 4 * aliveTotal) continue;
+    processed = end;
+    k = end;
+    if (finish || end == nA) break;
     work = 0;
-    const double delta =
-        bailoutThreshold(options_.policy, options_.epsilon, aliveTotal, suffixMax[k + 1],
-                         suffixVariance[k + 1], suffixRange2[k + 1]);
+    const double delta = bailoutThreshold(options_.policy, options_.epsilon, aliveTotal,
+                                          suffixMax[end], suffixVariance[end], suffixRange2[end]);
     double leader = -inf;
-    for (const auto& st : state)
-      for (PlaceId i : st.aliveList)
+    // The few best by their bound (partial plus every remaining word's largest gain, the same
+    // for all) are finished exactly: their best is a sure leader.
+    constexpr std::size_t kFinished = 4;
+    std::array<std::pair<double, std::pair<std::size_t, PlaceId>>, kFinished> top;
+    top.fill({-inf, {0, 0}});
+    for (std::size_t s = 0; s < state.size(); ++s) {
+      const SetState& st = state[s];
+      for (PlaceId i : st.aliveList) {
         leader = std::max(leader, st.partial[i] + groupSum[st.group[i]]);
+        if (!options_.prune) continue;
+        const double bound = st.partial[i] + fullGroupSum[st.group[i]];
+        if (bound > top.back().first) {
+          top.back() = {bound, {s, i}};
+          for (std::size_t t = kFinished - 1; t > 0 && top[t].first > top[t - 1].first; --t)
+            std::swap(top[t], top[t - 1]);
+        }
+      }
+    }
+    for (const auto& [bound, where] : top)
+      if (bound > -inf)
+        sureLeader = std::max(sureLeader, finished(where.first, where.second, end) +
+                                              fullGroupSum[state[where.first].group[where.second]]);
     const double cut = leader - delta - options_.margin;
     spdlog::trace(
         "bail-out check after {} of {} active words: {} alive, M {:.3g}, v {:.3g}, delta {:.3g}",
-        k + 1, nA, aliveTotal, suffixMax[k + 1], suffixVariance[k + 1], delta);
+        end, nA, aliveTotal, suffixMax[end], suffixVariance[end], delta);
     aliveTotal = 0;
     for (auto& st : state) {
       std::size_t keep = 0;
       for (PlaceId i : st.aliveList) {
         const double value = st.partial[i] + groupSum[st.group[i]];
-        if (value < cut) {
+        const double bound = st.partial[i] + fullGroupSum[st.group[i]] + suffixGain[end];
+        // Certain, no epsilon: the bound never underestimates the final score.
+        const bool sure = bound < sureLeader - options_.margin;
+        if (value < cut || sure) {
           st.alive[i] = 0;
-          discardedFeatures += static_cast<double>(k + 1);
-          const double gap = value - leader + delta;
+          discardedFeatures += static_cast<double>(end);
+          if (sure) ++result.statistics.surelyDiscarded;
+          const double gap = sure ? bound - sureLeader : value - leader + delta;
+          // Log-sum-exp; a term 40 nats below the sum changes it by less than rounding
+          // (most drops are hundreds of nats down: no exp for them).
           double& sum = result.statistics.discardedLogGap;
-          sum = sum > gap ? sum + std::log1p(std::exp(gap - sum))
-                          : gap + std::log1p(std::exp(sum - gap));
+          if (gap > sum - 40.0)
+            sum = sum > gap ? sum + std::log1p(std::exp(gap - sum))
+                            : gap + std::log1p(std::exp(sum - gap));
         } else {
           st.aliveList[keep++] = i;
         }
@@ -358,28 +437,12 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   }
 
   if (processed < nA) {
-    // The remaining active words, sorted by id for a merge with each survivor's words.
-    std::vector<std::pair<WordId, std::uint32_t>> remaining;
-    remaining.reserve(nA - processed);
-    for (std::size_t k = processed; k < nA; ++k) {
-      remaining.emplace_back(active[k].word, static_cast<std::uint32_t>(k));
+    // The remaining active words, finished per survivor from its own word list.
+    for (std::size_t k = processed; k < nA; ++k)
       for (std::size_t j = 0; j < nG; ++j) groupSum[j] += without[k * nG + j];
-    }
-    std::sort(remaining.begin(), remaining.end());
     for (std::size_t s = 0; s < sets.size(); ++s) {
-      const PlaceIndex& index = *sets[s].index;
       SetState& st = state[s];
-      for (PlaceId i : st.aliveList) {
-        const std::uint32_t m = index.observationCounts()[i];
-        auto r = remaining.begin();
-        index.forEachWord(i, [&](WordId word, std::uint32_t count) {
-          while (r != remaining.end() && r->first < word) ++r;
-          if (r == remaining.end() || r->first != word) return;
-          const BinValue& b = binOf(r->second, m, count);
-          st.partial[i] += b.present - b.absent;
-          ++r;
-        });
-      }
+      for (PlaceId i : st.aliveList) st.partial[i] = finished(s, i, processed);
     }
   }
 

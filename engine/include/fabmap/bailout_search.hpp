@@ -16,9 +16,16 @@
 //   in information-gain order (Eq. 13), or random order for the ablation. The bound holds
 //   for any order fixed before the hypotheses' values are seen.
 // - Per active word, places that saw it get a correction through its postings list,
-//   skipping discarded places; once so few survive that merging their word lists with the
-//   remaining active words is cheaper than the remaining postings, they are finished that
-//   way, exactly, with no further checks.
+//   skipping discarded places. The words between two checks are walked together a tile of
+//   places at a time, so that a large map's per-place sums stay in cache (each place still
+//   sums its words in race order). Once so few survive that finishing each from its own word
+//   list is cheaper than the remaining postings, they are finished that way, exactly, with
+//   no further checks.
+// - At each check a second, certain cut (MaxScore's bound from text retrieval): a place can
+//   gain at most, from each remaining word, that word's largest correction over its (m, n)
+//   bins (0 without the word). The few places with the best such bound are finished exactly;
+//   a place whose bound is more than C below the best exact score found is dropped, with no
+//   epsilon spent (SearchStatistics::surelyDiscarded).
 // - M and v over the remaining active words come from the per-word (m, n) histograms of the
 //   indexes: the exact distribution of d_q over all places of the indexes (including the
 //   few a robot's exclusion window takes out of this query), computed once per query and
@@ -62,7 +69,10 @@ struct BailoutOptions {
   FeatureOrder order = FeatureOrder::InformationGain;
   std::uint64_t seed = 1;   // of the random order
   bool alwaysRace = false;  // race even when the exact path would be cheaper (tests, studies)
-  void validate() const;    // throws Error
+  // Also drop, with certainty, places whose score plus the most the remaining words can add
+  // falls more than C below the exact score of a place finished early (MaxScore's bound).
+  bool prune = true;
+  void validate() const;  // throws Error
 };
 
 // A set of hypotheses: the places of an index, each with its log prior (-inf: not a
@@ -78,7 +88,8 @@ struct SearchStatistics {
   double meanFeatures = 0.0;        // features evaluated per hypothesis (survivors count V)
   double meanActiveFeatures = 0.0;  // of the active words, evaluated per hypothesis
   std::size_t activeWords = 0;
-  bool raced = false;  // false: the race could not pay for itself, the exact path ran
+  bool raced = false;               // false: the race could not pay for itself, the exact path ran
+  std::size_t surelyDiscarded = 0;  // dropped by the sure bound, not by Bennett's
   double milliseconds = 0.0;
   // ln of the sum over discarded hypotheses of exp(g_i), g_i the bound on its final gap to
   // the leader when it was discarded (its score then, minus the leader's, plus Delta; below
@@ -120,8 +131,9 @@ class BailoutSearch {
   const ObservationModel& model_;
   BailoutOptions options_;
   WorkerPool* pool_ = nullptr;
-  mutable std::uint64_t queries_ = 0;      // varies the random order between queries
-  mutable std::vector<SetState> scratch_;  // per set, reused so large maps do not page-fault
+  mutable std::uint64_t queries_ = 0;           // varies the random order between queries
+  mutable std::vector<SetState> scratch_;       // per set, reused so large maps do not page-fault
+  mutable std::vector<std::int32_t> position_;  // per word: its place in the race, or -1
 };
 
 }  // namespace fabmap
