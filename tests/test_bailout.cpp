@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <random>
 
 #include "fabmap/bailout_search.hpp"
@@ -273,7 +274,7 @@ TEST(Bailout, TheSureBoundDropsOnlyPlacesFarBelowTheBest) {
       ASSERT_EQ(ra.posterior.size(), rb.posterior.size());
       for (std::size_t i = 0; i < ra.posterior.size(); ++i) {
         if (ra.posterior[i] == 0.0) continue;
-        if (rb.posterior[i] == 0.0) {
+        if (rb.logLikelihood[i] == -std::numeric_limits<double>::infinity()) {
           // Dropped: its exact posterior is more than C below the best hypothesis'.
           EXPECT_LT(std::log(ra.posterior[i]) - std::log(best), -margin + 1e-9)
               << "seed " << seed << " query " << t << " place " << i;
@@ -287,6 +288,50 @@ TEST(Bailout, TheSureBoundDropsOnlyPlacesFarBelowTheBest) {
   EXPECT_EQ(sure, discarded) << "Bennett's threshold dropped places it should not have";
   EXPECT_GT(discarded, queries * 50)
       << "the sure bound must drop places for the test to mean anything";
+}
+
+// A map larger than a tile of the race's walk (32,768 places): each batch of words is walked
+// tile by tile, every word's cursor carried from one tile to the next.
+TEST(Bailout, AMapOfSeveralTilesEqualsTheFullCalculation) {
+  std::mt19937_64 rng(11);
+  const std::uint32_t v = 2000;
+  const ChowLiuTree tree = randomChowLiuTree(v, rng, optionsForWordsPerObservation(v, 80));
+  const auto training = sampleObservations(tree, 200, rng);
+  const auto map = sampleObservations(tree, 40000, rng);
+  const ObservationModel model(tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  FilterParameters full, wide, tight;
+  wide.method = tight.method = LikelihoodMethod::Bailout;
+  wide.bailout.alwaysRace = tight.bailout.alwaysRace = true;
+  wide.bailout.margin = 1e6;  // nothing is dropped: every sum must be the exact one
+  tight.bailout.margin = 0;
+  LocationFilter a(model, training, full), b(model, training, wide), c(model, training, tight);
+  for (const auto& z : map) {
+    a.addPlace("map", z);
+    b.addPlace("map", z);
+    c.addPlace("map", z);
+  }
+  const double inf = std::numeric_limits<double>::infinity();
+  for (int t = 0; t < 6; ++t) {
+    const Observation& z = map[std::uniform_int_distribution<std::size_t>(0, map.size() - 1)(rng)];
+    const FilterResult ra = a.process("query", z, Association::LocalizeOnly);
+    const FilterResult rb = b.process("query", z, Association::LocalizeOnly);
+    const FilterResult rc = c.process("query", z, Association::LocalizeOnly);
+    ASSERT_TRUE(rb.statistics.raced && rc.statistics.raced);
+    EXPECT_EQ(rb.statistics.survivors, rb.statistics.hypotheses);
+    EXPECT_LT(rc.statistics.survivors, rc.statistics.hypotheses / 10);
+    ASSERT_EQ(ra.logLikelihood.size(), map.size());
+    std::size_t wrong = 0, wrongSurvivor = 0;
+    for (std::size_t i = 0; i < map.size(); ++i) {
+      const double tol = 1e-9 * std::abs(ra.logLikelihood[i]);
+      wrong += !(std::abs(ra.logLikelihood[i] - rb.logLikelihood[i]) <= tol);
+      if (rc.logLikelihood[i] > -inf)
+        wrongSurvivor += !(std::abs(ra.logLikelihood[i] - rc.logLikelihood[i]) <= tol);
+    }
+    EXPECT_EQ(wrong, 0u) << "query " << t << ": places whose race sum is not the exact one";
+    EXPECT_EQ(wrongSurvivor, 0u) << "query " << t;
+    ASSERT_TRUE(ra.hasBest && rc.hasBest);
+    EXPECT_EQ(ra.best, rc.best) << "query " << t;
+  }
 }
 
 TEST(Bailout, RejectsBadOptions) {

@@ -350,9 +350,9 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       const std::uint8_t* const alive = st.alive.data();
       double* const partial = st.partial.data();
       cursors.assign(end - k, PostingsList::Cursor{});
-      const PlaceId places = static_cast<PlaceId>(index.size());
-      for (PlaceId tile = 0; tile < places; tile += std::min(kTile, places - tile)) {
-        const PlaceId tileEnd = tile + std::min(kTile, places - tile);
+      const PlaceId count = static_cast<PlaceId>(index.size());
+      for (PlaceId tile = 0; tile < count; tile += std::min(kTile, count - tile)) {
+        const PlaceId tileEnd = tile + std::min(kTile, count - tile);
         for (std::size_t j = k; j < end; ++j) {
           const PostingsList& postings = index.postings(active[j].word);
           if (postings.empty()) continue;
@@ -414,13 +414,16 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       for (PlaceId i : st.aliveList) {
         const double value = st.partial[i] + groupSum[st.group[i]];
         const double bound = st.partial[i] + fullGroupSum[st.group[i]] + suffixGain[end];
-        // Certain, no epsilon: the bound never underestimates the final score.
-        const bool sure = bound < sureLeader - options_.margin;
+        // Certain, no epsilon: the bound never underestimates the final score (the slack
+        // covers rounding, so that with C = 0 the sure leader's own place is never dropped).
+        const bool sure =
+            bound < sureLeader - options_.margin - 1e-9 * (1.0 + std::abs(sureLeader));
         if (value < cut || sure) {
           st.alive[i] = 0;
           discardedFeatures += static_cast<double>(end);
           if (sure) ++result.statistics.surelyDiscarded;
-          const double gap = sure ? bound - sureLeader : value - leader + delta;
+          const double gap = value < cut ? std::min(bound - sureLeader, value - leader + delta)
+                                         : bound - sureLeader;
           // Log-sum-exp; a term 40 nats below the sum changes it by less than rounding
           // (most drops are hundreds of nats down: no exp for them).
           double& sum = result.statistics.discardedLogGap;
