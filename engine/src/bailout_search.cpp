@@ -388,17 +388,26 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     std::array<std::pair<double, std::pair<std::size_t, PlaceId>>, kFinished> top;
     top.fill({-inf, {0, 0}});
     for (std::size_t s = 0; s < state.size(); ++s) {
+      // Locals and raw pointers: kept in registers (the loop is over every survivor).
       const SetState& st = state[s];
+      const double* const partial = st.partial.data();
+      const std::uint32_t* const group = st.group.data();
+      const double* const sums = groupSum.data();
+      const double* const fullSums = fullGroupSum.data();
+      double best = -inf, fifth = top.back().first;
       for (PlaceId i : st.aliveList) {
-        leader = std::max(leader, st.partial[i] + groupSum[st.group[i]]);
-        if (!options_.prune) continue;
-        const double bound = st.partial[i] + fullGroupSum[st.group[i]];
-        if (bound > top.back().first) {
+        const double p = partial[i];
+        const std::uint32_t g = group[i];
+        best = std::max(best, p + sums[g]);
+        const double bound = p + fullSums[g];
+        if (bound > fifth && options_.prune) {
           top.back() = {bound, {s, i}};
           for (std::size_t t = kFinished - 1; t > 0 && top[t].first > top[t - 1].first; --t)
             std::swap(top[t], top[t - 1]);
+          fifth = top.back().first;
         }
       }
+      leader = std::max(leader, best);
     }
     for (const auto& [bound, where] : top)
       if (bound > -inf)
@@ -409,34 +418,50 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
         "bail-out check after {} of {} active words: {} alive, M {:.3g}, v {:.3g}, delta {:.3g}",
         end, nA, aliveTotal, suffixMax[end], suffixVariance[end], delta);
     aliveTotal = 0;
+    // Certain, no epsilon: the bound never underestimates the final score (the slack covers
+    // rounding, so that with C = 0 the sure leader's own place is never dropped).
+    const double sureBelow = sureLeader - options_.margin - 1e-9 * (1.0 + std::abs(sureLeader)) -
+                             suffixGain[end];  // against partial + fullGroupSum
+    double logGap = result.statistics.discardedLogGap;
+    std::size_t dropped = 0, surely = 0;
     for (auto& st : state) {
+      const double* const partial = st.partial.data();
+      const std::uint32_t* const group = st.group.data();
+      const double* const sums = groupSum.data();
+      const double* const fullSums = fullGroupSum.data();
+      std::uint8_t* const alive = st.alive.data();
+      PlaceId* const list = st.aliveList.data();
+      const std::size_t n = st.aliveList.size();
       std::size_t keep = 0;
-      for (PlaceId i : st.aliveList) {
-        const double value = st.partial[i] + groupSum[st.group[i]];
-        const double bound = st.partial[i] + fullGroupSum[st.group[i]] + suffixGain[end];
-        // Certain, no epsilon: the bound never underestimates the final score (the slack
-        // covers rounding, so that with C = 0 the sure leader's own place is never dropped).
-        const bool sure =
-            bound < sureLeader - options_.margin - 1e-9 * (1.0 + std::abs(sureLeader));
-        if (value < cut || sure) {
-          st.alive[i] = 0;
-          discardedFeatures += static_cast<double>(end);
-          if (sure) ++result.statistics.surelyDiscarded;
-          const double gap = value < cut ? std::min(bound - sureLeader, value - leader + delta)
-                                         : bound - sureLeader;
-          // Log-sum-exp; a term 40 nats below the sum changes it by less than rounding
-          // (most drops are hundreds of nats down: no exp for them).
-          double& sum = result.statistics.discardedLogGap;
-          if (gap > sum - 40.0)
-            sum = sum > gap ? sum + std::log1p(std::exp(gap - sum))
-                            : gap + std::log1p(std::exp(sum - gap));
-        } else {
-          st.aliveList[keep++] = i;
+      for (std::size_t a = 0; a < n; ++a) {
+        const PlaceId i = list[a];
+        const double p = partial[i];
+        const std::uint32_t g = group[i];
+        const double value = p + sums[g];
+        const double bound = p + fullSums[g];
+        const bool sure = bound < sureBelow;
+        if (value >= cut && !sure) {
+          list[keep++] = i;
+          continue;
         }
+        alive[i] = 0;
+        ++dropped;
+        surely += sure;
+        // The tighter of the two bounds on its final gap to the leader.
+        const double sureGap = bound + suffixGain[end] - sureLeader;
+        const double gap = value < cut ? std::min(sureGap, value - leader + delta) : sureGap;
+        // Log-sum-exp; a term 40 nats below the sum changes it by less than rounding (most
+        // drops are hundreds of nats down: no exp for them).
+        if (gap > logGap - 40.0)
+          logGap = logGap > gap ? logGap + std::log1p(std::exp(gap - logGap))
+                                : gap + std::log1p(std::exp(logGap - gap));
       }
       st.aliveList.resize(keep);
       aliveTotal += keep;
     }
+    result.statistics.discardedLogGap = logGap;
+    result.statistics.surelyDiscarded += surely;
+    discardedFeatures += static_cast<double>(end) * static_cast<double>(dropped);
   }
 
   if (processed < nA) {
