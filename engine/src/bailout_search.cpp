@@ -394,17 +394,17 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       const std::uint32_t* const group = st.group.data();
       const double* const sums = groupSum.data();
       const double* const fullSums = fullGroupSum.data();
-      double best = -inf, fifth = top.back().first;
+      double best = -inf, fourth = top.back().first;
       for (PlaceId i : st.aliveList) {
         const double p = partial[i];
         const std::uint32_t g = group[i];
         best = std::max(best, p + sums[g]);
         const double bound = p + fullSums[g];
-        if (bound > fifth && options_.prune) {
+        if (bound > fourth && options_.prune) {
           top.back() = {bound, {s, i}};
           for (std::size_t t = kFinished - 1; t > 0 && top[t].first > top[t - 1].first; --t)
             std::swap(top[t], top[t - 1]);
-          fifth = top.back().first;
+          fourth = top.back().first;
         }
       }
       leader = std::max(leader, best);
