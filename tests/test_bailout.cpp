@@ -164,43 +164,68 @@ TEST(Bailout, DiscardsAndKeepsTheBest) {
   EXPECT_EQ(r.best, 7u);
 }
 
+// Places observed through the detector model (D_t = 0.39), revisits drawn from their
+// appearances: 200 training observations, then 200 map places (mapInto), all from one rng.
+struct DetectedWorld {
+  explicit DetectedWorld(std::uint64_t seed)
+      : rng(seed),
+        tree(randomChowLiuTree(kWords, rng, optionsForWordsPerObservation(kWords, 60 / 0.39))),
+        appearances(sampleObservations(tree, 400, rng)),
+        training(observeAll(0, 200)),
+        // The generative model of the observations, as the engine would learn it.
+        model(learnChowLiuTree(training, kWords), DetectorModel{0.39, 0.0}, PlacePrior::Marginal) {}
+
+  Observation observe(const Observation& e) {
+    Observation z;
+    for (WordId q : e)
+      if (detect(rng)) z.push_back(q);
+    return z;
+  }
+  // The appearances 200-399, observed once each, as new places of both filters.
+  void mapInto(LocationFilter& a, LocationFilter& b) {
+    for (int i = 200; i < 400; ++i) {
+      const Observation z = observe(appearances[i]);
+      a.process("map", z, Association::AlwaysNewPlace);
+      b.process("map", z, Association::AlwaysNewPlace);
+    }
+  }
+
+  static constexpr std::uint32_t kWords = 1500;
+  std::mt19937_64 rng;
+  std::bernoulli_distribution detect{0.39};
+  ChowLiuTree tree;
+  std::vector<Observation> appearances, training;
+  ObservationModel model;
+
+ private:
+  std::vector<Observation> observeAll(int begin, int end) {
+    std::vector<Observation> out;
+    for (int i = begin; i < end; ++i) out.push_back(observe(appearances[i]));
+    return out;
+  }
+};
+
 // The paper's guarantee: with probability >= 1 - epsilon the best hypothesis survives.
 // Simulated maps: places observed through the detector model, revisits drawn from them.
 TEST(Bailout, MissesTheBestAtMostEpsilonOfTheTime) {
   const double epsilon = 1e-2;
   std::size_t queries = 0, missed = 0, raced = 0, discarded = 0;
   for (std::uint64_t seed = 1; seed <= 6; ++seed) {
-    std::mt19937_64 rng(seed);
-    const std::uint32_t v = 1500;
-    const ChowLiuTree tree = randomChowLiuTree(v, rng, optionsForWordsPerObservation(v, 60 / 0.39));
-    const auto appearances = sampleObservations(tree, 400, rng);
-    std::bernoulli_distribution detect(0.39);
-    auto observe = [&](const Observation& e) {
-      Observation z;
-      for (WordId q : e)
-        if (detect(rng)) z.push_back(q);
-      return z;
-    };
-    std::vector<Observation> training;
-    for (int i = 0; i < 200; ++i) training.push_back(observe(appearances[i]));
-    // The generative model of the observations, as the engine would learn it.
-    const ChowLiuTree learned = learnChowLiuTree(training, v);
-    const ObservationModel model(learned, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+    DetectedWorld world(seed);
+    auto& rng = world.rng;
+    const auto& appearances = world.appearances;
+    const ObservationModel& model = world.model;
     FilterParameters full, fast;
     fast.method = LikelihoodMethod::Bailout;
     fast.bailout.epsilon = epsilon;
     fast.bailout.margin = 0;
     fast.bailout.policy = BoundPolicy::Bennett;
     fast.bailout.alwaysRace = true;
-    LocationFilter a(model, training, full), b(model, training, fast);
-    for (int i = 200; i < 400; ++i) {
-      const Observation z = observe(appearances[i]);
-      a.process("map", z, Association::AlwaysNewPlace);
-      b.process("map", z, Association::AlwaysNewPlace);
-    }
+    LocationFilter a(model, world.training, full), b(model, world.training, fast);
+    world.mapInto(a, b);
     for (int t = 0; t < 150; ++t) {
       const auto& e = appearances[200 + std::uniform_int_distribution<int>(0, 199)(rng)];
-      const Observation z = observe(e);
+      const Observation z = world.observe(e);
       const FilterResult ra = a.process("query", z, Association::LocalizeOnly);
       const FilterResult rb = b.process("query", z, Association::LocalizeOnly);
       // The best hypothesis of the full calculation: a place, or the new place.
@@ -228,39 +253,24 @@ TEST(Bailout, TheSureBoundDropsOnlyPlacesFarBelowTheBest) {
   const double margin = 5.0;
   std::size_t sure = 0, discarded = 0, queries = 0;
   for (std::uint64_t seed = 1; seed <= 3; ++seed) {
-    std::mt19937_64 rng(seed);
-    const std::uint32_t v = 1500;
-    const ChowLiuTree tree = randomChowLiuTree(v, rng, optionsForWordsPerObservation(v, 60 / 0.39));
-    const auto appearances = sampleObservations(tree, 400, rng);
-    std::bernoulli_distribution detect(0.39);
-    auto observe = [&](const Observation& e) {
-      Observation z;
-      for (WordId q : e)
-        if (detect(rng)) z.push_back(q);
-      return z;
-    };
-    std::vector<Observation> training;
-    for (int i = 0; i < 200; ++i) training.push_back(observe(appearances[i]));
-    const ObservationModel model(learnChowLiuTree(training, v), DetectorModel{0.39, 0.0},
-                                 PlacePrior::Marginal);
+    DetectedWorld world(seed);
+    auto& rng = world.rng;
+    const auto& appearances = world.appearances;
+    const ObservationModel& model = world.model;
     FilterParameters full, pruned;
     pruned.method = LikelihoodMethod::Bailout;
     pruned.bailout.epsilon = 1e-300;
     pruned.bailout.margin = margin;
     pruned.bailout.policy = BoundPolicy::Bennett;
     pruned.bailout.alwaysRace = true;
-    LocationFilter a(model, training, full), b(model, training, pruned);
-    for (int i = 200; i < 400; ++i) {
-      const Observation z = observe(appearances[i]);
-      a.process("map", z, Association::AlwaysNewPlace);
-      b.process("map", z, Association::AlwaysNewPlace);
-    }
+    LocationFilter a(model, world.training, full), b(model, world.training, pruned);
+    world.mapInto(a, b);
     for (int t = 0; t < 40; ++t) {
       // Revisits and, one in four, places never seen.
       const auto& e = t % 4 == 3
                           ? appearances[std::uniform_int_distribution<int>(0, 199)(rng)]
                           : appearances[200 + std::uniform_int_distribution<int>(0, 199)(rng)];
-      const Observation z = observe(e);
+      const Observation z = world.observe(e);
       const FilterResult ra = a.process("query", z, Association::LocalizeOnly);
       const FilterResult rb = b.process("query", z, Association::LocalizeOnly);
       ++queries;

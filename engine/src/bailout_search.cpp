@@ -465,9 +465,8 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   }
 
   if (processed < nA) {
-    // The remaining active words, finished per survivor from its own word list.
-    for (std::size_t k = processed; k < nA; ++k)
-      for (std::size_t j = 0; j < nG; ++j) groupSum[j] += without[k * nG + j];
+    // The remaining active words, finished per survivor from its own word list (their
+    // all-place terms are in fullGroupSum).
     for (std::size_t s = 0; s < sets.size(); ++s) {
       SetState& st = state[s];
       for (PlaceId i : st.aliveList) st.partial[i] = finished(s, i, processed);
@@ -484,7 +483,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     out.assign(index.size(), -inf);
     for (PlaceId i : st.aliveList) {
       const std::uint32_t j = st.group[i];
-      out[i] = st.partial[i] + groupSum[j] - sets[s].logPrior[i];
+      out[i] = st.partial[i] + fullGroupSum[j] - sets[s].logPrior[i];
     }
     result.statistics.survivors += st.aliveList.size();
   }
