@@ -44,6 +44,10 @@ void ParameterOptions::addTo(CLI::App& c) {
   g->add_option("--consistent-min-inliers", consistentMinInliers,
                 "verification: inliers a candidate needs when it continues a loop closure of "
                 "the robot's last --consistent-steps observations, 0 = no allowance [12]");
+  g->add_option("--max-false-alarms", maxFalseAlarms,
+                "verification: a fresh loop closure also needs more inliers than chance gives "
+                "its correspondences, at this many expected false alarms (a contrario); 0 = no "
+                "such bar [1]");
   g->add_option("--consistent-steps", consistentSteps,
                 "verification: how many observations back, and places away, a candidate "
                 "continues a loop closure [3]");

@@ -176,9 +176,10 @@ void runFilter(const RunOptions& o, SequenceRun& run) {
       r = repeated ? storedResult(a.observation.result) : std::move(*a.result);
     } else {
       CandidateVerifier verifier = candidateVerifier(placeFeatures, features, verification);
-      verifier.check = [&, check = std::move(verifier.check)](PlaceId place, std::uint32_t needed) {
+      verifier.check = [&, check = std::move(verifier.check)](PlaceId place, std::uint32_t needed,
+                                                              bool continued) {
         const auto t0 = std::chrono::steady_clock::now();
-        PairVerification v = check(place, needed);
+        PairVerification v = check(place, needed, continued);
         run.checkMs.push_back(
             std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
                 .count());
@@ -342,7 +343,10 @@ Score scoreRun(const SequenceRun& run, const GroundTruth& gt, const RunOptions& 
     q.hasTrueMatch = m.hasTrueMatch(k);
     q.hasCandidate = r.hasBest;
     q.verified = r.verified;
-    if (r.verified && !r.verification.empty()) q.inliers = r.verification.back().check.inliers;
+    if (r.verified && !r.verification.empty()) {
+      q.inliers = r.verification.back().check.inliers;
+      q.chanceInliers = r.verification.back().check.chanceInliers;
+    }
     const PlaceId candidate = r.verified ? r.candidate : r.best;
     q.posterior = r.hasBest && candidate < r.posterior.size() ? r.posterior[candidate] : 0.0;
     q.score = r.bestLogOdds;
@@ -453,12 +457,13 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
     out.print(
         "  \"verification\": {{\"model\": {}, \"min_inliers\": {}, \"top\": {}, "
         "\"ransac_threshold\": {}, \"consistent_min_inliers\": {}, \"consistent_steps\": {}, "
-        "\"loop_closures_continued\": {}, \"verifiable_observations\": {}, \"checks\": {}, "
+        "\"max_false_alarms\": {}, \"loop_closures_continued\": {}, \"verifiable_observations\": "
+        "{}, \"checks\": {}, "
         "\"median_check_ms\": {:.4f}, \"p99_check_ms\": {:.4f}}},\n",
         jsonString(toString(verification.model)), verification.minInliers, verification.top,
         verification.ransacThreshold, verification.consistentMinInliers,
-        verification.consistentSteps, continued, verifiable, run.checkMs.size(),
-        run.checkMs.empty() ? 0.0 : median(run.checkMs),
+        verification.consistentSteps, verification.maxFalseAlarms, continued, verifiable,
+        run.checkMs.size(), run.checkMs.empty() ? 0.0 : median(run.checkMs),
         run.checkMs.empty() ? 0.0 : quantile(run.checkMs, 0.99));
     out.print("  \"mean_update_ms\": {:.6f},\n", meanMs);
     out.print("  \"median_update_ms\": {:.6f},\n", median(run.updateMs));

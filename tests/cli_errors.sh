@@ -78,6 +78,8 @@ expect_error "localize_tracks" "$fabmap" serve --config "$work/tracks.yaml"
 printf 'domain: 5\ndatabase: db\nverification: {min_inliers: 20, consistent_min_inliers: 5}\n' > "$work/consistent.yaml"
 expect_error "consistent min inliers 5 is outside 8..100000" "$fabmap" serve --config "$work/consistent.yaml"
 expect_error "consistent steps 40 is outside 0..16" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --consistent-steps 40
+printf 'domain: 5\ndatabase: db\nverification: {max_false_alarms: -1}\n' > "$work/nfa.yaml"
+expect_error "max false alarms -1 is outside 0..1e6" "$fabmap" serve --config "$work/nfa.yaml"
 printf 'database: db\nfilter: {p_new: .nan}\n' > "$work/nan.yaml"
 expect_error "filter.p_new: must be a finite number" "$fabmap" serve --config "$work/nan.yaml"
 printf 'database: db\nlimits: {max_words: -3}\n' > "$work/negative.yaml"

@@ -68,6 +68,7 @@ Model sampleModel(bool withVocabulary) {
   m.parameters.filter.newPlace = NewPlaceMethod::MeanField;
   m.parameters.verification.consistentMinInliers = 14;
   m.parameters.verification.consistentSteps = 2;
+  m.parameters.verification.maxFalseAlarms = 0.25;
   m.description = "test model";
   if (withVocabulary) {
     cv::Mat centers(64, 128, CV_32F);
@@ -94,6 +95,7 @@ TEST(ModelFile, RoundTrips) {
     EXPECT_EQ(back.parameters.filter.newPlace, NewPlaceMethod::MeanField);
     EXPECT_EQ(back.parameters.verification.consistentMinInliers, 14u);
     EXPECT_EQ(back.parameters.verification.consistentSteps, 2u);
+    EXPECT_EQ(back.parameters.verification.maxFalseAlarms, 0.25);
     EXPECT_EQ(back.description, "test model");
     ASSERT_EQ(back.vocabulary.has_value(), vocab);
     if (vocab) {
@@ -115,6 +117,7 @@ TEST(ModelFile, AModelFromBeforeTemporalConsistencyKeepsItsIdAndHasNone) {
   EXPECT_EQ(modelId(m), payloadHash);
   EXPECT_EQ(m.parameters.verification.consistentMinInliers, 0u);
   EXPECT_EQ(m.parameters.verification.consistentSteps, 0u);
+  EXPECT_EQ(m.parameters.verification.maxFalseAlarms, 0.0);  // no chance bar: replays as stored
   EXPECT_TRUE(m.parameters.verification.enabled());
 }
 
@@ -351,6 +354,15 @@ TEST(Evaluation, VerifiedLoopClosuresRankByTheirEvidenceTier) {
   const PrEvaluation flat = evaluatePrecisionRecall(q, PrRanking{0});
   EXPECT_DOUBLE_EQ(flat.recallAt100Precision, 0.0);
   EXPECT_EQ(flat.curve[0].threshold, 90);
+  // A wrong closure with 24 inliers of many correspondences, whose chance bar is 30: not
+  // strong, so it ranks below the right strong ones (it would top them as strong).
+  q[2].inliers = 24;
+  q[2].chanceInliers = 30;
+  const PrEvaluation chance = evaluatePrecisionRecall(q);
+  EXPECT_DOUBLE_EQ(chance.recallAt100Precision, 0.4);
+  EXPECT_FALSE(chance.curve[2].strong);
+  q[2].chanceInliers = 0;
+  EXPECT_DOUBLE_EQ(evaluatePrecisionRecall(q).recallAt100Precision, 0.0);
 }
 
 }  // namespace

@@ -143,7 +143,7 @@ TEST(Filter, AVerifiedLoopClosureNeedsAPassingCheckOnATopCandidate) {
   auto build = [&] { return tenPlaces(model, w, p); };
   std::vector<PlaceId> asked;
   auto verifierPassing = [&](std::optional<PlaceId> passes) {
-    return CandidateVerifier{3, 20, 0, 0, [&asked, passes](PlaceId place, std::uint32_t) {
+    return CandidateVerifier{3, 20, 0, 0, [&asked, passes](PlaceId place, std::uint32_t, bool) {
                                asked.push_back(place);
                                PairVerification v;
                                v.correspondences = 40;
@@ -222,7 +222,7 @@ TEST(Filter, ACandidateContinuingARecentLoopClosureNeedsFewerInliers) {
   // closure; every other candidate has 9.
   std::vector<std::uint32_t> needed;
   PlaceId target = 0;
-  const CandidateVerifier verifier{3, 20, 12, 3, [&](PlaceId place, std::uint32_t n) {
+  const CandidateVerifier verifier{3, 20, 12, 3, [&](PlaceId place, std::uint32_t n, bool) {
                                      if (place == target) needed.push_back(n);
                                      return targetCheck(place, n, target, target == 2 ? 30 : 15);
                                    }};
@@ -279,7 +279,7 @@ TEST(Filter, ACandidateContinuingARecentLoopClosureNeedsFewerInliers) {
     LocationFilter own(model, w.training, q);
     for (int k = 0; k < 15; ++k) own.process("robot", w.sequence[k], Association::AlwaysNewPlace);
     target = 6;  // place 6 has 15 inliers: it needs the allowance
-    const CandidateVerifier strong{3, 20, 12, 3, [&](PlaceId place, std::uint32_t n) {
+    const CandidateVerifier strong{3, 20, 12, 3, [&](PlaceId place, std::uint32_t n, bool) {
                                      return targetCheck(place, n, target, target == 6 ? 15 : 30);
                                    }};
     for (int k : {4, 5}) {
@@ -373,7 +373,7 @@ TEST(Filter, ALocalizationTrackCarriesTheBeliefAndTheVerifiedMatches) {
 
   // Verified matches: place k has 15 inliers (place 2: 30), enough only next to a recent one.
   PlaceId target = 0;
-  const CandidateVerifier verifier{3, 20, 12, 3, [&](PlaceId place, std::uint32_t n) {
+  const CandidateVerifier verifier{3, 20, 12, 3, [&](PlaceId place, std::uint32_t n, bool) {
                                      return targetCheck(place, n, target, target == 2 ? 30 : 15);
                                    }};
   auto localize = [&](int k, LocalizationTrack* t) {

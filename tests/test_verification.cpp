@@ -267,7 +267,7 @@ TEST(Verification, TheCandidateVerifierChecksWithTheInliersTheFilterAsksFor) {
   const CandidateVerifier v = candidateVerifier(places, f, o);
   EXPECT_EQ(v.minInliers, 20u);
   EXPECT_EQ(v.consistentMinInliers, 12u);
-  const PairVerification loose = v.check(0, 12), strict = v.check(0, 20);
+  const PairVerification loose = v.check(0, 12, true), strict = v.check(0, 20, false);
   EXPECT_TRUE(loose.passed);
   EXPECT_GE(loose.inliers, 12u);
   EXPECT_FALSE(strict.passed);
@@ -353,6 +353,87 @@ TEST(Verification, FundamentalRansacPassesEveryTwoViewConfigurationOfOnePlace) {
   const PairVerification same = verifyPair(v.a, v.a, o);
   EXPECT_TRUE(same.passed);
   EXPECT_EQ(same.correspondences, v.a.features.size());
+}
+
+// The chance bar against its definition, summed term by term: the smallest k with
+// models (n - s) C(n, k) C(k, s) alpha^(k - s) <= maxFalseAlarms.
+TEST(Verification, TheChanceBarIsTheFewestMeaningfulInliers) {
+  auto direct = [](VerificationModel model, std::uint32_t n, double w, double h, double t,
+                   double nfa) {
+    const bool f = model == VerificationModel::Fundamental;
+    const int s = f ? 7 : 4;
+    const double alpha = f ? 2 * t * std::hypot(w, h) / (w * h) : M_PI * t * t / (w * h);
+    auto logChoose = [](double a, double b) {
+      return std::lgamma(a + 1) - std::lgamma(b + 1) - std::lgamma(a - b + 1);
+    };
+    for (std::uint32_t k = s + 1; k <= n; ++k) {
+      const double logNfa = std::log((f ? 3.0 : 1.0) * (n - s)) + logChoose(n, k) +
+                            logChoose(k, s) + (k - s) * std::log(alpha);
+      if (logNfa <= std::log(nfa) + 1e-9) return k;
+    }
+    return n + 1;
+  };
+  for (VerificationModel model : {VerificationModel::Fundamental, VerificationModel::Homography})
+    for (std::uint32_t n : {8u, 12u, 20u, 40u, 50u, 100u, 200u, 500u, 2000u})
+      for (double nfa : {1e-3, 1.0, 100.0})
+        EXPECT_EQ(chanceInliers(model, n, 512, 384, 3.0, nfa), direct(model, n, 512, 384, 3.0, nfa))
+            << toString(model) << ", " << n << " correspondences, NFA " << nfa;
+  // What the defaults ask at 512 x 384 (rtabmap-samples): below 20 up to ~50 correspondences,
+  // then growing with them.
+  EXPECT_EQ(chanceInliers(VerificationModel::Fundamental, 50, 512, 384, 3.0, 1.0), 19u);
+  EXPECT_EQ(chanceInliers(VerificationModel::Fundamental, 100, 512, 384, 3.0, 1.0), 26u);
+  EXPECT_EQ(chanceInliers(VerificationModel::Fundamental, 200, 512, 384, 3.0, 1.0), 36u);
+  std::uint32_t last = 0;
+  for (std::uint32_t n = 8; n < 1000; n += 7) {
+    const std::uint32_t k = chanceInliers(VerificationModel::Fundamental, n, 640, 480, 3.0, 1.0);
+    EXPECT_GE(k, last) << n;
+    last = k;
+  }
+  // A wider threshold or a smaller image makes chance inliers likelier: the bar rises.
+  EXPECT_GT(chanceInliers(VerificationModel::Fundamental, 200, 640, 480, 6.0, 1.0),
+            chanceInliers(VerificationModel::Fundamental, 200, 640, 480, 3.0, 1.0));
+  EXPECT_GT(chanceInliers(VerificationModel::Fundamental, 200, 320, 240, 3.0, 1.0),
+            chanceInliers(VerificationModel::Fundamental, 200, 640, 480, 3.0, 1.0));
+}
+
+// Many random correspondences: RANSAC finds a fundamental matrix explaining 20 of them by
+// chance, which a fixed bar of 20 accepts; the chance bar does not. A real two-view pair with
+// as many correspondences still passes it.
+TEST(Verification, ManyRandomCorrespondencesDoNotPassTheChanceBar) {
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<float> x(0, 640), y(0, 480);
+  ObservationFeatures a{640, 480, {}}, b{640, 480, {}};
+  for (WordId q = 0; q < 1200; ++q) {
+    a.features.push_back({q, x(rng), y(rng)});
+    b.features.push_back({q, x(rng), y(rng)});
+  }
+  VerificationOptions fixed;
+  fixed.maxFalseAlarms = 0;
+  const PairVerification byChance = verifyPair(a, b, fixed);
+  ASSERT_EQ(byChance.correspondences, 1200u);
+  EXPECT_TRUE(byChance.passed) << byChance.inliers << " inliers";
+  EXPECT_EQ(byChance.chanceInliers, 0u);
+  const PairVerification barred = verifyPair(a, b, VerificationOptions{});
+  EXPECT_FALSE(barred.passed) << barred.inliers << " inliers, bar " << barred.chanceInliers;
+  EXPECT_GT(barred.chanceInliers, 20u);
+  // A continued loop closure's check does not apply it (it reports it all the same).
+  VerificationOptions continued;
+  continued.chanceBar = false;
+  const PairVerification allowed = verifyPair(a, b, continued);
+  EXPECT_TRUE(allowed.passed);
+  EXPECT_EQ(allowed.chanceInliers, barred.chanceInliers);
+
+  // One real scene seen twice, with as many outliers as in the random pair.
+  std::vector<cv::Point3d> points = scene(4, false);
+  TwoViews v = project(points, 0.1, {0.6, 0.0, 0.4}, 4, 0.0);
+  const auto inScene = static_cast<WordId>(v.a.features.size());
+  for (WordId q = 0; q < 500; ++q) {
+    v.a.features.push_back({inScene + q, x(rng), y(rng)});
+    v.b.features.push_back({inScene + q, x(rng), y(rng)});
+  }
+  const PairVerification real = verifyPair(v.a, v.b, VerificationOptions{});
+  EXPECT_TRUE(real.passed) << real.inliers << " inliers of " << real.correspondences << ", bar "
+                           << real.chanceInliers;
 }
 
 }  // namespace

@@ -19,7 +19,8 @@ PrEvaluation evaluatePrecisionRecall(const std::vector<QueryOutcome>& outcomes,
     if (o.hasCandidate) detections.push_back(&o);
   }
   auto strong = [&](const QueryOutcome* q) {
-    return q->verified && ranking.strongInliers > 0 && q->inliers >= ranking.strongInliers;
+    return q->verified && ranking.strongInliers > 0 &&
+           q->inliers >= std::max(ranking.strongInliers, q->chanceInliers);
   };
   std::stable_sort(detections.begin(), detections.end(),
                    [&](const QueryOutcome* a, const QueryOutcome* b) {

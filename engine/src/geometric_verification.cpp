@@ -52,6 +52,33 @@ void VerificationOptions::validate() const {
     throw Error(fmt::format("consistent steps {} is outside 0..16", consistentSteps));
   if (maxOccurrences < 1 || maxOccurrences > 4)
     throw Error(fmt::format("max occurrences {} is outside 1..4", maxOccurrences));
+  if (!(maxFalseAlarms >= 0.0 && maxFalseAlarms <= 1e6))
+    throw Error(
+        fmt::format("max false alarms {} is outside 0..1e6 (0 = no chance bar)", maxFalseAlarms));
+}
+
+std::uint32_t chanceInliers(VerificationModel model, std::uint32_t correspondences,
+                            std::uint32_t width, std::uint32_t height, double threshold,
+                            double maxFalseAlarms) {
+  const std::uint32_t n = correspondences;
+  const bool fundamental = model == VerificationModel::Fundamental;
+  const std::uint32_t s = fundamental ? 7 : 4;
+  if (n <= s || width == 0 || height == 0 || !(maxFalseAlarms > 0.0)) return s + 1;
+  const double w = width, h = height, area = w * h;
+  const double alpha = std::min(1.0, fundamental ? 2.0 * threshold * std::hypot(w, h) / area
+                                                 : M_PI * threshold * threshold / area);
+  // ln NFA(k), k = s + 1, ..., n, by the ratio of consecutive terms:
+  // NFA(k + 1) / NFA(k) = (n - k) / (k + 1 - s) * alpha.
+  const double bar = std::log(maxFalseAlarms);
+  double logNfa = std::log((fundamental ? 3.0 : 1.0) * (n - s)) + std::lgamma(n + 1.0) -
+                  std::lgamma(s + 2.0) - std::lgamma(n - s + 0.0) + std::log(s + 1.0) +
+                  std::log(alpha);
+  for (std::uint32_t k = s + 1; k <= n; ++k) {
+    if (logNfa <= bar) return k;
+    logNfa += std::log(static_cast<double>(n - k)) - std::log(static_cast<double>(k + 1 - s)) +
+              std::log(alpha);
+  }
+  return n + 1;
 }
 
 namespace {
@@ -414,8 +441,19 @@ PairVerification verifyPair(const ObservationFeatures& query, const ObservationF
     }
   }
   result.correspondences = static_cast<std::uint32_t>(pa.size());
+  if (options.maxFalseAlarms > 0.0) {
+    // The larger image gives the smaller alpha: the bar of the smaller one is the safer.
+    const bool queryLarger =
+        std::uint64_t{query.width} * query.height > std::uint64_t{stored.width} * stored.height;
+    const ObservationFeatures& smaller = queryLarger ? stored : query;
+    result.chanceInliers =
+        chanceInliers(options.model, result.correspondences, smaller.width, smaller.height,
+                      options.ransacThreshold, options.maxFalseAlarms);
+  }
+  const std::uint32_t needed =
+      options.chanceBar ? std::max(options.minInliers, result.chanceInliers) : options.minInliers;
   const std::size_t minimal = options.model == VerificationModel::Fundamental ? 8 : 4;
-  if (pa.size() < std::max<std::size_t>(minimal, options.minInliers)) return result;
+  if (pa.size() < std::max<std::size_t>(minimal, needed)) return result;
   // Inliers are features, not pairs: a feature of a repeated word counts once on each side.
   auto featureInliers = [&](const std::vector<std::uint8_t>& mask) {
     std::vector<std::uint8_t> usedA(a.size(), 0), usedB(b.size(), 0);
@@ -430,7 +468,7 @@ PairVerification verifyPair(const ObservationFeatures& query, const ObservationF
   };
   std::vector<std::uint8_t> mask;
   if (options.model == VerificationModel::Fundamental) {
-    fundamentalRansac(pa, pb, options.ransacThreshold, options.ransacIterations, options.minInliers,
+    fundamentalRansac(pa, pb, options.ransacThreshold, options.ransacIterations, needed,
                       featureInliers, mask);
   } else {
     try {
@@ -442,7 +480,7 @@ PairVerification verifyPair(const ObservationFeatures& query, const ObservationF
     }
   }
   result.inliers = featureInliers(mask);
-  result.passed = result.inliers >= options.minInliers;
+  result.passed = result.inliers >= needed;
   return result;
 }
 

@@ -406,7 +406,8 @@ void LocationFilter::verify(const CandidateVerifier& verifier, std::optional<Pla
     a.consistent = closedWith && near(*closedWith, j, verifier.consistentSteps);
     a.needed = a.consistent ? std::min(verifier.consistentMinInliers, verifier.minInliers)
                             : verifier.minInliers;
-    a.check = verifier.check(j, a.needed);
+    a.check = verifier.check(j, a.needed, a.consistent);
+    if (!a.consistent) a.needed = std::max(a.needed, a.check.chanceInliers);
     r.verification.push_back(a);
     if (a.check.passed) {
       r.verified = true;
@@ -536,13 +537,14 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
 
 CandidateVerifier candidateVerifier(const PlaceFeatures& features, const ObservationFeatures& query,
                                     const VerificationOptions& options) {
-  return CandidateVerifier{options.top, options.minInliers, options.consistentMinInliers,
-                           options.consistentSteps,
-                           [&features, &query, &options](PlaceId place, std::uint32_t needed) {
-                             VerificationOptions o = options;
-                             o.minInliers = needed;
-                             return features.verify(query, place, o);
-                           }};
+  return CandidateVerifier{
+      options.top, options.minInliers, options.consistentMinInliers, options.consistentSteps,
+      [&features, &query, &options](PlaceId place, std::uint32_t needed, bool continued) {
+        VerificationOptions o = options;
+        o.minInliers = needed;
+        o.chanceBar = !continued;
+        return features.verify(query, place, o);
+      }};
 }
 
 }  // namespace fabmap

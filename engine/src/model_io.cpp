@@ -79,6 +79,7 @@ proto::Model toProto(const Model& model) {
   p->set_ransac_threshold(mp.verification.ransacThreshold);
   p->set_consistent_min_inliers(mp.verification.consistentMinInliers);
   p->set_consistent_steps(mp.verification.consistentSteps);
+  p->set_max_false_alarms(mp.verification.maxFalseAlarms);
   return m;
 }
 
@@ -172,6 +173,7 @@ Model fromProto(const proto::Model& m, const std::string& where) {
   // it keep replaying to the answers they stored (retrain, or set it in the configuration).
   mp.verification.consistentMinInliers = p.consistent_min_inliers();
   mp.verification.consistentSteps = p.consistent_steps();
+  mp.verification.maxFalseAlarms = p.max_false_alarms();
   try {
     mp.detector.validate();
     mp.filter.validate();
@@ -208,6 +210,7 @@ ModelParameters ParameterOverrides::applyTo(ModelParameters p) const {
   if (ransacThreshold) p.verification.ransacThreshold = *ransacThreshold;
   if (consistentMinInliers) p.verification.consistentMinInliers = *consistentMinInliers;
   if (consistentSteps) p.verification.consistentSteps = *consistentSteps;
+  if (maxFalseAlarms) p.verification.maxFalseAlarms = *maxFalseAlarms;
   p.detector.validate();
   p.filter.validate();
   p.verification.validate();

@@ -47,6 +47,9 @@ struct QueryOutcome {
   // (FilterResult::bestLogOdds, which keeps the order where posteriors round to 1).
   bool verified = false;
   std::uint32_t inliers = 0;  // of the passing check, when verified
+  // The passing check's chance bar (PairVerification::chanceInliers): a strong loop closure
+  // needs it as well, so that many correspondences cannot make chance look strong.
+  std::uint32_t chanceInliers = 0;
   double score = 0.0;
 };
 

@@ -45,6 +45,15 @@ struct VerificationOptions {
   // Stored observations (with features) of one candidate place tried, newest first
   // (1..PlaceFeatures::kKept).
   std::uint32_t observationsPerPlace = 4;
+  // The chance bar, a contrario (chanceInliers below): a fresh loop closure also needs more
+  // inliers than random correspondences would give a model with at most this many expected
+  // false alarms. It rises with the correspondences (at 512 x 384 and 3 px: 19 inliers for 50,
+  // 26 for 100, 36 for 200), where a fixed 20 comes within chance; 0 = off (models written before
+  // it existed). Not applied to a continued loop closure, which rests on the temporal prior.
+  double maxFalseAlarms = 1.0;
+  // Whether this check applies the chance bar (false: a continued loop closure's check).
+  // Set per check by candidateVerifier, never stored.
+  bool chanceBar = true;
 
   bool enabled() const { return model != VerificationModel::Off; }
   void validate() const;  // throws Error naming the bad setting
@@ -53,13 +62,31 @@ struct VerificationOptions {
 struct PairVerification {
   std::uint32_t correspondences = 0;  // tentative pairs (see maxOccurrences)
   std::uint32_t inliers = 0;
+  // The chance bar for these correspondences (0 when maxFalseAlarms is 0), computed whether or
+  // not this check applied it: what the PR ranking's strongest tier asks as well.
+  std::uint32_t chanceInliers = 0;
   bool passed = false;
   bool operator==(const PairVerification&) const = default;
 };
 
+// The fewest inliers that are meaningful a contrario (Moisan & Stival 2004, ORSA; Moulon,
+// Monasse & Marlet 2012, AC-RANSAC): were the n correspondences random, the expected number of
+// k-subsets that one of RANSAC's models explains is
+//   NFA(k) = models (n - s) C(n, k) C(k, s) alpha^(k - s),
+// s the minimal sample (7 for a fundamental matrix, 4 for a homography), `models` the models a
+// sample gives (3, 1), alpha the chance that a random correspondence lies within the RANSAC
+// threshold t of a model: 2 t D / A for an epipolar line across an image of diameter D and area
+// A, pi t^2 / A for a point. Returns the smallest k with NFA(k) <= maxFalseAlarms, n + 1 when
+// none is. A fixed bar of 20 inliers is far above chance for 40 correspondences and at it for
+// 100 on look-alike real scenes (docs/RESULTS.md): this bar grows with n as chance does.
+std::uint32_t chanceInliers(VerificationModel model, std::uint32_t correspondences,
+                            std::uint32_t width, std::uint32_t height, double threshold,
+                            double maxFalseAlarms);
+
 // Correspondences pair the features of each word seen in both images at most
 // options.maxOccurrences times in each; fewer than the model's minimal set, or than
-// options.minInliers, fail without RANSAC. Inliers are counted as features (a feature in
+// options.minInliers (raised to the chance bar, above, when options.chanceBar), fail without
+// RANSAC. Inliers are counted as features (a feature in
 // several inlying pairs counts once). The fundamental-matrix RANSAC stops at the first model
 // whose inliers reach options.minInliers and refines it (LO-RANSAC: least-squares refits while
 // they explain more features), so a passing check reports about as many inliers as the best

@@ -96,7 +96,9 @@ struct CandidateVerifier {
   std::uint32_t minInliers = 20;
   std::uint32_t consistentMinInliers = 0;
   std::uint32_t consistentSteps = 0;
-  std::function<PairVerification(PlaceId, std::uint32_t needed)> check;
+  // `continued`: the candidate continues the robot's loop closure (it needs
+  // consistentMinInliers, without the chance bar of VerificationOptions::maxFalseAlarms).
+  std::function<PairVerification(PlaceId, std::uint32_t needed, bool continued)> check;
 };
 
 // A verifier checking `query` against `features` with `options` (its top, inliers and
