@@ -222,7 +222,10 @@ TEST(Filter, ACandidateContinuingARecentLoopClosureNeedsFewerInliers) {
   // closure; every other candidate has 9.
   std::vector<std::uint32_t> needed;
   PlaceId target = 0;
-  const CandidateVerifier verifier{3, 20, 12, 3, [&](PlaceId place, std::uint32_t n, bool) {
+  const CandidateVerifier verifier{3, 20, 12, 3,
+                                   [&](PlaceId place, std::uint32_t n, bool continued) {
+                                     // Only a continued candidate is asked for 12.
+                                     EXPECT_EQ(continued, n == 12) << "place " << place;
                                      if (place == target) needed.push_back(n);
                                      return targetCheck(place, n, target, target == 2 ? 30 : 15);
                                    }};

@@ -433,5 +433,33 @@ TEST(Store, BatchedCommitsSurviveReopening) {
   EXPECT_TRUE(reopened->store().check().ok());
 }
 
+// A decision's checks come back from the database as they were made: passed, inliers and the
+// chance bar included (what a repeated request is answered with, and eval ranks by).
+TEST(Store, VerificationChecksRoundTripWithTheirChanceBar) {
+  const StoreWorld world = storeWorld();
+  const auto db = freshFolder("checks");
+  MapChange c;
+  c.observation.robot = c.place.creator = c.robot.name = "alpha";
+  c.observation.words = world.observation(0, 0);
+  c.observation.result.decision = Decision::NewPlace;
+  c.observation.result.placeCreator = "alpha";
+  c.observation.result.verifiable = true;
+  c.observation.result.verification = {{3, 0.75, 26, false, {120, 24, false, 26}},
+                                       {5, 0.2, 20, false, {40, 22, true, 16}}};
+  c.place.model = placeFromObservation(c.observation.words);
+  c.robot.observations = 1;
+  c.robot.state.hasCreated = true;
+  {
+    auto store = PlaceStore::create(db, world.model);
+    store->commit(c);
+  }
+  const auto store = PlaceStore::open(db);
+  const auto back = store->findObservation("alpha", 0);
+  ASSERT_TRUE(back.has_value());
+  EXPECT_EQ(back->result.verification, c.observation.result.verification);
+  EXPECT_TRUE(back->result.verification[1].check.passed);
+  EXPECT_EQ(back->result.verification[0].check.chanceInliers, 26u);
+}
+
 }  // namespace
 }  // namespace fabmap

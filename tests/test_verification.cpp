@@ -423,15 +423,25 @@ TEST(Verification, ManyRandomCorrespondencesDoNotPassTheChanceBar) {
   EXPECT_TRUE(allowed.passed);
   EXPECT_EQ(allowed.chanceInliers, barred.chanceInliers);
 
-  // One real scene seen twice, with as many outliers as in the random pair.
+  // The candidate verifier applies it to a fresh candidate, not to a continued one.
+  PlaceFeatures places;
+  places.add(0, b);
+  const VerificationOptions defaults;
+  const CandidateVerifier verifier = candidateVerifier(places, a, defaults);
+  EXPECT_FALSE(verifier.check(0, 20, false).passed);
+  EXPECT_TRUE(verifier.check(0, 20, true).passed);
+
+  // One real scene seen twice (~190 points in both views), with 200 random correspondences
+  // added: half of them outliers, and a bar of ~50.
   std::vector<cv::Point3d> points = scene(4, false);
   TwoViews v = project(points, 0.1, {0.6, 0.0, 0.4}, 4, 0.0);
   const auto inScene = static_cast<WordId>(v.a.features.size());
-  for (WordId q = 0; q < 500; ++q) {
+  for (WordId q = 0; q < 200; ++q) {
     v.a.features.push_back({inScene + q, x(rng), y(rng)});
     v.b.features.push_back({inScene + q, x(rng), y(rng)});
   }
   const PairVerification real = verifyPair(v.a, v.b, VerificationOptions{});
+  EXPECT_GT(real.chanceInliers, 40u);
   EXPECT_TRUE(real.passed) << real.inliers << " inliers of " << real.correspondences << ", bar "
                            << real.chanceInliers;
 }

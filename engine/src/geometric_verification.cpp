@@ -442,13 +442,12 @@ PairVerification verifyPair(const ObservationFeatures& query, const ObservationF
   }
   result.correspondences = static_cast<std::uint32_t>(pa.size());
   if (options.maxFalseAlarms > 0.0) {
-    // The larger image gives the smaller alpha: the bar of the smaller one is the safer.
-    const bool queryLarger =
-        std::uint64_t{query.width} * query.height > std::uint64_t{stored.width} * stored.height;
-    const ObservationFeatures& smaller = queryLarger ? stored : query;
-    result.chanceInliers =
-        chanceInliers(options.model, result.correspondences, smaller.width, smaller.height,
-                      options.ransacThreshold, options.maxFalseAlarms);
+    // Each image's alpha differs with its size: the higher bar of the two is the safer.
+    for (const ObservationFeatures* image : {&query, &stored})
+      result.chanceInliers =
+          std::max(result.chanceInliers,
+                   chanceInliers(options.model, result.correspondences, image->width, image->height,
+                                 options.ransacThreshold, options.maxFalseAlarms));
   }
   const std::uint32_t needed =
       options.chanceBar ? std::max(options.minInliers, result.chanceInliers) : options.minInliers;
@@ -502,8 +501,11 @@ PairVerification PlaceFeatures::verify(const ObservationFeatures& query, PlaceId
        ++it) {
     ++tried;
     const PairVerification v = verifyPair(query, *it, options);
-    if (v.inliers > best.inliers ||
-        (v.inliers == best.inliers && v.correspondences > best.correspondences))
+    // Each pair has its own chance bar: a pass is not the one with the most inliers.
+    if (tried == 1 || v.passed > best.passed ||
+        (v.passed == best.passed &&
+         (v.inliers > best.inliers ||
+          (v.inliers == best.inliers && v.correspondences > best.correspondences))))
       best = v;
   }
   return best;

@@ -177,6 +177,7 @@ proto::ObservationRecord toProto(const StoredObservation& o) {
     v->set_passed(a.check.passed);
     v->set_needed(a.needed);
     v->set_consistent(a.consistent);
+    v->set_chance_inliers(a.check.chanceInliers);
   }
   res.set_verified(s.verified);
   res.set_verifiable(s.verifiable);
@@ -289,7 +290,7 @@ StoredObservation fromProto(const proto::ObservationRecord& r, std::uint32_t voc
                               v.posterior(),
                               v.needed(),
                               v.consistent(),
-                              {v.correspondences(), v.inliers(), v.passed()}});
+                              {v.correspondences(), v.inliers(), v.passed(), v.chance_inliers()}});
   s.verified = res.verified();
   s.verifiable = res.verifiable();
   return o;

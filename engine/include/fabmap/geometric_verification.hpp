@@ -62,10 +62,10 @@ struct VerificationOptions {
 struct PairVerification {
   std::uint32_t correspondences = 0;  // tentative pairs (see maxOccurrences)
   std::uint32_t inliers = 0;
+  bool passed = false;
   // The chance bar for these correspondences (0 when maxFalseAlarms is 0), computed whether or
   // not this check applied it: what the PR ranking's strongest tier asks as well.
   std::uint32_t chanceInliers = 0;
-  bool passed = false;
   bool operator==(const PairVerification&) const = default;
 };
 
@@ -77,8 +77,11 @@ struct PairVerification {
 // sample gives (3, 1), alpha the chance that a random correspondence lies within the RANSAC
 // threshold t of a model: 2 t D / A for an epipolar line across an image of diameter D and area
 // A, pi t^2 / A for a point. Returns the smallest k with NFA(k) <= maxFalseAlarms, n + 1 when
-// none is. A fixed bar of 20 inliers is far above chance for 40 correspondences and at it for
-// 100 on look-alike real scenes (docs/RESULTS.md): this bar grows with n as chance does.
+// none is; s + 1 (no bar beyond a minimal sample) when the size is unknown (0) or
+// maxFalseAlarms is 0. Repeated-word pairs count in n and inliers count as features: both make
+// the bar stricter, not looser. A fixed bar of 20 inliers is far above chance for 40
+// correspondences and at it for 100 on look-alike real scenes (docs/RESULTS.md): this bar grows
+// with n as chance does.
 std::uint32_t chanceInliers(VerificationModel model, std::uint32_t correspondences,
                             std::uint32_t width, std::uint32_t height, double threshold,
                             double maxFalseAlarms);
@@ -88,9 +91,11 @@ std::uint32_t chanceInliers(VerificationModel model, std::uint32_t correspondenc
 // options.minInliers (raised to the chance bar, above, when options.chanceBar), fail without
 // RANSAC. Inliers are counted as features (a feature in
 // several inlying pairs counts once). The fundamental-matrix RANSAC stops at the first model
-// whose inliers reach options.minInliers and refines it (LO-RANSAC: least-squares refits while
-// they explain more features), so a passing check reports about as many inliers as the best
-// model explains, and never fewer than minInliers; a failing one reports its best model's.
+// whose inliers reach the bar (min inliers, or the chance bar when higher) and refines it
+// (LO-RANSAC: least-squares refits while they explain more features), so a passing check
+// reports about as many inliers as the best model explains, and never fewer than the bar; a
+// failing one reports its best model's. The chance bar uses the pair's larger alpha (the image
+// whose diameter / area is larger).
 // Deterministic: both RANSACs (ours, OpenCV's for the homography) have fixed seeds.
 PairVerification verifyPair(const ObservationFeatures& query, const ObservationFeatures& stored,
                             const VerificationOptions& options);
@@ -107,7 +112,8 @@ class PlaceFeatures {
   // none cannot be verified); beyond kKept the oldest are dropped.
   void add(PlaceId place, ObservationFeatures features);
   // Verifies `query` against the newest options.observationsPerPlace observations of `place`
-  // that have features; the one with the most inliers is reported.
+  // that have features; a passing one is reported before a failing one (each pair has its own
+  // chance bar), then the one with the most inliers, then the most correspondences.
   PairVerification verify(const ObservationFeatures& query, PlaceId place,
                           const VerificationOptions& options) const;
   std::size_t places() const { return places_.size(); }
