@@ -396,6 +396,47 @@ TEST(Verification, TheChanceBarIsTheFewestMeaningfulInliers) {
             chanceInliers(VerificationModel::Fundamental, 200, 640, 480, 3.0, 1.0));
 }
 
+// Each stored observation has its own chance bar: a place reports a passing one before a
+// failing one with more inliers; and a pair's bar is the higher of its two images' (alpha
+// grows with an image's diameter over its area, not with its area alone).
+TEST(Verification, APlaceReportsAPassingObservationAndThePairsHigherBar) {
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<float> x(0, 640), y(0, 480);
+  ObservationFeatures query{640, 480, {}}, noise{640, 480, {}}, view{640, 480, {}};
+  for (WordId q = 0; q < 1200; ++q) {
+    query.features.push_back({q, x(rng), y(rng)});
+    noise.features.push_back({q, x(rng), y(rng)});
+  }
+  for (WordId q = 5000; q < 5022; ++q) {
+    const WordFeature f{q, x(rng), y(rng)};
+    query.features.push_back(f);
+    view.features.push_back(f);
+  }
+  const VerificationOptions o;
+  const PairVerification ofNoise = verifyPair(query, noise, o), ofView = verifyPair(query, view, o);
+  ASSERT_FALSE(ofNoise.passed);
+  ASSERT_TRUE(ofView.passed);
+  ASSERT_GT(ofNoise.inliers, ofView.inliers);  // chance explains more than the 22 of the view
+  PlaceFeatures places;
+  places.add(0, view);
+  places.add(0, noise);  // the newest
+  EXPECT_EQ(places.verify(query, 0, o), ofView);
+
+  ObservationFeatures square{400, 400, {}}, wide{1000, 170, {}};  // 160,000 and 170,000 px
+  for (WordId q = 0; q < 150; ++q) {
+    const WordFeature f{q, 399 * (q % 10) / 10.0f, 169 * (q / 10) / 15.0f};
+    square.features.push_back(f);
+    wide.features.push_back(f);
+  }
+  const std::uint32_t bySquare =
+      chanceInliers(VerificationModel::Fundamental, 150, 400, 400, 3.0, 1.0);
+  const std::uint32_t byWide =
+      chanceInliers(VerificationModel::Fundamental, 150, 1000, 170, 3.0, 1.0);
+  ASSERT_GT(byWide, bySquare);
+  EXPECT_EQ(verifyPair(square, wide, o).chanceInliers, byWide);
+  EXPECT_EQ(verifyPair(wide, square, o).chanceInliers, byWide);
+}
+
 // Many random correspondences: RANSAC finds a fundamental matrix explaining 20 of them by
 // chance, which a fixed bar of 20 accepts; the chance bar does not. A real two-view pair with
 // as many correspondences still passes it.
