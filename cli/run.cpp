@@ -457,8 +457,8 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
     out.print(
         "  \"verification\": {{\"model\": {}, \"min_inliers\": {}, \"top\": {}, "
         "\"ransac_threshold\": {}, \"consistent_min_inliers\": {}, \"consistent_steps\": {}, "
-        "\"max_false_alarms\": {}, \"loop_closures_continued\": {}, \"verifiable_observations\": "
-        "{}, \"checks\": {}, "
+        "\"max_false_alarms\": {}, \"loop_closures_continued\": {}, "
+        "\"verifiable_observations\": {}, \"checks\": {}, "
         "\"median_check_ms\": {:.4f}, \"p99_check_ms\": {:.4f}}},\n",
         jsonString(toString(verification.model)), verification.minInliers, verification.top,
         verification.ransacThreshold, verification.consistentMinInliers,

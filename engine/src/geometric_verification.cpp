@@ -7,6 +7,7 @@
 #include <numeric>
 #include <opencv2/calib3d.hpp>
 #include <random>
+#include <tuple>
 #include <utility>
 
 namespace fabmap {
@@ -69,14 +70,13 @@ std::uint32_t chanceInliers(VerificationModel model, std::uint32_t correspondenc
                                                  : M_PI * threshold * threshold / area);
   // ln NFA(k), k = s + 1, ..., n, by the ratio of consecutive terms:
   // NFA(k + 1) / NFA(k) = (n - k) / (k + 1 - s) * alpha.
-  const double bar = std::log(maxFalseAlarms);
+  const double bar = std::log(maxFalseAlarms), logAlpha = std::log(alpha);
   double logNfa = std::log((fundamental ? 3.0 : 1.0) * (n - s)) + std::lgamma(n + 1.0) -
-                  std::lgamma(s + 2.0) - std::lgamma(n - s + 0.0) + std::log(s + 1.0) +
-                  std::log(alpha);
+                  std::lgamma(s + 2.0) - std::lgamma(n - s + 0.0) + std::log(s + 1.0) + logAlpha;
   for (std::uint32_t k = s + 1; k <= n; ++k) {
     if (logNfa <= bar) return k;
-    logNfa += std::log(static_cast<double>(n - k)) - std::log(static_cast<double>(k + 1 - s)) +
-              std::log(alpha);
+    logNfa +=
+        std::log(static_cast<double>(n - k)) - std::log(static_cast<double>(k + 1 - s)) + logAlpha;
   }
   return n + 1;
 }
@@ -502,11 +502,10 @@ PairVerification PlaceFeatures::verify(const ObservationFeatures& query, PlaceId
     ++tried;
     const PairVerification v = verifyPair(query, *it, options);
     // Each pair has its own chance bar: a pass is not the one with the most inliers.
-    if (tried == 1 || v.passed > best.passed ||
-        (v.passed == best.passed &&
-         (v.inliers > best.inliers ||
-          (v.inliers == best.inliers && v.correspondences > best.correspondences))))
-      best = v;
+    auto rank = [](const PairVerification& p) {
+      return std::tuple(p.passed, p.inliers, p.correspondences);
+    };
+    if (tried == 1 || rank(v) > rank(best)) best = v;
   }
   return best;
 }
