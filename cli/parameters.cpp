@@ -48,6 +48,10 @@ void ParameterOptions::addTo(CLI::App& c) {
                 "verification: a fresh loop closure also needs more inliers than chance gives "
                 "its correspondences, at this many expected false alarms (a contrario); 0 = no "
                 "such bar [1]");
+  g->add_option("--consistent-max-false-alarms", consistentMaxFalseAlarms,
+                "verification: the chance bar of a loop closure that continues the robot's "
+                "previous one, at this many expected false alarms (lower than a fresh one's: the "
+                "temporal prior backs it); 0 = --consistent-min-inliers alone [100]");
   g->add_option("--consistent-steps", consistentSteps,
                 "verification: how many observations back, and places away, a candidate "
                 "continues a loop closure [3]");

@@ -80,6 +80,9 @@ expect_error "consistent min inliers 5 is outside 8..100000" "$fabmap" serve --c
 expect_error "consistent steps 40 is outside 0..16" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --consistent-steps 40
 printf 'domain: 5\ndatabase: db\nverification: {max_false_alarms: -1}\n' > "$work/nfa.yaml"
 expect_error "max false alarms -1 is outside 0..1e6" "$fabmap" serve --config "$work/nfa.yaml"
+printf 'domain: 5\ndatabase: db\nverification: {consistent_max_false_alarms: 2e9}\n' > "$work/cnfa.yaml"
+expect_error "consistent max false alarms 2000000000 is outside 0..1e9" "$fabmap" serve --config "$work/cnfa.yaml"
+expect_error "consistent max false alarms -3 is outside 0..1e9" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --consistent-max-false-alarms -3
 printf 'database: db\nfilter: {p_new: .nan}\n' > "$work/nan.yaml"
 expect_error "filter.p_new: must be a finite number" "$fabmap" serve --config "$work/nan.yaml"
 printf 'database: db\nlimits: {max_words: -3}\n' > "$work/negative.yaml"

@@ -69,6 +69,7 @@ Model sampleModel(bool withVocabulary) {
   m.parameters.verification.consistentMinInliers = 14;
   m.parameters.verification.consistentSteps = 2;
   m.parameters.verification.maxFalseAlarms = 0.25;
+  m.parameters.verification.consistentMaxFalseAlarms = 40.0;
   m.description = "test model";
   if (withVocabulary) {
     cv::Mat centers(64, 128, CV_32F);
@@ -96,6 +97,7 @@ TEST(ModelFile, RoundTrips) {
     EXPECT_EQ(back.parameters.verification.consistentMinInliers, 14u);
     EXPECT_EQ(back.parameters.verification.consistentSteps, 2u);
     EXPECT_EQ(back.parameters.verification.maxFalseAlarms, 0.25);
+    EXPECT_EQ(back.parameters.verification.consistentMaxFalseAlarms, 40.0);
     EXPECT_EQ(back.description, "test model");
     ASSERT_EQ(back.vocabulary.has_value(), vocab);
     if (vocab) {
@@ -118,6 +120,7 @@ TEST(ModelFile, AModelFromBeforeTemporalConsistencyKeepsItsIdAndHasNone) {
   EXPECT_EQ(m.parameters.verification.consistentMinInliers, 0u);
   EXPECT_EQ(m.parameters.verification.consistentSteps, 0u);
   EXPECT_EQ(m.parameters.verification.maxFalseAlarms, 0.0);  // no chance bar: replays as stored
+  EXPECT_EQ(m.parameters.verification.consistentMaxFalseAlarms, 0.0);
   EXPECT_TRUE(m.parameters.verification.enabled());
 }
 

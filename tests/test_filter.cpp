@@ -305,6 +305,30 @@ TEST(Filter, ACandidateContinuingARecentLoopClosureNeedsFewerInliers) {
     ASSERT_FALSE(needed.empty());
     EXPECT_EQ(needed.front(), 20u);
   }
+  {  // A continued check with its own chance bar above 12 (many correspondences): the attempt
+     // says it needed that bar, and 15 inliers no longer close the loop.
+    auto filter = build();
+    ASSERT_EQ(closes(*filter, 2), std::optional<PlaceId>(2u));
+    const CandidateVerifier barred{3, 20, 12, 3,
+                                   [&](PlaceId place, std::uint32_t n, bool continued) {
+                                     PairVerification v = targetCheck(place, n, 3, 15);
+                                     v.correspondences = 82;
+                                     v.chanceInliers = 24;
+                                     v.needed = continued ? std::max(n, 22u) : 24;
+                                     v.passed = v.inliers >= v.needed;
+                                     return v;
+                                   }};
+    const FilterResult r =
+        filter->process("robot", w.sequence[3], Association::LoopClosure, &barred);
+    EXPECT_EQ(r.decision, Decision::NewPlace);
+    ASSERT_FALSE(r.verification.empty());
+    bool sawContinued = false;
+    for (const VerificationAttempt& a : r.verification) {
+      EXPECT_EQ(a.needed, a.consistent ? 22u : 24u) << "place " << a.place;
+      sawContinued |= a.consistent && a.place == 3;
+    }
+    EXPECT_TRUE(sawContinued);
+  }
   {  // consistentMinInliers = 0: no allowance.
     auto filter = build();
     CandidateVerifier strict = verifier;

@@ -444,8 +444,8 @@ TEST(Store, VerificationChecksRoundTripWithTheirChanceBar) {
   c.observation.result.decision = Decision::NewPlace;
   c.observation.result.placeCreator = "alpha";
   c.observation.result.verifiable = true;
-  c.observation.result.verification = {{3, 0.75, 26, false, {120, 24, false, 26}},
-                                       {5, 0.2, 20, false, {40, 22, true, 16}}};
+  c.observation.result.verification = {{3, 0.75, 26, false, {120, 24, false, 26, 26}},
+                                       {5, 0.2, 20, true, {40, 22, true, 16, 20}}};
   c.place.model = placeFromObservation(c.observation.words);
   c.robot.observations = 1;
   c.robot.state.hasCreated = true;
@@ -459,6 +459,8 @@ TEST(Store, VerificationChecksRoundTripWithTheirChanceBar) {
   EXPECT_EQ(back->result.verification, c.observation.result.verification);
   EXPECT_TRUE(back->result.verification[1].check.passed);
   EXPECT_EQ(back->result.verification[0].check.chanceInliers, 26u);
+  EXPECT_EQ(back->result.verification[1].check.needed, 20u);
+  EXPECT_TRUE(back->result.verification[1].consistent);
 }
 
 }  // namespace

@@ -457,20 +457,42 @@ TEST(Verification, ManyRandomCorrespondencesDoNotPassTheChanceBar) {
   const PairVerification barred = verifyPair(a, b, VerificationOptions{});
   EXPECT_FALSE(barred.passed) << barred.inliers << " inliers, bar " << barred.chanceInliers;
   EXPECT_GT(barred.chanceInliers, 20u);
-  // A continued loop closure's check does not apply it (it reports it all the same).
+  EXPECT_EQ(barred.needed, barred.chanceInliers);
+  // A continued loop closure's check applies the lower bar of consistentMaxFalseAlarms (and
+  // reports the fresh one all the same): chance-level evidence is refused there too.
   VerificationOptions continued;
   continued.chanceBar = false;
+  continued.minInliers = 12;
+  const PairVerification lower = verifyPair(a, b, continued);
+  EXPECT_FALSE(lower.passed) << lower.inliers << " inliers, bar " << lower.needed;
+  EXPECT_EQ(lower.chanceInliers, barred.chanceInliers);
+  EXPECT_EQ(lower.needed, chanceInliers(VerificationModel::Fundamental, 1200, 640, 480, 3.0,
+                                        continued.consistentMaxFalseAlarms));
+  EXPECT_GT(lower.needed, byChance.inliers);
+  EXPECT_LT(lower.needed, barred.chanceInliers);
+  // Without it (models from before it existed) a continued check asks min inliers alone.
+  continued.consistentMaxFalseAlarms = 0;
   const PairVerification allowed = verifyPair(a, b, continued);
   EXPECT_TRUE(allowed.passed);
+  EXPECT_EQ(allowed.needed, 12u);
   EXPECT_EQ(allowed.chanceInliers, barred.chanceInliers);
 
-  // The candidate verifier applies it to a fresh candidate, not to a continued one.
+  // The candidate verifier applies the fresh bar to a fresh candidate, the lower one to a
+  // continued candidate, and neither when both are off.
   PlaceFeatures places;
   places.add(0, b);
   const VerificationOptions defaults;
   const CandidateVerifier verifier = candidateVerifier(places, a, defaults);
-  EXPECT_FALSE(verifier.check(0, 20, false).passed);
-  EXPECT_TRUE(verifier.check(0, 20, true).passed);
+  const PairVerification fresh = verifier.check(0, 20, false), next = verifier.check(0, 12, true);
+  EXPECT_FALSE(fresh.passed);
+  EXPECT_EQ(fresh.needed, barred.chanceInliers);
+  EXPECT_FALSE(next.passed);
+  EXPECT_EQ(next.needed, lower.needed);
+  VerificationOptions old = defaults;
+  old.maxFalseAlarms = old.consistentMaxFalseAlarms = 0;
+  const CandidateVerifier oldVerifier = candidateVerifier(places, a, old);
+  EXPECT_TRUE(oldVerifier.check(0, 20, false).passed);
+  EXPECT_TRUE(oldVerifier.check(0, 12, true).passed);
 
   // One real scene seen twice (~190 points in both views), with 200 random correspondences
   // added: half of them outliers, and a bar of ~50.

@@ -56,6 +56,11 @@ void VerificationOptions::validate() const {
   if (!(maxFalseAlarms >= 0.0 && maxFalseAlarms <= 1e6))
     throw Error(
         fmt::format("max false alarms {} is outside 0..1e6 (0 = no chance bar)", maxFalseAlarms));
+  if (!(consistentMaxFalseAlarms >= 0.0 && consistentMaxFalseAlarms <= 1e9))
+    throw Error(fmt::format(
+        "consistent max false alarms {} is outside 0..1e9 (0 = no chance bar on a continued "
+        "loop closure)",
+        consistentMaxFalseAlarms));
 }
 
 std::uint32_t chanceInliers(VerificationModel model, std::uint32_t correspondences,
@@ -441,16 +446,20 @@ PairVerification verifyPair(const ObservationFeatures& query, const ObservationF
     }
   }
   result.correspondences = static_cast<std::uint32_t>(pa.size());
-  if (options.maxFalseAlarms > 0.0) {
-    // Each image's alpha differs with its size: the higher bar of the two is the safer.
-    for (const ObservationFeatures* image : {&query, &stored})
-      result.chanceInliers =
-          std::max(result.chanceInliers,
-                   chanceInliers(options.model, result.correspondences, image->width, image->height,
-                                 options.ransacThreshold, options.maxFalseAlarms));
-  }
+  // Each image's alpha differs with its size: the higher bar of the two is the safer.
+  auto pairBar = [&](double falseAlarms) {
+    std::uint32_t bar = 0;
+    if (falseAlarms > 0.0)
+      for (const ObservationFeatures* image : {&query, &stored})
+        bar = std::max(bar, chanceInliers(options.model, result.correspondences, image->width,
+                                          image->height, options.ransacThreshold, falseAlarms));
+    return bar;
+  };
+  result.chanceInliers = pairBar(options.maxFalseAlarms);
   const std::uint32_t needed =
-      options.chanceBar ? std::max(options.minInliers, result.chanceInliers) : options.minInliers;
+      std::max(options.minInliers, options.chanceBar ? result.chanceInliers
+                                                     : pairBar(options.consistentMaxFalseAlarms));
+  result.needed = needed;
   const std::size_t minimal = options.model == VerificationModel::Fundamental ? 8 : 4;
   if (pa.size() < std::max<std::size_t>(minimal, needed)) return result;
   // Inliers are features, not pairs: a feature of a repeated word counts once on each side.

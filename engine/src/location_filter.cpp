@@ -407,6 +407,9 @@ void LocationFilter::verify(const CandidateVerifier& verifier, std::optional<Pla
     a.needed = a.consistent ? std::min(verifier.consistentMinInliers, verifier.minInliers)
                             : verifier.minInliers;
     a.check = verifier.check(j, a.needed, a.consistent);
+    // The check raised the bar to the chance bar it applied; a check with nothing to compare
+    // (no features) reports none, and a fresh one is still said to need the fresh bar.
+    a.needed = std::max(a.needed, a.check.needed);
     if (!a.consistent) a.needed = std::max(a.needed, a.check.chanceInliers);
     r.verification.push_back(a);
     if (a.check.passed) {

@@ -80,6 +80,7 @@ proto::Model toProto(const Model& model) {
   p->set_consistent_min_inliers(mp.verification.consistentMinInliers);
   p->set_consistent_steps(mp.verification.consistentSteps);
   p->set_max_false_alarms(mp.verification.maxFalseAlarms);
+  p->set_consistent_max_false_alarms(mp.verification.consistentMaxFalseAlarms);
   return m;
 }
 
@@ -174,6 +175,7 @@ Model fromProto(const proto::Model& m, const std::string& where) {
   mp.verification.consistentMinInliers = p.consistent_min_inliers();
   mp.verification.consistentSteps = p.consistent_steps();
   mp.verification.maxFalseAlarms = p.max_false_alarms();
+  mp.verification.consistentMaxFalseAlarms = p.consistent_max_false_alarms();
   try {
     mp.detector.validate();
     mp.filter.validate();
@@ -211,6 +213,7 @@ ModelParameters ParameterOverrides::applyTo(ModelParameters p) const {
   if (consistentMinInliers) p.verification.consistentMinInliers = *consistentMinInliers;
   if (consistentSteps) p.verification.consistentSteps = *consistentSteps;
   if (maxFalseAlarms) p.verification.maxFalseAlarms = *maxFalseAlarms;
+  if (consistentMaxFalseAlarms) p.verification.consistentMaxFalseAlarms = *consistentMaxFalseAlarms;
   p.detector.validate();
   p.filter.validate();
   p.verification.validate();

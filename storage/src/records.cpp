@@ -178,6 +178,7 @@ proto::ObservationRecord toProto(const StoredObservation& o) {
     v->set_needed(a.needed);
     v->set_consistent(a.consistent);
     v->set_chance_inliers(a.check.chanceInliers);
+    v->set_check_needed(a.check.needed);
   }
   res.set_verified(s.verified);
   res.set_verifiable(s.verifiable);
@@ -286,11 +287,12 @@ StoredObservation fromProto(const proto::ObservationRecord& r, std::uint32_t voc
   s.milliseconds = res.milliseconds();
   s.raced = res.raced();
   for (const auto& v : res.verification())
-    s.verification.push_back({v.place(),
-                              v.posterior(),
-                              v.needed(),
-                              v.consistent(),
-                              {v.correspondences(), v.inliers(), v.passed(), v.chance_inliers()}});
+    s.verification.push_back(
+        {v.place(),
+         v.posterior(),
+         v.needed(),
+         v.consistent(),
+         {v.correspondences(), v.inliers(), v.passed(), v.chance_inliers(), v.check_needed()}});
   s.verified = res.verified();
   s.verifiable = res.verifiable();
   return o;

@@ -49,10 +49,18 @@ struct VerificationOptions {
   // inliers than random correspondences would give a model with at most this many expected
   // false alarms. It rises with the correspondences (at 512 x 384 and 3 px: 19 inliers for 50,
   // 26 for 100, 36 for 200), where a fixed 20 comes within chance; 0 = off (models written before
-  // it existed). Not applied to a continued loop closure, which rests on the temporal prior.
+  // it existed). A continued loop closure, which the temporal prior backs too, has its own
+  // lower bar (next).
   double maxFalseAlarms = 1.0;
-  // Whether this check applies the chance bar (false: a continued loop closure's check).
-  // Set per check by candidateVerifier, never stored.
+  // The chance bar of a continued loop closure's check, at this many expected false alarms
+  // (above maxFalseAlarms: the temporal prior, not the geometry alone, backs the candidate, so
+  // the bar is lower; at 512 x 384 and 100 it asks 12 of 21 correspondences, 17 of 45, 22 of
+  // 82, 27 of 120). Without it, 12 inliers of 82 correspondences, chance level, closed a loop
+  // on a real sequence (docs/RESULTS.md).
+  // 0 = none (models written before it existed: consistentMinInliers alone).
+  double consistentMaxFalseAlarms = 100.0;
+  // Whether this is a fresh loop closure's check (maxFalseAlarms) or a continued one's
+  // (consistentMaxFalseAlarms). Set per check by candidateVerifier, never stored.
   bool chanceBar = true;
 
   bool enabled() const { return model != VerificationModel::Off; }
@@ -66,6 +74,9 @@ struct PairVerification {
   // The chance bar for these correspondences (0 when maxFalseAlarms is 0), computed whether or
   // not this check applied it: what the PR ranking's strongest tier asks as well.
   std::uint32_t chanceInliers = 0;
+  // The inliers this check needed: minInliers raised to the chance bar it applied (the fresh
+  // one, or a continued check's at consistentMaxFalseAlarms).
+  std::uint32_t needed = 0;
   bool operator==(const PairVerification&) const = default;
 };
 
@@ -88,7 +99,8 @@ std::uint32_t chanceInliers(VerificationModel model, std::uint32_t correspondenc
 
 // Correspondences pair the features of each word seen in both images at most
 // options.maxOccurrences times in each; fewer than the model's minimal set, or than
-// options.minInliers (raised to the chance bar, above, when options.chanceBar), fail without
+// options.minInliers (raised to the chance bar, above: maxFalseAlarms' when options.chanceBar,
+// else consistentMaxFalseAlarms'; the result's `needed`), fail without
 // RANSAC. Inliers are counted as features (a feature in
 // several inlying pairs counts once). The fundamental-matrix RANSAC stops at the first model
 // whose inliers reach the bar (min inliers, or the chance bar when higher) and refines it
