@@ -32,6 +32,9 @@ struct RunOptions {
   bool independentQueries = false;  // two traversals: no belief carried between queries
   PrRanking ranking;                // of the PR curve
   std::size_t tolerance = 0;        // eval: a match within this many frames of a true one counts
+  // A lower frame rate: images strideOffset, strideOffset + stride, ... only (the ground
+  // truth with them).
+  std::size_t stride = 1, strideOffset = 0;
   // Persistence: the map lives in this database; observation k of the sequence is the
   // robot's sequence number k, so a second run over the same sequence resumes it.
   std::string db, durability = "synced";
@@ -61,6 +64,7 @@ struct SequenceRun {
   std::shared_ptr<WorkerPool> pool;    // the likelihood pass's threads (before map: outlives it)
   std::shared_ptr<PersistentMap> map;  // with --db
   std::size_t first = 0;               // sequence index of queries[0] (--start)
+  std::size_t imagesBeforeStride = 0;  // the sequence's length before --stride
 };
 
 SequenceRun loadSequence(const RunOptions& o) {
@@ -84,6 +88,8 @@ SequenceRun loadSequence(const RunOptions& o) {
   run.sequence = o.images.empty() ? readWordSequence(run.model, o.words, o.features)
                                   : quantizeImages(run.model, o.images, o.extensions,
                                                    {std::filesystem::path(o.groundTruth)});
+  run.imagesBeforeStride = run.sequence.observations.size();
+  run.sequence = everyNth(std::move(run.sequence), o.stride, o.strideOffset);
   return run;
 }
 
@@ -384,7 +390,10 @@ std::string percent(double x) {
 
 void evaluate(const RunOptions& o, SequenceRun& run) {
   const std::size_t n = run.queries.size();
-  const GroundTruth gt = loadGroundTruth(o.groundTruth, n);
+  const GroundTruth gt =
+      o.stride > 1
+          ? loadGroundTruth(o.groundTruth, run.imagesBeforeStride).every(o.stride, o.strideOffset)
+          : loadGroundTruth(o.groundTruth, n);
   const Score score = scoreRun(run, gt, o);
   const PrEvaluation& e = score.pr;
   const double meanMs = score.meanMs;
@@ -449,6 +458,7 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
               e.strongAt100Precision ? "true" : "false");
     out.print("  \"tolerance\": {},\n", o.tolerance);
     out.print("  \"reference_count\": {},\n", o.referenceCount);
+    out.print("  \"stride\": {},\n  \"stride_offset\": {},\n", o.stride, o.strideOffset);
     if (o.referenceCount > 0)
       out.print("  \"queries_tracked\": {},\n", o.independentQueries ? "false" : "true");
     out.print("  \"loop_closures\": {},\n", score.loops);
@@ -594,6 +604,11 @@ void addSequenceOptions(CLI::App* c, RunOptions& o, bool requireOut) {
   c->add_option("--features", o.features,
                 "with --words: the word file's feature file (word, position per feature), for "
                 "geometric verification");
+  c->add_option("--stride", o.stride,
+                "a lower frame rate: every Nth image only, from --stride-offset (eval takes the "
+                "ground truth of those images; --reference-count and --start count them)")
+      ->capture_default_str();
+  c->add_option("--stride-offset", o.strideOffset, "with --stride: the first image kept [0]");
   c->add_option("--reference-count", o.referenceCount,
                 "two traversals: the first N images build the map, the others only localize "
                 "(eval scores them against places of the first N)");

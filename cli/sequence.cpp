@@ -36,6 +36,24 @@ ImageSequence quantizeImages(const Model& model, const std::string& folder,
   return seq;
 }
 
+ImageSequence everyNth(ImageSequence sequence, std::size_t stride, std::size_t offset) {
+  const std::size_t n = sequence.observations.size();
+  if (stride == 0) throw Error("--stride 0 keeps no image: give 1 or more");
+  if (offset >= stride || offset >= n)
+    throw Error(fmt::format("--stride-offset {} is not below the stride {} and the {} images",
+                            offset, stride, n));
+  if (stride == 1) return sequence;
+  ImageSequence kept;
+  kept.meanQuantizeMs = sequence.meanQuantizeMs;
+  const bool withFeatures = sequence.features.size() == n;
+  for (std::size_t k = offset; k < n; k += stride) {
+    kept.names.push_back(std::move(sequence.names[k]));
+    kept.observations.push_back(std::move(sequence.observations[k]));
+    if (withFeatures) kept.features.push_back(std::move(sequence.features[k]));
+  }
+  return kept;
+}
+
 ImageSequence readWordSequence(const Model& model, const std::string& wordFile,
                                const std::string& featureFile) {
   WordData data = readWordFile(wordFile);

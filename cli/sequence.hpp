@@ -22,6 +22,10 @@ struct ImageSequence {
 ImageSequence quantizeImages(const Model& model, const std::string& folder,
                              const std::vector<std::string>& extensions = {},
                              const std::vector<std::filesystem::path>& exclude = {});
+// Observations offset, offset + stride, ... of `sequence` (a lower frame rate), their names
+// and features with them. Throws Error when stride is 0 or offset is not below the stride and
+// the sequence's length.
+ImageSequence everyNth(ImageSequence sequence, std::size_t stride, std::size_t offset);
 // Throws Error when the file is malformed or its V differs from the model's. `featureFile`
 // (optional) is the word file's companion (word_file.hpp).
 ImageSequence readWordSequence(const Model& model, const std::string& wordFile,

@@ -51,3 +51,19 @@ for mode in loop-closure new-place; do
   done
   [ -s "$work/pr-$mode.png" ] || { echo "no PR plot written"; exit 1; }
 done
+# The same walk at half the frame rate (every second image, from either of the first two): a
+# continued loop closure then reaches further along the route, and its check must still not
+# take chance-level geometry for a revisit (12 inliers of 82 correspondences closed a false
+# loop here before continued checks had a chance bar; docs/RESULTS.md).
+for offset in 0 1; do
+  report="$work/stride-$offset.json"
+  "$fabmap" --log-level warn eval --model "$work/model.fabmap" --images "$data" \
+    --gt "$data/samples_GT.bmp" --stride 2 --stride-offset $offset --report "$report"
+  recall=$(value "$report" recall_at_100_precision)
+  false=$(value "$report" false_loop_closures)
+  queries=$(sed -n 's/.*"queries_with_true_match": \([0-9]*\).*/\1/p' "$report")
+  echo "every second image from $offset: recall at 100% precision $recall, $false false loop closures, $queries queries with a true match"
+  [ "$queries" = 22 ] || { echo "expected 22 queries with a true match"; exit 1; }
+  [ "$false" = 0 ] || { echo "false loop closures at half the frame rate"; exit 1; }
+  awk -v r="$recall" -v f="$floor" 'BEGIN { exit !(r >= f) }' || { echo "recall below the floor $floor"; exit 1; }
+done

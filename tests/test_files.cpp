@@ -203,6 +203,42 @@ TEST(GroundTruth, ReadsTheRtabmapImage) {
   EXPECT_THROW(loadGroundTruth(gt, 90), Error);
 }
 
+// A lower frame rate (eval --stride): the kept images' pairs, renumbered. On the real
+// sequence every second image (67 pairs from image 0, 67 from image 1, as the full matrix
+// gives them) still has 22 revisits with a true match.
+TEST(GroundTruth, EveryNthImageKeepsTheirPairs) {
+  GroundTruth t(7);
+  t.mark(6, 0);
+  t.mark(4, 2);
+  t.mark(5, 1);
+  const GroundTruth even = t.every(2), odd = t.every(2, 1), third = t.every(3, 0);
+  EXPECT_EQ(even.size(), 4u);  // images 0, 2, 4, 6
+  EXPECT_TRUE(even.same(3, 0));
+  EXPECT_TRUE(even.same(2, 1));
+  EXPECT_EQ(even.positivePairs(), 2u);
+  EXPECT_EQ(odd.size(), 3u);  // images 1, 3, 5
+  EXPECT_TRUE(odd.same(2, 0));
+  EXPECT_EQ(odd.positivePairs(), 1u);
+  EXPECT_EQ(third.size(), 3u);  // images 0, 3, 6
+  EXPECT_TRUE(third.same(2, 0));
+  EXPECT_EQ(third.positivePairs(), 1u);
+  EXPECT_EQ(t.every(1).positivePairs(), 3u);
+  EXPECT_NE(errorOf([&] { t.every(0); }).find("stride of 0"), std::string::npos);
+  EXPECT_NE(errorOf([&] { t.every(2, 2); }).find("offset 2 is not below"), std::string::npos);
+
+  const fs::path gt = fs::path(FABMAP_SHARED_DATA) / "rtabmap-samples" / "samples_GT.bmp";
+  if (!fs::exists(gt)) GTEST_SKIP() << "shared data not found at " << gt;
+  const GroundTruth full = loadGroundTruth(gt, 84);
+  for (std::size_t offset : {0u, 1u}) {
+    const GroundTruth half = full.every(2, offset);
+    EXPECT_EQ(half.size(), 42u);
+    EXPECT_EQ(half.positivePairs(), 67u);
+    std::size_t withMatch = 0;
+    for (std::size_t k = 0; k < half.size(); ++k) withMatch += half.hasEarlierMatch(k);
+    EXPECT_EQ(withMatch, 22u);
+  }
+}
+
 TEST(GroundTruth, ReadsMatlabFiles) {
   const fs::path dir = fs::path(FABMAP_SHARED_DATA) / "ground-truth";
   if (!fs::exists(dir)) GTEST_SKIP() << "shared data not found at " << dir;

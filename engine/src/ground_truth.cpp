@@ -18,6 +18,18 @@ bool GroundTruth::hasEarlierMatch(std::size_t k) const {
   return false;
 }
 
+GroundTruth GroundTruth::every(std::size_t stride, std::size_t offset) const {
+  if (stride == 0) throw Error("a stride of 0 images keeps nothing: give 1 or more");
+  if (offset >= stride || offset >= n_)
+    throw Error(fmt::format("stride offset {} is not below the stride {} and the {} images", offset,
+                            stride, n_));
+  GroundTruth kept((n_ - offset + stride - 1) / stride);
+  for (std::size_t i = 0; i < kept.size(); ++i)
+    for (std::size_t j = 0; j < i; ++j)
+      if (same(offset + i * stride, offset + j * stride)) kept.mark(i, j);
+  return kept;
+}
+
 std::size_t GroundTruth::positivePairs() const {
   std::size_t count = 0;
   for (std::size_t i = 0; i < n_; ++i)

@@ -18,6 +18,10 @@ class GroundTruth {
   // Does query k have a true match among images 0..k-1?
   bool hasEarlierMatch(std::size_t k) const;
   std::size_t positivePairs() const;  // unordered pairs i != j marked same
+  // The ground truth of images offset, offset + stride, offset + 2 stride, ... renumbered
+  // 0, 1, 2, ... (a sequence taken at a lower frame rate). Throws Error when stride is 0 or
+  // offset is not below min(stride, size()).
+  GroundTruth every(std::size_t stride, std::size_t offset = 0) const;
 
  private:
   std::size_t n_;
