@@ -50,8 +50,8 @@ void ParameterOptions::addTo(CLI::App& c) {
                 "such bar [1]");
   g->add_option("--consistent-max-false-alarms", consistentMaxFalseAlarms,
                 "verification: the chance bar of a loop closure that continues the robot's "
-                "previous one, at this many expected false alarms (lower than a fresh one's: the "
-                "temporal prior backs it); 0 = --consistent-min-inliers alone [100]");
+                "previous one (its --consistent-min-inliers raised to it), at this many expected "
+                "false alarms; 0 = --consistent-min-inliers alone [1]");
   g->add_option("--consistent-steps", consistentSteps,
                 "verification: how many observations back, and places away, a candidate "
                 "continues a loop closure [3]");

@@ -41,8 +41,8 @@ bailout:
 #   consistent_steps: 3         # 3 observations, within 3 places of it (0 = none)
 #   max_false_alarms: 1         # a fresh loop closure needs more inliers than chance gives
 #                               # its correspondences (a contrario; 0 = a fixed bar only)
-#   consistent_max_false_alarms: 100  # the same for a continued loop closure, whose
-#                               # temporal prior backs it (0 = consistent_min_inliers only)
+#   consistent_max_false_alarms: 1  # the same for a continued loop closure: its fewer
+#                               # inliers must still be above chance (0 = consistent_min_inliers only)
 # The read-only web view and Prometheus metrics (docs/WEB.md); off without this section.
 # http:
 #   address: 127.0.0.1      # keep it on loopback; TLS termination in front for anything else

@@ -458,11 +458,13 @@ TEST(Verification, ManyRandomCorrespondencesDoNotPassTheChanceBar) {
   EXPECT_FALSE(barred.passed) << barred.inliers << " inliers, bar " << barred.chanceInliers;
   EXPECT_GT(barred.chanceInliers, 20u);
   EXPECT_EQ(barred.needed, barred.chanceInliers);
-  // A continued loop closure's check applies the lower bar of consistentMaxFalseAlarms (and
-  // reports the fresh one all the same): chance-level evidence is refused there too.
+  // A continued loop closure's check asks fewer inliers (12) but applies its own chance bar,
+  // consistentMaxFalseAlarms' (by default the fresh check's 1; 100 here, to tell them apart),
+  // and reports the fresh one all the same: chance-level evidence is refused there too.
   VerificationOptions continued;
   continued.chanceBar = false;
   continued.minInliers = 12;
+  continued.consistentMaxFalseAlarms = 100;
   const PairVerification lower = verifyPair(a, b, continued);
   EXPECT_FALSE(lower.passed) << lower.inliers << " inliers, bar " << lower.needed;
   EXPECT_EQ(lower.chanceInliers, barred.chanceInliers);
@@ -487,7 +489,7 @@ TEST(Verification, ManyRandomCorrespondencesDoNotPassTheChanceBar) {
   EXPECT_FALSE(fresh.passed);
   EXPECT_EQ(fresh.needed, barred.chanceInliers);
   EXPECT_FALSE(next.passed);
-  EXPECT_EQ(next.needed, lower.needed);
+  EXPECT_EQ(next.needed, barred.chanceInliers);  // the default: the same 1 false alarm
   VerificationOptions old = defaults;
   old.maxFalseAlarms = old.consistentMaxFalseAlarms = 0;
   const CandidateVerifier oldVerifier = candidateVerifier(places, a, old);

@@ -49,16 +49,15 @@ struct VerificationOptions {
   // inliers than random correspondences would give a model with at most this many expected
   // false alarms. It rises with the correspondences (at 512 x 384 and 3 px: 19 inliers for 50,
   // 26 for 100, 36 for 200), where a fixed 20 comes within chance; 0 = off (models written before
-  // it existed). A continued loop closure, which the temporal prior backs too, has its own
-  // lower bar (next).
+  // it existed). A continued loop closure has its own setting (next).
   double maxFalseAlarms = 1.0;
-  // The chance bar of a continued loop closure's check, at this many expected false alarms
-  // (above maxFalseAlarms: the temporal prior, not the geometry alone, backs the candidate, so
-  // the bar is lower; at 512 x 384 and 100 it asks 12 of 21 correspondences, 17 of 45, 22 of
-  // 82, 27 of 120). Without it, 12 inliers of 82 correspondences, chance level, closed a loop
-  // on a real sequence (docs/RESULTS.md).
+  // The chance bar of a continued loop closure's check (its fewer inliers, consistentMinInliers,
+  // raised to it). The temporal prior lowers the fixed bar, not this one: with 12 inliers
+  // alone, 12 of 82 correspondences and 13 of 33, chance level, closed false loops on copies of
+  // the real sequence, and 1,000 let one through again (docs/RESULTS.md). The same 1 as a
+  // fresh check's: 13 inliers of 21 correspondences at 512 x 384, 18 of 45, 24 of 82, 28 of 120.
   // 0 = none (models written before it existed: consistentMinInliers alone).
-  double consistentMaxFalseAlarms = 100.0;
+  double consistentMaxFalseAlarms = 1.0;
   // Whether this is a fresh loop closure's check (maxFalseAlarms) or a continued one's
   // (consistentMaxFalseAlarms). Set per check by candidateVerifier, never stored.
   bool chanceBar = true;
