@@ -68,6 +68,10 @@ struct SequenceRun {
 };
 
 SequenceRun loadSequence(const RunOptions& o) {
+  if (o.stride > 1 && !o.db.empty())
+    throw Error(
+        "--stride does not go with --db: a database numbers a robot's observations by image, and "
+        "a strided run would give other images the same numbers");
   SequenceRun run;
   std::unique_ptr<PlaceStore> store;
   if (!o.db.empty()) {
@@ -606,7 +610,8 @@ void addSequenceOptions(CLI::App* c, RunOptions& o, bool requireOut) {
                 "geometric verification");
   c->add_option("--stride", o.stride,
                 "a lower frame rate: every Nth image only, from --stride-offset (eval takes the "
-                "ground truth of those images; --reference-count and --start count them)")
+                "ground truth of those images; --reference-count and --tolerance count kept "
+                "images)")
       ->capture_default_str();
   c->add_option("--stride-offset", o.strideOffset, "with --stride: the first image kept [0]");
   c->add_option("--reference-count", o.referenceCount,

@@ -39,10 +39,10 @@ ImageSequence quantizeImages(const Model& model, const std::string& folder,
 ImageSequence everyNth(ImageSequence sequence, std::size_t stride, std::size_t offset) {
   const std::size_t n = sequence.observations.size();
   if (stride == 0) throw Error("--stride 0 keeps no image: give 1 or more");
+  if (stride == 1 && offset == 0) return sequence;
   if (offset >= stride || offset >= n)
     throw Error(fmt::format("--stride-offset {} is not below the stride {} and the {} images",
                             offset, stride, n));
-  if (stride == 1) return sequence;
   ImageSequence kept;
   kept.meanQuantizeMs = sequence.meanQuantizeMs;
   const bool withFeatures = sequence.features.size() == n;

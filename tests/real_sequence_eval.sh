@@ -52,9 +52,10 @@ for mode in loop-closure new-place; do
   [ -s "$work/pr-$mode.png" ] || { echo "no PR plot written"; exit 1; }
 done
 # The same walk at half the frame rate (every second image, from either of the first two): a
-# continued loop closure then reaches further along the route, and its check must still not
-# take chance-level geometry for a revisit (12 inliers of 82 correspondences closed a false
-# loop here before continued checks had a chance bar; docs/RESULTS.md).
+# continued loop closure then reaches further along the route. No false loop closure here and
+# the recall floor. (These runs had none before continued checks got a chance bar either: the
+# false ones came on a re-encoded copy and the reversed walk, docs/RESULTS.md; the bar's own
+# regression test is Verification.ManyRandomCorrespondencesDoNotPassTheChanceBar.)
 for offset in 0 1; do
   report="$work/stride-$offset.json"
   "$fabmap" --log-level warn eval --model "$work/model.fabmap" --images "$data" \

@@ -478,6 +478,15 @@ TEST(Verification, ManyRandomCorrespondencesDoNotPassTheChanceBar) {
   EXPECT_TRUE(allowed.passed);
   EXPECT_EQ(allowed.needed, 12u);
   EXPECT_EQ(allowed.chanceInliers, barred.chanceInliers);
+  // It is never above the fresh check's bar: none when the fresh check has none, the fresh one
+  // when it is asked for fewer false alarms than a fresh check.
+  continued.consistentMaxFalseAlarms = 1;
+  continued.maxFalseAlarms = 0;
+  EXPECT_EQ(verifyPair(a, b, continued).needed, 12u);
+  EXPECT_TRUE(verifyPair(a, b, continued).passed);
+  continued.maxFalseAlarms = 1;
+  continued.consistentMaxFalseAlarms = 1e-3;
+  EXPECT_EQ(verifyPair(a, b, continued).needed, barred.chanceInliers);
 
   // The candidate verifier applies the fresh bar to a fresh candidate, the lower one to a
   // continued candidate, and neither when both are off.

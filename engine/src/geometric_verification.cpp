@@ -56,9 +56,9 @@ void VerificationOptions::validate() const {
   if (!(maxFalseAlarms >= 0.0 && maxFalseAlarms <= 1e6))
     throw Error(
         fmt::format("max false alarms {} is outside 0..1e6 (0 = no chance bar)", maxFalseAlarms));
-  if (!(consistentMaxFalseAlarms >= 0.0 && consistentMaxFalseAlarms <= 1e9))
+  if (!(consistentMaxFalseAlarms >= 0.0 && consistentMaxFalseAlarms <= 1e6))
     throw Error(fmt::format(
-        "consistent max false alarms {} is outside 0..1e9 (0 = no chance bar on a continued "
+        "consistent max false alarms {} is outside 0..1e6 (0 = no chance bar on a continued "
         "loop closure)",
         consistentMaxFalseAlarms));
 }
@@ -456,9 +456,12 @@ PairVerification verifyPair(const ObservationFeatures& query, const ObservationF
     return bar;
   };
   result.chanceInliers = pairBar(options.maxFalseAlarms);
-  const std::uint32_t needed =
-      std::max(options.minInliers, options.chanceBar ? result.chanceInliers
-                                                     : pairBar(options.consistentMaxFalseAlarms));
+  // A continued check's bar is never above the fresh one's (a lower bar for more false
+  // alarms; none when the fresh check has none), so its allowance never turns into a penalty.
+  const std::uint32_t needed = std::max(
+      options.minInliers, options.chanceBar ? result.chanceInliers
+                                            : std::min(result.chanceInliers,
+                                                       pairBar(options.consistentMaxFalseAlarms)));
   result.needed = needed;
   const std::size_t minimal = options.model == VerificationModel::Fundamental ? 8 : 4;
   if (pa.size() < std::max<std::size_t>(minimal, needed)) return result;

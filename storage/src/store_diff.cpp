@@ -25,6 +25,9 @@ std::uint64_t comparableHash(StoredPlace p) {
 StoredObservation comparable(StoredObservation o) {
   o.receivedNs = 0;
   o.result.milliseconds = 0;
+  // A check's bars follow from its correspondences and the model, and records written before
+  // they were stored hold 0: a replica rebuilt by a newer build would differ in them alone.
+  for (VerificationAttempt& a : o.result.verification) a.check.chanceInliers = a.check.needed = 0;
   return o;
 }
 

@@ -53,10 +53,12 @@ struct VerificationOptions {
   double maxFalseAlarms = 1.0;
   // The chance bar of a continued loop closure's check (its fewer inliers, consistentMinInliers,
   // raised to it). The temporal prior lowers the fixed bar, not this one: with 12 inliers
-  // alone, 12 of 82 correspondences and 13 of 33, chance level, closed false loops on copies of
-  // the real sequence, and 1,000 let one through again (docs/RESULTS.md). The same 1 as a
-  // fresh check's: 13 inliers of 21 correspondences at 512 x 384, 18 of 45, 24 of 82, 28 of 120.
-  // 0 = none (models written before it existed: consistentMinInliers alone).
+  // alone, chance-level geometry (12 inliers of 82 correspondences, 13 of 33, 12 of 94, 14 of
+  // 31) closed four false loops on copies of the real sequence, and 1,000 let one through again
+  // (docs/RESULTS.md). The same 1 as a fresh check's: 13 inliers of 21 correspondences at
+  // 512 x 384, 18 of 45, 24 of 82, 28 of 120. Never above the fresh check's bar (the lower of
+  // the two applies; none when maxFalseAlarms is 0). 0 = none (models written before it
+  // existed: consistentMinInliers alone).
   double consistentMaxFalseAlarms = 1.0;
   // Whether this is a fresh loop closure's check (maxFalseAlarms) or a continued one's
   // (consistentMaxFalseAlarms). Set per check by candidateVerifier, never stored.

@@ -97,8 +97,8 @@ struct CandidateVerifier {
   std::uint32_t consistentMinInliers = 0;
   std::uint32_t consistentSteps = 0;
   // `continued`: the candidate continues the robot's loop closure (it needs
-  // consistentMinInliers, and the lower chance bar of
-  // VerificationOptions::consistentMaxFalseAlarms instead of maxFalseAlarms').
+  // consistentMinInliers, raised to the chance bar of
+  // VerificationOptions::consistentMaxFalseAlarms, never above a fresh check's).
   std::function<PairVerification(PlaceId, std::uint32_t needed, bool continued)> check;
 };
 
