@@ -58,7 +58,9 @@ function(add_service_test name timeout)
   target_link_libraries(${name} PRIVATE fabmap_test_support fabmap_client fabmap_storage)
   target_compile_definitions(${name} PRIVATE FABMAP_CLI="$<TARGET_FILE:fabmap>")
   add_dependencies(${name} fabmap)
+  # The tests of one suite share its DDS domain: `ctest -j` must not run two of them at once.
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT ${timeout}
+    RESOURCE_LOCK ${name}
     ENVIRONMENT "CYCLONEDDS_URI=file://${CMAKE_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
 endfunction()
 add_service_test(test_service 300)
