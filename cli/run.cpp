@@ -395,9 +395,7 @@ std::string percent(double x) {
 void evaluate(const RunOptions& o, SequenceRun& run) {
   const std::size_t n = run.queries.size();
   const GroundTruth gt =
-      o.stride > 1
-          ? loadGroundTruth(o.groundTruth, run.imagesBeforeStride).every(o.stride, o.strideOffset)
-          : loadGroundTruth(o.groundTruth, n);
+      loadGroundTruth(o.groundTruth, run.imagesBeforeStride).every(o.stride, o.strideOffset);
   const Score score = scoreRun(run, gt, o);
   const PrEvaluation& e = score.pr;
   const double meanMs = score.meanMs;

@@ -45,11 +45,10 @@ ImageSequence everyNth(ImageSequence sequence, std::size_t stride, std::size_t o
                             offset, stride, n));
   ImageSequence kept;
   kept.meanQuantizeMs = sequence.meanQuantizeMs;
-  const bool withFeatures = sequence.features.size() == n;
-  for (std::size_t k = offset; k < n; k += stride) {
+  for (std::size_t k = offset; k < n; k += stride) {  // features: one entry per observation
     kept.names.push_back(std::move(sequence.names[k]));
     kept.observations.push_back(std::move(sequence.observations[k]));
-    if (withFeatures) kept.features.push_back(std::move(sequence.features[k]));
+    kept.features.push_back(std::move(sequence.features[k]));
   }
   return kept;
 }

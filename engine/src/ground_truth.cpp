@@ -20,6 +20,7 @@ bool GroundTruth::hasEarlierMatch(std::size_t k) const {
 
 GroundTruth GroundTruth::every(std::size_t stride, std::size_t offset) const {
   if (stride == 0) throw Error("a stride of 0 images keeps nothing: give 1 or more");
+  if (stride == 1 && offset == 0) return *this;
   if (offset >= stride || offset >= n_)
     throw Error(fmt::format("stride offset {} is not below the stride {} and the {} images", offset,
                             stride, n_));

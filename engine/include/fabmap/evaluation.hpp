@@ -19,8 +19,8 @@ class GroundTruth {
   bool hasEarlierMatch(std::size_t k) const;
   std::size_t positivePairs() const;  // unordered pairs i != j marked same
   // The ground truth of images offset, offset + stride, offset + 2 stride, ... renumbered
-  // 0, 1, 2, ... (a sequence taken at a lower frame rate). Throws Error when stride is 0 or
-  // offset is not below min(stride, size()).
+  // 0, 1, 2, ... (a sequence taken at a lower frame rate); stride 1 from 0 is a copy. Throws
+  // Error when stride is 0 or offset is not below min(stride, size()).
   GroundTruth every(std::size_t stride, std::size_t offset = 0) const;
 
  private:
