@@ -294,6 +294,9 @@ std::string jsonString(const std::string& s) {
   return out + "\"";
 }
 
+// JSON has no infinities: a log-odds of +-inf (no rival, or no mass left on any place) is null.
+std::string jsonNumber(double v) { return std::isfinite(v) ? fmt::format("{:.9g}", v) : "null"; }
+
 struct Score {
   std::vector<QueryOutcome> outcomes;
   PrEvaluation pr;
@@ -453,7 +456,8 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
     out.print("  \"average_precision\": {:.6f},\n", e.averagePrecision);
     out.print("  \"ranking\": {},\n", jsonString(ranking));
     // Thresholds are on the best place's log-odds (ln p / (1 - p)), within the tier.
-    out.print("  \"log_odds_threshold_at_100_precision\": {:.9g},\n", e.thresholdAt100Precision);
+    out.print("  \"log_odds_threshold_at_100_precision\": {},\n",
+              jsonNumber(e.thresholdAt100Precision));
     out.print("  \"threshold_at_100_precision_verified\": {},\n",
               e.verifiedAt100Precision ? "true" : "false");
     out.print("  \"threshold_at_100_precision_strong\": {},\n",
@@ -532,10 +536,10 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
     out.print("  \"pr_curve\": [");
     for (std::size_t i = 0; i < e.curve.size(); ++i) {
       out.print(
-          "{}\n    {{\"verified\": {}, \"strong\": {}, \"log_odds\": {:.9g}, "
+          "{}\n    {{\"verified\": {}, \"strong\": {}, \"log_odds\": {}, "
           "\"precision\": {:.6f}, \"recall\": {:.6f}}}",
           i ? "," : "", e.curve[i].verified ? "true" : "false",
-          e.curve[i].strong ? "true" : "false", e.curve[i].threshold, e.curve[i].precision,
+          e.curve[i].strong ? "true" : "false", jsonNumber(e.curve[i].threshold), e.curve[i].precision,
           e.curve[i].recall);
     }
     out.print("\n  ],\n  \"best_matches\": [");

@@ -18,11 +18,17 @@ bash "$root/tools/training-images.sh" "$work/train"
   --crops 8 --seed 1
 floor=0.65
 value() { sed -n "s/^  \"$2\": \([0-9.]*\),*$/\1/p" "$1"; }
+# Strict JSON: jq parses it, and no value is inf or nan (jq 1.6 reads those; JSON has neither).
+valid_json() {
+  jq -e . "$1" > /dev/null && ! grep -Eq '": -?(inf|nan)([,} ]|$)' "$1" ||
+    { echo "$1 is not valid JSON"; exit 1; }
+}
 for mode in loop-closure new-place; do
   "$fabmap" --log-level warn eval --model "$work/model.fabmap" --images "$data" \
     --gt "$data/samples_GT.bmp" --mode "$mode" --report "$work/verified-$mode.json" \
     --plot "$work/pr-verified-$mode.png" --method full --compare bailout
   report="$work/verified-$mode.json"
+  valid_json "$report"
   recall=$(value "$report" recall_at_100_precision)
   false=$(value "$report" false_loop_closures)
   loops=$(value "$report" loop_closures)
@@ -36,6 +42,7 @@ for mode in loop-closure new-place; do
     --gt "$data/samples_GT.bmp" --mode "$mode" --report "$work/report-$mode.json" \
     --plot "$work/pr-$mode.png" --method full --compare bailout --verify off
   report="$work/report-$mode.json"
+  valid_json "$report"
   recall=$(sed -n 's/^  "recall_at_100_precision": \([0-9.]*\).*/\1/p' "$report")
   queries=$(sed -n 's/.*"queries_with_true_match": \([0-9]*\).*/\1/p' "$report")
   bailout=$(sed -n 's/.*"comparison": .*"recall_at_100_precision": \([0-9.]*\).*/\1/p' "$report")
@@ -51,6 +58,15 @@ for mode in loop-closure new-place; do
   done
   [ -s "$work/pr-$mode.png" ] || { echo "no PR plot written"; exit 1; }
 done
+# The bail-out's own report: a query whose every place the race dropped has a best place at
+# log-odds -inf, which JSON cannot hold (it is written as null).
+report="$work/bailout.json"
+"$fabmap" --log-level warn eval --model "$work/model.fabmap" --images "$data" \
+  --gt "$data/samples_GT.bmp" --method bailout --report "$report"
+valid_json "$report"
+jq -e '[.pr_curve[].log_odds] | any(. == null)' "$report" > /dev/null ||
+  echo "(no query at log-odds -inf in the bail-out's ranking this time)"
+[ "$(value "$report" false_loop_closures)" = 0 ] || { echo "bail-out: false loop closures"; exit 1; }
 # The same walk at half the frame rate (every second image, from either of the first two): a
 # continued loop closure then reaches further along the route. No false loop closure here and
 # the recall floor. (These runs had none before continued checks got a chance bar either: the
@@ -60,6 +76,7 @@ for offset in 0 1; do
   report="$work/stride-$offset.json"
   "$fabmap" --log-level warn eval --model "$work/model.fabmap" --images "$data" \
     --gt "$data/samples_GT.bmp" --stride 2 --stride-offset $offset --report "$report"
+  valid_json "$report"
   recall=$(value "$report" recall_at_100_precision)
   false=$(value "$report" false_loop_closures)
   queries=$(sed -n 's/.*"queries_with_true_match": \([0-9]*\).*/\1/p' "$report")

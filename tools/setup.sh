@@ -12,6 +12,7 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev libyaml-cpp-dev libmatio-dev
   time  # /usr/bin/time, for tools/bench.sh
+  jq    # the tests parse the eval reports (JSON)
   # The interoperability test: a client on eProsima Fast DDS, types from fastddsgen.
   libfastrtps-dev libfastcdr-dev fastddsgen fastdds-tools
   # Real photographs used to train the vocabulary (disjoint from the test sequence):
