@@ -295,7 +295,9 @@ std::string jsonString(const std::string& s) {
 }
 
 // JSON has no infinities: a log-odds of +-inf (no rival, or no mass left on any place) is null.
-std::string jsonNumber(double v) { return std::isfinite(v) ? fmt::format("{:.9g}", v) : "null"; }
+std::string jsonNumber(double v) {
+  return std::isfinite(v) ? fmt::format("{:.9g}", v) : "null";
+}
 
 struct Score {
   std::vector<QueryOutcome> outcomes;
@@ -539,8 +541,8 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
           "{}\n    {{\"verified\": {}, \"strong\": {}, \"log_odds\": {}, "
           "\"precision\": {:.6f}, \"recall\": {:.6f}}}",
           i ? "," : "", e.curve[i].verified ? "true" : "false",
-          e.curve[i].strong ? "true" : "false", jsonNumber(e.curve[i].threshold), e.curve[i].precision,
-          e.curve[i].recall);
+          e.curve[i].strong ? "true" : "false", jsonNumber(e.curve[i].threshold),
+          e.curve[i].precision, e.curve[i].recall);
     }
     out.print("\n  ],\n  \"best_matches\": [");
     const std::size_t first = o.referenceCount;
