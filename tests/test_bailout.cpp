@@ -11,6 +11,7 @@
 #include "fabmap/concentration_bounds.hpp"
 #include "fabmap/location_filter.hpp"
 #include "fabmap/race_trace.hpp"
+#include "fabmap/worker_pool.hpp"
 #include "test_support.hpp"
 
 namespace fabmap {
@@ -341,6 +342,55 @@ TEST(Bailout, AMapOfSeveralTilesEqualsTheFullCalculation) {
     EXPECT_EQ(wrongSurvivor, 0u) << "query " << t;
     ASSERT_TRUE(ra.hasBest && rc.hasBest);
     EXPECT_EQ(ra.best, rc.best) << "query " << t;
+  }
+}
+
+// The race's postings walks shared between threads: the same survivors and the same sums to
+// the bit as on one thread, on a map of many tiles whose places have one to three
+// observations (so that a word's postings fall in several (m, n) bins), for revisits and
+// for unseen places, with and without the sure cut, and with a prior that leaves out a run
+// of places across a tile boundary.
+TEST(Bailout, ThreadsShareTheTilesAndGiveTheSameSumsToTheBit) {
+  std::mt19937_64 rng(23);
+  const std::uint32_t v = 2000;
+  const ChowLiuTree tree = randomChowLiuTree(v, rng, optionsForWordsPerObservation(v, 80));
+  const auto map = sampleObservations(tree, 50000, rng);
+  const auto extra = sampleObservations(tree, 200, rng);
+  const ObservationModel model(tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  PlaceIndex index(model);
+  for (const auto& z : map) index.add(placeFromObservation(z));
+  for (PlaceId i = 0; i < 50000; i += 97) index.addObservation(i, extra[i % extra.size()]);
+  for (PlaceId i = 5; i < 50000; i += 331) {
+    index.addObservation(i, map[(i + 1) % map.size()]);
+    index.addObservation(i, extra[(i + 7) % extra.size()]);
+  }
+  std::vector<double> prior(index.size(), std::log(1.0 / static_cast<double>(index.size())));
+  for (PlaceId i = 32000; i < 33000; ++i) prior[i] = -std::numeric_limits<double>::infinity();
+  const HypothesisSet sets[] = {{&index, prior}};
+  WorkerPool pool(3);
+  for (bool prune : {true, false}) {
+    BailoutOptions o;
+    o.alwaysRace = true;
+    o.prune = prune;
+    BailoutSearch one(model, o), shared(model, o);
+    shared.setWorkerPool(&pool);
+    for (int t = 0; t < 6; ++t) {
+      const Observation z =
+          t % 2 == 0 ? map[std::uniform_int_distribution<std::size_t>(0, map.size() - 1)(rng)]
+                     : sampleObservations(tree, 1, rng)[0];
+      const auto active = activeWords(model, z);
+      const SearchResult a = one.search(active, sets);
+      const SearchResult b = shared.search(active, sets);
+      ASSERT_TRUE(a.statistics.raced && b.statistics.raced);
+      EXPECT_EQ(a.statistics.survivors, b.statistics.survivors) << "query " << t;
+      EXPECT_LT(a.statistics.survivors, a.statistics.hypotheses);
+      EXPECT_EQ(a.statistics.surelyDiscarded, b.statistics.surelyDiscarded) << "query " << t;
+      ASSERT_EQ(a.logLikelihood[0].size(), b.logLikelihood[0].size());
+      std::size_t differ = 0;
+      for (std::size_t i = 0; i < a.logLikelihood[0].size(); ++i)
+        differ += a.logLikelihood[0][i] != b.logLikelihood[0][i];
+      EXPECT_EQ(differ, 0u) << "query " << t << (prune ? "" : ", no sure cut");
+    }
   }
 }
 

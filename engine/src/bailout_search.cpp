@@ -10,6 +10,7 @@
 #include <random>
 
 #include "fabmap/concentration_bounds.hpp"
+#include "fabmap/worker_pool.hpp"
 
 namespace fabmap {
 
@@ -318,7 +319,8 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   // word's postings in a tile before the next tile): a large map's per-place sums then stay
   // in cache instead of being fetched once per posting. Each place still sums its words in
   // race order, so the result is the same as walking word by word.
-  constexpr PlaceId kTile = 1 << 15;
+  constexpr PlaceId kTile = 1 << 15, kMinThreadTile = 1 << 12;
+  const unsigned threads = pool_ != nullptr ? pool_->threads() : 1;
   std::vector<PostingsList::Cursor> cursors;
   for (std::size_t k = 0; k < nA;) {
     // The batch [k, end): where the word-by-word race would check or finish next.
@@ -349,10 +351,10 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       const std::uint32_t* const observations = index.observationCounts().data();
       const std::uint8_t* const alive = st.alive.data();
       double* const partial = st.partial.data();
-      cursors.assign(end - k, PostingsList::Cursor{});
       const PlaceId count = static_cast<PlaceId>(index.size());
-      for (PlaceId tile = 0; tile < count; tile += std::min(kTile, count - tile)) {
-        const PlaceId tileEnd = tile + std::min(kTile, count - tile);
+      // Walks the batch's words over the places [tile, tileEnd), from `cursors` (one per word
+      // of the batch, left at tileEnd). A place's sum is only ever touched by its own tile.
+      auto walkTile = [&](PlaceId tileEnd, std::span<PostingsList::Cursor> cursors) {
         for (std::size_t j = k; j < end; ++j) {
           const PostingsList& postings = index.postings(active[j].word);
           if (postings.empty()) continue;
@@ -373,7 +375,28 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
                           partial[place] += last->present - last->absent;
                         });
         }
+      };
+      // With several threads the tiles are shared out, at least four per thread so that
+      // they even out; each tile then finds its start in every list. The sums are the same
+      // to the bit: each place still adds its words in race order.
+      const PlaceId tile =
+          threads > 1 ? std::clamp<PlaceId>(count / (4 * threads) + 1, kMinThreadTile, kTile)
+                      : kTile;
+      const std::size_t tiles = (static_cast<std::size_t>(count) + tile - 1) / tile;
+      if (threads > 1 && tiles > 1) {
+        pool_->run(tiles, [&](std::size_t t) {
+          const PlaceId from = static_cast<PlaceId>(t * tile);
+          const PlaceId to = std::min<PlaceId>(count, from + tile);
+          std::vector<PostingsList::Cursor> own(end - k);
+          for (std::size_t j = k; j < end; ++j)
+            own[j - k] = index.postings(active[j].word).cursorAt(from);
+          walkTile(to, own);
+        });
+        continue;
       }
+      cursors.assign(end - k, PostingsList::Cursor{});
+      for (PlaceId from = 0; from < count; from += std::min(tile, count - from))
+        walkTile(from + std::min(tile, count - from), cursors);
     }
     processed = end;
     k = end;

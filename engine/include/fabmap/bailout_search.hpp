@@ -18,9 +18,9 @@
 // - Per active word, places that saw it get a correction through its postings list,
 //   skipping discarded places. The words between two checks are walked together a tile of
 //   places at a time, so that a large map's per-place sums stay in cache (each place still
-//   sums its words in race order). Once so few survive that finishing each from its own word
-//   list is cheaper than the remaining postings, they are finished that way, exactly, with
-//   no further checks.
+//   sums its words in race order; with a worker pool the tiles are shared between threads).
+//   Once so few survive that finishing each from its own word list is cheaper than the
+//   remaining postings, they are finished that way, exactly, with no further checks.
 // - At each check a second, certain cut (MaxScore's bound from text retrieval): a place can
 //   gain at most, from each remaining word, that word's largest correction over its (m, n)
 //   bins (0 without the word). The few places with the best such bound are finished exactly;
@@ -113,7 +113,9 @@ class BailoutSearch {
   BailoutSearch(const ObservationModel& model, BailoutOptions options);
 
   const BailoutOptions& options() const { return options_; }
-  // Threads for the exact pass taken where racing would not pay (nullptr: none).
+  // Threads for the exact pass taken where racing would not pay, and for the race's postings
+  // walks (its tiles of places are shared out; the checks stay on the caller's thread).
+  // nullptr: none. Results do not depend on it, to the bit.
   void setWorkerPool(WorkerPool* pool) { pool_ = pool; }
 
   // Not safe to call concurrently on one object: it reuses its scratch buffers.

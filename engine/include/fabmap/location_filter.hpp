@@ -213,9 +213,9 @@ class LocationFilter {
 
   // Switches how likelihoods are computed; the map and the robots' states stay.
   void setLikelihoodMethod(LikelihoodMethod method) { parameters_.method = method; }
-  // Threads for the exact likelihood pass (the full method, and the bail-out where it does
-  // not race); nullptr = the caller's thread only. The pool must outlive the filter's use of
-  // it. Results do not depend on it.
+  // Threads for the likelihood pass (the full method; the bail-out's postings walks, or its
+  // exact pass where it does not race); nullptr = the caller's thread only. The pool must
+  // outlive the filter's use of it. Results do not depend on it.
   void setWorkerPool(WorkerPool* pool) {
     pool_ = pool;
     bailout_.setWorkerPool(pool);
