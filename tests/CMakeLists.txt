@@ -47,7 +47,11 @@ add_test(NAME store.real_sequence_roundtrip
           ${CMAKE_SOURCE_DIR}/../shared/data ${CMAKE_CURRENT_BINARY_DIR}/real-roundtrip)
 set_tests_properties(store.real_sequence_roundtrip PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600)
 
-# The DDS service with real processes over loopback (distinct DDS domain per test).
+# The DDS service with real processes over loopback (distinct DDS domain per test). CTest runs
+# tests side by side (tools/test.sh), so no two may share a domain. In use: 20
+# service.real_sequence, 21 test_service, 22 service.fastdds_interop, 23 test_soak, 26
+# test_web_view, 27-28 service.dds_security, 29 service.packet_loss, 31 pipeline.feature_settings,
+# 41, 43, 44 test_failover, 42 demo.main_job (tools/demo.sh).
 add_test(NAME service.real_sequence
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service_real_sequence.sh $<TARGET_FILE:fabmap>
           ${CMAKE_SOURCE_DIR}/../shared/data ${CMAKE_CURRENT_BINARY_DIR}/service-real 20)

@@ -289,7 +289,7 @@ TEST(FailoverTest, KilledPrimariesLoseAndDuplicateNothing) {
 }
 
 TEST(FailoverTest, TwoPrimariesAtOnceLeaveOneMap) {
-  constexpr dds_domainid_t kDomain = 42;
+  constexpr dds_domainid_t kDomain = 44;  // (42 is the demo's, which may run beside it)
   const testing::StoreWorld world = testing::storeWorld(17);
   const auto dir = folderWithModel("split-brain", world);
   testing::ServerProcess high(writeConfig(dir, "high", kDomain, "primary", 20), "error");

@@ -11,7 +11,9 @@ bash "$root/tools/setup.sh"
 build="${FABMAP_BUILD_DIR:-$root/build}"
 cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo
 cmake --build "$build" -j"$(nproc)"
-(cd "$build" && ctest --output-on-failure --timeout 900 "$@")
+# Tests run side by side, one per core: a service suite's tests share one DDS domain and take
+# turns (RESOURCE_LOCK in tests/CMakeLists.txt); the rest keep to their own directories.
+(cd "$build" && ctest -j"$(nproc)" --output-on-failure --timeout 900 "$@")
 
 [ "${FABMAP_SANITIZE:-1}" = 0 ] && exit 0
 sanitize="${FABMAP_SANITIZE_BUILD_DIR:-$root/build-sanitize}"
@@ -27,4 +29,4 @@ export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 # eval.rtabmap_samples is the same engine path as store.real_sequence_roundtrip on the same
 # images; the soak runs shorter (its figures come from the release build).
 cd "$sanitize"
-FABMAP_SOAK_SECONDS=20 FABMAP_FAILOVER_KILLS=8 ctest --output-on-failure --timeout 900 -E '^eval\.rtabmap_samples$' "$@"
+FABMAP_SOAK_SECONDS=20 FABMAP_FAILOVER_KILLS=8 ctest -j"$(nproc)" --output-on-failure --timeout 900 -E '^eval\.rtabmap_samples$' "$@"
