@@ -296,7 +296,7 @@ void addBenchCommand(CLI::App& app) {
   c->add_option("--samples", o->samples, "sampling-set size")->capture_default_str();
   c->add_option("--seed", o->seed, "world seed")->capture_default_str();
   c->add_option("--threads", o->threads,
-                "threads of the multi-threaded rows (exact likelihood pass), 0 = every core, 1 = "
+                "threads of the multi-threaded rows (likelihood pass), 0 = every core, 1 = "
                 "no such rows")
       ->capture_default_str()
       ->check(CLI::Range(0u, 256u));

@@ -8,6 +8,7 @@
 #include "fabmap/persistent_map.hpp"
 #include "fabmap/place_store.hpp"
 #include "fabmap/store_diff.hpp"
+#include "json.hpp"
 #include "parameters.hpp"
 
 namespace fabmap::cli {
@@ -36,13 +37,13 @@ void printStats(const std::string& path, bool json) {
   const StoreStats s = store->stats();
   if (json) {
     fmt::print(
-        "{{\"path\": \"{}\", \"schema_version\": {}, \"model_id\": \"{}\", "
+        "{{\"path\": {}, \"schema_version\": {}, \"model_id\": \"{}\", "
         "\"created_unix_ns\": {}, \"vocabulary_size\": {}, \"places\": {}, "
         "\"place_observations\": {}, \"observations\": {}, \"robots\": {}, \"file_bytes\": {}, "
         "\"used_bytes\": {}, \"transaction\": {}, \"term\": {}, \"log_index\": {}}}\n",
-        path, s.schemaVersion, formatModelId(s.modelId), s.createdNs, s.vocabularySize, s.places,
-        s.placeObservations, s.observations, s.robots, s.fileBytes, s.usedBytes, s.transactionId,
-        s.term, s.observations);
+        jsonString(path), s.schemaVersion, formatModelId(s.modelId), s.createdNs, s.vocabularySize,
+        s.places, s.placeObservations, s.observations, s.robots, s.fileBytes, s.usedBytes,
+        s.transactionId, s.term, s.observations);
     return;
   }
   fmt::print("database        {}\n", path);

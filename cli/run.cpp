@@ -14,6 +14,7 @@
 #include "fabmap/location_filter.hpp"
 #include "fabmap/persistent_map.hpp"
 #include "fabmap/progress.hpp"
+#include "json.hpp"
 #include "parameters.hpp"
 #include "sequence.hpp"
 #include "statistics.hpp"
@@ -39,7 +40,7 @@ struct RunOptions {
   // robot's sequence number k, so a second run over the same sequence resumes it.
   std::string db, durability = "synced";
   std::size_t start = 0;
-  unsigned threads = 0;  // of the exact likelihood pass; 0 = every core
+  unsigned threads = 0;  // of the likelihood pass; 0 = every core
   std::optional<std::size_t> stop;
   std::vector<std::string> extensions;
   // eval only
@@ -279,24 +280,6 @@ void writeDecisions(const SequenceRun& run, const std::string& path) {
               r.hasBest ? std::to_string(r.best) : "", r.hasBest ? r.bestPosterior : 0.0,
               r.newPlacePosterior, run.queries[k].updateMs, r.verified ? 1 : 0, inliers);
   }
-}
-
-std::string jsonString(const std::string& s) {
-  std::string out = "\"";
-  for (char c : s) {
-    if (c == '"' || c == '\\') out += '\\';
-    if (static_cast<unsigned char>(c) < 0x20) {
-      out += fmt::format("\\u{:04x}", c);
-      continue;
-    }
-    out += c;
-  }
-  return out + "\"";
-}
-
-// JSON has no infinities: a log-odds of +-inf (no rival, or no mass left on any place) is null.
-std::string jsonNumber(double v) {
-  return std::isfinite(v) ? fmt::format("{:.9g}", v) : "null";
 }
 
 struct Score {
@@ -635,9 +618,8 @@ void addSequenceOptions(CLI::App* c, RunOptions& o, bool requireOut) {
       ->check(CLI::IsMember({"loop-closure", "new-place"}));
   c->add_option("--robot", o.robot, "robot name the sequence is attributed to")
       ->capture_default_str();
-  c->add_option(
-       "--threads", o.threads,
-       "threads of the exact likelihood pass, 0 = every core (results do not depend on it)")
+  c->add_option("--threads", o.threads,
+                "threads of the likelihood pass, 0 = every core (results do not depend on it)")
       ->capture_default_str()
       ->check(CLI::Range(0u, 256u));
   o.parameters.addTo(*c);

@@ -32,7 +32,7 @@ ImageSequence quantizeImages(const Model& model, const std::string& folder,
     seq.names.push_back(images[i].filename().string());
     bar.update(i + 1);
   }
-  seq.meanQuantizeMs = totalMs / static_cast<double>(images.size());
+  seq.meanQuantizeMs = images.empty() ? 0.0 : totalMs / static_cast<double>(images.size());
   return seq;
 }
 

@@ -11,6 +11,7 @@ if [ ! -f "$data/samples_GT.bmp" ]; then
   echo "real-sequence test skipped: $data not found (../shared/data is only on project machines)"
   exit 77
 fi
+command -v jq > /dev/null || { echo "jq not found: tools/setup.sh installs it"; exit 1; }
 root=$(cd "$(dirname "$0")/.." && pwd)
 mkdir -p "$work"
 bash "$root/tools/training-images.sh" "$work/train"

@@ -346,10 +346,10 @@ TEST(Bailout, AMapOfSeveralTilesEqualsTheFullCalculation) {
 }
 
 // The race's postings walks shared between threads: the same survivors and the same sums to
-// the bit as on one thread, on a map of many tiles whose places have one to three
+// the bit as on one thread, on a map of many tiles whose places have one to four
 // observations (so that a word's postings fall in several (m, n) bins), for revisits and
 // for unseen places, with and without the sure cut, and with a prior that leaves out a run
-// of places across a tile boundary.
+// of places across a tile boundary (3 threads: tiles of 4,167 places, one ends at 33,336).
 TEST(Bailout, ThreadsShareTheTilesAndGiveTheSameSumsToTheBit) {
   std::mt19937_64 rng(23);
   const std::uint32_t v = 2000;
@@ -365,7 +365,7 @@ TEST(Bailout, ThreadsShareTheTilesAndGiveTheSameSumsToTheBit) {
     index.addObservation(i, extra[(i + 7) % extra.size()]);
   }
   std::vector<double> prior(index.size(), std::log(1.0 / static_cast<double>(index.size())));
-  for (PlaceId i = 32000; i < 33000; ++i) prior[i] = -std::numeric_limits<double>::infinity();
+  for (PlaceId i = 33000; i < 34000; ++i) prior[i] = -std::numeric_limits<double>::infinity();
   const HypothesisSet sets[] = {{&index, prior}};
   WorkerPool pool(3);
   for (bool prune : {true, false}) {
@@ -385,6 +385,8 @@ TEST(Bailout, ThreadsShareTheTilesAndGiveTheSameSumsToTheBit) {
       EXPECT_EQ(a.statistics.survivors, b.statistics.survivors) << "query " << t;
       EXPECT_LT(a.statistics.survivors, a.statistics.hypotheses);
       EXPECT_EQ(a.statistics.surelyDiscarded, b.statistics.surelyDiscarded) << "query " << t;
+      EXPECT_EQ(a.statistics.sharedWalks, 0u);
+      EXPECT_GT(b.statistics.sharedWalks, 0u) << "query " << t << ": the threads were not used";
       ASSERT_EQ(a.logLikelihood[0].size(), b.logLikelihood[0].size());
       std::size_t differ = 0;
       for (std::size_t i = 0; i < a.logLikelihood[0].size(); ++i)

@@ -320,6 +320,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   // in cache instead of being fetched once per posting. Each place still sums its words in
   // race order, so the result is the same as walking word by word.
   constexpr PlaceId kTile = 1 << 15, kMinThreadTile = 1 << 12;
+  constexpr std::size_t kParallelWork = 1 << 16;  // postings of a batch, to share it out
   const unsigned threads = pool_ != nullptr ? pool_->threads() : 1;
   std::vector<PostingsList::Cursor> cursors;
   for (std::size_t k = 0; k < nA;) {
@@ -342,6 +343,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       // survivors (an early check, with Delta still large, discards little).
       if (work >= 4 * aliveTotal) break;
     }
+    const std::size_t batchWork = work;
     for (std::size_t j = k; j < end; ++j)
       for (std::size_t g = 0; g < nG; ++g) groupSum[g] += without[j * nG + g];
     for (std::size_t s = 0; s < sets.size(); ++s) {
@@ -376,17 +378,20 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
                         });
         }
       };
-      // With several threads the tiles are shared out, at least four per thread so that
-      // they even out; each tile then finds its start in every list. The sums are the same
-      // to the bit: each place still adds its words in race order.
+      // With several threads, and a batch with postings enough to pay for waking them (as
+      // the exact pass decides), the tiles are shared out: about four per thread so that
+      // they even out (fewer on a small map: a tile holds at least kMinThreadTile places),
+      // each finding its start in every list. The sums are the same to the bit: each place
+      // still adds its words in race order.
+      const bool share = threads > 1 && batchWork >= kParallelWork;
       const PlaceId tile =
-          threads > 1 ? std::clamp<PlaceId>(count / (4 * threads) + 1, kMinThreadTile, kTile)
-                      : kTile;
+          share ? std::clamp<PlaceId>(count / (4 * threads) + 1, kMinThreadTile, kTile) : kTile;
       const std::size_t tiles = (static_cast<std::size_t>(count) + tile - 1) / tile;
-      if (threads > 1 && tiles > 1) {
+      if (share && tiles > 1) {
+        ++result.statistics.sharedWalks;
         pool_->run(tiles, [&](std::size_t t) {
           const PlaceId from = static_cast<PlaceId>(t * tile);
-          const PlaceId to = std::min<PlaceId>(count, from + tile);
+          const auto to = static_cast<PlaceId>(std::min<std::size_t>(count, (t + 1) * tile));
           std::vector<PostingsList::Cursor> own(end - k);
           for (std::size_t j = k; j < end; ++j)
             own[j - k] = index.postings(active[j].word).cursorAt(from);

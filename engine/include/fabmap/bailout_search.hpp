@@ -90,6 +90,7 @@ struct SearchStatistics {
   std::size_t activeWords = 0;
   bool raced = false;               // false: the race could not pay for itself, the exact path ran
   std::size_t surelyDiscarded = 0;  // dropped by the sure bound, not by Bennett's
+  std::size_t sharedWalks = 0;      // batches of the race whose tiles the worker pool shared
   double milliseconds = 0.0;
   // ln of the sum over discarded hypotheses of exp(g_i), g_i the bound on its final gap to
   // the leader when it was discarded (its score then, minus the leader's, plus Delta; below

@@ -60,7 +60,8 @@ struct ServerConfig {
   // limit bounds what one request can make the geometric check cost.
   std::uint32_t maxFeatures = 2048;
   std::size_t queuePerRobot = 64;
-  // Threads of the exact likelihood pass, the worker's included (0 = every core).
+  // Threads of the likelihood pass (exact, or the bail-out's postings walks), the worker's
+  // included (0 = every core).
   unsigned threads = 0;
   ParameterOverrides parameters;
   HttpOptions http;                // off unless the file has an `http` section
