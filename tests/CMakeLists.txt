@@ -107,6 +107,7 @@ endif()
 # The README's main job, end to end (not under the sanitizers: it is the release program).
 if(NOT FABMAP_SANITIZE)
   add_test(NAME demo.main_job COMMAND ${CMAKE_COMMAND} -E env FABMAP_BUILD_DIR=${CMAKE_BINARY_DIR}
+           FABMAP_DEMO_BUILT=1
            FABMAP_DEMO_OUT=${CMAKE_CURRENT_BINARY_DIR}/demo FABMAP_DEMO_REAL=0
            bash ${CMAKE_SOURCE_DIR}/tools/demo.sh)
   set_tests_properties(demo.main_job PROPERTIES TIMEOUT 900)

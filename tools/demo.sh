@@ -8,10 +8,14 @@
 # sample sequence.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
-bash "$root/tools/setup.sh"
 build="${FABMAP_BUILD_DIR:-$root/build}"
-cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo >/dev/null
-cmake --build "$build" -j"$(nproc)" --target fabmap
+# FABMAP_DEMO_BUILT=1 (the demo as a CTest test): the build is done, and other tests may be
+# running from it, so it is neither set up nor configured again.
+if [ "${FABMAP_DEMO_BUILT:-0}" != 1 ]; then
+  bash "$root/tools/setup.sh"
+  cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo >/dev/null
+  cmake --build "$build" -j"$(nproc)" --target fabmap
+fi
 fabmap="$build/cli/fabmap"
 out="${FABMAP_DEMO_OUT:-$root/out/demo}"
 rm -rf "$out" && mkdir -p "$out"
