@@ -320,7 +320,6 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   // in cache instead of being fetched once per posting. Each place still sums its words in
   // race order, so the result is the same as walking word by word.
   constexpr PlaceId kTile = 1 << 15, kMinThreadTile = 1 << 12;
-  constexpr std::size_t kParallelWork = 1 << 16;  // postings of a batch, to share it out
   const unsigned threads = pool_ != nullptr ? pool_->threads() : 1;
   std::vector<PostingsList::Cursor> cursors;
   for (std::size_t k = 0; k < nA;) {
@@ -354,8 +353,8 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       const std::uint8_t* const alive = st.alive.data();
       double* const partial = st.partial.data();
       const PlaceId count = static_cast<PlaceId>(index.size());
-      // Walks the batch's words over the places [tile, tileEnd), from `cursors` (one per word
-      // of the batch, left at tileEnd). A place's sum is only ever touched by its own tile.
+      // Walks the batch's words from `cursors` (one per word of the batch) up to the place
+      // tileEnd, leaving them there. A place's sum is only ever touched by its own tile.
       auto walkTile = [&](PlaceId tileEnd, std::span<PostingsList::Cursor> cursors) {
         for (std::size_t j = k; j < end; ++j) {
           const PostingsList& postings = index.postings(active[j].word);
@@ -383,7 +382,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       // they even out (fewer on a small map: a tile holds at least kMinThreadTile places),
       // each finding its start in every list. The sums are the same to the bit: each place
       // still adds its words in race order.
-      const bool share = threads > 1 && batchWork >= kParallelWork;
+      const bool share = threads > 1 && batchWork >= kWorkWorthSharing;
       const PlaceId tile =
           share ? std::clamp<PlaceId>(count / (4 * threads) + 1, kMinThreadTile, kTile) : kTile;
       const std::size_t tiles = (static_cast<std::size_t>(count) + tile - 1) / tile;

@@ -193,11 +193,8 @@ void PlaceIndex::logLikelihoods(std::span<const ActiveWord> active, std::vector<
   out.resize(n);
   std::size_t work = n;
   for (const auto& w : active) work += postings_[w.word].size();
-  // Below ~64k postings and places the pass takes tens of microseconds: waking threads would
-  // cost as much as it saves.
-  constexpr std::size_t kParallelWork = 1 << 16;
   const unsigned threads = pool ? pool->threads() : 1;
-  if (threads < 2 || work < kParallelWork || n < 2 * threads) {
+  if (threads < 2 || work < kWorkWorthSharing || n < 2 * threads) {
     logLikelihoodsOf(active, base, 0, n, out);
     return;
   }

@@ -13,6 +13,10 @@
 
 namespace fabmap {
 
+// Work (postings and places a loop visits) below which sharing it out does not pay: such a
+// loop takes tens of microseconds, about what waking the threads costs.
+inline constexpr std::size_t kWorkWorthSharing = 1 << 16;
+
 class WorkerPool {
  public:
   // `threads` in all, the caller's included: 0 = every core the machine has, 1 = no extra
