@@ -119,7 +119,8 @@ if [ -f "$data/samples_GT.bmp" ] && [ "${FABMAP_DEMO_REAL:-1}" != 0 ]; then
 fi
 echo "== done: summary in $out/summary.md; pictures: routes.png (Fig. 3), matched-*.png"
 echo "   (Figs. 6/7), pr-routes.png (full vs bail-out), race-*.png (Fig. 2), web-view.png (the page)"
-# The demo is also a CI test (demo.main_job): it must have produced what it announces.
+# The demo is also a CI test (demo.main_job): it must have produced what it announces, and
+# the loop closures it reports must be right.
 for f in summary.md routes.png pr-routes.png replies-alpha.csv replies-bravo.csv; do
   [ -s "$out/$f" ] || { echo "demo: $out/$f was not written" >&2; exit 1; }
 done
@@ -127,3 +128,16 @@ ls "$out"/matched-*.png "$out"/race-*.png > /dev/null ||
   { echo "demo: the matched-pair or race pictures were not written" >&2; exit 1; }
 grep -q "loop closure" "$out/summary.md" ||
   { echo "demo: the summary reports no loop closures" >&2; exit 1; }
+# What issue 12 asks of the demo at its defaults: no false loop closure, and most revisits
+# closed (85.2% when written; the floor leaves a closure's room for the robots' timing, which
+# decides how their observations interleave in the shared map).
+summary=$(grep -o 'All robots: [0-9]* correct loop closures, [0-9]* false: .*recall [0-9.]*%' \
+  "$out/summary.md" | head -1)
+false_closures=$(sed -n 's/.* closures, \([0-9]*\) false.*/\1/p' <<< "$summary")
+recall_pct=$(sed -n 's/.*recall \([0-9.]*\)%.*/\1/p' <<< "$summary")
+[ -n "$false_closures" ] && [ -n "$recall_pct" ] ||
+  { echo "demo: the summary's totals line is missing or changed" >&2; exit 1; }
+[ "$false_closures" -eq 0 ] ||
+  { echo "demo: $false_closures false loop closures (a SLAM back end would act on them)" >&2; exit 1; }
+awk -v r="$recall_pct" 'BEGIN { exit !(r >= 80) }' ||
+  { echo "demo: recall of revisits fell to $recall_pct% (below 80%)" >&2; exit 1; }
