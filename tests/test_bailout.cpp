@@ -8,6 +8,7 @@
 #include <random>
 
 #include "fabmap/bailout_search.hpp"
+#include "fabmap/binned_log_sum.hpp"
 #include "fabmap/concentration_bounds.hpp"
 #include "fabmap/location_filter.hpp"
 #include "fabmap/race_trace.hpp"
@@ -299,6 +300,72 @@ TEST(Bailout, TheSureBoundDropsOnlyPlacesFarBelowTheBest) {
   EXPECT_EQ(sure, discarded) << "Bennett's threshold dropped places it should not have";
   EXPECT_GT(discarded, queries * 50)
       << "the sure bound must drop places for the test to mean anything";
+}
+
+// The bound on the discarded mass is summed in bins: never below the exact log-sum-exp of
+// what was added, at most a bin (1/32 nat) above it, whatever the spread of the values.
+TEST(BinnedLogSum, BoundsTheExactSumFromAboveByAtMostABin) {
+  std::mt19937_64 rng(3);
+  const double ceiling = -15.0;
+  BinnedLogSum sum(ceiling);
+  for (int trial = 0; trial < 200; ++trial) {
+    // Clustered just below the ceiling (a check's many near-misses), spread over hundreds of
+    // nats, far below the bins, or a handful: each trial its own mix.
+    const int n = 1 + static_cast<int>(rng() % 5000);
+    const double spread = trial % 4 == 0   ? 0.5
+                          : trial % 4 == 1 ? 30.0
+                          : trial % 4 == 2 ? 600.0
+                                           : 5.0;
+    const double offset = trial % 5 == 4 ? 250.0 : 0.0;  // all below the bins
+    std::uniform_real_distribution<double> below(0.0, spread);
+    double exact = -std::numeric_limits<double>::infinity();
+    for (int i = 0; i < n; ++i) {
+      const double x = ceiling - offset - below(rng);
+      sum.add(x);
+      exact = BinnedLogSum::logAdd(exact, x);
+    }
+    const double bound = sum.take();
+    EXPECT_GE(bound, exact - 1e-9 * std::abs(exact)) << "trial " << trial;
+    // Outside the bins the count-times-largest bound holds, but is not within a bin.
+    if (offset == 0.0 && spread < static_cast<double>(BinnedLogSum::kRange)) {
+      EXPECT_LE(bound, exact + 1.0 / BinnedLogSum::kBinsPerNat + 1e-9) << "trial " << trial;
+    }
+  }
+  EXPECT_EQ(sum.take(), -std::numeric_limits<double>::infinity()) << "take() empties it";
+  sum.add(-std::numeric_limits<double>::infinity());
+  EXPECT_EQ(sum.take(), -std::numeric_limits<double>::infinity());
+}
+
+// What the ranking of eval reads: with the discarded hypotheses counted at their bounds, the
+// bail-out's log-odds of its best place never claim more than the exact calculation's (the
+// same best place, its rivals at least the exact ones with probability 1 - epsilon each).
+TEST(Bailout, ItsLogOddsNeverExceedTheExactOnes) {
+  std::size_t queries = 0, dropping = 0;
+  for (std::uint64_t seed = 1; seed <= 3; ++seed) {
+    DetectedWorld world(seed);
+    FilterParameters full, bailout;
+    bailout.method = LikelihoodMethod::Bailout;
+    bailout.bailout.alwaysRace = true;
+    LocationFilter a(world.model, world.training, full), b(world.model, world.training, bailout);
+    world.mapInto(a, b);
+    for (int t = 0; t < 40; ++t) {
+      const auto& e = world.appearances[t % 4 == 3 ? t
+                                                   : 200 + std::uniform_int_distribution<int>(
+                                                               0, 199)(world.rng)];
+      const Observation z = world.observe(e);
+      const FilterResult ra = a.process("query", z, Association::LocalizeOnly);
+      const FilterResult rb = b.process("query", z, Association::LocalizeOnly);
+      ASSERT_TRUE(ra.hasBest && rb.hasBest);
+      // An unseen place's best map place may be dropped when a sampling place leads by C.
+      if (ra.best != rb.best) continue;
+      ++queries;
+      dropping += rb.statistics.survivors < rb.statistics.hypotheses;
+      EXPECT_LE(rb.bestLogOdds, ra.bestLogOdds + 1e-9 * (1.0 + std::abs(ra.bestLogOdds)))
+          << "seed " << seed << " query " << t;
+    }
+  }
+  EXPECT_GE(queries, 90u);  // at least the revisits
+  EXPECT_GT(dropping, queries / 2) << "the race must drop hypotheses for the test to mean anything";
 }
 
 // A map larger than a tile of the race's walk (32,768 places): each batch of words is walked

@@ -9,6 +9,7 @@
 #include <cmath>
 #include <random>
 
+#include "fabmap/binned_log_sum.hpp"
 #include "fabmap/concentration_bounds.hpp"
 #include "fabmap/worker_pool.hpp"
 
@@ -296,6 +297,11 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     places += static_cast<double>(set.index->size());
   }
   const double meanPlaceWords = places > 0 ? volume / places : 0.0;
+  // Measured (bench, one thread; docs/BENCHMARKS.md, "Cheaper checks"): counting a finished
+  // word as two postings instead of one cut the mean time of an unseen place's query from
+  // 7.2 to 6.5 ms at 100,000 places and from 84 to 66 ms at a million (exact: 5.7 and 39),
+  // with revisits no slower; four gave about what two did at 100,000 places.
+  constexpr double finishCostPerWord = 2.0;
 
   // Place i's partial sum with the rest of its own words from position `next` on added
   // (in its word order, as a postings walk would).
@@ -312,6 +318,9 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     return value;
   };
   double sureLeader = -inf;  // the best exact score found so far
+  // The drops' gaps of one check, every one below -C, summed to the bound of
+  // SearchStatistics::discardedLogGap without an exp each.
+  BinnedLogSum dropGaps(-options_.margin);
 
   std::size_t work = 0, processed = 0;
   double discardedFeatures = 0;  // active features evaluated by the discarded hypotheses
@@ -332,8 +341,10 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       ++end;
       if (end == nA) break;
       // Once few survive, finishing each survivor from its own word list costs less than the
-      // remaining postings: finish them exactly, no more checks.
-      if (static_cast<double>(aliveTotal) * meanPlaceWords <
+      // remaining postings: finish them exactly, no more checks. A word of a place's own list
+      // (a varint decoded, its race position looked up at random, its bin found) costs more
+      // than a posting of a walk (a sequential read and an alive test): finishCostPerWord.
+      if (static_cast<double>(aliveTotal) * meanPlaceWords * finishCostPerWord <
           static_cast<double>(postingsAfter[end])) {
         finish = true;
         break;
@@ -449,7 +460,6 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     // rounding, so that with C = 0 the sure leader's own place is never dropped).
     const double sureBelow = sureLeader - options_.margin - 1e-9 * (1.0 + std::abs(sureLeader)) -
                              suffixGain[end];  // against partial + fullGroupSum
-    double logGap = result.statistics.discardedLogGap;
     std::size_t dropped = 0, surely = 0;
     for (auto& st : state) {
       const double* const partial = st.partial.data();
@@ -477,16 +487,13 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
         // The tighter of the two bounds on its final gap to the leader.
         const double sureGap = bound + suffixGain[end] - sureLeader;
         const double gap = value < cut ? std::min(sureGap, value - leader + delta) : sureGap;
-        // Log-sum-exp; a term 40 nats below the sum changes it by less than rounding (most
-        // drops are hundreds of nats down: no exp for them).
-        if (gap > logGap - 40.0)
-          logGap = logGap > gap ? logGap + std::log1p(std::exp(gap - logGap))
-                                : gap + std::log1p(std::exp(logGap - gap));
+        dropGaps.add(gap);
       }
       st.aliveList.resize(keep);
       aliveTotal += keep;
     }
-    result.statistics.discardedLogGap = logGap;
+    result.statistics.discardedLogGap =
+        BinnedLogSum::logAdd(result.statistics.discardedLogGap, dropGaps.take());
     result.statistics.surelyDiscarded += surely;
     discardedFeatures += static_cast<double>(end) * static_cast<double>(dropped);
   }
