@@ -128,10 +128,11 @@ void scaleSetting(const BenchOptions& o) {
           maxDiff = std::max(maxDiff, maxPosteriorDifference(rf, rb));
         }
         // Per query, to tell revisits (one survivor or a few) from unseen places apart.
-        spdlog::debug("query {}: best {}, full {} ms, bail-out {:.3f} ms, {} survivors", q,
-                      bestOf(rb),
-                      o.fullQueries || q == 0 ? fmt::format("{:.3f}", full.ms.back()) : "-",
-                      bail.ms.back(), rb.statistics.survivors);
+        if (spdlog::should_log(spdlog::level::debug))
+          spdlog::debug("query {}: best {}, full {} ms, bail-out {:.3f} ms, {} survivors", q,
+                        bestOf(rb),
+                        o.fullQueries || q == 0 ? fmt::format("{:.3f}", full.ms.back()) : "-",
+                        bail.ms.back(), rb.statistics.survivors);
         fullBits = bitsOf(rf.posterior);
         bailBits = bitsOf(rb.posterior);
         survivors += rb.statistics.survivors;

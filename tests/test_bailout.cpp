@@ -303,7 +303,8 @@ TEST(Bailout, TheSureBoundDropsOnlyPlacesFarBelowTheBest) {
 }
 
 // The bound on the discarded mass is summed in bins: never below the exact log-sum-exp of
-// what was added, at most a bin (1/32 nat) above it, whatever the spread of the values.
+// what was added, whatever the spread of the values, and at most a bin (1/32 nat) above it
+// when they lie within the bins' range below the ceiling.
 TEST(BinnedLogSum, BoundsTheExactSumFromAboveByAtMostABin) {
   std::mt19937_64 rng(3);
   const double ceiling = -15.0;
@@ -334,13 +335,16 @@ TEST(BinnedLogSum, BoundsTheExactSumFromAboveByAtMostABin) {
   EXPECT_EQ(sum.take(), -std::numeric_limits<double>::infinity()) << "take() empties it";
   sum.add(-std::numeric_limits<double>::infinity());
   EXPECT_EQ(sum.take(), -std::numeric_limits<double>::infinity());
+  sum.add(ceiling - 3.0);
+  sum.add(std::numeric_limits<double>::quiet_NaN());
+  EXPECT_EQ(sum.take(), std::numeric_limits<double>::infinity()) << "a NaN is no bound";
 }
 
 // What the ranking of eval reads: with the discarded hypotheses counted at their bounds, the
 // bail-out's log-odds of its best place never claim more than the exact calculation's (the
 // same best place, its rivals at least the exact ones with probability 1 - epsilon each).
 TEST(Bailout, ItsLogOddsNeverExceedTheExactOnes) {
-  std::size_t queries = 0, dropping = 0;
+  std::size_t queries = 0, dropping = 0, bounding = 0;
   for (std::uint64_t seed = 1; seed <= 3; ++seed) {
     DetectedWorld world(seed);
     FilterParameters full, bailout;
@@ -362,10 +366,13 @@ TEST(Bailout, ItsLogOddsNeverExceedTheExactOnes) {
       dropping += rb.statistics.survivors < rb.statistics.hypotheses;
       EXPECT_LE(rb.bestLogOdds, ra.bestLogOdds + 1e-9 * (1.0 + std::abs(ra.bestLogOdds)))
           << "seed " << seed << " query " << t;
+      // Whether the discarded mass decided the log-odds (it is then their main rival).
+      bounding += std::abs(rb.bestLogOdds + rb.statistics.discardedLogGap) < 1.0;
     }
   }
   EXPECT_GE(queries, 90u);  // at least the revisits
   EXPECT_GT(dropping, queries / 2) << "the race must drop hypotheses for the test to mean anything";
+  EXPECT_GT(bounding, queries / 4) << "the bound on the discarded mass must matter in some";
 }
 
 // A map larger than a tile of the race's walk (32,768 places): each batch of words is walked

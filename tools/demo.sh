@@ -131,8 +131,8 @@ grep -q "loop closure" "$out/summary.md" ||
 # What issue 12 asks of the demo at its defaults: no false loop closure, and most revisits
 # closed (85.2% when written; the floor leaves a closure's room for the robots' timing, which
 # decides how their observations interleave in the shared map).
-summary=$(grep -o 'All robots: [0-9]* correct loop closures, [0-9]* false: .*recall [0-9.]*%' \
-  "$out/summary.md" | head -1)
+summary=$(grep -m1 -o 'All robots: [0-9]* correct loop closures, [0-9]* false: .*recall [0-9.]*%' \
+  "$out/summary.md" || true)
 false_closures=$(sed -n 's/.* closures, \([0-9]*\) false.*/\1/p' <<< "$summary")
 recall_pct=$(sed -n 's/.*recall \([0-9.]*\)%.*/\1/p' <<< "$summary")
 [ -n "$false_closures" ] && [ -n "$recall_pct" ] ||

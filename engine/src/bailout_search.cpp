@@ -299,7 +299,8 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   const double meanPlaceWords = places > 0 ? volume / places : 0.0;
   // Measured (bench, one thread; docs/BENCHMARKS.md, "Cheaper checks"): counting a finished
   // word as two postings instead of one cut the mean time of an unseen place's query from
-  // 7.2 to 6.5 ms at 100,000 places and from 84 to 66 ms at a million (exact: 5.7 and 39),
+  // 7.2 to 6.5 ms at 100,000 places and from 84 to 66 ms at a million (exact: 5.7 and 39 ms
+  // in those runs),
   // with revisits no slower; four gave about what two did at 100,000 places.
   constexpr double finishCostPerWord = 2.0;
 

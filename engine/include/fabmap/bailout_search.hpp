@@ -95,8 +95,10 @@ struct SearchStatistics {
   // ln of the sum over discarded hypotheses of exp(g_i), g_i the bound on its final gap to
   // the leader when it was discarded (its score then, minus the leader's, plus Delta; below
   // -C): with probability 1 - epsilon each, the discarded hypotheses hold at most
-  // exp(discardedLogGap) times the final leader's mass. Summed in bins (BinnedLogSum), so at
-  // most 1/32 nat above the exact sum of those bounds. -inf when none was discarded.
+  // exp(discardedLogGap) times the final leader's mass. Summed in bins (BinnedLogSum): at
+  // most 1/32 nat above the exact sum of those bounds while the drops lie within 200 nats of
+  // -C, looser (by up to ln of their count) only for a check whose drops all lie further
+  // down. -inf when none was discarded.
   double discardedLogGap = -std::numeric_limits<double>::infinity();
 };
 

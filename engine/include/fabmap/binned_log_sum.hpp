@@ -41,16 +41,23 @@ class BinnedLogSum {
     if (below >= 0.0 && below < static_cast<double>(kBins)) {
       ++bins_[static_cast<std::size_t>(below)];
       ++binned_;
-    } else if (!std::isnan(x) && x > -std::numeric_limits<double>::infinity()) {
+    } else if (std::isnan(x)) {
+      ++others_;  // no bound is known: the sum becomes +inf, never a silent 0
+      othersMax_ = std::numeric_limits<double>::infinity();
+    } else if (x > -std::numeric_limits<double>::infinity()) {
       ++others_;
       othersMax_ = std::max(othersMax_, x);
     }
   }
 
-  // ln of an upper bound on sum_i exp(x_i) over the values added since the last take():
-  // above the exact sum by at most 1 / kBinsPerNat nat (3%), plus e^-40 of the largest
-  // value per value skipped, plus the count-times-largest bound of the values outside the
-  // bins. -inf when there were none. Empties it.
+  // ln of an upper bound on sum_i exp(x_i) over the values added since the last take(). For
+  // values within kRange nats below the ceiling it is above the exact sum by at most
+  // 1 / kBinsPerNat nat (3%), plus e^-40 of the largest value per value skipped or per value
+  // in a bin more than 40 nats below the highest bin. Values further down (or above the
+  // ceiling) are counted at the largest of them: up to ln(their count) nats too high, which
+  // only matters where they are the whole sum, i.e. when every value is over kRange nats
+  // below the ceiling (then the bound is that far below it too). -inf when there were none;
+  // +inf after a NaN. Empties it.
   double take() {
     const double inf = std::numeric_limits<double>::infinity();
     double result = -inf;
