@@ -300,8 +300,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   // Measured (bench, one thread; docs/BENCHMARKS.md, "Cheaper checks"): counting a finished
   // word as two postings instead of one cut the mean time of an unseen place's query from
   // 7.2 to 6.5 ms at 100,000 places and from 84 to 66 ms at a million (exact: 5.7 and 39 ms
-  // in those runs),
-  // with revisits no slower; four gave about what two did at 100,000 places.
+  // in those runs), with revisits no slower; four gave about what two did at 100,000 places.
   constexpr double finishCostPerWord = 2.0;
 
   // Place i's partial sum with the rest of its own words from position `next` on added
