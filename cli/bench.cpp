@@ -129,10 +129,15 @@ void scaleSetting(const BenchOptions& o) {
         }
         // Per query, to tell revisits (one survivor or a few) from unseen places apart.
         if (spdlog::should_log(spdlog::level::debug))
-          spdlog::debug("query {}: best {}, full {} ms, bail-out {:.3f} ms, {} survivors", q,
-                        bestOf(rb),
-                        o.fullQueries || q == 0 ? fmt::format("{:.3f}", full.ms.back()) : "-",
-                        bail.ms.back(), rb.statistics.survivors);
+          spdlog::debug(
+              "query {}: best {}, full {} ms, bail-out {:.3f} ms, {} survivors, race cost {:.2f} "
+              "of the postings ({:.2f} walked, {} hypotheses, {} checked, {} postings){}",
+              q, bestOf(rb), o.fullQueries || q == 0 ? fmt::format("{:.3f}", full.ms.back()) : "-",
+              bail.ms.back(), rb.statistics.survivors,
+              rb.statistics.raceCost / std::max<double>(1.0, rb.statistics.postingsWork),
+              rb.statistics.postingsWalked / std::max<double>(1.0, rb.statistics.postingsWork),
+              rb.statistics.hypotheses, rb.statistics.checkedHypotheses, rb.statistics.postingsWork,
+              rb.statistics.raced ? "" : ", exact");
         fullBits = bitsOf(rf.posterior);
         bailBits = bitsOf(rb.posterior);
         survivors += rb.statistics.survivors;

@@ -11,6 +11,7 @@ add_library(fabmap_engine STATIC
   src/location_filter.cpp
   src/concentration_bounds.cpp
   src/bailout_search.cpp
+  src/race_cost_model.cpp
   src/synthetic.cpp
   src/word_file.cpp
   src/model_io.cpp

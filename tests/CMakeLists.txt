@@ -7,7 +7,7 @@ target_compile_definitions(fabmap_test_support INTERFACE
   FABMAP_SHARED_DATA="${CMAKE_SOURCE_DIR}/../shared/data"
   FABMAP_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
 
-foreach(name likelihood chow_liu filter files vocabulary verification bailout postings)
+foreach(name likelihood chow_liu filter files vocabulary verification bailout race_cost_model postings)
   add_executable(test_${name} test_${name}.cpp)
   target_link_libraries(test_${name} PRIVATE fabmap_test_support)
   gtest_discover_tests(test_${name} DISCOVERY_TIMEOUT 60)

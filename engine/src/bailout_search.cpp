@@ -78,7 +78,7 @@ struct BinValue {
 }  // namespace
 
 SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
-                                   std::span<const HypothesisSet> sets) const {
+                                   std::span<const HypothesisSet> sets, bool learn) const {
   const auto start = std::chrono::steady_clock::now();
   const double inf = std::numeric_limits<double>::infinity();
   SearchResult result;
@@ -90,7 +90,18 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     for (const auto& w : activeIn) postingsWork += set.index->postings(w.word).size();
     hypotheses += set.index->size();
   }
-  if (!options_.alwaysRace && postingsWork < 4 * (hypotheses + 8 * activeIn.size())) {
+  result.statistics.postingsWork = postingsWork;
+  // Too few postings to pay for the race's set-up, or a map on which the race has been
+  // walking most of them anyway (RaceCostModel).
+  const bool volumePays = postingsWork >= 4 * (hypotheses + 8 * activeIn.size());
+  const bool consultModel = !options_.alwaysRace && options_.learnWhenToRace && volumePays;
+  const bool learning = consultModel && learn;
+  bool race = options_.alwaysRace || volumePays;
+  if (consultModel) race = learning ? costModel_.shouldRace(hypotheses) : costModel_.wouldRace();
+  result.statistics.costModel.asked = learning;
+  result.statistics.costModel.raced = race;
+  result.statistics.costModel.hypotheses = hypotheses;
+  if (!race) {
     for (std::size_t s = 0; s < sets.size(); ++s) {
       auto& out = result.logLikelihood[s];
       sets[s].index->logLikelihoods(activeIn, out, pool_);
@@ -103,6 +114,8 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       }
     }
     result.statistics.survivors = result.statistics.hypotheses;
+    result.statistics.postingsWalked = static_cast<double>(postingsWork);
+    result.statistics.raceCost = static_cast<double>(postingsWork);
     result.statistics.meanFeatures = model_.vocabularySize();
     result.statistics.meanActiveFeatures = static_cast<double>(activeIn.size());
     result.statistics.activeWords = activeIn.size();
@@ -323,6 +336,8 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   BinnedLogSum dropGaps(-options_.margin);
 
   std::size_t work = 0, processed = 0;
+  double walked = 0;             // postings walked, and finishing's cost in postings
+  std::size_t passed = 0;        // hypotheses visited by the checks
   double discardedFeatures = 0;  // active features evaluated by the discarded hypotheses
   // The words up to the next check are walked together, a tile of places at a time (every
   // word's postings in a tile before the next tile): a large map's per-place sums then stay
@@ -354,6 +369,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       if (work >= 4 * aliveTotal) break;
     }
     const std::size_t batchWork = work;
+    walked += static_cast<double>(batchWork);
     for (std::size_t j = k; j < end; ++j)
       for (std::size_t g = 0; g < nG; ++g) groupSum[g] += without[j * nG + g];
     for (std::size_t s = 0; s < sets.size(); ++s) {
@@ -417,6 +433,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     k = end;
     if (finish || end == nA) break;
     work = 0;
+    passed += aliveTotal;
     const double delta = bailoutThreshold(options_.policy, options_.epsilon, aliveTotal,
                                           suffixMax[end], suffixVariance[end], suffixRange2[end]);
     double leader = -inf;
@@ -501,6 +518,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   if (processed < nA) {
     // The remaining active words, finished per survivor from its own word list (their
     // all-place terms are in fullGroupSum).
+    walked += static_cast<double>(aliveTotal) * meanPlaceWords * finishCostPerWord;
     for (std::size_t s = 0; s < sets.size(); ++s) {
       SetState& st = state[s];
       for (PlaceId i : st.aliveList) st.partial[i] = finished(s, i, processed);
@@ -529,6 +547,20 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     result.statistics.meanActiveFeatures =
         activeFeatures / static_cast<double>(result.statistics.hypotheses);
   }
+  result.statistics.postingsWalked = walked;
+  result.statistics.checkedHypotheses = passed;
+  // Beyond its postings, the race costs about kSetUpCost postings per hypothesis (its state
+  // set, its output written) and kCheckCost per survivor a check visits (two sums, a compare,
+  // a drop): a least-squares fit of the time ratio to the exact pass over 300 queries of
+  // `fabmap bench --places 3000,10000,100000` (one thread), which it predicts within 10% for
+  // revisits and unseen places at each size (docs/BENCHMARKS.md, "When the race pays").
+  constexpr double kSetUpCost = 6.0, kCheckCost = 1.2;
+  result.statistics.raceCost = walked +
+                               kSetUpCost * static_cast<double>(result.statistics.hypotheses) +
+                               kCheckCost * static_cast<double>(passed);
+  result.statistics.costModel.costShare =
+      postingsWork > 0 ? result.statistics.raceCost / static_cast<double>(postingsWork) : 0.0;
+  if (learning) costModel_.recordRace(result.statistics.costModel.costShare, hypotheses);
   result.statistics.milliseconds =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   return result;

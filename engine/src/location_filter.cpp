@@ -199,7 +199,7 @@ void LocationFilter::motionPrior(const std::vector<std::pair<PlaceId, double>>& 
 }
 
 void LocationFilter::score(const Observation& z, const std::vector<double>& mapLogPrior,
-                           FilterResult& r) const {
+                           FilterResult& r, bool stored) const {
   const auto start = std::chrono::steady_clock::now();
   const std::size_t k = places_.size();
   const PlaceIndex& newPlaces = newPlaceIndex();
@@ -230,7 +230,7 @@ void LocationFilter::score(const Observation& z, const std::vector<double>& mapL
       const std::vector<double> newLogPrior(
           newPlaces.size(), std::log(parameters_.pNew / static_cast<double>(newPlaces.size())));
       const HypothesisSet sets[] = {{&places_, mapLogPrior}, {&newPlaces, newLogPrior}};
-      SearchResult s = bailout_.search(activeWords(model_, z), sets);
+      SearchResult s = bailout_.search(activeWords(model_, z), sets, stored);
       r.logLikelihood = std::move(s.logLikelihood[0]);
       newLogLikelihood = std::move(s.logLikelihood[1]);
       r.statistics = s.statistics;
@@ -451,7 +451,7 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
     }
     mapLogPrior[j] = lastLog;
   }
-  score(z, mapLogPrior, r);
+  score(z, mapLogPrior, r, changesMap);
 
   // Posterior in log space, normalised over the eligible places and the new place.
   std::vector<double>& logPosterior = logPosterior_;

@@ -132,6 +132,7 @@ void PersistentMap::load() {
       ObservationFeatures features;
       std::uint32_t robot;
       std::uint64_t sequence, hash;
+      RaceCostEntry race;
     };
     std::vector<Entry> history;
     store_->forEachObservation([&](const StoredObservation& o) {
@@ -143,12 +144,21 @@ void PersistentMap::load() {
       auto [it, added] = ids.try_emplace(o.robot, static_cast<std::uint32_t>(names.size()));
       if (added) names.push_back(o.robot);
       history.push_back({o.index, o.result.place, verifying ? o.features : ObservationFeatures{},
-                         it->second, o.sequence, entryHash(o)});
+                         it->second, o.sequence, entryHash(o), o.result.race});
     });
     std::sort(history.begin(), history.end(),
               [](const auto& a, const auto& b) { return a.index < b.index; });
     log.reserve(history.size());
+    bool replaying = true;  // the bail-out's RaceCostModel, rebuilt in the queries' order
     for (auto& e : history) {
+      if (replaying && !filter->replayRaceCost(e.race)) {
+        replaying = false;
+        spdlog::info(
+            "place database '{}': observation {} was stored with other bail-out settings; "
+            "the bail-out decides from there on whether racing pays without the rest of the "
+            "history",
+            store_->path().string(), e.index);
+      }
       if (e.index != log.size())
         throw StoreError(
             fmt::format("place database '{}': observation index {} is missing (next "
@@ -295,6 +305,7 @@ MapAnswer PersistentMap::process(const std::string& robot, std::uint64_t sequenc
   s.meanFeatures = r.statistics.meanFeatures;
   s.milliseconds = r.statistics.milliseconds;
   s.raced = r.statistics.raced;
+  s.race = r.statistics.costModel;
   s.verification = r.verification;
   s.verified = r.verified;
   s.verifiable = verifiable;

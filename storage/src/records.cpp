@@ -168,6 +168,9 @@ proto::ObservationRecord toProto(const StoredObservation& o) {
   res.set_mean_features(s.meanFeatures);
   res.set_milliseconds(s.milliseconds);
   res.set_raced(s.raced);
+  res.set_race_asked(s.race.asked);
+  res.set_race_cost_share(s.race.costShare);
+  res.set_race_hypotheses(s.race.hypotheses);
   for (const auto& a : s.verification) {
     auto* v = res.add_verification();
     v->set_place(a.place);
@@ -286,6 +289,7 @@ StoredObservation fromProto(const proto::ObservationRecord& r, std::uint32_t voc
   s.meanFeatures = res.mean_features();
   s.milliseconds = res.milliseconds();
   s.raced = res.raced();
+  s.race = {res.race_asked(), res.raced(), res.race_cost_share(), res.race_hypotheses()};
   for (const auto& v : res.verification())
     s.verification.push_back(
         {v.place(),

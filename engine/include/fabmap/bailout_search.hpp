@@ -33,7 +33,9 @@
 // - Each hypothesis starts with its log prior, so the race is for the posterior.
 // - When the postings of the active words are too few to pay for the race's set-up (its
 //   per-word statistics and per-hypothesis state), the exact sparse calculation runs
-//   instead: the answer is then exact and SearchStatistics::raced is false.
+//   instead: the answer is then exact and SearchStatistics::raced is false. The same when
+//   the races on this map have been walking most postings anyway (RaceCostModel: on real
+//   images' words at a few thousand hypotheses they walk 99% of them at twice the exact time).
 // - Discarded hypotheses get likelihood 0 (log -inf): with probability >= 1 - epsilon each
 //   would have ended more than C nats below the leader, so each discarded mass is at most
 //   e^-C of the leader's. The PDF is normalised over the survivors. Discarded sampling-set
@@ -47,6 +49,7 @@
 #include <vector>
 
 #include "fabmap/place_index.hpp"
+#include "fabmap/race_cost_model.hpp"
 
 namespace fabmap {
 
@@ -69,6 +72,9 @@ struct BailoutOptions {
   FeatureOrder order = FeatureOrder::InformationGain;
   std::uint64_t seed = 1;   // of the random order
   bool alwaysRace = false;  // race even when the exact path would be cheaper (tests, studies)
+  // Race only while the races run on this map skip enough postings to pay (RaceCostModel);
+  // false: race whenever the query's postings volume would pay for the set-up.
+  bool learnWhenToRace = true;
   // Also drop, with certainty, places whose score plus the most the remaining words can add
   // falls more than C below the exact score of a place finished early (MaxScore's bound).
   bool prune = true;
@@ -88,9 +94,18 @@ struct SearchStatistics {
   double meanFeatures = 0.0;        // features evaluated per hypothesis (survivors count V)
   double meanActiveFeatures = 0.0;  // of the active words, evaluated per hypothesis
   std::size_t activeWords = 0;
-  bool raced = false;               // false: the race could not pay for itself, the exact path ran
-  std::size_t surelyDiscarded = 0;  // dropped by the sure bound, not by Bennett's
-  std::size_t sharedWalks = 0;      // batches of the race whose tiles the worker pool shared
+  bool raced = false;  // false: the race could not pay for itself, the exact path ran
+  // Postings of the active words (what the exact pass walks); what the race walked of them,
+  // finishing its survivors from their own word lists counted in postings; and the race's
+  // whole cost in postings, its passes over the hypotheses included (RaceCostModel compares
+  // it with postingsWork). Both postingsWork when the exact path ran.
+  std::size_t postingsWork = 0;
+  double postingsWalked = 0.0;
+  double raceCost = 0.0;
+  std::size_t checkedHypotheses = 0;  // summed over the race's checks: the survivors each visits
+  RaceCostEntry costModel;            // this query's part in the search's RaceCostModel
+  std::size_t surelyDiscarded = 0;    // dropped by the sure bound, not by Bennett's
+  std::size_t sharedWalks = 0;        // batches of the race whose tiles the worker pool shared
   double milliseconds = 0.0;
   // ln of the sum over discarded hypotheses of exp(g_i), g_i the bound on its final gap to
   // the leader when it was discarded (its score then, minus the leader's, plus Delta; below
@@ -122,9 +137,13 @@ class BailoutSearch {
   // nullptr: none. Results do not depend on it, to the bit.
   void setWorkerPool(WorkerPool* pool) { pool_ = pool; }
 
-  // Not safe to call concurrently on one object: it reuses its scratch buffers.
-  SearchResult search(const std::vector<ActiveWord>& active,
-                      std::span<const HypothesisSet> sets) const;
+  // Not safe to call concurrently on one object: it reuses its scratch buffers. `learn`: the
+  // query counts in the RaceCostModel (false for queries a place database does not store).
+  SearchResult search(const std::vector<ActiveWord>& active, std::span<const HypothesisSet> sets,
+                      bool learn = true) const;
+  // A stored query's SearchStatistics::costModel, replayed in the order of the queries (a
+  // reopened map): false when the model now decides otherwise (see RaceCostModel::replay).
+  bool replayCostModel(const RaceCostEntry& entry) const { return costModel_.replay(entry); }
 
  private:
   struct SetState {
@@ -140,6 +159,7 @@ class BailoutSearch {
   mutable std::uint64_t queries_ = 0;           // varies the random order between queries
   mutable std::vector<SetState> scratch_;       // per set, reused so large maps do not page-fault
   mutable std::vector<std::int32_t> position_;  // per word: its place in the race, or -1
+  mutable RaceCostModel costModel_;             // whether racing pays on this map
 };
 
 }  // namespace fabmap

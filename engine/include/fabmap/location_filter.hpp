@@ -211,6 +211,11 @@ class LocationFilter {
   std::optional<RobotSnapshot> robot(const std::string& robot) const;
   std::vector<std::string> robotNames() const { return robotNames_; }
 
+  // A stored query's FilterResult::statistics.costModel, replayed in the order the queries
+  // were made, so that a reopened map's bail-out decides when to race as the map that never
+  // closed would (RaceCostModel). False when it now decides otherwise (other settings).
+  bool replayRaceCost(const RaceCostEntry& entry) { return bailout_.replayCostModel(entry); }
+
   // Switches how likelihoods are computed; the map and the robots' states stay.
   void setLikelihoodMethod(LikelihoodMethod method) { parameters_.method = method; }
   // Threads for the likelihood pass (the full method; the bail-out's postings walks, or its
@@ -262,7 +267,10 @@ class LocationFilter {
   // Fills prior_ (over places, summing to 1 over the eligible ones) from eligible_.
   void motionPrior(const std::vector<std::pair<PlaceId, double>>& belief);
   // Fills r.logLikelihood, r.newPlaceLogLikelihood and r.statistics.
-  void score(const Observation& z, const std::vector<double>& mapLogPrior, FilterResult& r) const;
+  // `stored`: the query changes the map, so a place database keeps it (and the bail-out's
+  // RaceCostModel may learn from it).
+  void score(const Observation& z, const std::vector<double>& mapLogPrior, FilterResult& r,
+             bool stored) const;
   const PlaceIndex& newPlaceIndex() const {
     return parameters_.newPlace == NewPlaceMethod::Sampling ? samples_ : meanField_;
   }

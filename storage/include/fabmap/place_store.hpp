@@ -88,6 +88,7 @@ struct StoredResult {
   std::uint64_t hypotheses = 0, survivors = 0;
   double meanFeatures = 0.0, milliseconds = 0.0;
   bool raced = false;
+  RaceCostEntry race;                             // SearchStatistics::costModel
   std::vector<VerificationAttempt> verification;  // FilterResult::verification
   bool verified = false;
   bool verifiable = false;  // the observation had features and verification was on

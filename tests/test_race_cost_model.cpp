@@ -1,0 +1,172 @@
+// Whether the bail-out races: the RaceCostModel's probes and decisions, its replay (what a
+// reopened map rebuilds it from), and the search taking the exact path where racing does not
+// pay, with the exact answers to the bit.
+
+#include <gtest/gtest.h>
+
+#include <random>
+#include <string>
+#include <vector>
+
+#include "fabmap/location_filter.hpp"
+#include "fabmap/race_cost_model.hpp"
+#include "test_support.hpp"
+
+namespace fabmap {
+namespace {
+
+// Feeds `model` one query of the given race cost (recorded only when it races), and returns
+// the entry a search would report.
+RaceCostEntry query(RaceCostModel& model, double cost, std::uint64_t hypotheses) {
+  RaceCostEntry e{true, model.shouldRace(hypotheses), cost, hypotheses};
+  if (e.raced) model.recordRace(cost, hypotheses);
+  return e;
+}
+
+TEST(RaceCostModel, GivesUpAfterTwoRacesThatSkipNothing) {
+  RaceCostModel model;
+  EXPECT_TRUE(query(model, 1.7, 1000).raced);
+  EXPECT_TRUE(query(model, 1.8, 1000).raced);
+  for (int q = 0; q < 100; ++q) EXPECT_FALSE(query(model, 1.7, 1000).raced) << q;
+  EXPECT_NEAR(model.costShare(), 1.75, 1e-12);
+}
+
+TEST(RaceCostModel, KeepsRacingWhereRacesAreCheapOrMixedButCheaperOnAverage) {
+  RaceCostModel cheap;
+  for (int q = 0; q < 200; ++q) EXPECT_TRUE(query(cheap, 0.5, 1000).raced) << q;
+  // Revisits at half the exact cost, unseen places at 1.3 times it (the bench's mix): a mean
+  // of 0.9, below the bar, though a third of the races cost more than the exact pass.
+  RaceCostModel mixed;
+  std::mt19937_64 rng(3);
+  std::bernoulli_distribution revisit(0.6);
+  int raced = 0;
+  for (int q = 0; q < 2000; ++q) raced += query(mixed, revisit(rng) ? 0.5 : 1.3, 1000).raced;
+  EXPECT_EQ(raced, 2000);
+  EXPECT_FALSE(mixed.probing());
+  EXPECT_LT(mixed.costShare(), 1.2);
+}
+
+TEST(RaceCostModel, ProbesAgainWhenTheMapHasGrownOrAfterManyExactQueries) {
+  RaceCostModel model;
+  query(model, 1.7, 1000);
+  query(model, 1.7, 1000);
+  EXPECT_FALSE(query(model, 1.7, 1999).raced);
+  // Twice the hypotheses of the last probe: a new probe, which finds racing pays now.
+  EXPECT_TRUE(query(model, 0.4, 2000).raced);
+  EXPECT_TRUE(model.probing());
+  for (int q = 0; q < 3; ++q) EXPECT_TRUE(query(model, 0.4, 2000).raced);
+  EXPECT_FALSE(model.probing());
+  EXPECT_TRUE(query(model, 0.4, 2000).raced);
+
+  RaceCostSettings settings;
+  RaceCostModel still(settings);
+  query(still, 1.7, 1000);
+  query(still, 1.7, 1000);
+  int exact = 0;
+  while (!query(still, 1.7, 1000).raced) ++exact;
+  EXPECT_EQ(exact, static_cast<int>(settings.reprobeQueries) - 1);
+}
+
+TEST(RaceCostModel, AReplayOfItsEntriesDecidesAsTheOriginalWould) {
+  // Cheap races, then a map on which they stop paying, then growth and cheap races again:
+  // every state the model has (probing, racing, exact, probing again).
+  RaceCostModel original;
+  std::vector<RaceCostEntry> entries;
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> jitter(-0.2, 0.2);
+  for (int q = 0; q < 3000; ++q) {
+    const double cost = (q < 400 ? 0.6 : q < 1500 ? 1.6 : 0.7) + jitter(rng);
+    const std::uint64_t hypotheses = q < 1500 ? 1000 : 2500;
+    entries.push_back(query(original, cost, hypotheses));
+    if (q % 7 == 0) entries.push_back({});  // queries that did not ask (too few postings)
+  }
+  RaceCostModel replayed;
+  for (const auto& e : entries) ASSERT_TRUE(replayed.replay(e));
+  EXPECT_EQ(replayed.costShare(), original.costShare());
+  for (int q = 0; q < 500; ++q) {
+    const double cost = 1.0 + jitter(rng);
+    ASSERT_EQ(query(replayed, cost, 2500).raced, query(original, cost, 2500).raced) << q;
+  }
+  // An entry the model would now decide otherwise (stored with other settings) is refused.
+  RaceCostModel fresh;
+  query(fresh, 1.7, 1000);
+  query(fresh, 1.7, 1000);
+  EXPECT_FALSE(fresh.replay({true, true, 0.5, 1000}));
+}
+
+// Places that are all the same observation: no hypothesis can fall behind another, so the
+// race walks every posting and costs more than the exact pass.
+TEST(Bailout, TakesTheExactPathOnAMapWhereTheRaceSkipsNothingAndAnswersExactly) {
+  std::mt19937_64 rng(9);
+  const std::uint32_t v = 1500;
+  const ChowLiuTree tree = randomChowLiuTree(v, rng, optionsForWordsPerObservation(v, 80));
+  const auto training = sampleObservations(tree, 100, rng);
+  const auto views = sampleObservations(tree, 1, rng);
+  const ObservationModel model(tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  FilterParameters full, bailout;
+  bailout.method = LikelihoodMethod::Bailout;
+  LocationFilter a(model, training, full), b(model, training, bailout);
+  for (int i = 0; i < 3000; ++i) {
+    a.addPlace("map", views[0]);
+    b.addPlace("map", views[0]);
+  }
+  std::size_t raced = 0, exact = 0;
+  int lastRaced = -1, firstExact = -1;
+  for (int q = 0; q < 40; ++q) {
+    // A robot per query, so that each starts from the uniform prior: the probe's races give
+    // other posteriors, and a robot's belief would carry them into its next prior.
+    const std::string robot = "robot " + std::to_string(q);
+    const FilterResult ra = a.process(robot, views[0], Association::AlwaysNewPlace);
+    const FilterResult rb = b.process(robot, views[0], Association::AlwaysNewPlace);
+    ASSERT_TRUE(rb.statistics.costModel.asked)
+        << "too few postings to ask: the test proves nothing";
+    if (rb.statistics.raced) {
+      ++raced;
+      lastRaced = q;
+      EXPECT_GT(rb.statistics.costModel.costShare, 1.2) << q;
+      continue;
+    }
+    ++exact;
+    if (firstExact < 0) firstExact = q;
+    ASSERT_EQ(ra.posterior.size(), rb.posterior.size());
+    for (std::size_t i = 0; i < ra.posterior.size(); ++i)
+      ASSERT_EQ(ra.posterior[i], rb.posterior[i]) << "query " << q << " place " << i;
+    EXPECT_EQ(ra.newPlacePosterior, rb.newPlacePosterior);
+    EXPECT_EQ(ra.bestLogOdds, rb.bestLogOdds);
+  }
+  // The probe (two to four races), then the exact path only.
+  EXPECT_GE(raced, 2u);
+  EXPECT_LE(raced, 4u);
+  EXPECT_LT(lastRaced, firstExact);
+  EXPECT_EQ(raced + exact, 40u);
+}
+
+// Revisits of a map of distinct places: the race skips most postings and keeps racing; a
+// localizing robot's queries (not stored) use the model without moving it.
+TEST(Bailout, KeepsRacingWhereItPaysAndLocalizingQueriesDoNotMoveTheModel) {
+  std::mt19937_64 rng(13);
+  // The bench's shape (V = 10,000, ~300 words), smaller: the race's first check comes after
+  // a few postings per hypothesis, when a revisit already leads by far.
+  const std::uint32_t v = 10000;
+  const ChowLiuTree tree = randomChowLiuTree(v, rng, optionsForWordsPerObservation(v, 300));
+  const auto training = sampleObservations(tree, 100, rng);
+  const auto map = sampleObservations(tree, 10000, rng);
+  const ObservationModel model(tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  FilterParameters p;
+  p.method = LikelihoodMethod::Bailout;
+  LocationFilter filter(model, training, p);
+  for (const auto& z : map) filter.addPlace("map", z);
+  for (int q = 0; q < 60; ++q) {
+    const Observation& z = map[static_cast<std::size_t>(q) * 61 % map.size()];
+    const FilterResult r = filter.process("robot", z, Association::LoopClosure);
+    ASSERT_TRUE(r.statistics.costModel.asked);
+    EXPECT_TRUE(r.statistics.raced) << q;
+    EXPECT_LT(r.statistics.costModel.costShare, 1.0) << q;
+    const FilterResult l = filter.process("localizer", z, Association::LocalizeOnly);
+    EXPECT_FALSE(l.statistics.costModel.asked);
+    EXPECT_TRUE(l.statistics.raced);
+  }
+}
+
+}  // namespace
+}  // namespace fabmap
