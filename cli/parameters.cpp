@@ -28,6 +28,9 @@ void ParameterOptions::addTo(CLI::App& c) {
       ->check(CLI::IsMember({"bennett", "hoeffding", "auto"}));
   g->add_flag("--always-race", alwaysRaceFlag,
               "bail-out: race even where the exact path is cheaper");
+  g->add_flag("--race-by-volume", raceByVolumeFlag,
+              "bail-out: race whenever the query's postings could pay for it, without learning "
+              "from the map's races whether they do");
   g->add_option("--order", order,
                 "bail-out feature order: information-gain or random [information-gain]")
       ->check(CLI::IsMember({"information-gain", "random"}));
@@ -60,6 +63,7 @@ void ParameterOptions::addTo(CLI::App& c) {
 ModelParameters ParameterOptions::applyTo(ModelParameters p) const {
   ParameterOverrides overrides = *this;
   if (alwaysRaceFlag) overrides.alwaysRace = true;
+  if (raceByVolumeFlag) overrides.learnWhenToRace = false;
   return overrides.applyTo(p);
 }
 

@@ -27,8 +27,10 @@ TEST(RaceCostModel, GivesUpAfterTwoRacesThatSkipNothing) {
   RaceCostModel model;
   EXPECT_TRUE(query(model, 1.7, 1000).raced);
   EXPECT_TRUE(query(model, 1.8, 1000).raced);
-  for (int q = 0; q < 100; ++q) EXPECT_FALSE(query(model, 1.7, 1000).raced) << q;
   EXPECT_NEAR(model.costShare(), 1.75, 1e-12);
+  // Then the exact pass (but for a race in RaceCostSettings::exploreEvery).
+  for (int q = 1; q < static_cast<int>(RaceCostSettings{}.exploreEvery); ++q)
+    EXPECT_FALSE(query(model, 1.7, 1000).raced) << q;
 }
 
 TEST(RaceCostModel, KeepsRacingWhereRacesAreCheapOrMixedButCheaperOnAverage) {
@@ -46,7 +48,7 @@ TEST(RaceCostModel, KeepsRacingWhereRacesAreCheapOrMixedButCheaperOnAverage) {
   EXPECT_LT(mixed.costShare(), 1.2);
 }
 
-TEST(RaceCostModel, ProbesAgainWhenTheMapHasGrownOrAfterManyExactQueries) {
+TEST(RaceCostModel, ProbesAgainWhenTheMapHasGrown) {
   RaceCostModel model;
   query(model, 1.7, 1000);
   query(model, 1.7, 1000);
@@ -57,14 +59,26 @@ TEST(RaceCostModel, ProbesAgainWhenTheMapHasGrownOrAfterManyExactQueries) {
   for (int q = 0; q < 3; ++q) EXPECT_TRUE(query(model, 0.4, 2000).raced);
   EXPECT_FALSE(model.probing());
   EXPECT_TRUE(query(model, 0.4, 2000).raced);
+}
 
-  RaceCostSettings settings;
-  RaceCostModel still(settings);
-  query(still, 1.7, 1000);
-  query(still, 1.7, 1000);
+TEST(RaceCostModel, StillRacesNowAndThenWhereTheExactPassIsCheaperAndFollowsAChange) {
+  const RaceCostSettings settings;
+  RaceCostModel model(settings);
+  query(model, 1.7, 1000);
+  query(model, 1.7, 1000);
+  std::vector<int> raced;
+  for (int q = 1; q <= 4 * static_cast<int>(settings.exploreEvery); ++q)
+    if (query(model, 1.7, 1000).raced) raced.push_back(q);
+  const int every = static_cast<int>(settings.exploreEvery);
+  EXPECT_EQ(raced, (std::vector<int>{every, 2 * every, 3 * every, 4 * every}));
+  // The robot leaves for ground where the race pays (cost 0.4): the occasional races bring
+  // the smoothed cost under the bar, and the model races every query again.
   int exact = 0;
-  while (!query(still, 1.7, 1000).raced) ++exact;
-  EXPECT_EQ(exact, static_cast<int>(settings.reprobeQueries) - 1);
+  while (!model.probing() && !(model.costShare() <= settings.maxCostShare)) {
+    exact += !query(model, 0.4, 1000).raced;
+    ASSERT_LT(exact, 100 * every) << "never raced again";
+  }
+  for (int q = 0; q < 50; ++q) EXPECT_TRUE(query(model, 0.4, 1000).raced);
 }
 
 TEST(RaceCostModel, AReplayOfItsEntriesDecidesAsTheOriginalWould) {
@@ -110,7 +124,7 @@ TEST(Bailout, TakesTheExactPathOnAMapWhereTheRaceSkipsNothingAndAnswersExactly) 
     a.addPlace("map", views[0]);
     b.addPlace("map", views[0]);
   }
-  std::size_t raced = 0, exact = 0;
+  std::size_t raced = 0, exact = 0, localized = 0;
   int lastRaced = -1, firstExact = -1;
   for (int q = 0; q < 40; ++q) {
     // A robot per query, so that each starts from the uniform prior: the probe's races give
@@ -118,6 +132,10 @@ TEST(Bailout, TakesTheExactPathOnAMapWhereTheRaceSkipsNothingAndAnswersExactly) 
     const std::string robot = "robot " + std::to_string(q);
     const FilterResult ra = a.process(robot, views[0], Association::AlwaysNewPlace);
     const FilterResult rb = b.process(robot, views[0], Association::AlwaysNewPlace);
+    // A localizing robot between them: its queries learn apart and do not move b's model.
+    const FilterResult rl = b.process("localizer", views[0], Association::LocalizeOnly);
+    EXPECT_FALSE(rl.statistics.costModel.asked);
+    localized += rl.statistics.raced;
     ASSERT_TRUE(rb.statistics.costModel.asked)
         << "too few postings to ask: the test proves nothing";
     if (rb.statistics.raced) {
@@ -139,10 +157,12 @@ TEST(Bailout, TakesTheExactPathOnAMapWhereTheRaceSkipsNothingAndAnswersExactly) 
   EXPECT_LE(raced, 4u);
   EXPECT_LT(lastRaced, firstExact);
   EXPECT_EQ(raced + exact, 40u);
+  EXPECT_GE(localized, 2u);  // its own probe, then the exact path too
+  EXPECT_LE(localized, 4u);
 }
 
 // Revisits of a map of distinct places: the race skips most postings and keeps racing; a
-// localizing robot's queries (not stored) use the model without moving it.
+// localizing robot's queries (not stored) learn apart, in a model of their own.
 TEST(Bailout, KeepsRacingWhereItPaysAndLocalizingQueriesDoNotMoveTheModel) {
   std::mt19937_64 rng(13);
   // The bench's shape (V = 10,000, ~300 words), smaller: the race's first check comes after

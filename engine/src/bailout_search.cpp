@@ -94,11 +94,12 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   // Too few postings to pay for the race's set-up, or a map on which the race has been
   // walking most of them anyway (RaceCostModel).
   const bool volumePays = postingsWork >= 4 * (hypotheses + 8 * activeIn.size());
-  const bool consultModel = !options_.alwaysRace && options_.learnWhenToRace && volumePays;
-  const bool learning = consultModel && learn;
-  bool race = options_.alwaysRace || volumePays;
-  if (consultModel) race = learning ? costModel_.shouldRace(hypotheses) : costModel_.wouldRace();
-  result.statistics.costModel.asked = learning;
+  const bool consultModel = !options_.alwaysRace && options_.learnWhenToRace && volumePays &&
+                            (costModelUsed_ || !learn);
+  RaceCostModel& costModel = learn ? costModel_ : unstoredCostModel_;
+  const bool race =
+      options_.alwaysRace || (consultModel ? costModel.shouldRace(hypotheses) : volumePays);
+  result.statistics.costModel.asked = consultModel && learn;
   result.statistics.costModel.raced = race;
   result.statistics.costModel.hypotheses = hypotheses;
   if (!race) {
@@ -560,7 +561,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
                                kCheckCost * static_cast<double>(passed);
   result.statistics.costModel.costShare =
       postingsWork > 0 ? result.statistics.raceCost / static_cast<double>(postingsWork) : 0.0;
-  if (learning) costModel_.recordRace(result.statistics.costModel.costShare, hypotheses);
+  if (consultModel) costModel.recordRace(result.statistics.costModel.costShare, hypotheses);
   result.statistics.milliseconds =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   return result;

@@ -206,6 +206,7 @@ ModelParameters ParameterOverrides::applyTo(ModelParameters p) const {
   if (bound) p.filter.bailout.policy = parseBoundPolicy(*bound);
   if (order) p.filter.bailout.order = parseFeatureOrder(*order);
   if (alwaysRace) p.filter.bailout.alwaysRace = *alwaysRace;
+  if (learnWhenToRace) p.filter.bailout.learnWhenToRace = *learnWhenToRace;
   if (verify) p.verification.model = parseVerificationModel(*verify);
   if (minInliers) p.verification.minInliers = *minInliers;
   if (verifyTop) p.verification.top = *verifyTop;

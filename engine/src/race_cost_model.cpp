@@ -24,16 +24,17 @@ bool RaceCostModel::shouldRace(std::size_t hypotheses) {
     exactInARow_ = 0;
     return true;
   }
-  ++exactInARow_;
-  const bool grown = static_cast<double>(hypotheses) >=
-                     settings_.reprobeGrowth * static_cast<double>(probedHypotheses_);
-  if (grown || exactInARow_ >= settings_.reprobeQueries) {
-    spdlog::debug("bail-out: the race cost {:.0f}% of the exact pass; probing again ({})",
-                  100.0 * share_, grown ? "the hypotheses have grown" : "many exact queries");
+  if (static_cast<double>(hypotheses) >=
+      settings_.reprobeGrowth * static_cast<double>(probedHypotheses_)) {
+    if (!quiet_)
+      spdlog::debug(
+          "bail-out: {} hypotheses, {} at the last probe of whether racing pays: probing again",
+          hypotheses, probedHypotheses_);
     startProbe();
     return true;
   }
-  return false;
+  ++exactInARow_;
+  return exactInARow_ % settings_.exploreEvery == 0;  // a race now and then keeps learning
 }
 
 bool RaceCostModel::replay(const RaceCostEntry& entry) {
@@ -44,6 +45,7 @@ bool RaceCostModel::replay(const RaceCostEntry& entry) {
 }
 
 void RaceCostModel::recordRace(double costShare, std::size_t hypotheses) {
+  if (!started_) return;  // a race the model did not decide
   if (probing_) {
     probeSum_ += costShare;
     probeSquares_ += costShare * costShare;
@@ -55,18 +57,26 @@ void RaceCostModel::recordRace(double costShare, std::size_t hypotheses) {
         std::max(0.0, probeSquares_ / n - mean * mean) * n / std::max(1.0, n - 1);
     const bool clear = probeCount_ >= settings_.minProbe &&
                        std::abs(mean - settings_.maxCostShare) > 2.0 * std::sqrt(variance / n);
-    if (clear || probeCount_ >= settings_.maxProbe ||
-        (probeCount_ >= 2 && probeMin_ >= settings_.hopelessShare)) {
-      probing_ = false;
-      share_ = mean;
-      probedHypotheses_ = hypotheses;
-      spdlog::debug("bail-out: the race cost {:.0f}% of the exact pass over {} probe queries: {}",
-                    100.0 * share_, probeCount_,
-                    share_ <= settings_.maxCostShare ? "racing" : "the exact pass is cheaper");
-    }
+    if (!clear && probeCount_ < settings_.maxProbe &&
+        (probeCount_ < 2 || probeMin_ < settings_.hopelessShare))
+      return;
+    probing_ = false;
+    share_ = mean;
+    probedHypotheses_ = hypotheses;
+    if (!quiet_)
+      spdlog::debug(
+          "bail-out: {} probe races cost {:.0f}% of the exact pass on average ({} "
+          "hypotheses): {}",
+          probeCount_, 100.0 * share_, hypotheses,
+          share_ <= settings_.maxCostShare ? "racing" : "the exact pass from now on");
     return;
   }
+  const bool racing = share_ <= settings_.maxCostShare;
   share_ += settings_.smoothing * (costShare - share_);
+  const bool nowRacing = share_ <= settings_.maxCostShare;
+  if (nowRacing != racing && !quiet_)
+    spdlog::debug("bail-out: the races' smoothed cost is now {:.0f}% of the exact pass: {}",
+                  100.0 * share_, nowRacing ? "racing again" : "the exact pass from now on");
 }
 
 }  // namespace fabmap

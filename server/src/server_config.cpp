@@ -279,12 +279,14 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
     p.samplesSeed = r.get<std::uint64_t>(f, "filter", "samples_seed");
   }
   if (const YAML::Node b = root["bailout"]) {
-    r.allowOnly(b, "bailout", {"epsilon", "margin", "bound", "order", "always_race"});
+    r.allowOnly(b, "bailout",
+                {"epsilon", "margin", "bound", "order", "always_race", "learn_when_to_race"});
     p.epsilon = r.get<double>(b, "bailout", "epsilon");
     p.margin = r.get<double>(b, "bailout", "margin");
     p.bound = r.get<std::string>(b, "bailout", "bound");
     p.order = r.get<std::string>(b, "bailout", "order");
     p.alwaysRace = r.get<bool>(b, "bailout", "always_race");
+    p.learnWhenToRace = r.get<bool>(b, "bailout", "learn_when_to_race");
   }
   if (const YAML::Node v = root["verification"]) {
     r.allowOnly(v, "verification",

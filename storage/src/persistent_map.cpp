@@ -47,6 +47,9 @@ CheckReport replayStore(const PlaceStore& store, const ModelParameters& paramete
     const CandidateVerifier verifier =
         candidateVerifier(features, o.features, parameters.verification);
     const bool verifiable = parameters.verification.enabled() && !o.features.empty();
+    // The bail-out decides whether to race as the stored query did: with the cost model when
+    // its record says so, else (records from before the model) by the postings volume alone.
+    filter.useRaceCost(o.result.race.asked);
     const FilterResult r =
         filter.process(o.robot, o.words, o.mode, verifiable ? &verifier : nullptr);
     features.add(r.place, o.features);
@@ -150,13 +153,14 @@ void PersistentMap::load() {
               [](const auto& a, const auto& b) { return a.index < b.index; });
     log.reserve(history.size());
     bool replaying = true;  // the bail-out's RaceCostModel, rebuilt in the queries' order
+    filter->setRaceCostQuiet(true);
     for (auto& e : history) {
       if (replaying && !filter->replayRaceCost(e.race)) {
         replaying = false;
-        spdlog::info(
-            "place database '{}': observation {} was stored with other bail-out settings; "
-            "the bail-out decides from there on whether racing pays without the rest of the "
-            "history",
+        spdlog::warn(
+            "place database '{}': observation {} records a bail-out decision (race or exact "
+            "pass) this engine would not have made (stored by another version?); whether "
+            "racing pays is learned from there on without the rest of the history",
             store_->path().string(), e.index);
       }
       if (e.index != log.size())
@@ -171,6 +175,7 @@ void PersistentMap::load() {
       placeFeatures.add(e.place, std::move(e.features));
     }
     stored = verifying ? history.size() : 0;
+    filter->setRaceCostQuiet(false);
   }
   if (stored > withFeatures) {
     spdlog::warn(

@@ -103,7 +103,9 @@ struct SearchStatistics {
   double postingsWalked = 0.0;
   double raceCost = 0.0;
   std::size_t checkedHypotheses = 0;  // summed over the race's checks: the survivors each visits
-  RaceCostEntry costModel;            // this query's part in the search's RaceCostModel
+  // This query's part in the search's RaceCostModel of stored queries (`asked` false for
+  // the others, and where the race could not pay for its set-up).
+  RaceCostEntry costModel;
   std::size_t surelyDiscarded = 0;    // dropped by the sure bound, not by Bennett's
   std::size_t sharedWalks = 0;        // batches of the race whose tiles the worker pool shared
   double milliseconds = 0.0;
@@ -138,12 +140,17 @@ class BailoutSearch {
   void setWorkerPool(WorkerPool* pool) { pool_ = pool; }
 
   // Not safe to call concurrently on one object: it reuses its scratch buffers. `learn`: the
-  // query counts in the RaceCostModel (false for queries a place database does not store).
+  // query counts in the RaceCostModel of stored queries (false for queries a place database
+  // does not store, which count in a model of their own, kept in memory only).
   SearchResult search(const std::vector<ActiveWord>& active, std::span<const HypothesisSet> sets,
                       bool learn = true) const;
   // A stored query's SearchStatistics::costModel, replayed in the order of the queries (a
   // reopened map): false when the model now decides otherwise (see RaceCostModel::replay).
-  bool replayCostModel(const RaceCostEntry& entry) const { return costModel_.replay(entry); }
+  bool replayCostModel(const RaceCostEntry& entry) { return costModel_.replay(entry); }
+  void setCostModelQuiet(bool quiet) { costModel_.setQuiet(quiet); }
+  // Whether the next stored queries consult the model (a replay of stored queries follows
+  // what each record says: records from before the model have none).
+  void setCostModelUsed(bool used) { costModelUsed_ = used; }
 
  private:
   struct SetState {
@@ -159,7 +166,11 @@ class BailoutSearch {
   mutable std::uint64_t queries_ = 0;           // varies the random order between queries
   mutable std::vector<SetState> scratch_;       // per set, reused so large maps do not page-fault
   mutable std::vector<std::int32_t> position_;  // per word: its place in the race, or -1
-  mutable RaceCostModel costModel_;             // whether racing pays on this map
+  // Whether racing pays on this map: learned from the queries a place database stores (and
+  // replays on reopening), and apart from them from the others (a localizing robot's), which
+  // must not move the first: a reopened map could not replay them.
+  mutable RaceCostModel costModel_, unstoredCostModel_;
+  bool costModelUsed_ = true;
 };
 
 }  // namespace fabmap

@@ -215,6 +215,10 @@ class LocationFilter {
   // were made, so that a reopened map's bail-out decides when to race as the map that never
   // closed would (RaceCostModel). False when it now decides otherwise (other settings).
   bool replayRaceCost(const RaceCostEntry& entry) { return bailout_.replayCostModel(entry); }
+  void setRaceCostQuiet(bool quiet) { bailout_.setCostModelQuiet(quiet); }
+  // For a replay that processes stored queries again (fabmap db check --replay): whether the
+  // next one consults the model, as its record says it did.
+  void useRaceCost(bool used) { bailout_.setCostModelUsed(used); }
 
   // Switches how likelihoods are computed; the map and the robots' states stay.
   void setLikelihoodMethod(LikelihoodMethod method) { parameters_.method = method; }

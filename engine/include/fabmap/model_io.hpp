@@ -38,6 +38,7 @@ struct ParameterOverrides {
   std::optional<double> ransacThreshold, maxFalseAlarms, consistentMaxFalseAlarms;
   std::optional<std::uint64_t> samplesSeed;
   std::optional<bool> alwaysRace;
+  std::optional<bool> learnWhenToRace;  // BailoutOptions::learnWhenToRace
 
   // `parameters` with the overrides applied; throws Error naming an invalid result.
   ModelParameters applyTo(ModelParameters parameters) const;

@@ -11,11 +11,17 @@
 // twice the exact time, with less exact answers (docs/BENCHMARKS.md, "When the race pays").
 //
 // So that ratio is measured on every race and smoothed; the race runs while it stays at most
-// `maxCostShare`, and the exact pass runs otherwise. The share is learned again
-// (a probe: races until their mean is clear, RaceCostSettings) at the start, when the hypotheses
-// have grown by `reprobeGrowth` since the last probe, and after `reprobeQueries` exact queries in a
-// row: a map changes what the race can skip as it grows. The decisions depend only on the queries
-// seen, not on timings, so a sequence gives the same answers on every run.
+// `maxCostShare`, and the exact pass runs otherwise, racing one query in `exploreEvery` still
+// so that the share follows a map whose queries change (a robot leaving explored ground). It
+// is learned afresh (a probe: races until their mean is clear, RaceCostSettings) at the start
+// and when the hypotheses have grown by `reprobeGrowth` since the last probe: a map changes
+// what the race can skip as it grows. The decisions depend only on the queries seen, not on
+// timings, so a sequence gives the same answers on every run.
+//
+// The bar is above 1 because the cost is a model: fitted to the time ratio, it predicts it
+// within 10% on the bench's revisits and unseen places up to 300,000 places, but at a million
+// it puts the mean race at 0.89 of the exact pass where it takes 1.13 (the unseen places'
+// postings walks fall out of cache), while the median race is still 1.4 times faster.
 
 #include <cstddef>
 #include <cstdint>
@@ -34,17 +40,19 @@ struct RaceCostSettings {
   std::size_t maxProbe = 32;
   double hopelessShare = 1.5;
   double reprobeGrowth = 2.0;
-  std::size_t reprobeQueries = 1024;
+  // Where the exact pass is cheaper, one query in this many still races (about 1% more time
+  // on a map where each race costs 1.7 times the exact pass).
+  std::size_t exploreEvery = 64;
   double smoothing = 1.0 / 32.0;  // weight of the latest race in the running share
 };
 
-// One query's part in the model, as a search reports it (SearchStatistics::raceCost) and a
+// One query's part in the model, as a search reports it (SearchStatistics::costModel) and a
 // place database stores it with the query's result, so that a reopened map, replaying its
 // stored queries in order, decides as the map that never closed would have.
 struct RaceCostEntry {
   bool asked = false;            // the model decided this query (it had postings enough to race)
   bool raced = false;            // what it decided
-  double costShare = 0.0;        // the race's cost over the exact pass's (when raced)
+  double costShare = 0.0;        // SearchStatistics::raceCost / postingsWork (when raced)
   std::uint64_t hypotheses = 0;  // as passed to shouldRace
   bool operator==(const RaceCostEntry&) const = default;
 };
@@ -63,9 +71,8 @@ class RaceCostModel {
   // beyond that query, when the model now decides otherwise than the entry says (it was
   // stored with other settings): the entries after it are then better not replayed.
   bool replay(const RaceCostEntry& entry);
-  // The decision shouldRace would give, without counting the query (for queries that are not
-  // stored, such as a localizing robot's: they must not move the model a replay rebuilds).
-  bool wouldRace() const { return !started_ || probing_ || share_ <= settings_.maxCostShare; }
+  // While true, decisions are not logged (a reopened map replaying its history).
+  void setQuiet(bool quiet) { quiet_ = quiet; }
 
   // The running ratio (negative before the first probe has ended).
   double costShare() const { return share_; }
@@ -79,10 +86,11 @@ class RaceCostModel {
   bool probing_ = false;
   bool started_ = false;
   double probeSum_ = 0.0, probeSquares_ = 0.0;
-  double probeMin_ = 0.0;
+  double probeMin_ = 1e300;
   std::size_t probeCount_ = 0;
   std::size_t probedHypotheses_ = 0;  // at the end of the last probe
   std::size_t exactInARow_ = 0;
+  bool quiet_ = false;
 };
 
 }  // namespace fabmap
