@@ -94,8 +94,8 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   // Too few postings to pay for the race's set-up, or a map on which the race has been
   // walking most of them anyway (RaceCostModel).
   const bool volumePays = postingsWork >= 4 * (hypotheses + 8 * activeIn.size());
-  const bool consultModel = !options_.alwaysRace && options_.learnWhenToRace && volumePays &&
-                            (costModelUsed_ || !learn);
+  const bool consultModel =
+      !options_.alwaysRace && options_.learnWhenToRace && volumePays && (costModelUsed_ || !learn);
   RaceCostModel& costModel = learn ? costModel_ : unstoredCostModel_;
   const bool race =
       options_.alwaysRace || (consultModel ? costModel.shouldRace(hypotheses) : volumePays);
@@ -553,7 +553,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   // Beyond its postings, the race costs about kSetUpCost postings per hypothesis (its state
   // set, its output written) and kCheckCost per survivor a check visits (two sums, a compare,
   // a drop): a least-squares fit of the time ratio to the exact pass over 300 queries of
-  // `fabmap bench --places 3000,10000,100000` (one thread), which it predicts within 10% for
+  // `fabmap bench --places 3000,10000,100000` (one thread), which it predicts within 15% for
   // revisits and unseen places at each size (docs/BENCHMARKS.md, "When the race pays").
   constexpr double kSetUpCost = 6.0, kCheckCost = 1.2;
   result.statistics.raceCost = walked +

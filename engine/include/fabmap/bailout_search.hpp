@@ -106,8 +106,8 @@ struct SearchStatistics {
   // This query's part in the search's RaceCostModel of stored queries (`asked` false for
   // the others, and where the race could not pay for its set-up).
   RaceCostEntry costModel;
-  std::size_t surelyDiscarded = 0;    // dropped by the sure bound, not by Bennett's
-  std::size_t sharedWalks = 0;        // batches of the race whose tiles the worker pool shared
+  std::size_t surelyDiscarded = 0;  // dropped by the sure bound, not by Bennett's
+  std::size_t sharedWalks = 0;      // batches of the race whose tiles the worker pool shared
   double milliseconds = 0.0;
   // ln of the sum over discarded hypotheses of exp(g_i), g_i the bound on its final gap to
   // the leader when it was discarded (its score then, minus the leader's, plus Delta; below

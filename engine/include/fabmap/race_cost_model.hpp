@@ -19,7 +19,7 @@
 // timings, so a sequence gives the same answers on every run.
 //
 // The bar is above 1 because the cost is a model: fitted to the time ratio, it predicts it
-// within 10% on the bench's revisits and unseen places up to 300,000 places, but at a million
+// within 15% on the bench's revisits and unseen places up to 100,000 places, but at a million
 // it puts the mean race at 0.89 of the exact pass where it takes 1.13 (the unseen places'
 // postings walks fall out of cache), while the median race is still 1.4 times faster.
 
