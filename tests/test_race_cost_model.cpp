@@ -4,6 +4,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <limits>
 #include <random>
 #include <string>
 #include <vector>
@@ -163,28 +165,70 @@ TEST(Bailout, TakesTheExactPathOnAMapWhereTheRaceSkipsNothingAndAnswersExactly) 
 
 // Revisits of a map of distinct places: the race skips most postings and keeps racing; a
 // localizing robot's queries (not stored) learn apart, in a model of their own.
+// The bench's shape (V = 10,000, ~300 words), smaller: the race's first check comes after a
+// few postings per hypothesis, when a revisit already leads by far.
+struct BenchShapedWorld {
+  explicit BenchShapedWorld(std::uint64_t seed)
+      : rng(seed),
+        tree(randomChowLiuTree(kWords, rng, optionsForWordsPerObservation(kWords, 300))),
+        training(sampleObservations(tree, 100, rng)),
+        map(sampleObservations(tree, 10000, rng)),
+        model(tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal) {}
+  LocationFilter filter(LikelihoodMethod method, bool learnWhenToRace = true) const {
+    FilterParameters p;
+    p.method = method;
+    p.bailout.learnWhenToRace = learnWhenToRace;
+    LocationFilter f(model, training, p);
+    for (const auto& z : map) f.addPlace("map", z);
+    return f;
+  }
+  static constexpr std::uint32_t kWords = 10000;
+  std::mt19937_64 rng;
+  ChowLiuTree tree;
+  std::vector<Observation> training, map;
+  ObservationModel model;
+};
+
+// Revisits of a map of distinct places: the race skips most postings and keeps racing; a
+// localizing robot's queries (not stored) learn apart, in a model of their own.
 TEST(Bailout, KeepsRacingWhereItPaysAndLocalizingQueriesDoNotMoveTheModel) {
-  std::mt19937_64 rng(13);
-  // The bench's shape (V = 10,000, ~300 words), smaller: the race's first check comes after
-  // a few postings per hypothesis, when a revisit already leads by far.
-  const std::uint32_t v = 10000;
-  const ChowLiuTree tree = randomChowLiuTree(v, rng, optionsForWordsPerObservation(v, 300));
-  const auto training = sampleObservations(tree, 100, rng);
-  const auto map = sampleObservations(tree, 10000, rng);
-  const ObservationModel model(tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
-  FilterParameters p;
-  p.method = LikelihoodMethod::Bailout;
-  LocationFilter filter(model, training, p);
-  for (const auto& z : map) filter.addPlace("map", z);
+  const BenchShapedWorld world(13);
+  LocationFilter filter = world.filter(LikelihoodMethod::Bailout);
   for (int q = 0; q < 60; ++q) {
-    const Observation& z = map[static_cast<std::size_t>(q) * 61 % map.size()];
+    const Observation& z = world.map[static_cast<std::size_t>(q) * 61 % world.map.size()];
     const FilterResult r = filter.process("robot", z, Association::LoopClosure);
     ASSERT_TRUE(r.statistics.costModel.asked);
     EXPECT_TRUE(r.statistics.raced) << q;
+    EXPECT_FALSE(r.statistics.gaveUp) << q;
     EXPECT_LT(r.statistics.costModel.costShare, 1.0) << q;
     const FilterResult l = filter.process("localizer", z, Association::LocalizeOnly);
     EXPECT_FALSE(l.statistics.costModel.asked);
     EXPECT_TRUE(l.statistics.raced);
+  }
+}
+
+// A query of an unseen place: the first check leaves nearly every hypothesis standing, the
+// race gives up, and what it kept is finished exactly (the exact method's likelihoods). The
+// race by volume alone: of unseen places only, the model would soon take the exact pass.
+TEST(Bailout, GivesUpTheRaceOnAQueryWithNoClearLeaderAndFinishesItExactly) {
+  BenchShapedWorld world(17);
+  LocationFilter exact = world.filter(LikelihoodMethod::Full);
+  LocationFilter bailout = world.filter(LikelihoodMethod::Bailout, false);
+  const double inf = std::numeric_limits<double>::infinity();
+  const auto unseen = sampleObservations(world.tree, 8, world.rng);
+  for (std::size_t q = 0; q < unseen.size(); ++q) {
+    const FilterResult ra = exact.process("robot", unseen[q], Association::LocalizeOnly);
+    const FilterResult rb = bailout.process("robot", unseen[q], Association::LocalizeOnly);
+    ASSERT_TRUE(rb.statistics.raced) << q;
+    EXPECT_TRUE(rb.statistics.gaveUp) << q;
+    EXPECT_GE(rb.statistics.survivors * 100, rb.statistics.hypotheses * 99) << q;
+    std::size_t wrong = 0;
+    for (std::size_t i = 0; i < ra.logLikelihood.size(); ++i)
+      if (rb.logLikelihood[i] > -inf)
+        wrong += !(std::abs(ra.logLikelihood[i] - rb.logLikelihood[i]) <=
+                   1e-9 * std::abs(ra.logLikelihood[i]));
+    EXPECT_EQ(wrong, 0u) << q;
+    EXPECT_NEAR(ra.newPlacePosterior, rb.newPlacePosterior, 1e-9) << q;
   }
 }
 

@@ -337,8 +337,15 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   BinnedLogSum dropGaps(-options_.margin);
 
   std::size_t work = 0, processed = 0;
-  double walked = 0;             // postings walked, and finishing's cost in postings
-  std::size_t passed = 0;        // hypotheses visited by the checks
+  double walked = 0;       // postings walked, and finishing's cost in postings
+  std::size_t passed = 0;  // hypotheses visited by the checks
+  std::size_t droppedTotal = 0;
+  // A check that leaves nearly every hypothesis standing marks a query of no clear leader (an
+  // unseen place): later checks would drop most of them, but only after walking most of the
+  // postings anyway, and then finishing thousands of survivors from their own word lists at
+  // random places in memory. Such a query gives up the race: the rest of its words are walked
+  // for all it kept, as the exact pass would, with no further checks.
+  bool givenUp = false;
   double discardedFeatures = 0;  // active features evaluated by the discarded hypotheses
   // The words up to the next check are walked together, a tile of places at a time (every
   // word's postings in a tile before the next tile): a large map's per-place sums then stay
@@ -352,6 +359,12 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     std::size_t end = k;
     bool finish = false;
     while (end < nA) {
+      if (givenUp) {  // the rest of the words in one batch, no more checks
+        for (std::size_t s = 0; s < sets.size(); ++s)
+          if (!state[s].aliveList.empty()) work += sets[s].index->postings(active[end].word).size();
+        ++end;
+        continue;
+      }
       for (std::size_t s = 0; s < sets.size(); ++s)
         if (!state[s].aliveList.empty()) work += sets[s].index->postings(active[end].word).size();
       ++end;
@@ -514,7 +527,10 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
         BinnedLogSum::logAdd(result.statistics.discardedLogGap, dropGaps.take());
     result.statistics.surelyDiscarded += surely;
     discardedFeatures += static_cast<double>(end) * static_cast<double>(dropped);
+    droppedTotal += dropped;
+    if (options_.giveUp && droppedTotal * 100 < result.statistics.hypotheses) givenUp = true;
   }
+  result.statistics.gaveUp = givenUp;
 
   if (processed < nA) {
     // The remaining active words, finished per survivor from its own word list (their

@@ -75,6 +75,9 @@ struct BailoutOptions {
   // Race only while the races run on this map skip enough postings to pay (RaceCostModel);
   // false: race whenever the query's postings volume would pay for the set-up.
   bool learnWhenToRace = true;
+  // Give up the race, and walk the rest of the words for every hypothesis kept, after a
+  // check that leaves 99% of them standing (a query with no clear leader).
+  bool giveUp = true;
   // Also drop, with certainty, places whose score plus the most the remaining words can add
   // falls more than C below the exact score of a place finished early (MaxScore's bound).
   bool prune = true;
@@ -106,6 +109,7 @@ struct SearchStatistics {
   // This query's part in the search's RaceCostModel of stored queries (`asked` false for
   // the others, and where the race could not pay for its set-up).
   RaceCostEntry costModel;
+  bool gaveUp = false;              // a check left 99% standing: the rest walked without checks
   std::size_t surelyDiscarded = 0;  // dropped by the sure bound, not by Bennett's
   std::size_t sharedWalks = 0;      // batches of the race whose tiles the worker pool shared
   double milliseconds = 0.0;
