@@ -21,6 +21,9 @@
 //   sums its words in race order; with a worker pool the tiles are shared between threads).
 //   Once so few survive that finishing each from its own word list is cheaper than the
 //   remaining postings, they are finished that way, exactly, with no further checks.
+//   A check that leaves 99% of the hypotheses standing (no clear leader: an unseen place)
+//   ends the race instead: the rest of the words are walked for all kept, with no further
+//   checks, so that such a query costs about an exact pass and its answer is exact.
 // - At each check a second, certain cut (MaxScore's bound from text retrieval): a place can
 //   gain at most, from each remaining word, that word's largest correction over its (m, n)
 //   bins (0 without the word). The few places with the best such bound are finished exactly;
