@@ -31,6 +31,7 @@ bailout:
   margin: 15
   bound: auto             # bennett | hoeffding | auto
   order: information-gain
+  learn_when_to_race: true  # false: race whenever the postings could pay, without the cost model
 # Geometric verification of loop closures; absent keys keep the model's values (README).
 # verification:
 #   model: fundamental        # fundamental | homography | off

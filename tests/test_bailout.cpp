@@ -223,6 +223,7 @@ TEST(Bailout, MissesTheBestAtMostEpsilonOfTheTime) {
     fast.bailout.margin = 0;
     fast.bailout.policy = BoundPolicy::Bennett;
     fast.bailout.alwaysRace = true;
+    fast.bailout.giveUp = false;  // the race to the end: every check's drops are at stake
     LocationFilter a(model, world.training, full), b(model, world.training, fast);
     world.mapInto(a, b);
     for (int t = 0; t < 150; ++t) {
@@ -265,6 +266,7 @@ TEST(Bailout, TheSureBoundDropsOnlyPlacesFarBelowTheBest) {
     pruned.bailout.margin = margin;
     pruned.bailout.policy = BoundPolicy::Bennett;
     pruned.bailout.alwaysRace = true;
+    pruned.bailout.giveUp = false;  // the sure bound at every check, not only the first
     LocationFilter a(model, world.training, full), b(model, world.training, pruned);
     world.mapInto(a, b);
     for (int t = 0; t < 40; ++t) {
@@ -442,10 +444,14 @@ TEST(Bailout, ThreadsShareTheTilesAndGiveTheSameSumsToTheBit) {
   for (PlaceId i = 33000; i < 34000; ++i) prior[i] = -std::numeric_limits<double>::infinity();
   const HypothesisSet sets[] = {{&index, prior}};
   WorkerPool pool(3);
-  for (bool prune : {true, false}) {
+  for (int variant = 0; variant < 3; ++variant) {
+    // With and without the sure cut, and giving up on unseen places (the rest walked in one
+    // batch of tiles) or racing them to the end.
+    const bool prune = variant != 1, giveUp = variant == 2;
     BailoutOptions o;
     o.alwaysRace = true;
     o.prune = prune;
+    o.giveUp = giveUp;
     BailoutSearch one(model, o), shared(model, o);
     shared.setWorkerPool(&pool);
     for (int t = 0; t < 6; ++t) {
@@ -457,7 +463,10 @@ TEST(Bailout, ThreadsShareTheTilesAndGiveTheSameSumsToTheBit) {
       const SearchResult b = shared.search(active, sets);
       ASSERT_TRUE(a.statistics.raced && b.statistics.raced);
       EXPECT_EQ(a.statistics.survivors, b.statistics.survivors) << "query " << t;
-      EXPECT_LT(a.statistics.survivors, a.statistics.hypotheses);
+      EXPECT_EQ(a.statistics.gaveUp, b.statistics.gaveUp) << "query " << t;
+      if (!a.statistics.gaveUp) {
+        EXPECT_LT(a.statistics.survivors, a.statistics.hypotheses);
+      }
       EXPECT_EQ(a.statistics.surelyDiscarded, b.statistics.surelyDiscarded) << "query " << t;
       EXPECT_EQ(a.statistics.sharedWalks, 0u);
       EXPECT_GT(b.statistics.sharedWalks, 0u) << "query " << t << ": the threads were not used";
@@ -465,7 +474,8 @@ TEST(Bailout, ThreadsShareTheTilesAndGiveTheSameSumsToTheBit) {
       std::size_t differ = 0;
       for (std::size_t i = 0; i < a.logLikelihood[0].size(); ++i)
         differ += a.logLikelihood[0][i] != b.logLikelihood[0][i];
-      EXPECT_EQ(differ, 0u) << "query " << t << (prune ? "" : ", no sure cut");
+      EXPECT_EQ(differ, 0u) << "query " << t << (prune ? "" : ", no sure cut")
+                            << (giveUp ? ", giving up" : "");
     }
   }
 }

@@ -575,8 +575,13 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   result.statistics.raceCost = walked +
                                kSetUpCost * static_cast<double>(result.statistics.hypotheses) +
                                kCheckCost * static_cast<double>(passed);
-  result.statistics.costModel.costShare =
+  double share =
       postingsWork > 0 ? result.statistics.raceCost / static_cast<double>(postingsWork) : 0.0;
+  // A race that gave up walked every posting the exact pass walks, with its set-up and a
+  // check on top: whatever the estimate says, it did not pay, and it counts as a race that
+  // skips nothing (a map of unseen places only then takes the exact pass after two).
+  if (givenUp) share = std::max(share, costModel.settings().hopelessShare);
+  result.statistics.costModel.costShare = share;
   if (consultModel) costModel.recordRace(result.statistics.costModel.costShare, hypotheses);
   result.statistics.milliseconds =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();

@@ -34,7 +34,8 @@ bool RaceCostModel::shouldRace(std::size_t hypotheses) {
     return true;
   }
   ++exactInARow_;
-  return exactInARow_ % settings_.exploreEvery == 0;  // a race now and then keeps learning
+  return exactInARow_ % std::max<std::size_t>(1, settings_.exploreEvery) ==
+         0;  // a race now and then keeps learning
 }
 
 bool RaceCostModel::replay(const RaceCostEntry& entry) {

@@ -112,7 +112,9 @@ struct SearchStatistics {
   // This query's part in the search's RaceCostModel of stored queries (`asked` false for
   // the others, and where the race could not pay for its set-up).
   RaceCostEntry costModel;
-  bool gaveUp = false;              // a check left 99% standing: the rest walked without checks
+  // The first check left more than 99% standing (later ones cannot: the drops are counted
+  // from the start), so the rest of the words were walked for all kept, with no checks.
+  bool gaveUp = false;
   std::size_t surelyDiscarded = 0;  // dropped by the sure bound, not by Bennett's
   std::size_t sharedWalks = 0;      // batches of the race whose tiles the worker pool shared
   double milliseconds = 0.0;

@@ -40,8 +40,8 @@ struct RaceCostSettings {
   std::size_t maxProbe = 32;
   double hopelessShare = 1.5;
   double reprobeGrowth = 2.0;
-  // Where the exact pass is cheaper, one query in this many still races (about 1% more time
-  // on a map where each race costs 1.7 times the exact pass).
+  // Where the exact pass is cheaper, one query in this many (at least 1) still races (about 1% more
+  // time on a map where each race costs 1.7 times the exact pass).
   std::size_t exploreEvery = 64;
   double smoothing = 1.0 / 32.0;  // weight of the latest race in the running share
 };
@@ -60,6 +60,7 @@ struct RaceCostEntry {
 class RaceCostModel {
  public:
   explicit RaceCostModel(RaceCostSettings settings = {}) : settings_(settings) {}
+  const RaceCostSettings& settings() const { return settings_; }
 
   // Asked once for each query the race could take (enough postings to pay for its set-up):
   // true to race it. `hypotheses` is the query's number of hypotheses.

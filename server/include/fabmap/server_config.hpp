@@ -16,7 +16,8 @@
 //   filter: {method: bailout, p_new: 0.9, motion_weight: 0.5, neighbour_bias: 0.5,
 //            loop_threshold: 0.99, exclude_recent: 10, new_place: sampling, samples: 0,
 //            samples_seed: 1}
-//   bailout: {epsilon: 1e-5, margin: 15, bound: auto, order: information-gain}
+//   bailout: {epsilon: 1e-5, margin: 15, bound: auto, order: information-gain,
+//             always_race: false, learn_when_to_race: true}
 //   verification: {model: fundamental, min_inliers: 20, top: 3, ransac_threshold: 3,
 //                  consistent_min_inliers: 12, consistent_steps: 3, max_false_alarms: 1,
 //                  consistent_max_false_alarms: 1}
