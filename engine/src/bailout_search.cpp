@@ -63,7 +63,7 @@ double bailoutThreshold(BoundPolicy policy, double epsilon, std::size_t hypothes
 }
 
 BailoutSearch::BailoutSearch(const ObservationModel& model, BailoutOptions options)
-    : model_(model), options_(options) {
+    : model_(model), options_(options), dropGaps_(-options.margin) {
   options_.validate();
 }
 
@@ -333,8 +333,8 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   };
   double sureLeader = -inf;  // the best exact score found so far
   // The drops' gaps of one check, every one below -C, summed to the bound of
-  // SearchStatistics::discardedLogGap without an exp each.
-  BinnedLogSum dropGaps(-options_.margin);
+  // SearchStatistics::discardedLogGap without an exp each (take() empties it for the next).
+  BinnedLogSum& dropGaps = dropGaps_;
 
   std::size_t work = 0, processed = 0;
   double walked = 0;       // postings walked, and finishing's cost in postings
@@ -359,16 +359,11 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     std::size_t end = k;
     bool finish = false;
     while (end < nA) {
-      if (givenUp) {  // the rest of the words in one batch, no more checks
-        for (std::size_t s = 0; s < sets.size(); ++s)
-          if (!state[s].aliveList.empty()) work += sets[s].index->postings(active[end].word).size();
-        ++end;
-        continue;
-      }
       for (std::size_t s = 0; s < sets.size(); ++s)
         if (!state[s].aliveList.empty()) work += sets[s].index->postings(active[end].word).size();
       ++end;
       if (end == nA) break;
+      if (givenUp) continue;  // the rest of the words in one batch, no more checks
       // Once few survive, finishing each survivor from its own word list costs less than the
       // remaining postings: finish them exactly, no more checks. A word of a place's own list
       // (a varint decoded, its race position looked up at random, its bin found) costs more

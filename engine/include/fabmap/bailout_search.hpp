@@ -51,6 +51,7 @@
 #include <string>
 #include <vector>
 
+#include "fabmap/binned_log_sum.hpp"
 #include "fabmap/place_index.hpp"
 #include "fabmap/race_cost_model.hpp"
 
@@ -175,6 +176,7 @@ class BailoutSearch {
   mutable std::uint64_t queries_ = 0;           // varies the random order between queries
   mutable std::vector<SetState> scratch_;       // per set, reused so large maps do not page-fault
   mutable std::vector<std::int32_t> position_;  // per word: its place in the race, or -1
+  mutable BinnedLogSum dropGaps_;               // a check's drops (25 KB: not one per query)
   // Whether racing pays on this map: learned from the queries a place database stores (and
   // replays on reopening), and apart from them from the others (a localizing robot's), which
   // must not move the first: a reopened map could not replay them.
