@@ -83,6 +83,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   const double inf = std::numeric_limits<double>::infinity();
   SearchResult result;
   result.logLikelihood.resize(sets.size());
+  result.survivors.resize(sets.size());
 
   // The race saves postings work only; below this much of it, the exact path is cheaper.
   std::size_t postingsWork = 0, hypotheses = 0;
@@ -272,16 +273,25 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     const PlaceIndex& index = *sets[s].index;
     SetState& st = state[s];
     const std::size_t k = index.size();
-    st.partial.assign(k, -inf);
-    st.group.resize(k);
-    st.alive.assign(k, 0);
+    // One pass over the places. A sum is read only where its place is alive, so the others
+    // keep whatever the last query left; with one group (every place seen as often) the
+    // groups are all 0 and stay so from one query to the next.
+    st.partial.resize(k);
+    st.alive.resize(k);
     st.aliveList.clear();
+    const bool oneGroup = nG == 1;
+    if (oneGroup && !st.groupsZero) std::fill(st.group.begin(), st.group.end(), 0);
+    st.groupsZero = oneGroup;
+    st.group.resize(k, 0);
     const auto observations = index.observationCounts();
+    const double* const prior = sets[s].logPrior.data();
+    const std::size_t priors = sets[s].logPrior.size();
     for (PlaceId i = 0; i < k; ++i) {
-      st.group[i] = nG == 1 ? 0 : static_cast<std::uint32_t>(groupOf(observations[i]));
-      if (i < sets[s].logPrior.size() && sets[s].logPrior[i] > -inf) {
-        st.partial[i] = sets[s].logPrior[i] + index.placeCorrection(i);
-        st.alive[i] = 1;
+      if (!oneGroup) st.group[i] = static_cast<std::uint32_t>(groupOf(observations[i]));
+      const bool hypothesis = i < priors && prior[i] > -inf;
+      st.alive[i] = hypothesis;
+      if (hypothesis) {
+        st.partial[i] = prior[i] + index.placeCorrection(i);
         st.aliveList.push_back(i);
       }
     }
@@ -550,6 +560,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       out[i] = st.partial[i] + fullGroupSum[j] - sets[s].logPrior[i];
     }
     result.statistics.survivors += st.aliveList.size();
+    if (st.aliveList.size() <= index.size() / 4) result.survivors[s] = st.aliveList;
   }
   const double survivors = static_cast<double>(result.statistics.survivors);
   features = discardedFeatures + survivors * v;

@@ -167,46 +167,73 @@ double LocationFilter::newPlaceLogLikelihood(const std::vector<ActiveWord>& acti
   return meanLogLikelihood(ll);
 }
 
-void LocationFilter::motionPrior(const std::vector<std::pair<PlaceId, double>>& belief) {
+std::size_t LocationFilter::motionPrior(const std::vector<std::pair<PlaceId, double>>& belief,
+                                        const std::deque<PlaceId>& excluded,
+                                        std::size_t eligibleCount) {
   const std::size_t k = eligible_.size();
-  prior_.assign(k, 0.0);
-  const auto count = static_cast<std::size_t>(std::count(eligible_.begin(), eligible_.end(), 1));
-  if (count == 0) return;
-
+  const double inf = std::numeric_limits<double>::infinity();
+  std::vector<double>& out = mapLogPrior_;
+  if (eligibleCount == 0) {
+    out.assign(k, -inf);
+    return 0;
+  }
   // Motion model: spread the previous belief over each place and its temporal neighbours.
-  moved_.assign(k, 0.0);
+  // Only the belief's places and their neighbours move (moved_ is all zero between queries),
+  // so a large map costs one fill of the log prior, not passes over every place: the sums
+  // below add the same terms in the same order as a pass over all places would.
+  if (moved_.size() < k) moved_.resize(k, 0.0);
+  touched_.clear();
   const double stay = 1.0 - parameters_.neighbourBias, step = parameters_.neighbourBias / 2.0;
   for (const auto& [j, mass] : belief) {
     if (j >= k) continue;
-    moved_[j] += stay * mass;
-    moved_[meta_[j].previous] += step * mass;
-    moved_[meta_[j].next] += step * mass;
+    for (auto [place, share] :
+         {std::pair{j, stay}, {meta_[j].previous, step}, {meta_[j].next, step}}) {
+      moved_[place] += share * mass;
+      touched_.push_back(place);
+    }
   }
+  std::sort(touched_.begin(), touched_.end());
+  touched_.erase(std::unique(touched_.begin(), touched_.end()), touched_.end());
   // The belief that stays on eligible places follows the motion model; the belief that
   // sat on excluded (recent) places says nothing about the others, so it joins the uniform
   // part rather than being renormalised onto whatever eligible neighbour had a trace of it.
   double movedSum = 0.0;
-  for (std::size_t j = 0; j < k; ++j) {
+  for (PlaceId j : touched_) {
     if (!eligible_[j]) moved_[j] = 0.0;
     movedSum += moved_[j];
   }
   const double w = parameters_.motionWeight;
   const double total = (1.0 - w) + w * movedSum;
-  const double uniform = (1.0 - w) / static_cast<double>(count);
-  for (std::size_t j = 0; j < k; ++j) {
-    if (eligible_[j]) prior_[j] = total > 0.0 ? (uniform + w * moved_[j]) / total : 1.0 / count;
+  const double uniform = (1.0 - w) / static_cast<double>(eligibleCount);
+  auto prior = [&](double moved) {
+    return total > 0.0 ? (uniform + w * moved) / total : 1.0 / static_cast<double>(eligibleCount);
+  };
+  auto logOf = [&](double p) { return p > 0.0 ? std::log((1.0 - parameters_.pNew) * p) : -inf; };
+  // Most places share the uniform prior: one log for all of them.
+  const double untouched = logOf(prior(0.0));
+  out.assign(k, untouched);
+  std::size_t finite = untouched > -inf ? eligibleCount : 0;
+  for (PlaceId j : excluded) out[j] = -inf;
+  for (PlaceId j : touched_) {
+    if (eligible_[j]) {
+      out[j] = logOf(prior(moved_[j]));
+      finite += (out[j] > -inf) - (untouched > -inf);
+    }
+    moved_[j] = 0.0;
   }
+  return finite;
 }
 
-void LocationFilter::score(const Observation& z, const std::vector<double>& mapLogPrior,
-                           FilterResult& r, bool stored) const {
+bool LocationFilter::score(const Observation& z, const std::vector<double>& mapLogPrior,
+                           std::size_t mapHypotheses, FilterResult& r, bool stored,
+                           std::vector<PlaceId>& support) const {
+  bool sparse = false;
   const auto start = std::chrono::steady_clock::now();
   const std::size_t k = places_.size();
   const PlaceIndex& newPlaces = newPlaceIndex();
   const double inf = std::numeric_limits<double>::infinity();
   std::vector<double> newLogLikelihood;
-  std::size_t hypotheses = newPlaces.size();
-  for (double p : mapLogPrior) hypotheses += p > -inf;
+  const std::size_t hypotheses = newPlaces.size() + mapHypotheses;
   switch (parameters_.method) {
     case LikelihoodMethod::Full: {
       const auto active = activeWords(model_, z);
@@ -234,6 +261,10 @@ void LocationFilter::score(const Observation& z, const std::vector<double>& mapL
       r.logLikelihood = std::move(s.logLikelihood[0]);
       newLogLikelihood = std::move(s.logLikelihood[1]);
       r.statistics = s.statistics;
+      if (s.survivors[0]) {
+        support = std::move(*s.survivors[0]);
+        sparse = true;
+      }
       break;
     }
   }
@@ -246,6 +277,7 @@ void LocationFilter::score(const Observation& z, const std::vector<double>& mapL
   }
   r.statistics.milliseconds =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  return sparse;
 }
 
 PlaceId LocationFilter::appendPlace(RobotState& state, PlaceModel place) {
@@ -323,13 +355,19 @@ std::optional<RobotSnapshot> LocationFilter::robot(const std::string& robot) con
 }
 
 void LocationFilter::keepBelief(std::vector<std::pair<PlaceId, double>>& belief,
-                                const std::vector<double>& posterior, double newPlace) {
+                                const std::vector<double>& posterior, double newPlace,
+                                const std::vector<PlaceId>* support) {
   belief.clear();
   const std::size_t k = posterior.size();
-  for (std::size_t j = 0; j <= k; ++j) {
-    const double mass = j < k ? posterior[j] : newPlace;
-    if (mass >= kBeliefFloor) belief.emplace_back(static_cast<PlaceId>(j), mass);
+  auto keep = [&](PlaceId j, double mass) {
+    if (mass >= kBeliefFloor) belief.emplace_back(j, mass);
+  };
+  if (support != nullptr) {
+    for (PlaceId j : *support) keep(j, posterior[j]);
+  } else {
+    for (std::size_t j = 0; j < k; ++j) keep(static_cast<PlaceId>(j), posterior[j]);
   }
+  keep(static_cast<PlaceId>(k), newPlace);
   if (belief.size() > kBeliefEntries) {
     // Largest masses first, ties by place id so that the choice is deterministic.
     auto larger = [](const auto& a, const auto& b) {
@@ -383,18 +421,23 @@ std::optional<PlaceId> LocationFilter::recentClosure(const RobotState& state,
 }
 
 void LocationFilter::verify(const CandidateVerifier& verifier, std::optional<PlaceId> closedWith,
-                            FilterResult& r) const {
+                            const std::vector<PlaceId>* support, FilterResult& r) const {
   // The top candidates among the eligible places, best posterior first (ties: lower id).
   const std::size_t top = std::max<std::uint32_t>(1, verifier.top);
   std::vector<PlaceId> candidates;
   auto better = [&](PlaceId a, PlaceId b) {
     return r.posterior[a] != r.posterior[b] ? r.posterior[a] > r.posterior[b] : a < b;
   };
-  for (PlaceId j = 0; j < r.posterior.size(); ++j) {
-    if (!eligible_[j] || r.posterior[j] <= 0.0) continue;
-    if (candidates.size() == top && !better(j, candidates.back())) continue;
+  auto consider = [&](PlaceId j) {
+    if (!eligible_[j] || r.posterior[j] <= 0.0) return;
+    if (candidates.size() == top && !better(j, candidates.back())) return;
     candidates.insert(std::upper_bound(candidates.begin(), candidates.end(), j, better), j);
     if (candidates.size() > top) candidates.pop_back();
+  };
+  if (support != nullptr) {
+    for (PlaceId j : *support) consider(j);
+  } else {
+    for (PlaceId j = 0; j < r.posterior.size(); ++j) consider(j);
   }
   double mass = 0.0;
   for (PlaceId j : candidates) mass += r.posterior[j];
@@ -437,49 +480,75 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
   FilterResult r;
   const std::size_t k = places_.size();
   eligible_.assign(k, 1);
-  for (PlaceId id : state->recent) eligible_[id] = 0;
-  motionPrior(track != nullptr ? track->belief_ : state->belief);
+  std::size_t eligibleCount = k;
+  for (PlaceId id : state->recent) {
+    eligibleCount -= eligible_[id];
+    eligible_[id] = 0;
+  }
+  const std::size_t hypotheses =
+      motionPrior(track != nullptr ? track->belief_ : state->belief, state->recent, eligibleCount);
   const double inf = std::numeric_limits<double>::infinity();
-  std::vector<double>& mapLogPrior = mapLogPrior_;
-  mapLogPrior.assign(k, -inf);
-  double lastPrior = -1.0, lastLog = 0.0;  // most places share the uniform prior: one log
-  for (std::size_t j = 0; j < k; ++j) {
-    if (prior_[j] <= 0.0) continue;
-    if (prior_[j] != lastPrior) {
-      lastPrior = prior_[j];
-      lastLog = std::log((1.0 - parameters_.pNew) * prior_[j]);
-    }
-    mapLogPrior[j] = lastLog;
-  }
-  score(z, mapLogPrior, r, changesMap);
+  const std::vector<double>& mapLogPrior = mapLogPrior_;
+  std::vector<PlaceId>& support = support_;
+  const bool sparse = score(z, mapLogPrior, hypotheses, r, changesMap, support);
 
-  // Posterior in log space, normalised over the eligible places and the new place.
-  std::vector<double>& logPosterior = logPosterior_;
-  logPosterior.assign(k + 1, -inf);
-  for (std::size_t j = 0; j < k; ++j) {
-    if (mapLogPrior[j] > -inf) logPosterior[j] = r.logLikelihood[j] + mapLogPrior[j];
+  // Posterior in log space, normalised over the eligible places and the new place. After a
+  // race that left few survivors, only they have a non-zero posterior: the sums and the
+  // search for the best run over them alone, in place order, which adds the same terms in
+  // the same order as a pass over every place (the others' terms are exact zeros).
+  const double logNew = r.newPlaceLogLikelihood + std::log(parameters_.pNew);
+  const std::size_t n = sparse ? support.size() : k;
+  auto placeAt = [&](std::size_t t) { return sparse ? support[t] : static_cast<PlaceId>(t); };
+  auto logPosteriorOf = [&](PlaceId j) {
+    return mapLogPrior[j] > -inf ? r.logLikelihood[j] + mapLogPrior[j] : -inf;
+  };
+  std::vector<double>& logPosterior = logPosterior_;  // of placeAt(t)
+  logPosterior.resize(n);
+  double top = logNew;
+  for (std::size_t t = 0; t < n; ++t) {
+    logPosterior[t] = logPosteriorOf(placeAt(t));
+    top = std::max(top, logPosterior[t]);
   }
-  logPosterior[k] = r.newPlaceLogLikelihood + std::log(parameters_.pNew);
-  const double norm = logSumExp(logPosterior);
-  r.posterior.resize(k);
-  for (std::size_t j = 0; j < k; ++j) {
-    const double relative = logPosterior[j] - norm;
+  double norm = top;  // logSumExp over the places, then the new place
+  if (std::isfinite(top)) {
+    double sum = 0.0;
+    for (std::size_t t = 0; t < n; ++t)
+      if (logPosterior[t] - top > kNegligible) sum += std::exp(logPosterior[t] - top);
+    if (logNew - top > kNegligible) sum += std::exp(logNew - top);
+    norm = top + std::log(sum);
+  }
+  if (sparse) {
+    r.posterior.assign(k, 0.0);
+  } else {
+    r.posterior.resize(k);
+  }
+  for (std::size_t t = 0; t < n; ++t) {
+    const PlaceId j = placeAt(t);
+    const double relative = logPosterior[t] - norm;
     r.posterior[j] = relative > -745.0 ? std::exp(relative) : 0.0;  // exp underflows there
     if (eligible_[j] && (!r.hasBest || r.posterior[j] > r.bestPosterior)) {
       r.hasBest = true;
-      r.best = static_cast<PlaceId>(j);
+      r.best = j;
       r.bestPosterior = r.posterior[j];
     }
   }
-  r.newPlacePosterior = std::exp(logPosterior[k] - norm);
+  if (sparse && (!r.hasBest || r.bestPosterior == 0.0)) {
+    // No survivor has any posterior: the best is then the first eligible place, as a pass
+    // over every place finds it.
+    const auto first = std::find(eligible_.begin(), eligible_.end(), 1);
+    if (first != eligible_.end()) {
+      r.hasBest = true;
+      r.best = static_cast<PlaceId>(first - eligible_.begin());
+      r.bestPosterior = r.posterior[r.best];
+    }
+  }
+  r.newPlacePosterior = std::exp(logNew - norm);
   if (r.hasBest) {
     // ln of the rivals' mass (every other hypothesis, the new place included), summed in
-    // place: this runs on every update, over every place.
-    double top = -inf, rivalTop = -inf;
-    for (std::size_t j = 0; j <= k; ++j) {
-      top = std::max(top, logPosterior[j]);
-      if (j != r.best) rivalTop = std::max(rivalTop, logPosterior[j]);
-    }
+    // place: this runs on every update.
+    double rivalTop = logNew;
+    for (std::size_t t = 0; t < n; ++t)
+      if (placeAt(t) != r.best) rivalTop = std::max(rivalTop, logPosterior[t]);
     // The discarded hypotheses of the bail-out, each at the bound on its gap to the leader
     // when it was discarded (below e^-C of the leader, usually far below).
     double bound = -inf;
@@ -492,11 +561,12 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
       r.bestLogOdds = inf;
     } else {
       double sum = 0.0;
-      for (std::size_t j = 0; j <= k; ++j)
-        if (j != r.best && logPosterior[j] - rivalTop > kNegligible)
-          sum += std::exp(logPosterior[j] - rivalTop);
+      for (std::size_t t = 0; t < n; ++t)
+        if (placeAt(t) != r.best && logPosterior[t] - rivalTop > kNegligible)
+          sum += std::exp(logPosterior[t] - rivalTop);
+      if (logNew - rivalTop > kNegligible) sum += std::exp(logNew - rivalTop);
       if (bound - rivalTop > kNegligible) sum += std::exp(bound - rivalTop);
-      r.bestLogOdds = logPosterior[r.best] - (rivalTop + std::log(sum));
+      r.bestLogOdds = logPosteriorOf(r.best) - (rivalTop + std::log(sum));
     }
   }
 
@@ -505,14 +575,14 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
     std::optional<PlaceId> closedWith;
     if (verifier->consistentMinInliers > 0 && verifier->consistentSteps > 0)
       closedWith = recentClosure(*state, track, verifier->consistentSteps);
-    verify(*verifier, closedWith, r);
+    verify(*verifier, closedWith, sparse ? &support : nullptr, r);
   }
 
   if (!changesMap) {
     if (track != nullptr) {
       // The mass on "not in the map" is not kept: it would name the next place any robot
       // adds. It joins the uniform share of the next prior.
-      keepBelief(track->belief_, r.posterior, 0.0);
+      keepBelief(track->belief_, r.posterior, 0.0, sparse ? &support : nullptr);
       track->matched_.push_back(r.verified ? std::optional<PlaceId>(r.candidate) : std::nullopt);
       while (track->matched_.size() > 16) track->matched_.pop_front();
     }
@@ -526,12 +596,12 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
     r.decision = Decision::LoopClosure;
     r.place = r.candidate;
     places_.addObservation(r.place, z);
-    keepBelief(state->belief, r.posterior, 0.0);
+    keepBelief(state->belief, r.posterior, 0.0, sparse ? &support : nullptr);
   } else {
     r.decision = Decision::NewPlace;
     r.place = appendPlace(*state, placeFromObservation(z));
     // The new place (id k) is where the robot is.
-    keepBelief(state->belief, r.posterior, r.newPlacePosterior);
+    keepBelief(state->belief, r.posterior, r.newPlacePosterior, sparse ? &support : nullptr);
   }
   state->recent.push_back(r.place);
   while (state->recent.size() > parameters_.excludeRecent) state->recent.pop_front();

@@ -47,6 +47,7 @@
 
 #include <cstdint>
 #include <limits>
+#include <optional>
 #include <span>
 #include <string>
 #include <vector>
@@ -132,6 +133,9 @@ struct SearchStatistics {
 struct SearchResult {
   // Per set, per place: ln p(Z | L) for survivors (exact), -inf for discarded or excluded.
   std::vector<std::vector<double>> logLikelihood;
+  // Per set, when the race left at most a quarter of its places: the survivors, ascending
+  // (the only finite entries of logLikelihood), so that what follows need not read them all.
+  std::vector<std::optional<std::vector<PlaceId>>> survivors;
   SearchStatistics statistics;
 };
 
@@ -168,6 +172,7 @@ class BailoutSearch {
     std::vector<std::uint32_t> group;
     std::vector<std::uint8_t> alive;
     std::vector<PlaceId> aliveList;
+    bool groupsZero = true;  // `group` holds only zeros
   };
 
   const ObservationModel& model_;

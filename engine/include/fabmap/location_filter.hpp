@@ -256,25 +256,34 @@ class LocationFilter {
   PlaceId appendPlace(RobotState& state, PlaceModel place);
   void linkPlace(RobotState& state, PlaceId id);  // its route: after the creator's last place
   // Keeps the largest masses of a posterior over k places (+ the new place's at index k).
+  // `support`: when not null, the only places whose posterior may be non-zero, ascending.
   static void keepBelief(std::vector<std::pair<PlaceId, double>>& belief,
-                         const std::vector<double>& posterior, double newPlace);
+                         const std::vector<double>& posterior, double newPlace,
+                         const std::vector<PlaceId>* support);
   // The place the robot closed a loop with (or, tracked, was verified at) most recently within
   // its last `steps` observations.
   std::optional<PlaceId> recentClosure(const RobotState& state, const LocalizationTrack* track,
                                        std::uint32_t steps) const;
   // Checks the top candidates of r (see process) and fills r.verification/verified/candidate;
   // `closedWith` is recentClosure's answer.
+  // `support` as keepBelief's.
   void verify(const CandidateVerifier& verifier, std::optional<PlaceId> closedWith,
-              FilterResult& r) const;
+              const std::vector<PlaceId>* support, FilterResult& r) const;
   // Whether place `j` is at most `steps` places from `q` along q's creator's route.
   bool near(PlaceId q, PlaceId j, std::uint32_t steps) const;
-  // Fills prior_ (over places, summing to 1 over the eligible ones) from eligible_.
-  void motionPrior(const std::vector<std::pair<PlaceId, double>>& belief);
+  // Fills mapLogPrior_ with ln((1 - p_new) prior), the prior over places summing to 1 over
+  // the eligible ones (eligible_, `eligibleCount` of them; `excluded` the others), -inf where
+  // it is 0; returns how many are finite.
+  std::size_t motionPrior(const std::vector<std::pair<PlaceId, double>>& belief,
+                          const std::deque<PlaceId>& excluded, std::size_t eligibleCount);
   // Fills r.logLikelihood, r.newPlaceLogLikelihood and r.statistics.
   // `stored`: the query changes the map, so a place database keeps it (and the bail-out's
   // RaceCostModel may learn from it).
-  void score(const Observation& z, const std::vector<double>& mapLogPrior, FilterResult& r,
-             bool stored) const;
+  // `mapHypotheses`: the finite entries of mapLogPrior. Returns true when `support` then holds
+  // the only places with a finite likelihood, ascending (after a race that left few).
+  bool score(const Observation& z, const std::vector<double>& mapLogPrior,
+             std::size_t mapHypotheses, FilterResult& r, bool stored,
+             std::vector<PlaceId>& support) const;
   const PlaceIndex& newPlaceIndex() const {
     return parameters_.newPlace == NewPlaceMethod::Sampling ? samples_ : meanField_;
   }
@@ -288,7 +297,8 @@ class LocationFilter {
   DenseScorer dense_;
   // Per-query scratch, reused so that large maps do not page-fault on every query.
   std::vector<std::uint8_t> eligible_;
-  std::vector<double> prior_, moved_, mapLogPrior_, logPosterior_;
+  std::vector<double> moved_, mapLogPrior_, logPosterior_;  // moved_: zero between queries
+  std::vector<PlaceId> touched_, support_;
   std::vector<PlaceMeta> meta_;
   std::vector<std::string> robotNames_;
   std::unordered_map<std::string, RobotState> robots_;
