@@ -10,6 +10,7 @@
 
 #include "fabmap/dense_likelihood.hpp"
 #include "fabmap/location_filter.hpp"
+#include "fabmap/synthetic.hpp"
 #include "store_support.hpp"
 #include "test_support.hpp"
 
@@ -500,3 +501,76 @@ TEST(Filter, BestLogOddsMatchesThePosteriorAndKeepsRankingWhereItRoundsToOne) {
   EXPECT_GT(compared, 20u);
   EXPECT_GE(saturated, 3u);
 }
+
+namespace fabmap {
+namespace {
+
+// After a race that leaves few survivors the update reads only them (the posterior, its
+// normalisation, the best, the log-odds, the candidates checked, the belief kept): the same
+// terms in the same order as a pass over every place, so the same results to the bit, query
+// after query (beliefs, recent places and loop closures carry over).
+TEST(Filter, AnUpdateOverTheRaceSurvivorsEqualsOneOverEveryPlace) {
+  WorldOptions o;
+  o.vocabularySize = 2000;
+  o.wordsPerObservation = 120;
+  o.training = 600;
+  o.places = 1500;
+  o.queries = 60;
+  o.seed = 5;
+  const fabmap::World world = fabmap::makeWorld(o);
+  const ObservationModel model(learnChowLiuTree(world.training, o.vocabularySize),
+                               DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  FilterParameters p;
+  p.method = LikelihoodMethod::Bailout;
+  p.samples = 200;
+  p.bailout.alwaysRace = true;
+  FilterParameters everyPlace = p;
+  everyPlace.bailout.survivorListShare = 0.0;
+  LocationFilter listed(model, world.training, p), dense(model, world.training, everyPlace);
+  for (const auto& z : world.map) {
+    listed.addPlace("map", z);
+    dense.addPlace("map", z);
+  }
+  // Every third candidate passes: the candidates tried, and in which order, matter.
+  const CandidateVerifier verifier{3, 20, 12, 3, [](PlaceId place, std::uint32_t needed, bool) {
+                                     PairVerification v;
+                                     v.correspondences = 40;
+                                     v.inliers = place % 3 == 0 ? 30 : 9;
+                                     v.passed = v.inliers >= needed;
+                                     return v;
+                                   }};
+  LocalizationTrack listedTrack, denseTrack;
+  std::size_t few = 0, closed = 0;
+  for (std::size_t q = 0; q < world.queries.size(); ++q) {
+    const Observation& z = world.queries[q];
+    const bool localize = q % 4 == 3;
+    const FilterResult a =
+        localize ? listed.process("b", z, Association::LocalizeOnly, &verifier, &listedTrack)
+                 : listed.process("robot", z, Association::LoopClosure, &verifier);
+    const FilterResult b =
+        localize ? dense.process("b", z, Association::LocalizeOnly, &verifier, &denseTrack)
+                 : dense.process("robot", z, Association::LoopClosure, &verifier);
+    SCOPED_TRACE(q);
+    ASSERT_TRUE(a.statistics.raced);
+    few += a.statistics.survivors * 4 <= a.statistics.hypotheses;
+    closed += a.decision == Decision::LoopClosure;
+    EXPECT_EQ(a.posterior, b.posterior);
+    EXPECT_EQ(a.logLikelihood, b.logLikelihood);
+    EXPECT_EQ(a.newPlacePosterior, b.newPlacePosterior);
+    EXPECT_EQ(a.hasBest, b.hasBest);
+    EXPECT_EQ(a.best, b.best);
+    EXPECT_EQ(a.bestPosterior, b.bestPosterior);
+    EXPECT_EQ(a.bestLogOdds, b.bestLogOdds);
+    EXPECT_EQ(a.verification, b.verification);
+    EXPECT_EQ(a.verified, b.verified);
+    EXPECT_EQ(a.candidate, b.candidate);
+    EXPECT_EQ(a.decision, b.decision);
+    EXPECT_EQ(a.place, b.place);
+  }
+  EXPECT_GE(few, 20u);    // the survivors' path ran (revisits)
+  EXPECT_GE(closed, 5u);  // and loop closures carried the belief on
+  EXPECT_EQ(listed.robot("robot")->belief, dense.robot("robot")->belief);
+}
+
+}  // namespace
+}  // namespace fabmap

@@ -52,6 +52,10 @@ void BailoutOptions::validate() const {
   if (!(margin >= 0.0) || !std::isfinite(margin)) {
     throw Error(fmt::format("bail-out margin C must be a finite number >= 0 (got {})", margin));
   }
+  if (!(survivorListShare >= 0.0 && survivorListShare <= 1.0)) {
+    throw Error(
+        fmt::format("bail-out survivor list share must be in [0, 1] (got {})", survivorListShare));
+  }
 }
 
 double bailoutThreshold(BoundPolicy policy, double epsilon, std::size_t hypotheses, double maxAbs,
@@ -560,7 +564,9 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       out[i] = st.partial[i] + fullGroupSum[j] - sets[s].logPrior[i];
     }
     result.statistics.survivors += st.aliveList.size();
-    if (st.aliveList.size() <= index.size() / 4) result.survivors[s] = st.aliveList;
+    if (static_cast<double>(st.aliveList.size()) <=
+        options_.survivorListShare * static_cast<double>(index.size()))
+      result.survivors[s] = st.aliveList;
   }
   const double survivors = static_cast<double>(result.statistics.survivors);
   features = discardedFeatures + survivors * v;

@@ -504,16 +504,33 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
   };
   std::vector<double>& logPosterior = logPosterior_;  // of placeAt(t)
   logPosterior.resize(n);
-  double top = logNew;
+  // The largest (first of equals) and the largest of the others: the rivals' top below.
+  double first = -inf, second = -inf;
+  std::size_t firstAt = n;
   for (std::size_t t = 0; t < n; ++t) {
-    logPosterior[t] = logPosteriorOf(placeAt(t));
-    top = std::max(top, logPosterior[t]);
+    const double v = logPosteriorOf(placeAt(t));
+    logPosterior[t] = v;
+    if (v > first) {
+      second = first;
+      first = v;
+      firstAt = t;
+    } else if (v > second) {
+      second = v;
+    }
   }
-  double norm = top;  // logSumExp over the places, then the new place
+  const double top = std::max(first, logNew);
+  // logSumExp over the places, then the new place. Its terms are kept: when the rivals of the
+  // best share its top (the new place leads, as for an unseen place), the rivals' sum below
+  // adds the same terms, and a large map need not compute them twice.
+  std::vector<double>& terms = posteriorTerms_;
+  terms.resize(n);
+  double norm = top;
   if (std::isfinite(top)) {
     double sum = 0.0;
-    for (std::size_t t = 0; t < n; ++t)
-      if (logPosterior[t] - top > kNegligible) sum += std::exp(logPosterior[t] - top);
+    for (std::size_t t = 0; t < n; ++t) {
+      terms[t] = logPosterior[t] - top > kNegligible ? std::exp(logPosterior[t] - top) : 0.0;
+      sum += terms[t];  // adding 0.0 leaves the sum as it is
+    }
     if (logNew - top > kNegligible) sum += std::exp(logNew - top);
     norm = top + std::log(sum);
   }
@@ -546,9 +563,8 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
   if (r.hasBest) {
     // ln of the rivals' mass (every other hypothesis, the new place included), summed in
     // place: this runs on every update.
-    double rivalTop = logNew;
-    for (std::size_t t = 0; t < n; ++t)
-      if (placeAt(t) != r.best) rivalTop = std::max(rivalTop, logPosterior[t]);
+    const bool bestFirst = firstAt < n && placeAt(firstAt) == r.best;
+    double rivalTop = std::max(logNew, bestFirst ? second : first);
     // The discarded hypotheses of the bail-out, each at the bound on its gap to the leader
     // when it was discarded (below e^-C of the leader, usually far below).
     double bound = -inf;
@@ -561,9 +577,14 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
       r.bestLogOdds = inf;
     } else {
       double sum = 0.0;
-      for (std::size_t t = 0; t < n; ++t)
-        if (placeAt(t) != r.best && logPosterior[t] - rivalTop > kNegligible)
-          sum += std::exp(logPosterior[t] - rivalTop);
+      if (rivalTop == top) {  // the terms of the normalisation
+        for (std::size_t t = 0; t < n; ++t)
+          if (placeAt(t) != r.best) sum += terms[t];
+      } else {
+        for (std::size_t t = 0; t < n; ++t)
+          if (placeAt(t) != r.best && logPosterior[t] - rivalTop > kNegligible)
+            sum += std::exp(logPosterior[t] - rivalTop);
+      }
       if (logNew - rivalTop > kNegligible) sum += std::exp(logNew - rivalTop);
       if (bound - rivalTop > kNegligible) sum += std::exp(bound - rivalTop);
       r.bestLogOdds = logPosteriorOf(r.best) - (rivalTop + std::log(sum));

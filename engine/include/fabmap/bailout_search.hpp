@@ -86,6 +86,10 @@ struct BailoutOptions {
   // Also drop, with certainty, places whose score plus the most the remaining words can add
   // falls more than C below the exact score of a place finished early (MaxScore's bound).
   bool prune = true;
+  // A race lists its survivors (SearchResult::survivors) when they are at most this share of a
+  // set's places, so that the filter's update reads only them instead of every place; 0 =
+  // never. Results do not depend on it, to the bit.
+  double survivorListShare = 0.25;
   void validate() const;  // throws Error
 };
 
@@ -133,8 +137,9 @@ struct SearchStatistics {
 struct SearchResult {
   // Per set, per place: ln p(Z | L) for survivors (exact), -inf for discarded or excluded.
   std::vector<std::vector<double>> logLikelihood;
-  // Per set, when the race left at most a quarter of its places: the survivors, ascending
-  // (the only finite entries of logLikelihood), so that what follows need not read them all.
+  // Per set, when the race left at most BailoutOptions::survivorListShare of its places: the
+  // survivors, ascending (the only finite entries of logLikelihood), so that what follows
+  // need not read every place.
   std::vector<std::optional<std::vector<PlaceId>>> survivors;
   SearchStatistics statistics;
 };
