@@ -552,7 +552,11 @@ TEST(Filter, AnUpdateOverTheRaceSurvivorsEqualsOneOverEveryPlace) {
                  : dense.process("robot", z, Association::LoopClosure, &verifier);
     SCOPED_TRACE(q);
     ASSERT_TRUE(a.statistics.raced);
-    few += a.statistics.survivors * 4 <= a.statistics.hypotheses;
+    // The map's survivors are the finite likelihoods: at most a quarter, the listed path.
+    few +=
+        4 * static_cast<std::size_t>(std::count_if(a.logLikelihood.begin(), a.logLikelihood.end(),
+                                                   [](double x) { return std::isfinite(x); })) <=
+        a.logLikelihood.size();
     closed += a.decision == Decision::LoopClosure;
     EXPECT_EQ(a.posterior, b.posterior);
     EXPECT_EQ(a.logLikelihood, b.logLikelihood);

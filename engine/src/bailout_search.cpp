@@ -8,6 +8,7 @@
 #include <chrono>
 #include <cmath>
 #include <random>
+#include <type_traits>
 
 #include "fabmap/binned_log_sum.hpp"
 #include "fabmap/concentration_bounds.hpp"
@@ -405,7 +406,11 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       const PlaceId count = static_cast<PlaceId>(index.size());
       // Walks the batch's words from `cursors` (one per word of the batch) up to the place
       // tileEnd, leaving them there. A place's sum is only ever touched by its own tile.
-      auto walkTile = [&](PlaceId tileEnd, std::span<PostingsList::Cursor> cursors) {
+      // Until the first drop every place is walked without testing whether it is alive: a
+      // place that is not a hypothesis has a sum that nothing reads (the first batch of every
+      // race, and all of one that gave up on its first check).
+      auto walkWords = [&](PlaceId tileEnd, std::span<PostingsList::Cursor> cursors,
+                           auto testAlive) {
         for (std::size_t j = k; j < end; ++j) {
           const PostingsList& postings = index.postings(active[j].word);
           if (postings.empty()) continue;
@@ -414,17 +419,25 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
           if (binStart[j + 1] - binStart[j] == 1) {  // every place with the word has one (m, n)
             const double only = last->present - last->absent;
             postings.walkPlaces(cursor, tileEnd, [&](PlaceId place) FABMAP_INLINE_CALLBACK {
-              if (alive[place]) partial[place] += only;
+              if (!testAlive || alive[place]) partial[place] += only;
             });
             continue;
           }
           postings.walk(cursor, tileEnd,
                         [&](PlaceId place, std::uint32_t count) FABMAP_INLINE_CALLBACK {
-                          if (!alive[place]) return;
+                          if (testAlive && !alive[place]) return;
                           const std::uint32_t m = observations[place];
                           if (last->m != m || last->n != count) last = &binOf(j, m, count);
                           partial[place] += last->present - last->absent;
                         });
+        }
+      };
+      const bool noneDropped = droppedTotal == 0;
+      auto walkTile = [&](PlaceId tileEnd, std::span<PostingsList::Cursor> cursors) {
+        if (noneDropped) {
+          walkWords(tileEnd, cursors, std::false_type{});
+        } else {
+          walkWords(tileEnd, cursors, std::true_type{});
         }
       };
       // With several threads, and a batch with postings enough to pay for waking them (as
@@ -564,8 +577,9 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       out[i] = st.partial[i] + fullGroupSum[j] - sets[s].logPrior[i];
     }
     result.statistics.survivors += st.aliveList.size();
-    if (static_cast<double>(st.aliveList.size()) <=
-        options_.survivorListShare * static_cast<double>(index.size()))
+    if (options_.survivorListShare > 0.0 &&
+        static_cast<double>(st.aliveList.size()) <=
+            options_.survivorListShare * static_cast<double>(index.size()))
       result.survivors[s] = st.aliveList;
   }
   const double survivors = static_cast<double>(result.statistics.survivors);

@@ -183,13 +183,22 @@ std::size_t LocationFilter::motionPrior(const std::vector<std::pair<PlaceId, dou
   // below add the same terms in the same order as a pass over all places would.
   if (moved_.size() < k) moved_.resize(k, 0.0);
   touched_.clear();
+  // Whatever happens below (an allocation may throw), moved_ is zero again on the way out:
+  // every entry changed is in touched_ before it changes.
+  struct ZeroOnExit {
+    std::vector<double>& moved;
+    const std::vector<PlaceId>& touched;
+    ~ZeroOnExit() {
+      for (PlaceId j : touched) moved[j] = 0.0;
+    }
+  } zeroOnExit{moved_, touched_};
   const double stay = 1.0 - parameters_.neighbourBias, step = parameters_.neighbourBias / 2.0;
   for (const auto& [j, mass] : belief) {
     if (j >= k) continue;
     for (auto [place, share] :
          {std::pair{j, stay}, {meta_[j].previous, step}, {meta_[j].next, step}}) {
-      moved_[place] += share * mass;
       touched_.push_back(place);
+      moved_[place] += share * mass;
     }
   }
   std::sort(touched_.begin(), touched_.end());
@@ -219,7 +228,6 @@ std::size_t LocationFilter::motionPrior(const std::vector<std::pair<PlaceId, dou
       out[j] = logOf(prior(moved_[j]));
       finite += (out[j] > -inf) - (untouched > -inf);
     }
-    moved_[j] = 0.0;
   }
   return finite;
 }

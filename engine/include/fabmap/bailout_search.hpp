@@ -138,8 +138,8 @@ struct SearchResult {
   // Per set, per place: ln p(Z | L) for survivors (exact), -inf for discarded or excluded.
   std::vector<std::vector<double>> logLikelihood;
   // Per set, when the race left at most BailoutOptions::survivorListShare of its places: the
-  // survivors, ascending (the only finite entries of logLikelihood), so that what follows
-  // need not read every place.
+  // survivors, ascending (the only entries of logLikelihood that may be finite), so that what
+  // follows need not read every place.
   std::vector<std::optional<std::vector<PlaceId>>> survivors;
   SearchStatistics statistics;
 };
@@ -173,7 +173,8 @@ class BailoutSearch {
 
  private:
   struct SetState {
-    std::vector<double> partial;  // log prior + C_i + corrections of the place's own words
+    // Log prior + C_i + corrections of the place's own words; meaningful only where alive.
+    std::vector<double> partial;
     std::vector<std::uint32_t> group;
     std::vector<std::uint8_t> alive;
     std::vector<PlaceId> aliveList;

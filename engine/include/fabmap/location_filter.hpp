@@ -193,6 +193,8 @@ class LocationFilter {
   // given): a blank wall or a covered lens is evidence of absence only, which the posterior
   // can make confident (RTAB-Map ignores such "bad signatures" for loop closure too).
   // `track` (LocalizeOnly only, else ignored) carries the robot's state from query to query.
+  // Not re-entrant: the verifier's check must not call process on this filter (the update
+  // reuses its scratch buffers after the check).
   FilterResult process(const std::string& robot, const Observation& z, Association mode,
                        const CandidateVerifier* verifier = nullptr,
                        LocalizationTrack* track = nullptr);
