@@ -543,13 +543,12 @@ TEST(Filter, AnUpdateOverTheRaceSurvivorsEqualsOneOverEveryPlace) {
   std::size_t few = 0, closed = 0;
   for (std::size_t q = 0; q < world.queries.size(); ++q) {
     const Observation& z = world.queries[q];
-    const bool localize = q % 4 == 3;
-    const FilterResult a =
-        localize ? listed.process("b", z, Association::LocalizeOnly, &verifier, &listedTrack)
-                 : listed.process("robot", z, Association::LoopClosure, &verifier);
-    const FilterResult b =
-        localize ? dense.process("b", z, Association::LocalizeOnly, &verifier, &denseTrack)
-                 : dense.process("robot", z, Association::LoopClosure, &verifier);
+    // Every fourth query is another robot localizing on its track, the others map.
+    auto step = [&](LocationFilter& filter, LocalizationTrack& track) {
+      return q % 4 == 3 ? filter.process("b", z, Association::LocalizeOnly, &verifier, &track)
+                        : filter.process("robot", z, Association::LoopClosure, &verifier);
+    };
+    const FilterResult a = step(listed, listedTrack), b = step(dense, denseTrack);
     SCOPED_TRACE(q);
     ASSERT_TRUE(a.statistics.raced);
     // The map's survivors are the finite likelihoods: at most a quarter, the listed path.

@@ -96,6 +96,17 @@ namespace {
 // hypotheses of a large map are that far behind.
 constexpr double kNegligible = -60.0;
 
+// Calls f(j) for the places of `listed` when it is given (ascending ids), else for every
+// place 0..k-1: the places whose posterior may be non-zero.
+template <typename F>
+void forEachPlace(const std::vector<PlaceId>* listed, std::size_t k, F f) {
+  if (listed != nullptr) {
+    for (PlaceId j : *listed) f(j);
+  } else {
+    for (std::size_t j = 0; j < k; ++j) f(static_cast<PlaceId>(j));
+  }
+}
+
 double logSumExp(const std::vector<double>& values) {
   double top = -std::numeric_limits<double>::infinity();
   for (double v : values) top = std::max(top, v);
@@ -370,11 +381,7 @@ void LocationFilter::keepBelief(std::vector<std::pair<PlaceId, double>>& belief,
   auto keep = [&](PlaceId j, double mass) {
     if (mass >= kBeliefFloor) belief.emplace_back(j, mass);
   };
-  if (support != nullptr) {
-    for (PlaceId j : *support) keep(j, posterior[j]);
-  } else {
-    for (std::size_t j = 0; j < k; ++j) keep(static_cast<PlaceId>(j), posterior[j]);
-  }
+  forEachPlace(support, k, [&](PlaceId j) { keep(j, posterior[j]); });
   keep(static_cast<PlaceId>(k), newPlace);
   if (belief.size() > kBeliefEntries) {
     // Largest masses first, ties by place id so that the choice is deterministic.
@@ -442,11 +449,7 @@ void LocationFilter::verify(const CandidateVerifier& verifier, std::optional<Pla
     candidates.insert(std::upper_bound(candidates.begin(), candidates.end(), j, better), j);
     if (candidates.size() > top) candidates.pop_back();
   };
-  if (support != nullptr) {
-    for (PlaceId j : *support) consider(j);
-  } else {
-    for (PlaceId j = 0; j < r.posterior.size(); ++j) consider(j);
-  }
+  forEachPlace(support, r.posterior.size(), consider);
   double mass = 0.0;
   for (PlaceId j : candidates) mass += r.posterior[j];
   if (candidates.empty() || mass < parameters_.loopThreshold) return;
@@ -499,6 +502,7 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
   const std::vector<double>& mapLogPrior = mapLogPrior_;
   std::vector<PlaceId>& support = support_;
   const bool sparse = score(z, mapLogPrior, hypotheses, r, changesMap, support);
+  const std::vector<PlaceId>* const listed = sparse ? &support : nullptr;
 
   // Posterior in log space, normalised over the eligible places and the new place. After a
   // race that left few survivors, only they have a non-zero posterior: the sums and the
@@ -604,14 +608,14 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
     std::optional<PlaceId> closedWith;
     if (verifier->consistentMinInliers > 0 && verifier->consistentSteps > 0)
       closedWith = recentClosure(*state, track, verifier->consistentSteps);
-    verify(*verifier, closedWith, sparse ? &support : nullptr, r);
+    verify(*verifier, closedWith, listed, r);
   }
 
   if (!changesMap) {
     if (track != nullptr) {
       // The mass on "not in the map" is not kept: it would name the next place any robot
       // adds. It joins the uniform share of the next prior.
-      keepBelief(track->belief_, r.posterior, 0.0, sparse ? &support : nullptr);
+      keepBelief(track->belief_, r.posterior, 0.0, listed);
       track->matched_.push_back(r.verified ? std::optional<PlaceId>(r.candidate) : std::nullopt);
       while (track->matched_.size() > 16) track->matched_.pop_front();
     }
@@ -625,12 +629,12 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
     r.decision = Decision::LoopClosure;
     r.place = r.candidate;
     places_.addObservation(r.place, z);
-    keepBelief(state->belief, r.posterior, 0.0, sparse ? &support : nullptr);
+    keepBelief(state->belief, r.posterior, 0.0, listed);
   } else {
     r.decision = Decision::NewPlace;
     r.place = appendPlace(*state, placeFromObservation(z));
     // The new place (id k) is where the robot is.
-    keepBelief(state->belief, r.posterior, r.newPlacePosterior, sparse ? &support : nullptr);
+    keepBelief(state->belief, r.posterior, r.newPlacePosterior, listed);
   }
   state->recent.push_back(r.place);
   while (state->recent.size() > parameters_.excludeRecent) state->recent.pop_front();
