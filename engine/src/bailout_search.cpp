@@ -278,28 +278,38 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     const PlaceIndex& index = *sets[s].index;
     SetState& st = state[s];
     const std::size_t k = index.size();
-    // One pass over the places. A sum is read only where its place is alive, so the others
-    // keep whatever the last query left; with one group (every place seen as often) the
-    // groups are all 0 and stay so from one query to the next.
+    // One pass over the places. With one group (every place seen as often) the groups are
+    // all 0 and stay so from one query to the next.
     st.partial.resize(k);
     st.alive.resize(k);
-    st.aliveList.clear();
+    st.aliveList.resize(k);
     const bool oneGroup = nG == 1;
     if (oneGroup && !st.groupsZero) std::fill(st.group.begin(), st.group.end(), 0);
     st.groupsZero = oneGroup;
     st.group.resize(k, 0);
-    const auto observations = index.observationCounts();
+    // Raw pointers: a flag's byte store may alias any member, which would otherwise be
+    // reloaded (and the list's end re-read for a push_back) for every place.
+    const std::uint32_t* const observations = index.observationCounts().data();
     const double* const prior = sets[s].logPrior.data();
-    const std::size_t priors = sets[s].logPrior.size();
-    for (PlaceId i = 0; i < k; ++i) {
-      if (!oneGroup) st.group[i] = static_cast<std::uint32_t>(groupOf(observations[i]));
-      const bool hypothesis = i < priors && prior[i] > -inf;
-      st.alive[i] = hypothesis;
-      if (hypothesis) {
-        st.partial[i] = prior[i] + index.placeCorrection(i);
-        st.aliveList.push_back(i);
-      }
+    const double* const correction = index.placeCorrections().data();
+    const std::size_t priors = std::min(sets[s].logPrior.size(), k);
+    double* const partial = st.partial.data();
+    std::uint8_t* const alive = st.alive.data();
+    std::uint32_t* const group = st.group.data();
+    PlaceId* const list = st.aliveList.data();
+    std::size_t listed = 0;
+    if (!oneGroup)
+      for (PlaceId i = 0; i < k; ++i)
+        group[i] = static_cast<std::uint32_t>(groupOf(observations[i]));
+    for (PlaceId i = 0; i < priors; ++i) {
+      const bool hypothesis = prior[i] > -inf;
+      alive[i] = hypothesis;
+      partial[i] = prior[i] + correction[i];  // read only where alive
+      list[listed] = i;
+      listed += hypothesis;
     }
+    std::fill(alive + priors, alive + k, std::uint8_t{0});
+    st.aliveList.resize(listed);
     aliveTotal += st.aliveList.size();
   }
   result.statistics.hypotheses = aliveTotal;
@@ -485,19 +495,34 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       const std::uint32_t* const group = st.group.data();
       const double* const sums = groupSum.data();
       const double* const fullSums = fullGroupSum.data();
-      double best = -inf, fourth = top.back().first;
-      for (PlaceId i : st.aliveList) {
+      double fourth = top.back().first;
+      const bool prune = options_.prune;
+      auto visit = [&](PlaceId i, double& best) FABMAP_INLINE_CALLBACK {
         const double p = partial[i];
         const std::uint32_t g = group[i];
         best = std::max(best, p + sums[g]);
         const double bound = p + fullSums[g];
-        if (bound > fourth && options_.prune) {
+        if (bound > fourth && prune) [[unlikely]] {
           top.back() = {bound, {s, i}};
           for (std::size_t t = kFinished - 1; t > 0 && top[t].first > top[t - 1].first; --t)
             std::swap(top[t], top[t - 1]);
           fourth = top.back().first;
         }
+      };
+      // Four maxima side by side, so that each max waits on the one four places back (the
+      // same maximum: max is exact); the places are still visited in order for the top four.
+      const PlaceId* const list = st.aliveList.data();
+      const std::size_t n = st.aliveList.size();
+      double b0 = -inf, b1 = -inf, b2 = -inf, b3 = -inf;
+      std::size_t a = 0;
+      for (; a + 4 <= n; a += 4) {
+        visit(list[a], b0);
+        visit(list[a + 1], b1);
+        visit(list[a + 2], b2);
+        visit(list[a + 3], b3);
       }
+      for (; a < n; ++a) visit(list[a], b0);
+      const double best = std::max(std::max(b0, b1), std::max(b2, b3));
       leader = std::max(leader, best);
     }
     for (const auto& [bound, where] : top)
@@ -515,6 +540,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
                              suffixGain[end];  // against partial + fullGroupSum
     std::size_t dropped = 0, surely = 0;
     for (auto& st : state) {
+      BinnedLogSum::Batch gaps(dropGaps);
       const double* const partial = st.partial.data();
       const std::uint32_t* const group = st.group.data();
       const double* const sums = groupSum.data();
@@ -540,7 +566,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
         // The tighter of the two bounds on its final gap to the leader.
         const double sureGap = bound + suffixGain[end] - sureLeader;
         const double gap = value < cut ? std::min(sureGap, value - leader + delta) : sureGap;
-        dropGaps.add(gap);
+        gaps.add(gap);
       }
       st.aliveList.resize(keep);
       aliveTotal += keep;

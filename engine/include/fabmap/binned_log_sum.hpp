@@ -28,27 +28,50 @@ class BinnedLogSum {
   static constexpr std::size_t kBins = kRange * kBinsPerNat;
   static constexpr double kNegligible = 40.0;
 
-  void add(double x) {
-    if (x < floor_) {
-      ++skipped_;
-      return;
+  // Adds values through locals. A check's drop loop also clears bytes (alive flags), which
+  // may alias any member, so members updated per value would go through memory on every
+  // one (a store-to-load chain on the largest value: 0.4 ms of a 100,000-place revisit's
+  // 0.6 ms check). A batch keeps them in registers and writes them back when it ends.
+  class Batch {
+   public:
+    explicit Batch(BinnedLogSum& sum)
+        : sum_(sum),
+          bins_(sum.bins_.data()),
+          ceiling_(sum.ceiling_),
+          top_(sum.top_),
+          floor_(sum.floor_) {}
+    Batch(const Batch&) = delete;
+    Batch& operator=(const Batch&) = delete;
+    ~Batch() {
+      sum_.skipped_ += skipped_;
+      sum_.binned_ += binned_;
+      sum_.top_ = top_;
+      sum_.floor_ = floor_;
     }
-    if (x > top_) {
-      top_ = x;
-      floor_ = x - kNegligible;
+
+    void add(double x) {
+      const bool skip = x < floor_;  // false for NaN
+      skipped_ += skip;
+      top_ = std::max(top_, x);  // a skipped value (or NaN) leaves it unchanged
+      floor_ = top_ - kNegligible;
+      const double below = (ceiling_ - x) * static_cast<double>(kBinsPerNat);
+      const bool inRange = below >= 0.0 && below < static_cast<double>(kBins);  // not NaN
+      const bool binned = inRange && !skip;
+      binned_ += binned;
+      const std::size_t bin = static_cast<std::size_t>(inRange ? below : 0.0);
+      bins_[bin] += binned;
+      if (!inRange && !skip) [[unlikely]]
+        sum_.addOutsideBins(x);
     }
-    const double below = (ceiling_ - x) * static_cast<double>(kBinsPerNat);
-    if (below >= 0.0 && below < static_cast<double>(kBins)) {
-      ++bins_[static_cast<std::size_t>(below)];
-      ++binned_;
-    } else if (std::isnan(x)) {
-      ++others_;  // no bound is known: the sum becomes +inf, never a silent 0
-      othersMax_ = std::numeric_limits<double>::infinity();
-    } else if (x > -std::numeric_limits<double>::infinity()) {
-      ++others_;
-      othersMax_ = std::max(othersMax_, x);
-    }
-  }
+
+   private:
+    BinnedLogSum& sum_;
+    std::uint32_t* bins_;
+    double ceiling_, top_, floor_;
+    std::size_t skipped_ = 0, binned_ = 0;
+  };
+
+  void add(double x) { Batch(*this).add(x); }
 
   // ln of an upper bound on sum_i exp(x_i) over the values added since the last take(). For
   // values within kRange nats below the ceiling it is above the exact sum by at most
@@ -94,6 +117,16 @@ class BinnedLogSum {
   }
 
  private:
+  void addOutsideBins(double x) {
+    if (std::isnan(x)) {
+      ++others_;  // no bound is known: the sum becomes +inf, never a silent 0
+      othersMax_ = std::numeric_limits<double>::infinity();
+    } else if (x > -std::numeric_limits<double>::infinity()) {
+      ++others_;
+      othersMax_ = std::max(othersMax_, x);
+    }
+  }
+
   double ceiling_;
   std::vector<std::uint32_t> bins_;
   std::size_t binned_ = 0, others_ = 0, skipped_ = 0;

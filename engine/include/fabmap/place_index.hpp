@@ -93,6 +93,7 @@ class PlaceIndex {
   std::span<const std::uint32_t> observationCounts() const { return observations_; }
   std::span<const WordBin> histogram(WordId q) const { return histogram_[q]; }
   double placeCorrection(PlaceId id) const { return placeCorrection_[id]; }
+  std::span<const double> placeCorrections() const { return placeCorrection_; }
   std::vector<Group> groups() const;  // groups with at least one place, by m
 
  private:
