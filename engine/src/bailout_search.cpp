@@ -539,6 +539,19 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     const double sureBelow = sureLeader - options_.margin - 1e-9 * (1.0 + std::abs(sureLeader)) -
                              suffixGain[end];  // against partial + fullGroupSum
     std::size_t dropped = 0, surely = 0;
+    // The best few by their bound are likely the best of the drops: with the floor at theirs
+    // from the start, the compare in add() is rarely mispredicted.
+    for (const auto& [bound, where] : top) {
+      if (bound == -inf) continue;
+      const double p = state[where.first].partial[where.second];
+      const std::uint32_t g = state[where.first].group[where.second];
+      const double value = p + groupSum[g];
+      const double b = p + fullGroupSum[g];
+      const bool sure = b < sureBelow;
+      if (value >= cut && !sure) continue;
+      const double sureGap = b + suffixGain[end] - sureLeader;
+      dropGaps.raiseFloor(value < cut ? std::min(sureGap, value - leader + delta) : sureGap);
+    }
     for (auto& st : state) {
       BinnedLogSum::Batch gaps(dropGaps);
       const double* const partial = st.partial.data();

@@ -28,10 +28,9 @@ class BinnedLogSum {
   static constexpr std::size_t kBins = kRange * kBinsPerNat;
   static constexpr double kNegligible = 40.0;
 
-  // Adds values through locals. A check's drop loop also clears bytes (alive flags), which
-  // may alias any member, so members updated per value would go through memory on every
-  // one (a store-to-load chain on the largest value: 0.4 ms of a 100,000-place revisit's
-  // 0.6 ms check). A batch keeps them in registers and writes them back when it ends.
+  // Adds values through locals: a check's drop loop also clears bytes (alive flags), which
+  // may alias any member, so that members updated per value would be reloaded and stored
+  // for every one. The batch writes them back when it ends.
   class Batch {
    public:
     explicit Batch(BinnedLogSum& sum)
@@ -50,18 +49,21 @@ class BinnedLogSum {
     }
 
     void add(double x) {
-      const bool skip = x < floor_;  // false for NaN
-      skipped_ += skip;
-      top_ = std::max(top_, x);  // a skipped value (or NaN) leaves it unchanged
-      floor_ = top_ - kNegligible;
+      if (x < floor_) {
+        ++skipped_;
+        return;
+      }
+      if (x > top_) {
+        top_ = x;
+        floor_ = x - kNegligible;
+      }
       const double below = (ceiling_ - x) * static_cast<double>(kBinsPerNat);
-      const bool inRange = below >= 0.0 && below < static_cast<double>(kBins);  // not NaN
-      const bool binned = inRange && !skip;
-      binned_ += binned;
-      const std::size_t bin = static_cast<std::size_t>(inRange ? below : 0.0);
-      bins_[bin] += binned;
-      if (!inRange && !skip) [[unlikely]]
+      if (below >= 0.0 && below < static_cast<double>(kBins)) {
+        ++bins_[static_cast<std::size_t>(below)];
+        ++binned_;
+      } else {
         sum_.addOutsideBins(x);
+      }
     }
 
    private:
@@ -70,6 +72,19 @@ class BinnedLogSum {
     double ceiling_, top_, floor_;
     std::size_t skipped_ = 0, binned_ = 0;
   };
+
+  // Values added from now on that are more than kNegligible nats below x are only counted,
+  // at that distance below the largest: a bound whatever x is, the tightest when x is the
+  // largest value to come. A check raises it to the best of its drops that it knows before
+  // adding them (those of the best bounds), so that the compare in add() is nearly always
+  // true from the first drop: with the floor rising as the drops came, it was mispredicted
+  // for a large share of them (0.4 ms of a 100,000-place revisit's 0.6 ms check).
+  void raiseFloor(double x) {
+    if (x > top_) {
+      top_ = x;
+      floor_ = x - kNegligible;
+    }
+  }
 
   void add(double x) { Batch(*this).add(x); }
 
