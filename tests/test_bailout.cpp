@@ -342,6 +342,48 @@ TEST(BinnedLogSum, BoundsTheExactSumFromAboveByAtMostABin) {
   EXPECT_EQ(sum.take(), std::numeric_limits<double>::infinity()) << "a NaN is no bound";
 }
 
+// A check adds its drops through a Batch, after raising the floor to the best drop it knows
+// (or to any value): the sum stays an upper bound, within a bin of the exact one plus e^-40
+// of the largest per value, and a batch never lowers the largest that the skipped count at.
+TEST(BinnedLogSum, StaysABoundWithARaisedFloorAndThroughBatches) {
+  std::mt19937_64 rng(5);
+  const double ceiling = -15.0;
+  BinnedLogSum sum(ceiling);
+  for (int trial = 0; trial < 200; ++trial) {
+    const int n = 1 + static_cast<int>(rng() % 5000);
+    std::uniform_real_distribution<double> below(0.0, trial % 2 == 0 ? 80.0 : 400.0);
+    std::vector<double> xs(n);
+    for (double& x : xs) x = ceiling - below(rng);
+    const double largest = *std::max_element(xs.begin(), xs.end());
+    // The seed: the largest itself, a value below it, or one above every value added.
+    const double seed = trial % 3 == 0   ? largest
+                        : trial % 3 == 1 ? xs[rng() % xs.size()]
+                                         : largest + 5.0;
+    sum.raiseFloor(seed);
+    double exact = -std::numeric_limits<double>::infinity();
+    {
+      BinnedLogSum::Batch first(sum);
+      for (int i = 0; i < n / 2; ++i) first.add(xs[i]);
+    }
+    {
+      BinnedLogSum::Batch second(sum);
+      for (int i = n / 2; i < n; ++i) second.add(xs[i]);
+    }
+    for (double x : xs) exact = BinnedLogSum::logAdd(exact, x);
+    const double bound = sum.take();
+    EXPECT_GE(bound, exact - 1e-9 * std::abs(exact)) << "trial " << trial;
+    // Values skipped count at (the larger of the seed and the largest) - 40 each.
+    const double top = std::max(seed, largest);
+    const double slack =
+        BinnedLogSum::logAdd(exact + 1.0 / BinnedLogSum::kBinsPerNat,
+                             top - BinnedLogSum::kNegligible + 1.0 / BinnedLogSum::kBinsPerNat +
+                                 std::log(static_cast<double>(n)));
+    if (trial % 2 == 0) {
+      EXPECT_LE(bound, slack + 1e-9) << "trial " << trial;
+    }
+  }
+}
+
 // What the ranking of eval reads: with the discarded hypotheses counted at their bounds, the
 // bail-out's log-odds of its best place never claim more than the exact calculation's (the
 // same best place, its rivals at least the exact ones with probability 1 - epsilon each).

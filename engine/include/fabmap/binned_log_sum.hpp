@@ -5,6 +5,7 @@
 // a log1p each cost a fifth of a query.
 
 #include <algorithm>
+#include <cassert>
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
@@ -16,9 +17,9 @@ namespace fabmap {
 class BinnedLogSum {
  public:
   // Values are expected at or below `ceiling`. Those more than kNegligible nats below the
-  // largest value seen so far are only counted (the bound takes each at that distance below
-  // the largest: one compare per value, as most of a check's drops are hundreds of nats
-  // down); the others within kRange nats below the ceiling are counted in bins of
+  // largest value seen so far (or the floor raised by raiseFloor) are only counted (the bound takes
+  // each at that distance below the largest: one compare per value, as most of a check's drops are
+  // hundreds of nats down); the others within kRange nats below the ceiling are counted in bins of
   // 1 / kBinsPerNat nat, each at its bin's upper edge; the rest (further down, or above the
   // ceiling) together at the largest of them times their count.
   explicit BinnedLogSum(double ceiling) : ceiling_(ceiling), bins_(kBins, 0) {}
@@ -30,7 +31,8 @@ class BinnedLogSum {
 
   // Adds values through locals: a check's drop loop also clears bytes (alive flags), which
   // may alias any member, so that members updated per value would be reloaded and stored
-  // for every one. The batch writes them back when it ends.
+  // for every one. The batch writes them back when it ends; while it lives, nothing else may
+  // add to the sum, raise its floor or take it (asserted).
   class Batch {
    public:
     explicit Batch(BinnedLogSum& sum)
@@ -38,14 +40,20 @@ class BinnedLogSum {
           bins_(sum.bins_.data()),
           ceiling_(sum.ceiling_),
           top_(sum.top_),
-          floor_(sum.floor_) {}
+          floor_(sum.floor_) {
+      assert(!sum.batchOpen_);
+      sum.batchOpen_ = true;
+    }
     Batch(const Batch&) = delete;
     Batch& operator=(const Batch&) = delete;
     ~Batch() {
       sum_.skipped_ += skipped_;
       sum_.binned_ += binned_;
-      sum_.top_ = top_;
-      sum_.floor_ = floor_;
+      if (top_ > sum_.top_) {  // never lower the sum's largest (the skipped counts rely on it)
+        sum_.top_ = top_;
+        sum_.floor_ = floor_;
+      }
+      sum_.batchOpen_ = false;
     }
 
     void add(double x) {
@@ -80,6 +88,7 @@ class BinnedLogSum {
   // true from the first drop: with the floor rising as the drops came, it was mispredicted
   // for a large share of them (0.4 ms of a 100,000-place revisit's 0.6 ms check).
   void raiseFloor(double x) {
+    assert(!batchOpen_);
     if (x > top_) {
       top_ = x;
       floor_ = x - kNegligible;
@@ -90,13 +99,15 @@ class BinnedLogSum {
 
   // ln of an upper bound on sum_i exp(x_i) over the values added since the last take(). For
   // values within kRange nats below the ceiling it is above the exact sum by at most
-  // 1 / kBinsPerNat nat (3%), plus e^-40 of the largest value per value skipped or per value
+  // 1 / kBinsPerNat nat (3%), plus e^-40 of the largest value (or the raised floor's value)
+  // per value skipped or per value
   // in a bin more than 40 nats below the highest bin. Values further down (or above the
   // ceiling) are counted at the largest of them: up to ln(their count) nats too high, which
   // only matters where they are the whole sum, i.e. when every value is over kRange nats
   // below the ceiling (then the bound is that far below it too). -inf when there were none;
   // +inf after a NaN. Empties it.
   double take() {
+    assert(!batchOpen_);
     const double inf = std::numeric_limits<double>::infinity();
     double result = -inf;
     if (binned_ > 0) {
@@ -143,6 +154,7 @@ class BinnedLogSum {
   }
 
   double ceiling_;
+  bool batchOpen_ = false;  // a Batch holds the running values
   std::vector<std::uint32_t> bins_;
   std::size_t binned_ = 0, others_ = 0, skipped_ = 0;
   double othersMax_ = -std::numeric_limits<double>::infinity();
