@@ -539,18 +539,23 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     const double sureBelow = sureLeader - options_.margin - 1e-9 * (1.0 + std::abs(sureLeader)) -
                              suffixGain[end];  // against partial + fullGroupSum
     std::size_t dropped = 0, surely = 0;
+    // A dropped hypothesis' gap from its value (partial + groupSum) and bound (partial +
+    // fullGroupSum): the tighter of the two bounds on its final gap to the leader.
+    const double gainAfter = suffixGain[end];
+    auto dropGap = [=](double value, double bound) FABMAP_INLINE_CALLBACK {
+      const double sureGap = bound + gainAfter - sureLeader;
+      return value < cut ? std::min(sureGap, value - leader + delta) : sureGap;
+    };
     // The best few by their bound are likely the best of the drops: with the floor at theirs
     // from the start, the compare in add() is rarely mispredicted.
-    for (const auto& [bound, where] : top) {
-      if (bound == -inf) continue;
+    for (const auto& [b, where] : top) {
+      if (b == -inf) continue;
       const double p = state[where.first].partial[where.second];
       const std::uint32_t g = state[where.first].group[where.second];
       const double value = p + groupSum[g];
-      const double b = p + fullGroupSum[g];
-      const bool sure = b < sureBelow;
-      if (value >= cut && !sure) continue;
-      const double sureGap = b + suffixGain[end] - sureLeader;
-      dropGaps.raiseFloor(value < cut ? std::min(sureGap, value - leader + delta) : sureGap);
+      const double bound = p + fullGroupSum[g];
+      if (value >= cut && !(bound < sureBelow)) continue;
+      dropGaps.raiseFloor(dropGap(value, bound));
     }
     for (auto& st : state) {
       BinnedLogSum::Batch gaps(dropGaps);
@@ -576,10 +581,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
         alive[i] = 0;
         ++dropped;
         surely += sure;
-        // The tighter of the two bounds on its final gap to the leader.
-        const double sureGap = bound + suffixGain[end] - sureLeader;
-        const double gap = value < cut ? std::min(sureGap, value - leader + delta) : sureGap;
-        gaps.add(gap);
+        gaps.add(dropGap(value, bound));
       }
       st.aliveList.resize(keep);
       aliveTotal += keep;

@@ -100,11 +100,10 @@ class BinnedLogSum {
   // ln of an upper bound on sum_i exp(x_i) over the values added since the last take(). For
   // values within kRange nats below the ceiling it is above the exact sum by at most
   // 1 / kBinsPerNat nat (3%), plus e^-40 of the largest value (or the raised floor's value)
-  // per value skipped or per value
-  // in a bin more than 40 nats below the highest bin. Values further down (or above the
-  // ceiling) are counted at the largest of them: up to ln(their count) nats too high, which
-  // only matters where they are the whole sum, i.e. when every value is over kRange nats
-  // below the ceiling (then the bound is that far below it too). -inf when there were none;
+  // per value skipped or per value in a bin more than 40 nats below the highest bin. Values further
+  // down (or above the ceiling) are counted at the largest of them: up to ln(their count) nats too
+  // high, which only matters where they are the whole sum, i.e. when every value is over kRange
+  // nats below the ceiling (then the bound is that far below it too). -inf when there were none;
   // +inf after a NaN. Empties it.
   double take() {
     assert(!batchOpen_);
