@@ -241,7 +241,28 @@ void anchorSetting(const BenchOptions& o) {
     LikelihoodMethod method;
     NewPlaceMethod newPlace;
   };
-  std::vector<FilterResult> reference[2];
+  // The full runs' answers, kept for the other methods to be compared with: the best and every
+  // posterior, in one array sized and written before anything is timed. Keeping each query's
+  // FilterResult instead would hand every update fresh memory to fault in (10 us a page on
+  // these machines, a quarter of an update here) and time that instead of the update.
+  struct Answers {
+    std::vector<std::int64_t> best;
+    std::vector<double> newPlace;
+    std::vector<std::size_t> start;  // of query q's posteriors in `posterior`
+    std::vector<double> posterior;
+  };
+  Answers reference[2];
+  for (Answers& a : reference) {
+    std::size_t total = 0;
+    for (std::size_t q = 0; q < world.queries.size(); ++q) {
+      a.start.push_back(total);
+      total += q;  // the map holds q places when query q is scored
+    }
+    a.start.push_back(total);
+    a.posterior.assign(total, 0.0);
+    a.best.assign(world.queries.size(), 0);
+    a.newPlace.assign(world.queries.size(), 0.0);
+  }
   for (const Run run : {Run{LikelihoodMethod::Full, NewPlaceMethod::Sampling},
                         Run{LikelihoodMethod::Bailout, NewPlaceMethod::Sampling},
                         Run{LikelihoodMethod::Full, NewPlaceMethod::MeanField},
@@ -255,30 +276,37 @@ void anchorSetting(const BenchOptions& o) {
     p.bailout.margin = o.margin;
     LocationFilter filter(model, world.training, p);
     std::vector<double> ms;
-    std::vector<FilterResult> results;
+    ms.reserve(world.queries.size());
     double raced = 0;
-    for (const auto& z : world.queries) {
+    Answers& ref = reference[run.newPlace == NewPlaceMethod::Sampling ? 0 : 1];
+    const bool isReference = run.method == LikelihoodMethod::Full;
+    std::size_t differ = 0;
+    double maxDiff = 0;
+    for (std::size_t q = 0; q < world.queries.size(); ++q) {
       const auto start = std::chrono::steady_clock::now();
-      FilterResult r = filter.process("robot", z, Association::AlwaysNewPlace);
-      raced += r.statistics.raced;
+      const FilterResult r = filter.process("robot", world.queries[q], Association::AlwaysNewPlace);
       ms.push_back(
           std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
               .count());
-      results.push_back(std::move(r));
-    }
-    const int slot = run.newPlace == NewPlaceMethod::Sampling ? 0 : 1;
-    std::string agreement = "- | -";
-    if (run.method == LikelihoodMethod::Full) {
-      reference[slot] = results;
-    } else {
-      std::size_t differ = 0;
-      double maxDiff = 0;
-      for (std::size_t q = 0; q < results.size(); ++q) {
-        differ += bestOf(results[q]) != bestOf(reference[slot][q]);
-        maxDiff = std::max(maxDiff, maxPosteriorDifference(results[q], reference[slot][q]));
+      raced += r.statistics.raced;
+      if (r.posterior.size() != ref.start[q + 1] - ref.start[q])
+        throw Error("bench: the anchor map did not grow by one place per query");
+      double* const posterior = ref.posterior.data() + ref.start[q];
+      if (isReference) {
+        ref.best[q] = bestOf(r);
+        ref.newPlace[q] = r.newPlacePosterior;
+        std::copy(r.posterior.begin(), r.posterior.end(), posterior);
+        continue;
       }
-      agreement = fmt::format("{} of {} | {:.2g}", differ, results.size(), maxDiff);
+      differ += bestOf(r) != ref.best[q];
+      double d = std::abs(r.newPlacePosterior - ref.newPlace[q]);
+      for (std::size_t i = 0; i < r.posterior.size(); ++i)
+        d = std::max(d, std::abs(r.posterior[i] - posterior[i]));
+      maxDiff = std::max(maxDiff, d);
     }
+    const std::string agreement =
+        isReference ? "- | -"
+                    : fmt::format("{} of {} | {:.2g}", differ, world.queries.size(), maxDiff);
     fmt::print("| {} | {} | {:.4f} | {:.4f} | {:.4f} | {} | {} |\n", toString(run.method),
                toString(run.newPlace), std::accumulate(ms.begin(), ms.end(), 0.0) / ms.size(),
                quantile(ms, 0.5), quantile(ms, 0.99),

@@ -424,6 +424,76 @@ TEST(Filter, ALocalizationTrackCarriesTheBeliefAndTheVerifiedMatches) {
   EXPECT_FALSE(filter.robot("b").has_value());  // nothing of it kept in the filter
 }
 
+// The prior of ALGORITHM.md section 5 written out: each belief entry keeps (1 - b) of its mass
+// and gives b / 2 to each temporal neighbour along its creator's route; the motion part (weight
+// w) is renormalised over the eligible places, the rest is uniform over them. Checked on the
+// posterior of the next query, for one robot's route (the previous and next places of the
+// belief then come in place order) and for two robots taking turns (they do not).
+TEST(Filter, ThePriorFollowsTheMotionModelForOneRouteAndForInterleavedOnes) {
+  World w = makeWorld(7);
+  const ObservationModel model(w.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  for (const bool interleaved : {false, true}) {
+    SCOPED_TRACE(interleaved ? "two robots taking turns" : "one robot");
+    FilterParameters p;
+    p.excludeRecent = 2;
+    LocationFilter filter(model, w.training, p);
+    std::vector<std::string> creator;
+    for (int k = 0; k < 12; ++k) {
+      creator.push_back(interleaved && k % 2 == 1 ? "b" : "a");
+      filter.process(creator.back(), w.sequence[k], Association::AlwaysNewPlace);
+    }
+    const std::optional<RobotSnapshot> before = filter.robot("a");
+    ASSERT_TRUE(before.has_value());
+    ASSERT_GT(before->belief.size(), 2u);
+    const std::size_t k = filter.places().size();
+    // Each place's neighbours on its creator's route (itself at either end).
+    std::vector<PlaceId> previous(k), next(k);
+    for (PlaceId j = 0; j < k; ++j) {
+      previous[j] = next[j] = j;
+      for (PlaceId i = j; i-- > 0;)
+        if (creator[i] == creator[j]) {
+          previous[j] = i;
+          break;
+        }
+      for (PlaceId i = j + 1; i < k; ++i)
+        if (creator[i] == creator[j]) {
+          next[j] = i;
+          break;
+        }
+    }
+    std::vector<std::uint8_t> eligible(k, 1);
+    for (PlaceId j : before->recent) eligible[j] = 0;
+    std::vector<double> moved(k, 0.0);
+    const double b = p.neighbourBias;
+    for (const auto& [j, mass] : before->belief) {
+      if (j >= k) continue;
+      moved[j] += (1 - b) * mass;
+      moved[previous[j]] += b / 2 * mass;
+      moved[next[j]] += b / 2 * mass;
+    }
+    double movedSum = 0;
+    std::size_t eligibleCount = 0;
+    for (PlaceId j = 0; j < k; ++j) {
+      if (!eligible[j]) continue;
+      movedSum += moved[j];
+      ++eligibleCount;
+    }
+    const double m = p.motionWeight;
+    const FilterResult r = filter.process("a", w.sequence[12], Association::LocalizeOnly);
+    std::vector<double> joint(k, 0.0);
+    double sum = p.pNew * std::exp(r.newPlaceLogLikelihood);
+    for (PlaceId j = 0; j < k; ++j) {
+      if (!eligible[j]) continue;
+      const double prior = ((1 - m) / static_cast<double>(eligibleCount) + m * moved[j]) /
+                           ((1 - m) + m * movedSum) * (1 - p.pNew);
+      joint[j] = prior * std::exp(r.logLikelihood[j]);
+      sum += joint[j];
+    }
+    for (PlaceId j = 0; j < k; ++j)
+      EXPECT_NEAR(r.posterior[j], joint[j] / sum, 1e-12 + 1e-9 * joint[j] / sum) << "place " << j;
+  }
+}
+
 TEST(Filter, RejectsBadParametersAndObservations) {
   World w = makeWorld(6, 50);
   const ObservationModel model(w.tree, DetectorModel{}, PlacePrior::Marginal);

@@ -117,6 +117,8 @@ TEST(Likelihood, ActiveWordsAreExactlyTheWordsDifferingFromAllAbsent) {
     for (const auto& a : activeWords(model, z)) {
       EXPECT_TRUE(got.insert(a.word).second) << "word " << a.word << " listed twice";
       EXPECT_EQ(a.present, std::binary_search(z.begin(), z.end(), a.word));
+      EXPECT_EQ(a.parentPresent,
+                a.word != tree.root && std::binary_search(z.begin(), z.end(), tree.parent[a.word]));
     }
     EXPECT_EQ(got, expected);
   }
@@ -200,6 +202,8 @@ TEST(PlaceIndex, RejectsMalformedPlacesAndObservations) {
   const PlaceId id = index.add(placeFromObservation({1, 2}));
   EXPECT_THROW(index.addObservation(id, {3, 25}), Error);
   EXPECT_EQ(index.place(id).observations, 1u);  // unchanged by the rejected update
+  std::vector<double> out;
+  EXPECT_THROW(index.logLikelihoods(Observation{3, 20}, out), Error);  // word 20 of V = 20
 }
 
 }  // namespace

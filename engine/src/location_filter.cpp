@@ -204,15 +204,38 @@ std::size_t LocationFilter::motionPrior(const std::vector<std::pair<PlaceId, dou
     }
   } zeroOnExit{moved_, touched_};
   const double stay = 1.0 - parameters_.neighbourBias, step = parameters_.neighbourBias / 2.0;
+  // The belief's places (ascending), then their previous places, then their next ones, as
+  // three runs: on a route one robot made each run is ascending too, and two merges sort them
+  // in one pass instead of a sort of them all.
+  const std::size_t n = belief.size();
+  touched_.resize(3 * n);
+  std::size_t held = 0;
   for (const auto& [j, mass] : belief) {
     if (j >= k) continue;
-    for (auto [place, share] :
-         {std::pair{j, stay}, {meta_[j].previous, step}, {meta_[j].next, step}}) {
-      touched_.push_back(place);
-      moved_[place] += share * mass;
+    const PlaceId run[3] = {j, meta_[j].previous, meta_[j].next};
+    const double share[3] = {stay, step, step};
+    for (std::size_t r = 0; r < 3; ++r) {
+      touched_[r * n + held] = run[r];
+      moved_[run[r]] += share[r] * mass;
     }
+    ++held;
   }
-  std::sort(touched_.begin(), touched_.end());
+  if (held < n) {  // close the gaps between the runs
+    std::copy_n(touched_.begin() + static_cast<std::ptrdiff_t>(n), held,
+                touched_.begin() + static_cast<std::ptrdiff_t>(held));
+    std::copy_n(touched_.begin() + static_cast<std::ptrdiff_t>(2 * n), held,
+                touched_.begin() + static_cast<std::ptrdiff_t>(2 * held));
+    touched_.resize(3 * held);
+  }
+  const auto one = touched_.begin() + static_cast<std::ptrdiff_t>(held);
+  const auto two = one + static_cast<std::ptrdiff_t>(held);
+  if (std::is_sorted(touched_.begin(), one) && std::is_sorted(one, two) &&
+      std::is_sorted(two, touched_.end())) {
+    std::inplace_merge(touched_.begin(), one, two);
+    std::inplace_merge(touched_.begin(), two, touched_.end());
+  } else {
+    std::sort(touched_.begin(), touched_.end());
+  }
   touched_.erase(std::unique(touched_.begin(), touched_.end()), touched_.end());
   // The belief that stays on eligible places follows the motion model; the belief that
   // sat on excluded (recent) places says nothing about the others, so it joins the uniform

@@ -11,7 +11,15 @@ namespace fabmap {
 std::vector<ActiveWord> activeWords(const ObservationModel& model, const Observation& z) {
   std::vector<ActiveWord> active;
   active.reserve(z.size() * 2);
-  auto isPresent = [&z](WordId q) { return std::binary_search(z.begin(), z.end(), q); };
+  // A bit per word: a binary search of z per lookup costs a mispredicted branch per level.
+  std::vector<std::uint64_t> present((model.vocabularySize() + 63) / 64, 0);
+  for (WordId q : z) {
+    if (q >= model.vocabularySize())
+      throw Error(fmt::format("observation: word id {} is out of range (V = {})", q,
+                              model.vocabularySize()));
+    present[q / 64] |= std::uint64_t{1} << (q % 64);
+  }
+  auto isPresent = [&present](WordId q) { return (present[q / 64] >> (q % 64)) & 1; };
   for (WordId q : z) {
     active.push_back({q, true, q != model.root() && isPresent(model.parent(q))});
     // A child has one parent, so it is added at most once here.
@@ -220,18 +228,30 @@ void PlaceIndex::logLikelihoodsOf(std::span<const ActiveWord> active,
   // place's (m, n) only, and the word's histogram lists every (m, n) its places have: the
   // corrections are computed once per bin. A word all of whose places share one bin (every
   // word of a map whose places were seen once) adds one constant and reads no m at all.
-  std::vector<std::vector<double>> corrections(active.size());
+  // When every place was seen once that bin is (1, 1) and the histogram is not read: on a
+  // small map each word's histogram is a cache miss, a large share of the query.
+  const bool seenOnce = allSeenOnce();
+  const WordBin once{1, 1, 0};
+  auto binsOf = [&](WordId q) -> std::span<const WordBin> {
+    if (!seenOnce) return histogram_[q];
+    return postings_[q].empty() ? std::span<const WordBin>{} : std::span<const WordBin>{&once, 1};
+  };
+  std::vector<std::uint32_t> firstCorrection(active.size() + 1, 0);
+  std::vector<double> corrections;
+  corrections.reserve(seenOnce ? active.size() : 2 * active.size());
   std::vector<PostingsList::Cursor> cursors(active.size());
   for (std::size_t k = 0; k < active.size(); ++k) {
     const ActiveWord& w = active[k];
-    for (const WordBin& b : histogram_[w.word]) {
-      corrections[k].push_back(model_.termLog(w.word, w.present, w.parentPresent, b.m, b.n) -
-                               model_.termLog(w.word, w.present, w.parentPresent, b.m, 0) -
-                               (model_.termLog(w.word, false, false, b.m, b.n) -
-                                model_.termLog(w.word, false, false, b.m, 0)));
+    firstCorrection[k] = static_cast<std::uint32_t>(corrections.size());
+    for (const WordBin& b : binsOf(w.word)) {
+      corrections.push_back(model_.termLog(w.word, w.present, w.parentPresent, b.m, b.n) -
+                            model_.termLog(w.word, w.present, w.parentPresent, b.m, 0) -
+                            (model_.termLog(w.word, false, false, b.m, b.n) -
+                             model_.termLog(w.word, false, false, b.m, 0)));
     }
     if (begin > 0) cursors[k] = postings_[w.word].cursorAt(begin);
   }
+  firstCorrection[active.size()] = static_cast<std::uint32_t>(corrections.size());
   double* const sums = out.data();
   const std::uint32_t* const observations = observations_.data();
   // A large map is walked in tiles of places, every word's postings in a tile before the next
@@ -241,15 +261,19 @@ void PlaceIndex::logLikelihoodsOf(std::span<const ActiveWord> active,
   for (PlaceId tile = begin; tile < end; tile = tile + std::min(kTile, end - tile)) {
     const PlaceId tileEnd = tile + std::min(kTile, end - tile);
     for (std::size_t k = 0; k < active.size(); ++k) {
-      const auto& bins = histogram_[active[k].word];
-      const double* const value = corrections[k].data();
-      if (bins.size() == 1) {
+      constexpr std::size_t kAhead = 4;
+      if (tile == begin && k + kAhead < active.size())
+        postings_[active[k + kAhead].word].prefetch();
+      const double* const value = corrections.data() + firstCorrection[k];
+      if (firstCorrection[k + 1] - firstCorrection[k] == 1) {
         const double only = value[0];
         postings_[active[k].word].walkPlaces(cursors[k], tileEnd,
                                              [&](PlaceId place)
                                                  FABMAP_INLINE_CALLBACK { sums[place] += only; });
         continue;
       }
+      if (firstCorrection[k + 1] == firstCorrection[k]) continue;  // no place saw the word
+      const auto& bins = histogram_[active[k].word];
       // The bin of the previous posting first (most share it), else a binary search: a
       // frequent word of a map with many revisits has many bins.
       std::size_t last = 0;

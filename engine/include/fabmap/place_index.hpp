@@ -95,6 +95,11 @@ class PlaceIndex {
   double placeCorrection(PlaceId id) const { return placeCorrection_[id]; }
   std::span<const double> placeCorrections() const { return placeCorrection_; }
   std::vector<Group> groups() const;  // groups with at least one place, by m
+  // Every place was seen exactly once (m = 1): each word's histogram is then one bin, (1, 1).
+  bool allSeenOnce() const {
+    const auto it = groups_.find(1);
+    return it != groups_.end() && it->second.places == size();
+  }
 
  private:
   struct ObservationGroup {  // the places seen exactly m times

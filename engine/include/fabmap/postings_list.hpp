@@ -69,6 +69,13 @@ class PostingsList {
     walkEntries<false>(cursor, end, std::forward<F>(f));
   }
 
+  // Asks for the first lines of the list in cache: on a small map every list a query walks is
+  // a cache miss of its own, which a walk can overlap with the lists before it.
+  void prefetch() const {
+    __builtin_prefetch(blocks_.data());
+    __builtin_prefetch(offset_.data());
+  }
+
   std::size_t memoryBytes() const {
     return blocks_.capacity() * sizeof(Block) + offset_.capacity() * sizeof(std::uint16_t) +
            count_.capacity() + large_.capacity() * sizeof(large_[0]);
