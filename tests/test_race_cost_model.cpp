@@ -207,8 +207,9 @@ TEST(Bailout, KeepsRacingWhereItPaysAndLocalizingQueriesDoNotMoveTheModel) {
   }
 }
 
-// A query of an unseen place: the first check leaves nearly every hypothesis standing, the
-// race gives up, and what it kept is finished exactly (the exact method's likelihoods). The
+// A query of an unseen place: the first check would leave nearly every hypothesis standing, so
+// the race gives up without dropping any, and finishes them exactly (the exact method's
+// likelihoods). The
 // race by volume alone: of unseen places only, the model would soon take the exact pass.
 TEST(Bailout, GivesUpTheRaceOnAQueryWithNoClearLeaderAndFinishesItExactly) {
   BenchShapedWorld world(17);
@@ -221,7 +222,9 @@ TEST(Bailout, GivesUpTheRaceOnAQueryWithNoClearLeaderAndFinishesItExactly) {
     const FilterResult rb = bailout.process("robot", unseen[q], Association::LocalizeOnly);
     ASSERT_TRUE(rb.statistics.raced) << q;
     EXPECT_TRUE(rb.statistics.gaveUp) << q;
-    EXPECT_GE(rb.statistics.survivors * 100, rb.statistics.hypotheses * 99) << q;
+    // A sample of the hypotheses showed it first: nothing was dropped.
+    EXPECT_TRUE(rb.statistics.gaveUpBeforeDropping) << q;
+    EXPECT_EQ(rb.statistics.survivors, rb.statistics.hypotheses) << q;
     std::size_t wrong = 0;
     for (std::size_t i = 0; i < ra.logLikelihood.size(); ++i)
       if (rb.logLikelihood[i] > -inf)

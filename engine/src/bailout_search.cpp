@@ -80,6 +80,35 @@ struct BinValue {
   double absent;   // c: the same for the all-absent observation
 };
 
+// Whether a sample of the hypotheses, judged as a check's drop pass would judge them (dropped
+// below `cut` by value, or below `sureBelow` by bound), says the check would leave 99% of them
+// standing, counting the `dropped` of earlier checks: an even spread of about 2,048 of them,
+// none when there are too few for a sample to say it (the drop pass then decides).
+template <typename States>
+bool wouldGiveUp(const States& state, const std::vector<double>& groupSum,
+                 const std::vector<double>& fullGroupSum, double cut, double sureBelow,
+                 std::size_t dropped, std::size_t hypotheses) {
+  constexpr std::size_t kSample = 2048;
+  std::size_t alive = 0;
+  for (const auto& st : state) alive += st.aliveList.size();
+  if (alive < 4 * kSample) return false;
+  const std::size_t stride = alive / kSample;
+  std::size_t sampled = 0, drops = 0;
+  for (const auto& st : state) {
+    for (std::size_t a = 0; a < st.aliveList.size(); a += stride) {
+      const PlaceId i = st.aliveList[a];
+      const double p = st.partial[i];
+      const std::uint32_t g = st.group[i];
+      drops += p + groupSum[g] < cut || p + fullGroupSum[g] < sureBelow;
+      ++sampled;
+    }
+  }
+  const double estimate = static_cast<double>(dropped) + static_cast<double>(drops) /
+                                                             static_cast<double>(sampled) *
+                                                             static_cast<double>(alive);
+  return estimate * 100.0 < static_cast<double>(hypotheses);
+}
+
 }  // namespace
 
 SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
@@ -422,6 +451,9 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       auto walkWords = [&](PlaceId tileEnd, std::span<PostingsList::Cursor> cursors,
                            auto testAlive) {
         for (std::size_t j = k; j < end; ++j) {
+          constexpr std::size_t kAhead = 4;  // as the exact pass: each list's start is a miss
+          if (j + kAhead < end)
+            index.postings(active[j + kAhead].word).prefetch(cursors[j + kAhead - k]);
           const PostingsList& postings = index.postings(active[j].word);
           if (postings.empty()) continue;
           PostingsList::Cursor& cursor = cursors[j - k];
@@ -533,11 +565,22 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     spdlog::trace(
         "bail-out check after {} of {} active words: {} alive, M {:.3g}, v {:.3g}, delta {:.3g}",
         end, nA, aliveTotal, suffixMax[end], suffixVariance[end], delta);
-    aliveTotal = 0;
     // Certain, no epsilon: the bound never underestimates the final score (the slack covers
     // rounding, so that with C = 0 the sure leader's own place is never dropped).
     const double sureBelow = sureLeader - options_.margin - 1e-9 * (1.0 + std::abs(sureLeader)) -
                              suffixGain[end];  // against partial + fullGroupSum
+    // A check about to give up (it would leave 99% standing) need not drop anything: keeping a
+    // hypothesis is always allowed, and a race with no drop walks the rest of its words without
+    // testing who is alive and answers exactly. A sample of the hypotheses says so before the
+    // pass that drops: on a query with no clear leader (an unseen place) that pass is skipped.
+    if (options_.giveUp && droppedTotal * 100 < result.statistics.hypotheses &&
+        wouldGiveUp(state, groupSum, fullGroupSum, cut, sureBelow, droppedTotal,
+                    result.statistics.hypotheses)) {
+      givenUp = true;
+      result.statistics.gaveUpBeforeDropping = true;
+      continue;
+    }
+    aliveTotal = 0;
     std::size_t dropped = 0, surely = 0;
     // A dropped hypothesis' gap from its value (partial + groupSum) and bound (partial +
     // fullGroupSum): the tighter of the two bounds on its final gap to the leader.

@@ -262,8 +262,8 @@ void PlaceIndex::logLikelihoodsOf(std::span<const ActiveWord> active,
     const PlaceId tileEnd = tile + std::min(kTile, end - tile);
     for (std::size_t k = 0; k < active.size(); ++k) {
       constexpr std::size_t kAhead = 4;
-      if (tile == begin && k + kAhead < active.size())
-        postings_[active[k + kAhead].word].prefetch();
+      if (k + kAhead < active.size())
+        postings_[active[k + kAhead].word].prefetch(cursors[k + kAhead]);
       const double* const value = corrections.data() + firstCorrection[k];
       if (firstCorrection[k + 1] - firstCorrection[k] == 1) {
         const double only = value[0];

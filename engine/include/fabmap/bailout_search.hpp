@@ -23,7 +23,8 @@
 //   remaining postings, they are finished that way, exactly, with no further checks.
 //   A check that leaves 99% of the hypotheses standing (no clear leader: an unseen place)
 //   ends the race instead: the rest of the words are walked for all kept, with no further
-//   checks, so that such a query costs about an exact pass and its answer is exact.
+//   checks, so that such a query costs about an exact pass and its answer is exact. When a
+//   sample of the hypotheses shows beforehand that the check would, it drops none of them.
 // - At each check a second, certain cut (MaxScore's bound from text retrieval): a place can
 //   gain at most, from each remaining word, that word's largest correction over its (m, n)
 //   bins (0 without the word). The few places with the best such bound are finished exactly;
@@ -121,6 +122,9 @@ struct SearchStatistics {
   // The first check left more than 99% standing (later ones cannot: the drops are counted
   // from the start), so the rest of the words were walked for all kept, with no checks.
   bool gaveUp = false;
+  // It gave up before its drop pass, a sample of the hypotheses showing that the pass would
+  // leave 99% standing: nothing was dropped, and every likelihood is exact.
+  bool gaveUpBeforeDropping = false;
   std::size_t surelyDiscarded = 0;  // dropped by the sure bound, not by Bennett's
   std::size_t sharedWalks = 0;      // batches of the race whose tiles the worker pool shared
   double milliseconds = 0.0;

@@ -69,11 +69,14 @@ class PostingsList {
     walkEntries<false>(cursor, end, std::forward<F>(f));
   }
 
-  // Asks for the first lines of the list in cache: on a small map every list a query walks is
-  // a cache miss of its own, which a walk can overlap with the lists before it.
-  void prefetch() const {
-    __builtin_prefetch(blocks_.data());
-    __builtin_prefetch(offset_.data());
+  // Asks for the lines a walk from `cursor` reads first: each list a query walks (and, on a
+  // map walked in tiles, each list at each tile) starts with a cache miss of its own, which a
+  // walk can overlap with the lists before it.
+  void prefetch(const Cursor& cursor) const {
+    // Addresses from the cursor alone: reading the block to find its first entry would be the
+    // very miss this is meant to overlap (a fresh cursor's entry 0 is the list's first).
+    __builtin_prefetch(blocks_.data() + cursor.block);
+    __builtin_prefetch(offset_.data() + cursor.entry);
   }
 
   std::size_t memoryBytes() const {
