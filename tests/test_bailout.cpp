@@ -486,14 +486,16 @@ TEST(Bailout, ThreadsShareTheTilesAndGiveTheSameSumsToTheBit) {
   for (PlaceId i = 33000; i < 34000; ++i) prior[i] = -std::numeric_limits<double>::infinity();
   const HypothesisSet sets[] = {{&index, prior}};
   WorkerPool pool(3);
-  for (int variant = 0; variant < 3; ++variant) {
+  for (int variant = 0; variant < 4; ++variant) {
     // With and without the sure cut, and giving up on unseen places (the rest walked in one
-    // batch of tiles) or racing them to the end.
-    const bool prune = variant != 1, giveUp = variant == 2;
+    // batch of tiles) or racing them to the end; giving up when a sample says so before the
+    // drop pass (nothing dropped), or only after it (the rest walked testing who is alive).
+    const bool prune = variant != 1, giveUp = variant >= 2;
     BailoutOptions o;
     o.alwaysRace = true;
     o.prune = prune;
     o.giveUp = giveUp;
+    if (variant == 3) o.giveUpSample = 0;
     BailoutSearch one(model, o), shared(model, o);
     shared.setWorkerPool(&pool);
     for (int t = 0; t < 6; ++t) {
@@ -517,7 +519,10 @@ TEST(Bailout, ThreadsShareTheTilesAndGiveTheSameSumsToTheBit) {
       for (std::size_t i = 0; i < a.logLikelihood[0].size(); ++i)
         differ += a.logLikelihood[0][i] != b.logLikelihood[0][i];
       EXPECT_EQ(differ, 0u) << "query " << t << (prune ? "" : ", no sure cut")
-                            << (giveUp ? ", giving up" : "");
+                            << (giveUp ? ", giving up" : "") << (variant == 3 ? ", no sample" : "");
+      if (variant == 3) {
+        EXPECT_FALSE(a.statistics.gaveUpBeforeDropping);
+      }
     }
   }
 }

@@ -427,24 +427,21 @@ TEST(Filter, ALocalizationTrackCarriesTheBeliefAndTheVerifiedMatches) {
 // The prior of ALGORITHM.md section 5 written out: each belief entry keeps (1 - b) of its mass
 // and gives b / 2 to each temporal neighbour along its creator's route; the motion part (weight
 // w) is renormalised over the eligible places, the rest is uniform over them. Checked on the
-// posterior of the next query, for one robot's route (the previous and next places of the
-// belief then come in place order) and for two robots taking turns (they do not).
+// log posterior of a query from a belief set by hand, for one robot's route (the belief's
+// previous and next places then come in place order) and for two robots' (they do not).
 TEST(Filter, ThePriorFollowsTheMotionModelForOneRouteAndForInterleavedOnes) {
   World w = makeWorld(7);
   const ObservationModel model(w.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
   for (const bool interleaved : {false, true}) {
-    SCOPED_TRACE(interleaved ? "two robots taking turns" : "one robot");
+    SCOPED_TRACE(interleaved ? "places 6-9 made by another robot" : "one robot");
     FilterParameters p;
     p.excludeRecent = 2;
     LocationFilter filter(model, w.training, p);
     std::vector<std::string> creator;
     for (int k = 0; k < 12; ++k) {
-      creator.push_back(interleaved && k % 2 == 1 ? "b" : "a");
+      creator.push_back(interleaved && k >= 6 && k < 10 ? "b" : "a");
       filter.process(creator.back(), w.sequence[k], Association::AlwaysNewPlace);
     }
-    const std::optional<RobotSnapshot> before = filter.robot("a");
-    ASSERT_TRUE(before.has_value());
-    ASSERT_GT(before->belief.size(), 2u);
     const std::size_t k = filter.places().size();
     // Each place's neighbours on its creator's route (itself at either end).
     std::vector<PlaceId> previous(k), next(k);
@@ -461,12 +458,28 @@ TEST(Filter, ThePriorFollowsTheMotionModelForOneRouteAndForInterleavedOnes) {
           break;
         }
     }
+    RobotSnapshot state;
+    state.belief = {{3, 0.2}, {5, 0.25}, {6, 0.15}, {10, 0.3}};
+    state.recent = {11};
+    state.hasCreated = true;
+    state.lastCreated = 11;
+    filter.restoreRobot("a", state);
+    // With robot b's places 6-9 in the middle, the previous places of the belief (2, 4, 6, 5)
+    // and its next ones (4, 10, 7, 11) are out of order: the sort, not the merges.
+    std::vector<PlaceId> previousRun, nextRun;
+    for (const auto& [j, mass] : state.belief) {
+      previousRun.push_back(previous[j]);
+      nextRun.push_back(next[j]);
+    }
+    EXPECT_EQ(std::is_sorted(previousRun.begin(), previousRun.end()) &&
+                  std::is_sorted(nextRun.begin(), nextRun.end()),
+              !interleaved);
+
     std::vector<std::uint8_t> eligible(k, 1);
-    for (PlaceId j : before->recent) eligible[j] = 0;
+    for (PlaceId j : state.recent) eligible[j] = 0;
     std::vector<double> moved(k, 0.0);
     const double b = p.neighbourBias;
-    for (const auto& [j, mass] : before->belief) {
-      if (j >= k) continue;
+    for (const auto& [j, mass] : state.belief) {
       moved[j] += (1 - b) * mass;
       moved[previous[j]] += b / 2 * mass;
       moved[next[j]] += b / 2 * mass;
@@ -478,19 +491,37 @@ TEST(Filter, ThePriorFollowsTheMotionModelForOneRouteAndForInterleavedOnes) {
       movedSum += moved[j];
       ++eligibleCount;
     }
-    const double m = p.motionWeight;
     const FilterResult r = filter.process("a", w.sequence[12], Association::LocalizeOnly);
-    std::vector<double> joint(k, 0.0);
-    double sum = p.pNew * std::exp(r.newPlaceLogLikelihood);
+    // ln of each hypothesis' joint, with the motion model (weight m) and without it (m = 0).
+    auto logJoint = [&](double m) {
+      std::vector<double> out(k + 1, -std::numeric_limits<double>::infinity());
+      for (PlaceId j = 0; j < k; ++j) {
+        if (!eligible[j]) continue;
+        const double prior = ((1 - m) / static_cast<double>(eligibleCount) + m * moved[j]) /
+                             ((1 - m) + m * movedSum) * (1 - p.pNew);
+        out[j] = std::log(prior) + r.logLikelihood[j];
+      }
+      out[k] = std::log(p.pNew) + r.newPlaceLogLikelihood;
+      double top = *std::max_element(out.begin(), out.end()), sum = 0;
+      for (double v : out) sum += std::exp(v - top);
+      for (double& v : out) v -= top + std::log(sum);  // ln posterior
+      return out;
+    };
+    const std::vector<double> expected = logJoint(p.motionWeight), uniform = logJoint(0.0);
+    std::size_t compared = 0, moves = 0;
     for (PlaceId j = 0; j < k; ++j) {
-      if (!eligible[j]) continue;
-      const double prior = ((1 - m) / static_cast<double>(eligibleCount) + m * moved[j]) /
-                           ((1 - m) + m * movedSum) * (1 - p.pNew);
-      joint[j] = prior * std::exp(r.logLikelihood[j]);
-      sum += joint[j];
+      if (!eligible[j]) {
+        EXPECT_EQ(r.posterior[j], 0.0) << "place " << j;
+        continue;
+      }
+      if (expected[j] < -700) continue;  // the posterior underflows
+      EXPECT_NEAR(std::log(r.posterior[j]), expected[j], 1e-9) << "place " << j;
+      ++compared;
+      moves += std::abs(expected[j] - uniform[j]) > 0.1;  // the motion model matters here
     }
-    for (PlaceId j = 0; j < k; ++j)
-      EXPECT_NEAR(r.posterior[j], joint[j] / sum, 1e-12 + 1e-9 * joint[j] / sum) << "place " << j;
+    EXPECT_NEAR(std::log(r.newPlacePosterior), expected[k], 1e-9);
+    EXPECT_GE(compared, 8u);
+    EXPECT_GE(moves, 4u);
   }
 }
 

@@ -82,17 +82,16 @@ struct BinValue {
 
 // Whether a sample of the hypotheses, judged as a check's drop pass would judge them (dropped
 // below `cut` by value, or below `sureBelow` by bound), says the check would leave 99% of them
-// standing, counting the `dropped` of earlier checks: an even spread of about 2,048 of them,
+// standing, counting the `dropped` of earlier checks: an even spread of about `sample` of them,
 // none when there are too few for a sample to say it (the drop pass then decides).
 template <typename States>
 bool wouldGiveUp(const States& state, const std::vector<double>& groupSum,
                  const std::vector<double>& fullGroupSum, double cut, double sureBelow,
-                 std::size_t dropped, std::size_t hypotheses) {
-  constexpr std::size_t kSample = 2048;
+                 std::size_t dropped, std::size_t hypotheses, std::size_t sample) {
   std::size_t alive = 0;
   for (const auto& st : state) alive += st.aliveList.size();
-  if (alive < 4 * kSample) return false;
-  const std::size_t stride = alive / kSample;
+  if (sample == 0 || alive < 4 * sample) return false;
+  const std::size_t stride = alive / sample;
   std::size_t sampled = 0, drops = 0;
   for (const auto& st : state) {
     for (std::size_t a = 0; a < st.aliveList.size(); a += stride) {
@@ -575,7 +574,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     // pass that drops: on a query with no clear leader (an unseen place) that pass is skipped.
     if (options_.giveUp && droppedTotal * 100 < result.statistics.hypotheses &&
         wouldGiveUp(state, groupSum, fullGroupSum, cut, sureBelow, droppedTotal,
-                    result.statistics.hypotheses)) {
+                    result.statistics.hypotheses, options_.giveUpSample)) {
       givenUp = true;
       result.statistics.gaveUpBeforeDropping = true;
       continue;

@@ -220,11 +220,12 @@ std::size_t LocationFilter::motionPrior(const std::vector<std::pair<PlaceId, dou
     }
     ++held;
   }
-  if (held < n) {  // close the gaps between the runs
-    std::copy_n(touched_.begin() + static_cast<std::ptrdiff_t>(n), held,
-                touched_.begin() + static_cast<std::ptrdiff_t>(held));
-    std::copy_n(touched_.begin() + static_cast<std::ptrdiff_t>(2 * n), held,
-                touched_.begin() + static_cast<std::ptrdiff_t>(2 * held));
+  if (held < n) {  // close the gaps between the runs (a shift to the left: std::copy allows it)
+    const auto at = [this](std::size_t i) {
+      return touched_.begin() + static_cast<std::ptrdiff_t>(i);
+    };
+    std::copy(at(n), at(n + held), at(held));
+    std::copy(at(2 * n), at(2 * n + held), at(2 * held));
     touched_.resize(3 * held);
   }
   const auto one = touched_.begin() + static_cast<std::ptrdiff_t>(held);

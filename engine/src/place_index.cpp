@@ -11,15 +11,24 @@ namespace fabmap {
 std::vector<ActiveWord> activeWords(const ObservationModel& model, const Observation& z) {
   std::vector<ActiveWord> active;
   active.reserve(z.size() * 2);
-  // A bit per word: a binary search of z per lookup costs a mispredicted branch per level.
-  std::vector<std::uint64_t> present((model.vocabularySize() + 63) / 64, 0);
-  for (WordId q : z) {
+  // A bit per word (a binary search of z per lookup costs a mispredicted branch per level),
+  // in a buffer kept by the thread: only z's own bits are set, and cleared on the way out, so
+  // a query costs O(|z|) whatever V.
+  for (WordId q : z)
     if (q >= model.vocabularySize())
       throw Error(fmt::format("observation: word id {} is out of range (V = {})", q,
                               model.vocabularySize()));
-    present[q / 64] |= std::uint64_t{1} << (q % 64);
-  }
-  auto isPresent = [&present](WordId q) { return (present[q / 64] >> (q % 64)) & 1; };
+  thread_local std::vector<std::uint64_t> present;
+  if (present.size() < (model.vocabularySize() + 63) / 64)
+    present.resize((model.vocabularySize() + 63) / 64, 0);
+  struct Clear {
+    const Observation& z;
+    ~Clear() {
+      for (WordId q : z) present[q / 64] = 0;
+    }
+  } clear{z};
+  for (WordId q : z) present[q / 64] |= std::uint64_t{1} << (q % 64);
+  auto isPresent = [](WordId q) { return (present[q / 64] >> (q % 64)) & 1; };
   for (WordId q : z) {
     active.push_back({q, true, q != model.root() && isPresent(model.parent(q))});
     // A child has one parent, so it is added at most once here.

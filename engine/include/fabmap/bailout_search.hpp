@@ -84,6 +84,11 @@ struct BailoutOptions {
   // Give up the race, and walk the rest of the words for every hypothesis kept, after a
   // check that leaves 99% of them standing (a query with no clear leader).
   bool giveUp = true;
+  // Before a check's drop pass, this many hypotheses (spread evenly) are judged first; when they
+  // say the check would give up, it drops none and gives up at once (an unseen place then skips
+  // the pass and is answered exactly). Only with four times as many hypotheses alive; 0 = never
+  // (the drop pass decides).
+  std::size_t giveUpSample = 2048;
   // Also drop, with certainty, places whose score plus the most the remaining words can add
   // falls more than C below the exact score of a place finished early (MaxScore's bound).
   bool prune = true;

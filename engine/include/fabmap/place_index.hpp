@@ -34,7 +34,8 @@ struct ActiveWord {
 };
 
 // Present words and the absent children of present words, each once, in no fixed order.
-// O(|z| log |z| + children of present words): independent of V.
+// O(|z| + children of present words), independent of V (after a thread's first call, which
+// allocates a bit per word). Throws Error for a word id >= V.
 std::vector<ActiveWord> activeWords(const ObservationModel& model, const Observation& z);
 
 class PlaceIndex {

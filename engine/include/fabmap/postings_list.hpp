@@ -75,6 +75,7 @@ class PostingsList {
   void prefetch(const Cursor& cursor) const {
     // Addresses from the cursor alone: reading the block to find its first entry would be the
     // very miss this is meant to overlap (a fresh cursor's entry 0 is the list's first).
+    if (cursor.block >= blocks_.size()) return;  // walked to its end
     __builtin_prefetch(blocks_.data() + cursor.block);
     __builtin_prefetch(offset_.data() + cursor.entry);
   }
