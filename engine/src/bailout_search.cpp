@@ -84,10 +84,13 @@ struct BinValue {
 // below `cut` by value, or below `sureBelow` by bound), says the check would leave 99% of them
 // standing, counting the `dropped` of earlier checks: an even spread of about `sample` of them,
 // none when there are too few for a sample to say it (the drop pass then decides).
+// Kept out of line, so that the search's hot loops compile as they did before it was added
+// (inlined, revisits at a million places ran 0.3 ms slower in one run of each).
 template <typename States>
-bool wouldGiveUp(const States& state, const std::vector<double>& groupSum,
-                 const std::vector<double>& fullGroupSum, double cut, double sureBelow,
-                 std::size_t dropped, std::size_t hypotheses, std::size_t sample) {
+[[gnu::noinline]] bool wouldGiveUp(const States& state, const std::vector<double>& groupSum,
+                                   const std::vector<double>& fullGroupSum, double cut,
+                                   double sureBelow, std::size_t dropped, std::size_t hypotheses,
+                                   std::size_t sample) {
   std::size_t alive = 0;
   for (const auto& st : state) alive += st.aliveList.size();
   if (sample == 0 || alive < 4 * sample) return false;
