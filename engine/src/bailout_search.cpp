@@ -177,8 +177,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     return static_cast<std::size_t>(std::lower_bound(ms.begin(), ms.end(), m) - ms.begin());
   };
   std::vector<std::uint8_t> onlySeenOnce(sets.size(), 0);
-  for (std::size_t s = 0; s < sets.size(); ++s)
-    onlySeenOnce[s] = setGroups[s].size() == 1 && setGroups[s][0].m == 1;
+  for (std::size_t s = 0; s < sets.size(); ++s) onlySeenOnce[s] = sets[s].index->allSeenOnce();
   std::vector<double> groupPlaces(nG, 0.0), allAbsent(nG, 0.0);
   std::size_t totalPlaces = 0;
   for (std::size_t s = 0; s < sets.size(); ++s) {
