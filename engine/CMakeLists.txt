@@ -11,6 +11,7 @@ add_library(fabmap_engine STATIC
   src/location_filter.cpp
   src/concentration_bounds.cpp
   src/bailout_search.cpp
+  src/exponentials.cpp
   src/race_cost_model.cpp
   src/synthetic.cpp
   src/word_file.cpp
@@ -32,3 +33,6 @@ target_link_libraries(fabmap_engine
   PUBLIC ${OpenCV_LIBS} fmt::fmt
   PUBLIC spdlog::spdlog PRIVATE fabmap_proto PkgConfig::MATIO)
 
+# The polynomial's selects (clamping, the values that round to 0) are vectorised only when the
+# compiler may assume that comparisons do not trap; nothing in the engine uses FP exceptions.
+set_source_files_properties(src/exponentials.cpp PROPERTIES COMPILE_OPTIONS -fno-trapping-math)

@@ -4,10 +4,16 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
+#include <cstdint>
+#include <limits>
+#include <random>
 #include <set>
+#include <vector>
 
 #include "fabmap/dense_likelihood.hpp"
+#include "fabmap/exponentials.hpp"
 #include "fabmap/place_index.hpp"
 #include "test_support.hpp"
 
@@ -317,6 +323,74 @@ TEST(PlaceIndex, AddingPlacesInBulkBuildsTheSameIndex) {
   }
   EXPECT_EQ(bulk.size(), before);
   EXPECT_EQ(bulk.postingsVolume(), volume);
+}
+
+}  // namespace
+}  // namespace fabmap
+
+namespace fabmap {
+namespace {
+
+// Distance in units in the last place between two finite doubles of the same sign.
+std::int64_t ulpsBetween(double a, double b) {
+  const auto ia = std::bit_cast<std::int64_t>(a), ib = std::bit_cast<std::int64_t>(b);
+  return ia > ib ? ia - ib : ib - ia;
+}
+
+// The posterior's exps: within 1 ulp of e^x computed in long double, over the whole range of
+// normal results (an even sweep, random values, the ends and the near-integers of x / ln 2,
+// where the range reduction changes k), the same bits with and without AVX2, and std::exp's
+// values (bit for bit) where the result is subnormal, 0, infinite or NaN.
+TEST(Exponentials, AreWithinAnUlpOfTheExactValueAndAgreeWithoutAvx2) {
+  std::vector<double> x;
+  for (double v = -708.0; v <= 709.0; v += 0.0137) x.push_back(v);
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> wide(-708.0, 709.0), narrow(-1.0, 1.0);
+  for (int i = 0; i < 200000; ++i) x.push_back(wide(rng));
+  for (int i = 0; i < 50000; ++i) x.push_back(narrow(rng) * 1e-3);
+  for (int k = -1020; k <= 1022; ++k) {
+    const double at = k * std::log(2.0);
+    for (double d : {-1e-9, 0.0, 1e-9, 0.3465, -0.3465, 0.3466, -0.3466})
+      if (at + d >= -708.0 && at + d <= 709.0) x.push_back(at + d);
+  }
+  for (double v : {0.0, -0.0, -708.0, 709.0, 1e-300, -1e-300}) x.push_back(v);
+  std::vector<double> fast = x, baseline = x;
+  exponentials(fast);
+  exponentialsWithoutAvx2(baseline);
+  std::int64_t worst = 0;
+  for (std::size_t i = 0; i < x.size(); ++i) {
+    const auto exact = static_cast<double>(std::exp(static_cast<long double>(x[i])));
+    ASSERT_EQ(std::bit_cast<std::uint64_t>(fast[i]), std::bit_cast<std::uint64_t>(baseline[i]))
+        << "x = " << x[i];
+    const std::int64_t u = ulpsBetween(fast[i], exact);
+    ASSERT_LE(u, 1) << "x = " << x[i] << ": " << fast[i] << " against " << exact;
+    worst = std::max(worst, u);
+  }
+  EXPECT_LE(worst, 1);
+  std::vector<double> zero = {0.0};
+  exponentials(zero);
+  EXPECT_EQ(zero[0], 1.0);
+  // Outside: std::exp's own values, at any position in a block.
+  const double inf = std::numeric_limits<double>::infinity();
+  std::vector<double> outside = {-708.5, -720.0, -745.0, -745.1, -745.2, -746.0, -800.0,
+                                 -inf,   709.5,  709.78, 710.0,  1e6,    inf};
+  std::vector<double> mixed;
+  for (int i = 0; i < 600; ++i) mixed.push_back(i % 7 == 0 ? outside[i % outside.size()] : -1.5);
+  std::vector<double> got = mixed;
+  exponentials(got);
+  for (std::size_t i = 0; i < mixed.size(); ++i) {
+    if (mixed[i] == -1.5) {
+      EXPECT_LE(ulpsBetween(got[i], std::exp(-1.5)), 1);
+    } else {
+      EXPECT_EQ(std::bit_cast<std::uint64_t>(got[i]),
+                std::bit_cast<std::uint64_t>(std::exp(mixed[i])))
+          << "x = " << mixed[i];
+    }
+  }
+  std::vector<double> nan = {std::numeric_limits<double>::quiet_NaN(), -2.0};
+  exponentials(nan);
+  EXPECT_TRUE(std::isnan(nan[0]));
+  EXPECT_EQ(nan[1], std::exp(-2.0));
 }
 
 }  // namespace

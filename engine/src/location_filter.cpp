@@ -2,11 +2,16 @@
 
 #include <fmt/format.h>
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <limits>
 #include <numeric>
+#include <optional>
 #include <random>
+#include <tuple>
+
+#include "fabmap/exponentials.hpp"
 
 namespace fabmap {
 
@@ -105,6 +110,84 @@ void forEachPlace(const std::vector<PlaceId>* listed, std::size_t k, F f) {
   } else {
     for (std::size_t j = 0; j < k; ++j) f(static_cast<PlaceId>(j));
   }
+}
+
+// The log posteriors v_t = ln p(Z | L) + ln prior of the places `listed` (ascending ids), or
+// of every place 0..n-1 when it is null, written to `out`; -inf where the prior is. Also the
+// largest (the first of equals, at firstAt; n when none is finite) and the largest of the
+// others. Free functions over raw pointers, here and below: the values stay in registers
+// (inside the update, the sums were kept in memory, a dependency through the stack per place).
+struct Largest {
+  double first, second;
+  std::size_t firstAt;
+};
+template <bool kListed>
+[[gnu::noinline]] Largest logPosteriorsOf(const double* logLikelihood, const double* logPrior,
+                                          const PlaceId* listed, std::size_t n, double* out) {
+  const double inf = std::numeric_limits<double>::infinity();
+  double first = -inf, second = -inf;  // locals: a returned struct's members stayed in memory
+  std::size_t firstAt = n;
+  for (std::size_t t = 0; t < n; ++t) {
+    const std::size_t j = kListed ? listed[t] : t;
+    const double v = logPrior[j] > -inf ? logLikelihood[j] + logPrior[j] : -inf;
+    out[t] = v;
+    if (v > first) {
+      second = first;
+      first = v;
+      firstAt = t;
+    } else {
+      second = std::max(second, v);
+    }
+  }
+  return {first, second, firstAt};
+}
+
+// Replaces each v_t by its term e^(v_t - top) (exponentials: within an ulp of std::exp). Returns
+// the sum of the terms within kNegligible of the top, and the sum of the terms of t != skip
+// within kNegligible of rivalTop (when `rivals`), each added in place order.
+std::pair<double, double> termsOf(double* values, std::size_t n, double top, std::size_t skip,
+                                  double rivalTop, bool rivals) {
+  double sum = 0.0, rivalSum = 0.0;
+  constexpr std::size_t kBlock = 512;
+  std::array<double, kBlock> terms;
+  for (std::size_t b = 0; b < n; b += kBlock) {
+    const std::size_t m = std::min(kBlock, n - b);
+    for (std::size_t i = 0; i < m; ++i) terms[i] = values[b + i] - top;
+    exponentials({terms.data(), m});
+    for (std::size_t i = 0; i < m; ++i) {
+      const std::size_t t = b + i;
+      // Selects, not branches (which way each goes is random); adding 0.0 changes no sum.
+      const double v = values[t], term = terms[i];
+      sum += v - top > kNegligible ? term : 0.0;
+      rivalSum += rivals && t != skip && v - rivalTop > kNegligible ? term : 0.0;
+      values[t] = term;
+    }
+  }
+  return {sum, rivalSum};
+}
+
+// posterior[j] = term_t / sum for the t-th place j (of `listed`, or t itself); the best
+// eligible place (the first of equals) and its posterior when there is one.
+template <bool kListed>
+std::optional<std::pair<PlaceId, double>> posteriorsOf(const double* terms, double sum,
+                                                       const PlaceId* listed, std::size_t n,
+                                                       const std::uint8_t* eligible,
+                                                       double* posterior) {
+  bool found = false;
+  PlaceId best = 0;
+  double bestPosterior = 0.0;
+  for (std::size_t t = 0; t < n; ++t) {
+    const PlaceId j = kListed ? listed[t] : static_cast<PlaceId>(t);
+    const double p = terms[t] / sum;
+    posterior[j] = p;
+    if (eligible[j] && (!found || p > bestPosterior)) {
+      found = true;
+      best = j;
+      bestPosterior = p;
+    }
+  }
+  if (!found) return std::nullopt;
+  return std::pair{best, bestPosterior};
 }
 
 double logSumExp(const std::vector<double>& values) {
@@ -541,49 +624,57 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
   std::vector<double>& logPosterior = logPosterior_;  // of placeAt(t)
   logPosterior.resize(n);
   // The largest (first of equals) and the largest of the others: the rivals' top below.
-  double first = -inf, second = -inf;
-  std::size_t firstAt = n;
-  for (std::size_t t = 0; t < n; ++t) {
-    const double v = logPosteriorOf(placeAt(t));
-    logPosterior[t] = v;
-    if (v > first) {
-      second = first;
-      first = v;
-      firstAt = t;
-    } else if (v > second) {
-      second = v;
-    }
-  }
+  const Largest largest = sparse
+                              ? logPosteriorsOf<true>(r.logLikelihood.data(), mapLogPrior.data(),
+                                                      support.data(), n, logPosterior.data())
+                              : logPosteriorsOf<false>(r.logLikelihood.data(), mapLogPrior.data(),
+                                                       nullptr, n, logPosterior.data());
+  const double first = largest.first, second = largest.second;
+  const std::size_t firstAt = largest.firstAt;
   const double top = std::max(first, logNew);
-  // logSumExp over the places, then the new place. Its terms are kept: when the rivals of the
-  // best share its top (the new place leads, as for an unseen place), the rivals' sum below
-  // adds the same terms, and a large map need not compute them twice.
-  std::vector<double>& terms = posteriorTerms_;
-  terms.resize(n);
-  double norm = top;
+  // The bail-out's discarded hypotheses, each at the bound on its gap to the leader when it
+  // was discarded (below e^-C of the leader, usually far below): one more rival.
+  double bound = -inf;
+  if (parameters_.method == LikelihoodMethod::Bailout &&
+      r.statistics.hypotheses > r.statistics.survivors)
+    bound = top + r.statistics.discardedLogGap;
+  // The top of the best place's rivals (every other hypothesis, the new place included).
+  auto rivalTopOf = [&](bool bestIsFirst) {
+    return std::max({logNew, bestIsFirst ? second : first, bound});
+  };
+  // One pass over the places: each place's term e^(v - top) (exponentials, several at a time;
+  // one exp per place where there were a term's and a posterior's, most of the update's work on
+  // a large map after the likelihoods), kept in logPosterior's place for the posterior (term /
+  // sum); the normalisation's sum of the terms within kNegligible of the top; and the rivals'
+  // sum for the case, nearly always, that the best place is the first of the largest. The
+  // rivals count within kNegligible of their own top; their terms relative to it are the terms
+  // relative to the top times one factor, as accurate while every term that counts is a normal
+  // double (their top at most 600 nats below the top; else they are summed on their own below).
+  const double rivalTop0 = rivalTopOf(true);
+  const bool rivalsFromTerms = std::isfinite(rivalTop0) && top - rivalTop0 <= 600.0;
+  double sum = 0.0, rivals = 0.0;
   if (std::isfinite(top)) {
-    double sum = 0.0;
-    for (std::size_t t = 0; t < n; ++t) {
-      terms[t] = logPosterior[t] - top > kNegligible ? std::exp(logPosterior[t] - top) : 0.0;
-      sum += terms[t];  // adding 0.0 leaves the sum as it is
-    }
+    std::tie(sum, rivals) =
+        termsOf(logPosterior.data(), n, top, firstAt, rivalTop0, rivalsFromTerms);
     if (logNew - top > kNegligible) sum += std::exp(logNew - top);
-    norm = top + std::log(sum);
+  } else {
+    std::fill(logPosterior.begin(), logPosterior.end(), 0.0);
+    sum = 1.0;  // every posterior is 0
   }
+  const double norm = std::isfinite(top) ? top + std::log(sum) : top;
+  std::vector<double>& terms = logPosterior;  // from here on
   if (sparse) {
     r.posterior.assign(k, 0.0);
   } else {
     r.posterior.resize(k);
   }
-  for (std::size_t t = 0; t < n; ++t) {
-    const PlaceId j = placeAt(t);
-    const double relative = logPosterior[t] - norm;
-    r.posterior[j] = relative > -745.0 ? std::exp(relative) : 0.0;  // exp underflows there
-    if (eligible_[j] && (!r.hasBest || r.posterior[j] > r.bestPosterior)) {
-      r.hasBest = true;
-      r.best = j;
-      r.bestPosterior = r.posterior[j];
-    }
+  const auto best = sparse ? posteriorsOf<true>(terms.data(), sum, support.data(), n,
+                                                eligible_.data(), r.posterior.data())
+                           : posteriorsOf<false>(terms.data(), sum, nullptr, n, eligible_.data(),
+                                                 r.posterior.data());
+  if (best) {
+    r.hasBest = true;
+    std::tie(r.best, r.bestPosterior) = *best;
   }
   if (sparse && (!r.hasBest || r.bestPosterior == 0.0)) {
     // No survivor has any posterior: the best is then the first eligible place, as a pass
@@ -597,33 +688,27 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
   }
   r.newPlacePosterior = std::exp(logNew - norm);
   if (r.hasBest) {
-    // ln of the rivals' mass (every other hypothesis, the new place included), summed in
-    // place: this runs on every update.
+    // ln of the rivals' mass, from the pass above when the best is the first of the largest
+    // (posteriors that round alike may make an earlier place the best), else summed here.
     const bool bestFirst = firstAt < n && placeAt(firstAt) == r.best;
-    double rivalTop = std::max(logNew, bestFirst ? second : first);
-    // The discarded hypotheses of the bail-out, each at the bound on its gap to the leader
-    // when it was discarded (below e^-C of the leader, usually far below).
-    double bound = -inf;
-    if (parameters_.method == LikelihoodMethod::Bailout &&
-        r.statistics.hypotheses > r.statistics.survivors) {
-      bound = top + r.statistics.discardedLogGap;
-      rivalTop = std::max(rivalTop, bound);
-    }
+    const double rivalTop = rivalTopOf(bestFirst);
     if (!std::isfinite(rivalTop)) {
       r.bestLogOdds = inf;
     } else {
-      double sum = 0.0;
-      if (rivalTop == top) {  // the terms of the normalisation
-        for (std::size_t t = 0; t < n; ++t)
-          if (placeAt(t) != r.best) sum += terms[t];
+      double rivalSum = 0.0;
+      if (bestFirst && rivalsFromTerms) {
+        rivalSum = rivals * std::exp(top - rivalTop);
       } else {
-        for (std::size_t t = 0; t < n; ++t)
-          if (placeAt(t) != r.best && logPosterior[t] - rivalTop > kNegligible)
-            sum += std::exp(logPosterior[t] - rivalTop);
+        for (std::size_t t = 0; t < n; ++t) {
+          const PlaceId j = placeAt(t);
+          if (j == r.best) continue;
+          const double v = logPosteriorOf(j);
+          if (v - rivalTop > kNegligible) rivalSum += std::exp(v - rivalTop);
+        }
       }
-      if (logNew - rivalTop > kNegligible) sum += std::exp(logNew - rivalTop);
-      if (bound - rivalTop > kNegligible) sum += std::exp(bound - rivalTop);
-      r.bestLogOdds = logPosteriorOf(r.best) - (rivalTop + std::log(sum));
+      if (logNew - rivalTop > kNegligible) rivalSum += std::exp(logNew - rivalTop);
+      if (bound - rivalTop > kNegligible) rivalSum += std::exp(bound - rivalTop);
+      r.bestLogOdds = logPosteriorOf(r.best) - (rivalTop + std::log(rivalSum));
     }
   }
 

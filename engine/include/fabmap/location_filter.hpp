@@ -299,8 +299,7 @@ class LocationFilter {
   DenseScorer dense_;
   // Per-query scratch, reused so that large maps do not page-fault on every query.
   std::vector<std::uint8_t> eligible_;
-  std::vector<double> moved_, mapLogPrior_, logPosterior_,
-      posteriorTerms_;  // moved_: zero between queries
+  std::vector<double> moved_, mapLogPrior_, logPosterior_;  // moved_: zero between queries
   std::vector<PlaceId> touched_, support_;
   std::vector<PlaceMeta> meta_;
   std::vector<std::string> robotNames_;
