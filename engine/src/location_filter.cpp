@@ -194,9 +194,18 @@ double logSumExp(const std::vector<double>& values) {
   double top = -std::numeric_limits<double>::infinity();
   for (double v : values) top = std::max(top, v);
   if (!std::isfinite(top)) return top;
+  // The terms within kNegligible of the top, in order; their exps several at a time (a
+  // sampling set's 2,000 exps were half of a small map's update).
   double sum = 0.0;
-  for (double v : values)
-    if (v - top > kNegligible) sum += std::exp(v - top);
+  constexpr std::size_t kBlock = 512;
+  std::array<double, kBlock> terms;
+  for (std::size_t b = 0; b < values.size(); b += kBlock) {
+    const std::size_t m = std::min(kBlock, values.size() - b);
+    for (std::size_t i = 0; i < m; ++i) terms[i] = values[b + i] - top;
+    exponentials({terms.data(), m});
+    for (std::size_t i = 0; i < m; ++i)
+      sum += values[b + i] - top > kNegligible ? terms[i] : 0.0;  // adding 0.0 changes nothing
+  }
   return top + std::log(sum);
 }
 
