@@ -678,3 +678,73 @@ TEST(Filter, AnUpdateOverTheRaceSurvivorsEqualsOneOverEveryPlace) {
 
 }  // namespace
 }  // namespace fabmap
+
+namespace fabmap {
+namespace {
+
+// ln(sum of e^v) in long double, for the checks below.
+long double logSumExpLong(const std::vector<long double>& values) {
+  long double top = -std::numeric_limits<long double>::infinity();
+  for (long double v : values) top = std::max(top, v);
+  long double sum = 0;
+  for (long double v : values) sum += std::exp(v - top);
+  return top + std::log(sum);
+}
+
+// The posterior and the best place's log-odds against a long-double evaluation of their
+// definitions from the update's own likelihoods (a uniform prior: a robot's first query), on
+// revisits, whose best place leads by tens of nats (the rivals' sum then comes from the
+// normalisation's terms, scaled), and on unseen places (where the new place leads).
+TEST(Filter, ThePosteriorAndTheLogOddsAreTheirDefinitions) {
+  WorldOptions o;
+  o.vocabularySize = 2000;
+  o.training = 600;
+  o.places = 3000;
+  o.queries = 40;
+  o.seed = 9;
+  std::size_t confident = 0;
+  for (double words : {40.0, 99.0}) {
+    o.wordsPerObservation = words;
+    const fabmap::World world = fabmap::makeWorld(o);
+    const ObservationModel model(learnChowLiuTree(world.training, o.vocabularySize),
+                                 DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+    FilterParameters p;
+    p.samples = 200;
+    LocationFilter filter(model, world.training, p);
+    for (const auto& z : world.map) filter.addPlace("map", z);
+    const std::size_t k = world.map.size();
+    for (std::size_t q = 0; q < world.queries.size(); ++q) {
+      SCOPED_TRACE(q);
+      const FilterResult r =
+          filter.process("robot " + std::to_string(q), world.queries[q], Association::LocalizeOnly);
+      ASSERT_TRUE(r.hasBest);
+      const long double logPrior = std::log((1.0L - p.pNew) / static_cast<long double>(k));
+      std::vector<long double> all, rivals;
+      for (PlaceId j = 0; j < k; ++j) {
+        all.push_back(r.logLikelihood[j] + logPrior);
+        if (j != r.best) rivals.push_back(all.back());
+      }
+      const long double logNew =
+          r.newPlaceLogLikelihood + std::log(static_cast<long double>(p.pNew));
+      all.push_back(logNew);
+      rivals.push_back(logNew);
+      const long double norm = logSumExpLong(all);
+      for (PlaceId j = 0; j < k; ++j) {
+        const long double expected = std::exp(all[j] - norm);
+        if (expected < 1e-290L) continue;  // subnormal results keep fewer bits
+        // v = ln p(Z | L) + ln prior rounds to an ulp of its size, e^(v - top) moves as much.
+        const long double ulps = 4e-16L * (1 + std::abs(all[j]));
+        EXPECT_NEAR(r.posterior[j], static_cast<double>(expected), ulps * expected) << j;
+      }
+      EXPECT_NEAR(r.newPlacePosterior, static_cast<double>(std::exp(logNew - norm)),
+                  1e-12 * std::exp(logNew - norm) + 1e-300);
+      const long double logOdds = all[r.best] - logSumExpLong(rivals);
+      EXPECT_NEAR(r.bestLogOdds, static_cast<double>(logOdds), 1e-12 * std::abs(logOdds) + 1e-12);
+      confident += logOdds > 20;
+    }
+  }
+  EXPECT_GE(confident, 20u);  // revisits: their best place leads by tens of nats
+}
+
+}  // namespace
+}  // namespace fabmap
