@@ -366,11 +366,13 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     places += static_cast<double>(set.index->size());
   }
   const double meanPlaceWords = places > 0 ? volume / places : 0.0;
-  // Measured (bench, one thread; docs/BENCHMARKS.md, "Cheaper checks"): counting a finished
-  // word as two postings instead of one cut the mean time of an unseen place's query from
-  // 7.2 to 6.5 ms at 100,000 places and from 84 to 66 ms at a million (exact: 5.7 and 39 ms
-  // in those runs), with revisits no slower; four gave about what two did at 100,000 places.
-  constexpr double finishCostPerWord = 2.0;
+  // Measured (bench, one thread; docs/BENCHMARKS.md, "Cheaper checks" and "The posterior's
+  // exps"): a finished word costs about four postings of a walk. At a million places a query
+  // that finished 21,667 survivors took 27 ms for it, 4.2 ns per word against ~1 ns per
+  // posting walked; with four instead of two the queries that race thousands of survivors to
+  // the end check on and finish fewer (the three slowest: 61, 59, 47 -> 49, 49, 43 ms), and
+  // at 100,000 places four gave about what two did.
+  constexpr double finishCostPerWord = 4.0;
 
   // Place i's partial sum with the rest of its own words from position `next` on added
   // (in its word order, as a postings walk would).
