@@ -35,4 +35,7 @@ target_link_libraries(fabmap_engine
 
 # The polynomial's selects (clamping, the values that round to 0) are vectorised only when the
 # compiler may assume that comparisons do not trap; nothing in the engine uses FP exceptions.
-set_source_files_properties(src/exponentials.cpp PROPERTIES COMPILE_OPTIONS -fno-trapping-math)
+# No contraction into fused multiply-adds (-march=native or -mfma would otherwise fuse the
+# polynomial's steps): its results are the same to the bit on every x86-64.
+set_source_files_properties(src/exponentials.cpp PROPERTIES COMPILE_OPTIONS
+  "-fno-trapping-math;-ffp-contract=off")

@@ -702,7 +702,7 @@ TEST(Filter, ThePosteriorAndTheLogOddsAreTheirDefinitions) {
   o.places = 3000;
   o.queries = 40;
   o.seed = 9;
-  std::size_t confident = 0;
+  std::size_t confident = 0, unseen = 0;
   for (double words : {40.0, 99.0}) {
     o.wordsPerObservation = words;
     const fabmap::World world = fabmap::makeWorld(o);
@@ -736,14 +736,17 @@ TEST(Filter, ThePosteriorAndTheLogOddsAreTheirDefinitions) {
         const long double ulps = 4e-16L * (1 + std::abs(all[j]));
         EXPECT_NEAR(r.posterior[j], static_cast<double>(expected), ulps * expected) << j;
       }
-      EXPECT_NEAR(r.newPlacePosterior, static_cast<double>(std::exp(logNew - norm)),
-                  1e-12 * std::exp(logNew - norm) + 1e-300);
+      const long double newPosterior = std::exp(logNew - norm);
+      EXPECT_NEAR(r.newPlacePosterior, static_cast<double>(newPosterior),
+                  4e-16L * (1 + std::abs(logNew)) * newPosterior + 1e-300L);
       const long double logOdds = all[r.best] - logSumExpLong(rivals);
       EXPECT_NEAR(r.bestLogOdds, static_cast<double>(logOdds), 1e-12 * std::abs(logOdds) + 1e-12);
       confident += logOdds > 20;
+      unseen += newPosterior > 0.5L;
     }
   }
   EXPECT_GE(confident, 20u);  // revisits: their best place leads by tens of nats
+  EXPECT_GE(unseen, 5u);      // unseen places where the new place leads
 }
 
 }  // namespace

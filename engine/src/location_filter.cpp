@@ -96,9 +96,9 @@ void FilterParameters::validate() const {
 
 namespace {
 
-// Terms more than 60 nats below the largest add less than e^-60 each: skipping their exp
-// changes nothing at double precision for any realistic number of hypotheses, and most
-// hypotheses of a large map are that far behind.
+// Terms more than 60 nats below the largest add less than e^-60 each: leaving them out of a
+// sum changes nothing at double precision for any realistic number of hypotheses (their
+// posteriors are still computed).
 constexpr double kNegligible = -60.0;
 
 // Calls f(j) for the places of `listed` when it is given (ascending ids), else for every
@@ -157,7 +157,8 @@ std::pair<double, double> termsOf(double* values, std::size_t n, double top, std
     for (std::size_t i = 0; i < m; ++i) {
       const std::size_t t = b + i;
       // Selects, not branches (which way each goes is random); adding 0.0 changes no sum.
-      const double v = values[t], term = terms[i];
+      // A NaN log posterior (none is expected) gets the 0 it got before, not a NaN posterior.
+      const double v = values[t], term = v - top >= -746.0 ? terms[i] : 0.0;
       sum += v - top > kNegligible ? term : 0.0;
       rivalSum += rivals && t != skip && v - rivalTop > kNegligible ? term : 0.0;
       values[t] = term;
@@ -670,7 +671,6 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
     std::fill(logPosterior.begin(), logPosterior.end(), 0.0);
     sum = 1.0;  // every posterior is 0
   }
-  const double norm = std::isfinite(top) ? top + std::log(sum) : top;
   std::vector<double>& terms = logPosterior;  // from here on
   if (sparse) {
     r.posterior.assign(k, 0.0);
@@ -695,7 +695,8 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
       r.bestPosterior = r.posterior[r.best];
     }
   }
-  r.newPlacePosterior = std::exp(logNew - norm);
+  // As the places': its term over the sum (NaN, as before, when nothing is finite).
+  r.newPlacePosterior = std::exp(logNew - top) / sum;
   if (r.hasBest) {
     // ln of the rivals' mass, from the pass above when the best is the first of the largest
     // (posteriors that round alike may make an earlier place the best), else summed here.
