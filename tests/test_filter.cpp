@@ -606,21 +606,31 @@ TEST(Filter, BestLogOddsMatchesThePosteriorAndKeepsRankingWhereItRoundsToOne) {
 namespace fabmap {
 namespace {
 
+// A synthetic world of V = 2,000 words and 600 training observations (the tree's and the
+// sampling set's), and the model learned from it: the worlds of the filter tests below.
+fabmap::World syntheticWorld(std::uint32_t places, double words, std::uint32_t queries,
+                             std::uint64_t seed) {
+  WorldOptions o;
+  o.vocabularySize = 2000;
+  o.wordsPerObservation = words;
+  o.training = 600;
+  o.places = places;
+  o.queries = queries;
+  o.seed = seed;
+  return fabmap::makeWorld(o);
+}
+ObservationModel modelOf(const fabmap::World& world) {
+  return ObservationModel(learnChowLiuTree(world.training, 2000), DetectorModel{0.39, 0.0},
+                          PlacePrior::Marginal);
+}
+
 // After a race that leaves few survivors the update reads only them (the posterior, its
 // normalisation, the best, the log-odds, the candidates checked, the belief kept): the same
 // terms in the same order as a pass over every place, so the same results to the bit, query
 // after query (beliefs, recent places and loop closures carry over).
 TEST(Filter, AnUpdateOverTheRaceSurvivorsEqualsOneOverEveryPlace) {
-  WorldOptions o;
-  o.vocabularySize = 2000;
-  o.wordsPerObservation = 120;
-  o.training = 600;
-  o.places = 1500;
-  o.queries = 60;
-  o.seed = 5;
-  const fabmap::World world = fabmap::makeWorld(o);
-  const ObservationModel model(learnChowLiuTree(world.training, o.vocabularySize),
-                               DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  const fabmap::World world = syntheticWorld(1500, 120, 60, 5);
+  const ObservationModel model = modelOf(world);
   FilterParameters p;
   p.method = LikelihoodMethod::Bailout;
   p.samples = 200;
@@ -696,18 +706,10 @@ long double logSumExpLong(const std::vector<long double>& values) {
 // revisits, whose best place leads by tens of nats (the rivals' sum then comes from the
 // normalisation's terms, scaled), and on unseen places (where the new place leads).
 TEST(Filter, ThePosteriorAndTheLogOddsAreTheirDefinitions) {
-  WorldOptions o;
-  o.vocabularySize = 2000;
-  o.training = 600;
-  o.places = 3000;
-  o.queries = 40;
-  o.seed = 9;
   std::size_t confident = 0, unseen = 0;
   for (double words : {40.0, 99.0}) {
-    o.wordsPerObservation = words;
-    const fabmap::World world = fabmap::makeWorld(o);
-    const ObservationModel model(learnChowLiuTree(world.training, o.vocabularySize),
-                                 DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+    const fabmap::World world = syntheticWorld(3000, words, 40, 9);
+    const ObservationModel model = modelOf(world);
     FilterParameters p;
     p.samples = 200;
     LocationFilter filter(model, world.training, p);

@@ -142,28 +142,35 @@ template <bool kListed>
   return {first, second, firstAt};
 }
 
-// Replaces each v_t by its term e^(v_t - top) (exponentials: within an ulp of std::exp). Returns
-// the sum of the terms within kNegligible of the top, and the sum of the terms of t != skip
-// within kNegligible of rivalTop (when `rivals`), each added in place order.
-std::pair<double, double> termsOf(double* values, std::size_t n, double top, std::size_t skip,
-                                  double rivalTop, bool rivals) {
-  double sum = 0.0, rivalSum = 0.0;
+// Calls f(t, v_t, e^(v_t - top)) for t = 0..n-1 in order, the exps taken a block at a time by
+// exponentials() (within an ulp of std::exp; glibc's exp, one call per value, was most of a
+// large map's update after the likelihoods). f may write values[t] (through its own pointer).
+template <typename F>
+void forEachTerm(const double* values, std::size_t n, double top, F f) {
   constexpr std::size_t kBlock = 512;
   std::array<double, kBlock> terms;
   for (std::size_t b = 0; b < n; b += kBlock) {
     const std::size_t m = std::min(kBlock, n - b);
     for (std::size_t i = 0; i < m; ++i) terms[i] = values[b + i] - top;
     exponentials({terms.data(), m});
-    for (std::size_t i = 0; i < m; ++i) {
-      const std::size_t t = b + i;
-      // Selects, not branches (which way each goes is random); adding 0.0 changes no sum.
-      // A NaN log posterior (none is expected) gets the 0 it got before, not a NaN posterior.
-      const double v = values[t], term = v - top >= -746.0 ? terms[i] : 0.0;
-      sum += v - top > kNegligible ? term : 0.0;
-      rivalSum += rivals && t != skip && v - rivalTop > kNegligible ? term : 0.0;
-      values[t] = term;
-    }
+    for (std::size_t i = 0; i < m; ++i) f(b + i, values[b + i], terms[i]);
   }
+}
+
+// Replaces each v_t by its term e^(v_t - top). Returns the sum of the terms within kNegligible
+// of the top, and the sum of the terms of t != skip within kNegligible of rivalTop (when
+// `rivals`), each added in place order.
+std::pair<double, double> termsOf(double* values, std::size_t n, double top, std::size_t skip,
+                                  double rivalTop, bool rivals) {
+  double sum = 0.0, rivalSum = 0.0;
+  forEachTerm(values, n, top, [&](std::size_t t, double v, double e) {
+    // Selects, not branches (which way each goes is random); adding 0.0 changes no sum.
+    // A NaN log posterior (none is expected) gets the 0 it got before, not a NaN posterior.
+    const double term = v - top >= -746.0 ? e : 0.0;
+    sum += v - top > kNegligible ? term : 0.0;
+    rivalSum += rivals && t != skip && v - rivalTop > kNegligible ? term : 0.0;
+    values[t] = term;
+  });
   return {sum, rivalSum};
 }
 
@@ -195,18 +202,10 @@ double logSumExp(const std::vector<double>& values) {
   double top = -std::numeric_limits<double>::infinity();
   for (double v : values) top = std::max(top, v);
   if (!std::isfinite(top)) return top;
-  // The terms within kNegligible of the top, in order; their exps several at a time (a
-  // sampling set's 2,000 exps were half of a small map's update).
-  double sum = 0.0;
-  constexpr std::size_t kBlock = 512;
-  std::array<double, kBlock> terms;
-  for (std::size_t b = 0; b < values.size(); b += kBlock) {
-    const std::size_t m = std::min(kBlock, values.size() - b);
-    for (std::size_t i = 0; i < m; ++i) terms[i] = values[b + i] - top;
-    exponentials({terms.data(), m});
-    for (std::size_t i = 0; i < m; ++i)
-      sum += values[b + i] - top > kNegligible ? terms[i] : 0.0;  // adding 0.0 changes nothing
-  }
+  double sum = 0.0;  // the terms within kNegligible of the top, in order
+  forEachTerm(values.data(), values.size(), top, [&](std::size_t, double v, double e) {
+    sum += v - top > kNegligible ? e : 0.0;  // adding 0.0 changes nothing
+  });
   return top + std::log(sum);
 }
 
