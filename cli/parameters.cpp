@@ -41,7 +41,7 @@ void ParameterOptions::addTo(CLI::App& c) {
   g->add_option("--min-inliers", minInliers,
                 "verification: RANSAC inliers a loop closure needs [20]");
   g->add_option("--verify-top", verifyTop,
-                "verification: candidates tried, best posterior first [3]");
+                "verification: candidates tried, best posterior first [5]");
   g->add_option("--ransac-threshold", ransacThreshold,
                 "verification: RANSAC inlier distance, pixels [3]");
   g->add_option("--consistent-min-inliers", consistentMinInliers,

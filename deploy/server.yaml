@@ -36,7 +36,7 @@ bailout:
 # verification:
 #   model: fundamental        # fundamental | homography | off
 #   min_inliers: 20
-#   top: 3                    # candidates tried, best posterior first
+#   top: 5                    # candidates tried, best posterior first
 #   ransac_threshold: 3       # pixels
 #   consistent_min_inliers: 12  # a candidate continuing a loop closure of the robot's last
 #   consistent_steps: 3         # 3 observations, within 3 places of it (0 = none)

@@ -212,6 +212,61 @@ TEST(Filter, AVerifiedLoopClosureNeedsAPassingCheckOnATopCandidate) {
   }
 }
 
+// A revisit whose posterior spreads over more look-alike places than are tried (a walk
+// recorded at video rate maps one scene as several places): the candidates tried hold less
+// than the loop threshold, the posterior of a revisit more. The gate is the latter, so the
+// candidates are checked and the loop closes on the one that passes.
+TEST(Filter, TheGateIsThePosteriorOfARevisitNotTheCandidatesShare) {
+  World w = makeWorld(3);
+  const ObservationModel model(w.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  FilterParameters p;
+  p.excludeRecent = 3;
+  auto build = [&] {
+    auto filter = std::make_unique<LocationFilter>(model, w.training, p);
+    // Places 0, 1; places 2..7 all the same view; places 8..10 (the recent, excluded).
+    for (int k : {0, 1, 2, 2, 2, 2, 2, 2, 8, 9, 10})
+      filter->process("robot", w.sequence[k], Association::AlwaysNewPlace);
+    return filter;
+  };
+  std::vector<PlaceId> asked;
+  auto verifier = [&](PlaceId passes) {
+    return CandidateVerifier{3, 20, 0, 0, [&asked, passes](PlaceId place, std::uint32_t, bool) {
+                               asked.push_back(place);
+                               PairVerification v;
+                               v.correspondences = 40;
+                               v.inliers = place == passes ? 30 : 9;
+                               v.passed = place == passes;
+                               return v;
+                             }};
+  };
+  for (PlaceId passes : {PlaceId{3}, PlaceId{0}}) {
+    auto filter = build();
+    asked.clear();
+    const auto check = verifier(passes);
+    const FilterResult r =
+        filter->process("robot", w.sequence[2], Association::LoopClosure, &check);
+    // The premise: six places share the revisit's posterior, no three of them hold 0.99.
+    std::vector<double> sorted(r.posterior);
+    std::sort(sorted.begin(), sorted.end(), std::greater<>());
+    ASSERT_LT(sorted[0] + sorted[1] + sorted[2], p.loopThreshold);
+    ASSERT_GE(1.0 - r.newPlacePosterior, p.loopThreshold);
+    for (PlaceId j = 2; j <= 7; ++j) EXPECT_GT(r.posterior[j], 0.1) << "place " << j;
+    ASSERT_EQ(asked.size(), passes == 3 ? 2u : 3u);  // candidates 2, 3, 4: ties, lower id first
+    EXPECT_EQ(asked[0], 2u);
+    if (passes == 3) {  // a candidate passes: the loop closes on it
+      EXPECT_TRUE(r.verified);
+      EXPECT_EQ(r.decision, Decision::LoopClosure);
+      EXPECT_EQ(r.place, 3u);
+      EXPECT_EQ(filter->places().size(), 11u);
+      EXPECT_EQ(filter->places().place(3).observations, 2u);
+    } else {  // none of the candidates does: a new place
+      EXPECT_FALSE(r.verified);
+      EXPECT_EQ(r.decision, Decision::NewPlace);
+      EXPECT_EQ(filter->places().size(), 12u);
+    }
+  }
+}
+
 TEST(Filter, ACandidateContinuingARecentLoopClosureNeedsFewerInliers) {
   World w = makeWorld(3);
   const ObservationModel model(w.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);

@@ -559,16 +559,21 @@ void LocationFilter::verify(const CandidateVerifier& verifier, std::optional<Pla
   auto better = [&](PlaceId a, PlaceId b) {
     return r.posterior[a] != r.posterior[b] ? r.posterior[a] > r.posterior[b] : a < b;
   };
+  // The gate is the posterior of a revisit, every eligible place's mass (1 - the new place's,
+  // up to rounding), not the candidates' alone: where neighbouring places look alike (a walk
+  // recorded at video rate) the posterior of a revisit spreads over more places than are
+  // tried, and the candidates' share fell below the threshold on revisits the check then
+  // verified (docs/RESULTS.md, "The gate is the posterior of a revisit").
+  double revisit = 0.0;
   auto consider = [&](PlaceId j) {
     if (!eligible_[j] || r.posterior[j] <= 0.0) return;
+    revisit += r.posterior[j];
     if (candidates.size() == top && !better(j, candidates.back())) return;
     candidates.insert(std::upper_bound(candidates.begin(), candidates.end(), j, better), j);
     if (candidates.size() > top) candidates.pop_back();
   };
   forEachPlace(support, r.posterior.size(), consider);
-  double mass = 0.0;
-  for (PlaceId j : candidates) mass += r.posterior[j];
-  if (candidates.empty() || mass < parameters_.loopThreshold) return;
+  if (candidates.empty() || revisit < parameters_.loopThreshold) return;
   for (PlaceId j : candidates) {
     VerificationAttempt a;
     a.place = j;

@@ -32,8 +32,12 @@ struct VerificationOptions {
   std::uint32_t consistentMinInliers = 12;
   std::uint32_t consistentSteps = 3;
   // Candidates tried, best posterior first, when the best fails (1..32). FAB-MAP ranks the
-  // right place first for most revisits; the next ones are mostly its temporal neighbours.
-  std::uint32_t top = 3;
+  // right place first for most revisits; the next ones are mostly its temporal neighbours,
+  // which on a walk recorded at video rate share its posterior. 5: on denser copies of the
+  // real sequence, with a weaker vocabulary too, 3 -> 5 verified more revisits on 10 of 24
+  // runs and 5 -> 10 on 1 (at 1.7x the checks); none made a false loop closure
+  // (docs/RESULTS.md).
+  std::uint32_t top = 5;
   // RANSAC inlier distance in pixels of the images the features come from (640 px on the
   // longer side by default), and its iteration cap.
   double ransacThreshold = 3.0;

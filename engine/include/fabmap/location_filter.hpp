@@ -39,7 +39,8 @@ std::string toString(LikelihoodMethod method);
 
 enum class Association {
   LoopClosure,     // update the best place when its posterior >= loopThreshold (with a
-                   // verifier: the first top candidate that passes), else add
+                   // verifier: the first top candidate that passes, when the posterior of a
+                   // revisit is >= loopThreshold), else add
   AlwaysNewPlace,  // score, then add the observation as a new place (openFABMAP's tools)
   LocalizeOnly,    // score only: neither the map nor the robot's state changes
 };
@@ -60,7 +61,8 @@ struct FilterParameters {
   // after), the rest stays (anchor's neighbour bias: 0.5).
   double neighbourBias = 0.5;
   // Data association: a loop closes when the best place's posterior is at least this, in
-  // (0, 1]; with a verifier this gates the top candidates' summed posterior.
+  // (0, 1]; with a verifier this gates the posterior of a revisit (the eligible places'
+  // summed posterior), and the check decides which of the top candidates it is.
   double loopThreshold = 0.99;
   // Places a robot made or updated in its last `excludeRecent` observations cannot close a
   // loop for it: consecutive images look alike without being a revisit.
@@ -80,8 +82,8 @@ std::string toString(Decision decision);
 
 // The geometric check of loop-closure candidates, supplied by whoever holds the places'
 // features (a PlaceFeatures): called for at most `top` candidates, best posterior first, and
-// only when their summed posterior reaches the loop threshold, with the inliers the candidate
-// needs. It must not touch the filter.
+// only when the posterior of a revisit (every eligible place's, summed) reaches the loop
+// threshold, with the inliers the candidate needs. It must not touch the filter.
 //
 // Temporal consistency (DBoW2's, Galvez-Lopez & Tardos 2012, Sec. V-C; ORB-SLAM's consistent
 // groups): when one of the robot's last `consistentSteps` observations closed a loop with
@@ -187,8 +189,9 @@ class LocationFilter {
 
   // Scores `z` for `robot`, then applies `mode`. Without a verifier a loop closes on the best
   // place when its posterior reaches the loop threshold (FAB-MAP). With one, the top
-  // candidates are gated by their summed posterior and a loop closes only on the first that
-  // passes the geometric check; when none passes the observation is a new place.
+  // candidates are checked when the posterior of a revisit reaches it, and a loop closes only
+  // on the first that passes the geometric check; when none passes the observation is a new
+  // place.
   // An observation of no words never closes a loop (it is a new place, its PDF is still
   // given): a blank wall or a covered lens is evidence of absence only, which the posterior
   // can make confident (RTAB-Map ignores such "bad signatures" for loop closure too).
