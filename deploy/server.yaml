@@ -37,6 +37,8 @@ bailout:
 #   model: fundamental        # fundamental | homography | off
 #   min_inliers: 20
 #   top: 5                    # candidates tried, best posterior first
+#   gate: revisit             # checked when the posterior of a revisit reaches the loop
+#                             # threshold; candidates = their own share (older models)
 #   ransac_threshold: 3       # pixels
 #   consistent_min_inliers: 12  # a candidate continuing a loop closure of the robot's last
 #   consistent_steps: 3         # 3 observations, within 3 places of it (0 = none)

@@ -70,6 +70,7 @@ Model sampleModel(bool withVocabulary) {
   m.parameters.verification.consistentSteps = 2;
   m.parameters.verification.maxFalseAlarms = 0.25;
   m.parameters.verification.consistentMaxFalseAlarms = 40.0;
+  m.parameters.verification.top = 7;
   m.description = "test model";
   if (withVocabulary) {
     cv::Mat centers(64, 128, CV_32F);
@@ -98,6 +99,8 @@ TEST(ModelFile, RoundTrips) {
     EXPECT_EQ(back.parameters.verification.consistentSteps, 2u);
     EXPECT_EQ(back.parameters.verification.maxFalseAlarms, 0.25);
     EXPECT_EQ(back.parameters.verification.consistentMaxFalseAlarms, 40.0);
+    EXPECT_EQ(back.parameters.verification.top, 7u);
+    EXPECT_EQ(back.parameters.verification.gate, VerificationGate::Revisit);  // the default
     EXPECT_EQ(back.description, "test model");
     ASSERT_EQ(back.vocabulary.has_value(), vocab);
     if (vocab) {
@@ -121,7 +124,23 @@ TEST(ModelFile, AModelFromBeforeTemporalConsistencyKeepsItsIdAndHasNone) {
   EXPECT_EQ(m.parameters.verification.consistentSteps, 0u);
   EXPECT_EQ(m.parameters.verification.maxFalseAlarms, 0.0);  // no chance bar: replays as stored
   EXPECT_EQ(m.parameters.verification.consistentMaxFalseAlarms, 0.0);
+  // Its checks are gated on the candidates' posterior, as when it was written.
+  EXPECT_EQ(m.parameters.verification.gate, VerificationGate::Candidates);
   EXPECT_TRUE(m.parameters.verification.enabled());
+}
+
+TEST(ModelFile, TheGateIsStoredAndAnOverrideReplacesIt) {
+  TempDir dir;
+  Model m = sampleModel(false);
+  m.parameters.verification.gate = VerificationGate::Candidates;
+  saveModel(m, dir / "candidates.fabmap");
+  EXPECT_EQ(loadModel(dir / "candidates.fabmap").parameters.verification.gate,
+            VerificationGate::Candidates);
+  ParameterOverrides o;
+  o.verifyGate = "revisit";
+  EXPECT_EQ(o.applyTo(m.parameters).verification.gate, VerificationGate::Revisit);
+  o.verifyGate = "everything";
+  EXPECT_THROW(o.applyTo(m.parameters), Error);
 }
 
 TEST(ModelFile, BadFilesGiveClearErrors) {

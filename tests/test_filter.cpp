@@ -199,7 +199,7 @@ TEST(Filter, AVerifiedLoopClosureNeedsAPassingCheckOnATopCandidate) {
     EXPECT_EQ(asked.size(), 2u);
     EXPECT_EQ(filter->places().place(second).observations, 2u);
   }
-  {  // A new place (the candidates' mass is below the loop threshold): nothing is checked.
+  {  // A new place (the posterior of a revisit is below the loop threshold): nothing is checked.
     auto filter = build();
     asked.clear();
     const auto verifier = verifierPassing(2u);
@@ -219,50 +219,75 @@ TEST(Filter, AVerifiedLoopClosureNeedsAPassingCheckOnATopCandidate) {
 TEST(Filter, TheGateIsThePosteriorOfARevisitNotTheCandidatesShare) {
   World w = makeWorld(3);
   const ObservationModel model(w.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
-  FilterParameters p;
-  p.excludeRecent = 3;
-  auto build = [&] {
-    auto filter = std::make_unique<LocationFilter>(model, w.training, p);
-    // Places 0, 1; places 2..7 all the same view; places 8..10 (the recent, excluded).
-    for (int k : {0, 1, 2, 2, 2, 2, 2, 2, 8, 9, 10})
-      filter->process("robot", w.sequence[k], Association::AlwaysNewPlace);
-    return filter;
-  };
   std::vector<PlaceId> asked;
-  auto verifier = [&](PlaceId passes) {
-    return CandidateVerifier{3, 20, 0, 0, [&asked, passes](PlaceId place, std::uint32_t, bool) {
+  auto verifier = [&](std::optional<PlaceId> passes, bool revisitGate) {
+    return CandidateVerifier{3,
+                             20,
+                             0,
+                             0,
+                             [&asked, passes](PlaceId place, std::uint32_t, bool) {
                                asked.push_back(place);
                                PairVerification v;
                                v.correspondences = 40;
-                               v.inliers = place == passes ? 30 : 9;
-                               v.passed = place == passes;
+                               v.inliers = passes == place ? 30 : 9;
+                               v.passed = passes == place;
                                return v;
-                             }};
+                             },
+                             revisitGate};
   };
-  for (PlaceId passes : {PlaceId{3}, PlaceId{0}}) {
-    auto filter = build();
-    asked.clear();
-    const auto check = verifier(passes);
-    const FilterResult r =
-        filter->process("robot", w.sequence[2], Association::LoopClosure, &check);
-    // The premise: six places share the revisit's posterior, no three of them hold 0.99.
-    std::vector<double> sorted(r.posterior);
-    std::sort(sorted.begin(), sorted.end(), std::greater<>());
-    ASSERT_LT(sorted[0] + sorted[1] + sorted[2], p.loopThreshold);
-    ASSERT_GE(1.0 - r.newPlacePosterior, p.loopThreshold);
-    for (PlaceId j = 2; j <= 7; ++j) EXPECT_GT(r.posterior[j], 0.1) << "place " << j;
-    ASSERT_EQ(asked.size(), passes == 3 ? 2u : 3u);  // candidates 2, 3, 4: ties, lower id first
-    EXPECT_EQ(asked[0], 2u);
-    if (passes == 3) {  // a candidate passes: the loop closes on it
-      EXPECT_TRUE(r.verified);
-      EXPECT_EQ(r.decision, Decision::LoopClosure);
-      EXPECT_EQ(r.place, 3u);
-      EXPECT_EQ(filter->places().size(), 11u);
-      EXPECT_EQ(filter->places().place(3).observations, 2u);
-    } else {  // none of the candidates does: a new place
-      EXPECT_FALSE(r.verified);
-      EXPECT_EQ(r.decision, Decision::NewPlace);
-      EXPECT_EQ(filter->places().size(), 12u);
+  // The exact pass, and a race (whose survivors alone carry the posterior).
+  for (const LikelihoodMethod method : {LikelihoodMethod::Full, LikelihoodMethod::Bailout}) {
+    SCOPED_TRACE(toString(method));
+    FilterParameters p;
+    p.excludeRecent = 3;
+    p.method = method;
+    p.bailout.alwaysRace = true;
+    auto build = [&] {
+      auto filter = std::make_unique<LocationFilter>(model, w.training, p);
+      // Places 0, 1; places 2..7 all the same view; places 8..10 (the recent, excluded).
+      for (int k : {0, 1, 2, 2, 2, 2, 2, 2, 8, 9, 10})
+        filter->process("robot", w.sequence[k], Association::AlwaysNewPlace);
+      return filter;
+    };
+    for (const std::optional<PlaceId> passes :
+         {std::optional<PlaceId>(3), std::optional<PlaceId>()}) {
+      for (const bool revisitGate : {true, false}) {
+        auto filter = build();
+        asked.clear();
+        const auto check = verifier(passes, revisitGate);
+        const FilterResult r =
+            filter->process("robot", w.sequence[2], Association::LoopClosure, &check);
+        // The premise: six places share the revisit's posterior, no three of them hold 0.99.
+        std::vector<double> sorted(r.posterior);
+        std::sort(sorted.begin(), sorted.end(), std::greater<>());
+        ASSERT_LT(sorted[0] + sorted[1] + sorted[2], p.loopThreshold);
+        ASSERT_GE(1.0 - r.newPlacePosterior, p.loopThreshold);
+        for (PlaceId j = 2; j <= 7; ++j) EXPECT_GT(r.posterior[j], 0.1) << "place " << j;
+        if (method == LikelihoodMethod::Bailout) {  // the race dropped hypotheses: sparse
+          ASSERT_LT(r.statistics.survivors, r.statistics.hypotheses);
+        }
+        if (!revisitGate) {  // the candidates' share (models from before): nothing is checked
+          EXPECT_TRUE(asked.empty());
+          EXPECT_EQ(r.decision, Decision::NewPlace);
+          EXPECT_EQ(filter->places().size(), 12u);
+          continue;
+        }
+        // Candidates 2, 3, 4 (equal posteriors: lower id first), up to the one that passes.
+        const std::vector<PlaceId> expected =
+            passes ? std::vector<PlaceId>{2, 3} : std::vector<PlaceId>{2, 3, 4};
+        EXPECT_EQ(asked, expected);
+        if (passes) {  // a candidate passes: the loop closes on it
+          EXPECT_TRUE(r.verified);
+          EXPECT_EQ(r.decision, Decision::LoopClosure);
+          EXPECT_EQ(r.place, 3u);
+          EXPECT_EQ(filter->places().size(), 11u);
+          EXPECT_EQ(filter->places().place(3).observations, 2u);
+        } else {  // none of the candidates does: a new place
+          EXPECT_FALSE(r.verified);
+          EXPECT_EQ(r.decision, Decision::NewPlace);
+          EXPECT_EQ(filter->places().size(), 12u);
+        }
+      }
     }
   }
 }

@@ -20,6 +20,16 @@ VerificationModel parseVerificationModel(const std::string& name) {
       fmt::format("unknown verification '{}' (expected fundamental, homography or off)", name));
 }
 
+VerificationGate parseVerificationGate(const std::string& name) {
+  if (name == "revisit") return VerificationGate::Revisit;
+  if (name == "candidates") return VerificationGate::Candidates;
+  throw Error(fmt::format("unknown verification gate '{}' (expected revisit or candidates)", name));
+}
+
+std::string toString(VerificationGate gate) {
+  return gate == VerificationGate::Revisit ? "revisit" : "candidates";
+}
+
 std::string toString(VerificationModel model) {
   switch (model) {
     case VerificationModel::Fundamental:

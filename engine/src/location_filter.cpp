@@ -563,7 +563,8 @@ void LocationFilter::verify(const CandidateVerifier& verifier, std::optional<Pla
   // up to rounding), not the candidates' alone: where neighbouring places look alike (a walk
   // recorded at video rate) the posterior of a revisit spreads over more places than are
   // tried, and the candidates' share fell below the threshold on revisits the check then
-  // verified (docs/RESULTS.md, "The gate is the posterior of a revisit").
+  // verified (docs/RESULTS.md, "The gate is the posterior of a revisit"). Models written
+  // before it gate on the candidates' share (revisitGate false), so their maps replay.
   double revisit = 0.0;
   auto consider = [&](PlaceId j) {
     if (!eligible_[j] || r.posterior[j] <= 0.0) return;
@@ -573,7 +574,12 @@ void LocationFilter::verify(const CandidateVerifier& verifier, std::optional<Pla
     if (candidates.size() > top) candidates.pop_back();
   };
   forEachPlace(support, r.posterior.size(), consider);
-  if (candidates.empty() || revisit < parameters_.loopThreshold) return;
+  double gate = revisit;
+  if (!verifier.revisitGate) {
+    gate = 0.0;
+    for (PlaceId j : candidates) gate += r.posterior[j];
+  }
+  if (candidates.empty() || gate < parameters_.loopThreshold) return;
   for (PlaceId j : candidates) {
     VerificationAttempt a;
     a.place = j;
@@ -767,13 +773,17 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
 CandidateVerifier candidateVerifier(const PlaceFeatures& features, const ObservationFeatures& query,
                                     const VerificationOptions& options) {
   return CandidateVerifier{
-      options.top, options.minInliers, options.consistentMinInliers, options.consistentSteps,
+      options.top,
+      options.minInliers,
+      options.consistentMinInliers,
+      options.consistentSteps,
       [&features, &query, &options](PlaceId place, std::uint32_t needed, bool continued) {
         VerificationOptions o = options;
         o.minInliers = needed;
         o.chanceBar = !continued;
         return features.verify(query, place, o);
-      }};
+      },
+      options.gate == VerificationGate::Revisit};
 }
 
 }  // namespace fabmap

@@ -81,6 +81,8 @@ proto::Model toProto(const Model& model) {
   p->set_consistent_steps(mp.verification.consistentSteps);
   p->set_max_false_alarms(mp.verification.maxFalseAlarms);
   p->set_consistent_max_false_alarms(mp.verification.consistentMaxFalseAlarms);
+  if (mp.verification.gate != VerificationGate::Candidates)
+    p->set_verify_gate(toString(mp.verification.gate));
   return m;
 }
 
@@ -176,6 +178,8 @@ Model fromProto(const proto::Model& m, const std::string& where) {
   mp.verification.consistentSteps = p.consistent_steps();
   mp.verification.maxFalseAlarms = p.max_false_alarms();
   mp.verification.consistentMaxFalseAlarms = p.consistent_max_false_alarms();
+  mp.verification.gate = p.verify_gate().empty() ? VerificationGate::Candidates
+                                                 : parseVerificationGate(p.verify_gate());
   try {
     mp.detector.validate();
     mp.filter.validate();
@@ -215,6 +219,7 @@ ModelParameters ParameterOverrides::applyTo(ModelParameters p) const {
   if (consistentSteps) p.verification.consistentSteps = *consistentSteps;
   if (maxFalseAlarms) p.verification.maxFalseAlarms = *maxFalseAlarms;
   if (consistentMaxFalseAlarms) p.verification.consistentMaxFalseAlarms = *consistentMaxFalseAlarms;
+  if (verifyGate) p.verification.gate = parseVerificationGate(*verifyGate);
   p.detector.validate();
   p.filter.validate();
   p.verification.validate();

@@ -21,6 +21,14 @@ enum class VerificationModel {
 VerificationModel parseVerificationModel(const std::string& name);  // fundamental|homography|off
 std::string toString(VerificationModel model);
 
+// When the candidates are checked at all: the posterior that must reach the loop threshold.
+enum class VerificationGate {
+  Candidates,  // the candidates' summed posterior (every model written before session 21)
+  Revisit,     // the posterior of a revisit: every eligible place's, summed
+};
+VerificationGate parseVerificationGate(const std::string& name);  // revisit|candidates
+std::string toString(VerificationGate gate);
+
 struct VerificationOptions {
   VerificationModel model = VerificationModel::Fundamental;
   // Inliers a candidate needs. A fundamental matrix has 7 degrees of freedom: RANSAC fits 8-10
@@ -34,10 +42,15 @@ struct VerificationOptions {
   // Candidates tried, best posterior first, when the best fails (1..32). FAB-MAP ranks the
   // right place first for most revisits; the next ones are mostly its temporal neighbours,
   // which on a walk recorded at video rate share its posterior. 5: on denser copies of the
-  // real sequence, with a weaker vocabulary too, 3 -> 5 verified more revisits on 10 of 24
-  // runs and 5 -> 10 on 1 (at 1.7x the checks); none made a false loop closure
-  // (docs/RESULTS.md).
+  // real sequence, with a weaker vocabulary too, 3 -> 5 raised recall at 100% precision on
+  // 13 of 24 runs (1.45x the checks), 5 -> 10 on 4 (1.75x more), 10 -> 20 on 5 but lowered
+  // one and made a false loop closure (docs/RESULTS.md).
   std::uint32_t top = 5;
+  // Revisit: where neighbouring places look alike (a walk recorded at video rate) the
+  // posterior of a revisit spreads over more places than are tried, and the candidates'
+  // share fell below the threshold on revisits the check then verified (docs/RESULTS.md).
+  // A model that does not store it reads Candidates, so its maps replay as stored.
+  VerificationGate gate = VerificationGate::Revisit;
   // RANSAC inlier distance in pixels of the images the features come from (640 px on the
   // longer side by default), and its iteration cap.
   double ransacThreshold = 3.0;

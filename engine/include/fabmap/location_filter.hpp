@@ -82,8 +82,9 @@ std::string toString(Decision decision);
 
 // The geometric check of loop-closure candidates, supplied by whoever holds the places'
 // features (a PlaceFeatures): called for at most `top` candidates, best posterior first, and
-// only when the posterior of a revisit (every eligible place's, summed) reaches the loop
-// threshold, with the inliers the candidate needs. It must not touch the filter.
+// only when the posterior of a revisit (every eligible place's, summed; with `revisitGate`
+// false, the candidates' summed posterior) reaches the loop threshold, with the inliers the
+// candidate needs. It must not touch the filter.
 //
 // Temporal consistency (DBoW2's, Galvez-Lopez & Tardos 2012, Sec. V-C; ORB-SLAM's consistent
 // groups): when one of the robot's last `consistentSteps` observations closed a loop with
@@ -102,6 +103,9 @@ struct CandidateVerifier {
   // consistentMinInliers, raised to the chance bar of
   // VerificationOptions::consistentMaxFalseAlarms, never above a fresh check's).
   std::function<PairVerification(PlaceId, std::uint32_t needed, bool continued)> check;
+  // The gate: the posterior of a revisit (true) or the candidates' (false) must reach the
+  // loop threshold before any is checked (VerificationOptions::gate).
+  bool revisitGate = true;
 };
 
 // A verifier checking `query` against `features` with `options` (its top, inliers and

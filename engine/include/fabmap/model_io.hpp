@@ -32,7 +32,7 @@ struct ModelParameters {
 struct ParameterOverrides {
   std::optional<double> pTruePositive, pFalsePositive, pNew, motionWeight, neighbourBias,
       loopThreshold, epsilon, margin;
-  std::optional<std::string> placePrior, newPlace, method, bound, order, verify;
+  std::optional<std::string> placePrior, newPlace, method, bound, order, verify, verifyGate;
   std::optional<std::uint32_t> excludeRecent, samples, minInliers, verifyTop, consistentMinInliers,
       consistentSteps;
   std::optional<double> ransacThreshold, maxFalseAlarms, consistentMaxFalseAlarms;
