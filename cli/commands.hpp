@@ -18,5 +18,6 @@ void addServeCommand(CLI::App& app);
 void addStreamCommand(CLI::App& app);
 void addBenchServiceCommand(CLI::App& app);
 void addRouteCommands(CLI::App& app);  // make-routes, route-report
+void addDenseCopyCommand(CLI::App& app);  // make-dense-copy
 
 }  // namespace fabmap::cli

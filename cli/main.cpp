@@ -31,6 +31,7 @@ int main(int argc, char** argv) {
   fabmap::cli::addStreamCommand(app);
   fabmap::cli::addBenchServiceCommand(app);
   fabmap::cli::addRouteCommands(app);
+  fabmap::cli::addDenseCopyCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -84,6 +84,8 @@ printf 'domain: 5\ndatabase: db\nverification: {consistent_max_false_alarms: 2e9
 expect_error "consistent max false alarms 2000000000 is outside 0..1e6" "$fabmap" serve --config "$work/cnfa.yaml"
 printf 'domain: 5\ndatabase: db\nverification: {gate: everything}\n' > "$work/gate.yaml"
 expect_error "unknown verification gate 'everything' (expected revisit or candidates)" "$fabmap" serve --config "$work/gate.yaml"
+expect_error "--frames 0 is outside 1..16" "$fabmap" make-dense-copy --images "$work/empty" --gt "$work/gt.csv" --frames 0 --out "$work/dense"
+expect_error "has no image" "$fabmap" make-dense-copy --images "$work/empty" --gt "$work/gt.csv" --out "$work/dense"
 expect_error "--stride 0 keeps no image" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --stride 0
 expect_error "--stride-offset 2 is not below the stride 2" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --stride 2 --stride-offset 2
 expect_error "--stride does not go with --db" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --stride 2 --db "$work/stride-db"

@@ -86,3 +86,56 @@ for offset in 0 1; do
   [ "$false" = 0 ] || { echo "false loop closures at half the frame rate"; exit 1; }
   awk -v r="$recall" -v f="$floor" 'BEGIN { exit !(r >= f) }' || { echo "recall below the floor $floor"; exit 1; }
 done
+# A denser recording: 3 zoomed frames per image (fabmap make-dense-copy), where neighbouring
+# frames share the posterior of a revisit. At the default settings: two traversals with no
+# wrong verified match and a floor, loop closure with no false one. Then a weak vocabulary
+# (the previous default: V = 1,000 from opencv-doc's photographs, 1,500 features), which
+# ranks places poorly, as FAB-MAP ranks the held-back walks of issue 12. There the defaults
+# (5 candidates, checked when the posterior of a revisit reaches the threshold) score above
+# the previous ones (3, checked when their own share did), and neither verifies a wrong place
+# (docs/RESULTS.md, "The gate is the posterior of a revisit").
+dense="$work/dense"
+"$fabmap" --log-level warn make-dense-copy --images "$data" --gt "$data/samples_GT.bmp" \
+  --frames 3 --out "$dense"
+[ "$(find "$dense" -name '*.jpg' | wc -l)" = 252 ] || { echo "expected 252 frames"; exit 1; }
+wrong_verified() { jq '[.best_matches[] | select(.verified and (.correct | not))] | length' "$1"; }
+mkdir -p "$work/train-cv"
+for f in "$work/train"/*; do
+  case "$(readlink "$f")" in *opencv-doc*) ln -sfn "$(readlink "$f")" "$work/train-cv/$(basename "$f")" ;; esac
+done
+"$fabmap" --log-level warn train --images "$work/train-cv" --out "$work/weak.fabmap" \
+  --vocab-size 1000 --max-features 1500 --min-descriptors-per-word 0 --seed 1
+for m in model weak; do
+  "$fabmap" --log-level warn words --model "$work/$m.fabmap" --images "$dense" \
+    --out "$work/dense-$m.words" --features-out "$work/dense-$m.feat"
+done
+two() {  # two(MODEL, REPORT, extra...): the dense copy's two traversals
+  local m=$1 report=$2; shift 2
+  "$fabmap" --log-level warn eval --model "$work/$m.fabmap" --words "$work/dense-$m.words" \
+    --features "$work/dense-$m.feat" --gt "$dense/gt.csv" --reference-count 120 --tolerance 5 \
+    --report "$report" "$@"
+  valid_json "$report"
+}
+two model "$work/dense-two.json"
+recall=$(value "$work/dense-two.json" recall_at_100_precision)
+wrong=$(wrong_verified "$work/dense-two.json")
+echo "dense copy, two traversals: recall at 100% precision $recall, $wrong wrong verified matches"
+[ "$wrong" = 0 ] || { echo "wrong verified matches on the dense copy"; exit 1; }
+awk -v r="$recall" 'BEGIN { exit !(r >= 0.85) }' || { echo "recall below the floor 0.85"; exit 1; }
+report="$work/dense-loops.json"
+"$fabmap" --log-level warn eval --model "$work/model.fabmap" --words "$work/dense-model.words" \
+  --features "$work/dense-model.feat" --gt "$dense/gt.csv" --tolerance 5 --report "$report"
+valid_json "$report"
+false=$(value "$report" false_loop_closures)
+echo "dense copy, loop closure: $(value "$report" loop_closures) loop closures, $false false"
+[ "$false" = 0 ] || { echo "false loop closures on the dense copy"; exit 1; }
+two weak "$work/weak-revisit.json"
+two weak "$work/weak-candidates.json" --verify-gate candidates --verify-top 3
+revisit=$(value "$work/weak-revisit.json" recall_at_100_precision)
+candidates=$(value "$work/weak-candidates.json" recall_at_100_precision)
+echo "weak vocabulary, dense copy, two traversals: recall at 100% precision $revisit at the defaults, $candidates at the previous ones (3 candidates gated on their share)"
+for g in revisit candidates; do
+  [ "$(wrong_verified "$work/weak-$g.json")" = 0 ] || { echo "wrong verified matches ($g gate)"; exit 1; }
+done
+awk -v a="$revisit" -v b="$candidates" 'BEGIN { exit !(a > b) }' ||
+  { echo "the defaults scored no higher than the previous ones"; exit 1; }
