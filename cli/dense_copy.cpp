@@ -37,20 +37,28 @@ void makeDenseCopy(const std::string& imagesDir, const std::string& gtFile, int 
   const auto files = listImages(imagesDir, {}, {fs::path(gtFile)});
   const GroundTruth truth = loadGroundTruth(gtFile, files.size());
   const fs::path out(outDir);
+  // Frames left by an earlier, longer copy would be read as part of this one.
+  if (fs::exists(out) && (!fs::is_directory(out) || !fs::is_empty(out)))
+    throw Error(fmt::format("--out '{}' exists and is not an empty folder", outDir));
   fs::create_directories(out);
   const std::size_t k = static_cast<std::size_t>(frames);
   for (std::size_t i = 0; i < files.size(); ++i) {
-    const cv::Mat image = cv::imread(files[i].string(), cv::IMREAD_COLOR);
-    if (image.empty()) throw Error(fmt::format("cannot read image '{}'", files[i].string()));
-    for (std::size_t f = 0; f < k; ++f) {
-      const double scale = 1.0 - kZoom * static_cast<double>(f) / std::max<double>(1.0, k - 1.0);
-      const int w = static_cast<int>(image.cols * scale), h = static_cast<int>(image.rows * scale);
-      const cv::Rect crop((image.cols - w) / 2, (image.rows - h) / 2, w, h);
-      cv::Mat frame;
-      cv::resize(image(crop), frame, image.size(), 0, 0, cv::INTER_CUBIC);
-      const fs::path name = out / fmt::format("{:05}.jpg", i * k + f);
-      if (!cv::imwrite(name.string(), frame, {cv::IMWRITE_JPEG_QUALITY, 95}))
-        throw Error(fmt::format("cannot write '{}'", name.string()));
+    try {
+      const cv::Mat image = cv::imread(files[i].string(), cv::IMREAD_COLOR);
+      if (image.empty()) throw Error(fmt::format("cannot read image '{}'", files[i].string()));
+      for (std::size_t f = 0; f < k; ++f) {
+        const double scale = 1.0 - kZoom * static_cast<double>(f) / std::max<double>(1.0, k - 1.0);
+        const int w = std::max(1, static_cast<int>(image.cols * scale));
+        const int h = std::max(1, static_cast<int>(image.rows * scale));
+        const cv::Rect crop((image.cols - w) / 2, (image.rows - h) / 2, w, h);
+        cv::Mat frame;
+        cv::resize(image(crop), frame, image.size(), 0, 0, cv::INTER_CUBIC);
+        const fs::path name = out / fmt::format("{:05}.jpg", i * k + f);
+        if (!cv::imwrite(name.string(), frame, {cv::IMWRITE_JPEG_QUALITY, 95}))
+          throw Error(fmt::format("cannot write '{}'", name.string()));
+      }
+    } catch (const cv::Exception& e) {
+      throw Error(fmt::format("image '{}': {}", files[i].string(), e.what()));
     }
   }
   // 0-based frame pairs, later frame first (what loadGroundTruth reads from a .csv).
@@ -62,6 +70,7 @@ void makeDenseCopy(const std::string& imagesDir, const std::string& gtFile, int 
         gt.print("{},{}\n", a, b);
         ++pairs;
       }
+  gt.close();  // a failed write is an error here, not in a destructor
   spdlog::info("{} images x {} frames -> '{}' ({} same-place pairs in gt.csv)", files.size(),
                frames, outDir, pairs);
 }

@@ -86,6 +86,11 @@ printf 'domain: 5\ndatabase: db\nverification: {gate: everything}\n' > "$work/ga
 expect_error "unknown verification gate 'everything' (expected revisit or candidates)" "$fabmap" serve --config "$work/gate.yaml"
 expect_error "--frames 0 is outside 1..16" "$fabmap" make-dense-copy --images "$work/empty" --gt "$work/gt.csv" --frames 0 --out "$work/dense"
 expect_error "has no image" "$fabmap" make-dense-copy --images "$work/empty" --gt "$work/gt.csv" --out "$work/dense"
+expect_error "--frames 17 is outside 1..16" "$fabmap" make-dense-copy --images "$work/empty" --gt "$work/gt.csv" --frames 17 --out "$work/dense"
+: > "$work/dense-gt.csv"
+expect_error "cannot read image" "$fabmap" make-dense-copy --images "$work/bad-image" --gt "$work/dense-gt.csv" --out "$work/dense-bad"
+mkdir -p "$work/dense-used" && : > "$work/dense-used/00000.jpg"
+expect_error "exists and is not an empty folder" "$fabmap" make-dense-copy --images "$work/bad-image" --gt "$work/dense-gt.csv" --out "$work/dense-used"
 expect_error "--stride 0 keeps no image" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --stride 0
 expect_error "--stride-offset 2 is not below the stride 2" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --stride 2 --stride-offset 2
 expect_error "--stride does not go with --db" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --stride 2 --db "$work/stride-db"

@@ -95,6 +95,7 @@ done
 # the previous ones (3, checked when their own share did), and neither verifies a wrong place
 # (docs/RESULTS.md, "The gate is the posterior of a revisit").
 dense="$work/dense"
+rm -rf "$dense" "$work/train-cv"
 "$fabmap" --log-level warn make-dense-copy --images "$data" --gt "$data/samples_GT.bmp" \
   --frames 3 --out "$dense"
 [ "$(find "$dense" -name '*.jpg' | wc -l)" = 252 ] || { echo "expected 252 frames"; exit 1; }
@@ -127,8 +128,10 @@ report="$work/dense-loops.json"
   --features "$work/dense-model.feat" --gt "$dense/gt.csv" --tolerance 5 --report "$report"
 valid_json "$report"
 false=$(value "$report" false_loop_closures)
-echo "dense copy, loop closure: $(value "$report" loop_closures) loop closures, $false false"
+loops=$(value "$report" loop_closures)
+echo "dense copy, loop closure: $loops loop closures, $false false"
 [ "$false" = 0 ] || { echo "false loop closures on the dense copy"; exit 1; }
+[ "$loops" -ge 60 ] || { echo "only $loops loop closures on the dense copy"; exit 1; }
 two weak "$work/weak-revisit.json"
 two weak "$work/weak-candidates.json" --verify-gate candidates --verify-top 3
 revisit=$(value "$work/weak-revisit.json" recall_at_100_precision)
