@@ -574,11 +574,11 @@ void LocationFilter::verify(const CandidateVerifier& verifier, std::optional<Pla
     if (candidates.size() > top) candidates.pop_back();
   };
   forEachPlace(support, r.posterior.size(), consider);
-  double gate = revisit;
-  if (!verifier.revisitGate) {
-    gate = 0.0;
-    for (PlaceId j : candidates) gate += r.posterior[j];
-  }
+  const double gate =
+      verifier.revisitGate
+          ? revisit
+          : std::accumulate(candidates.begin(), candidates.end(), 0.0,
+                            [&](double mass, PlaceId j) { return mass + r.posterior[j]; });
   if (candidates.empty() || gate < parameters_.loopThreshold) return;
   for (PlaceId j : candidates) {
     VerificationAttempt a;
