@@ -92,23 +92,152 @@ template <typename States>
                                    double sureBelow, std::size_t dropped, std::size_t hypotheses,
                                    std::size_t sample) {
   std::size_t alive = 0;
-  for (const auto& st : state) alive += st.aliveList.size();
+  for (const auto& st : state) alive += st.count;
   if (sample == 0 || alive < 4 * sample) return false;
   const std::size_t stride = alive / sample;
   std::size_t sampled = 0, drops = 0;
+  auto judge = [&](const auto& st, PlaceId i) {
+    const double p = st.partial[i];
+    const std::uint32_t g = st.group[i];
+    drops += p + groupSum[g] < cut || p + fullGroupSum[g] < sureBelow;
+    ++sampled;
+  };
+  const double inf = std::numeric_limits<double>::infinity();
   for (const auto& st : state) {
-    for (std::size_t a = 0; a < st.aliveList.size(); a += stride) {
-      const PlaceId i = st.aliveList[a];
-      const double p = st.partial[i];
-      const std::uint32_t g = st.group[i];
-      drops += p + groupSum[g] < cut || p + fullGroupSum[g] < sureBelow;
-      ++sampled;
+    if (st.listed) {
+      for (std::size_t a = 0; a < st.count; a += stride) judge(st, st.aliveList[a]);
+    } else {  // every stride-th place, skipping those that are not hypotheses (partial -inf)
+      for (std::size_t i = 0; i < st.priors; i += stride)
+        if (st.partial[i] > -inf) judge(st, static_cast<PlaceId>(i));
     }
   }
+  if (sampled == 0) return false;
   const double estimate = static_cast<double>(dropped) + static_cast<double>(drops) /
                                                              static_cast<double>(sampled) *
                                                              static_cast<double>(alive);
   return estimate * 100.0 < static_cast<double>(hypotheses);
+}
+
+// One set's starting sums: every place with a finite prior is a hypothesis, its partial sum its
+// log prior plus its own words' constant C_i (finite); the others' is -inf (a -inf prior), and
+// stays so through the walks. Returns how many are hypotheses. Out of line over raw pointers, so
+// that the count stays in a register (inside the search it was kept on the stack).
+[[gnu::noinline]] std::size_t startPartials(const double* prior, const double* correction,
+                                            std::size_t priors, double* partial) {
+  const double inf = std::numeric_limits<double>::infinity();
+  std::size_t hypotheses = 0;
+  for (std::size_t i = 0; i < priors; ++i) {
+    hypotheses += prior[i] > -inf;
+    partial[i] = prior[i] + correction[i];
+  }
+  return hypotheses;
+}
+
+// The hypotheses of a set still implicit, made explicit: alive flags for its k places (0 from
+// `priors` on) and the list of those with a finite prior, ascending. Returns their number.
+[[gnu::noinline]] std::size_t listHypotheses(const double* prior, std::size_t priors, std::size_t k,
+                                             std::uint8_t* alive, PlaceId* list) {
+  const double inf = std::numeric_limits<double>::infinity();
+  std::size_t listed = 0;
+  for (std::size_t i = 0; i < priors; ++i) {
+    const bool hypothesis = prior[i] > -inf;
+    alive[i] = hypothesis;
+    list[listed] = static_cast<PlaceId>(i);
+    listed += hypothesis;
+  }
+  std::fill(alive + priors, alive + k, std::uint8_t{0});
+  return listed;
+}
+
+// The likelihoods of a set whose every hypothesis survived (no drop pass listed them): ln p(Z | L)
+// = partial + its group's full sum - prior where the prior is finite, else -inf, for its k places
+// (those from `priors` on are no hypotheses). One pass that writes each value once (an assign
+// first would fill the million values it then overwrites).
+[[gnu::noinline]] void impliedLogLikelihoods(const double* partial, const std::uint32_t* group,
+                                             const double* fullSums, const double* prior,
+                                             std::size_t priors, std::size_t k,
+                                             std::vector<double>& out) {
+  const double inf = std::numeric_limits<double>::infinity();
+  out.clear();
+  out.reserve(k);
+  for (std::size_t i = 0; i < priors; ++i)
+    out.push_back(prior[i] > -inf ? partial[i] + fullSums[group[i]] - prior[i] : -inf);
+  out.resize(k, -inf);
+}
+
+// What one check's drop pass did to one set: hypotheses kept (moved to the front of the list),
+// dropped, and dropped by the sure bound.
+struct Drops {
+  std::size_t kept = 0, dropped = 0, surely = 0;
+};
+
+// One check's cut and the terms of a dropped hypothesis' gap (see the drop pass in search()).
+struct CheckCut {
+  double cut, sureBelow;                        // dropped below either
+  double leader, delta, gainAfter, sureLeader;  // its gap's terms
+  const double* sums;                           // per group: the inactive and walked words' sum
+  const double* fullSums;                       // per group: the same with every active word's base
+};
+
+// A check's drop pass over one set's hypotheses: one whose value (partial plus its group's sum so
+// far) is below `cut`, or whose bound (partial plus its group's full sum) is below `sureBelow`, is
+// dropped (alive cleared, its gap added to `gapSum`); the others stay listed in order.
+// kListed: the `n` hypotheses of `list`; else the set's first drop, over its places 0..n-1 (n its
+// `priors`), the hypotheses those of finite partial: it writes their alive flags (cleared first)
+// and the list of those kept. kOneGroup: every place is in group 0 (`group` is not read).
+// `gapBuffer` holds n + 1 values. Out of line over raw pointers and locals, so that the counters
+// and the sums stay in registers (a byte store may alias anything). Whether a drop's gap lies
+// within the sum's floor is data: as a branch it was mispredicted for the few per cent of a
+// revisit's drops near the best (16 ns each, most of a million-place check). Those gaps are
+// gathered without a branch and added after the pass, in order: the same sum as adding each in the
+// loop.
+template <bool kListed, bool kOneGroup>
+[[gnu::noinline]] Drops dropBelow(const CheckCut& c, const double* partial,
+                                  const std::uint32_t* group, std::uint8_t* alive, PlaceId* list,
+                                  std::size_t n, double* gapBuffer, BinnedLogSum& gapSum) {
+  const double inf = std::numeric_limits<double>::infinity();
+  const double floor = gapSum.floor();
+  const double cut = c.cut, sureBelow = c.sureBelow, leader = c.leader, delta = c.delta,
+               gainAfter = c.gainAfter, sureLeader = c.sureLeader;
+  const double* const sums = c.sums;
+  const double* const fullSums = c.fullSums;
+  const double sum0 = sums[0], fullSum0 = fullSums[0];
+  std::size_t keep = 0, dropped = 0, surely = 0, gathered = 0;
+  if constexpr (!kListed) std::fill(alive, alive + n, std::uint8_t{0});  // a store less a place
+  for (std::size_t a = 0; a < n; ++a) {
+    const PlaceId i = kListed ? list[a] : static_cast<PlaceId>(a);
+    const double p = partial[i];
+    if constexpr (!kListed) {
+      if (!(p > -inf)) continue;  // not a hypothesis
+    }
+    double value, bound;
+    if constexpr (kOneGroup) {
+      value = p + sum0;
+      bound = p + fullSum0;
+    } else {
+      const std::uint32_t g = group[i];
+      value = p + sums[g];
+      bound = p + fullSums[g];
+    }
+    const bool sure = bound < sureBelow;
+    if (value >= cut && !sure) {
+      alive[i] = 1;
+      list[keep++] = i;  // keep <= a: no entry still to be read is written
+      continue;
+    }
+    if constexpr (kListed) alive[i] = 0;
+    ++dropped;
+    surely += sure;
+    // The tighter of the two bounds on its final gap to the leader.
+    const double sureGap = bound + gainAfter - sureLeader;
+    const double gap = value < cut ? std::min(sureGap, value - leader + delta) : sureGap;
+    gapBuffer[gathered] = gap;
+    gathered += !(gap < floor);  // as BinnedLogSum's own test (a NaN is added)
+  }
+  gapSum.countBelowFloor(dropped - gathered);
+  BinnedLogSum::Batch gaps(gapSum);
+  for (std::size_t b = 0; b < gathered; ++b) gaps.add(gapBuffer[b]);
+  return {keep, dropped, surely};
 }
 
 }  // namespace
@@ -309,9 +438,11 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     SetState& st = state[s];
     const std::size_t k = index.size();
     // One pass over the places. With one group (every place seen as often) the groups are
-    // all 0 and stay so from one query to the next.
+    // all 0 and stay so from one query to the next. The hypotheses stay implicit (the places
+    // of finite partial) until the first drop pass lists those it keeps: on a revisit of a large
+    // map that pass drops nearly all of them, so they are never listed (BailoutSearch::SetState).
     st.partial.resize(k);
-    st.alive.resize(k);
+    st.alive.resize(k);  // uninitialised (SetState): written by the first drop pass or listing
     st.aliveList.resize(k);
     const bool oneGroup = nG == 1;
     if (oneGroup && !st.groupsZero) std::fill(st.group.begin(), st.group.end(), 0);
@@ -324,26 +455,26 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     const double* const correction = index.placeCorrections().data();
     const std::size_t priors = std::min(sets[s].logPrior.size(), k);
     double* const partial = st.partial.data();
-    std::uint8_t* const alive = st.alive.data();
     std::uint32_t* const group = st.group.data();
-    PlaceId* const list = st.aliveList.data();
-    std::size_t listed = 0;
     if (!oneGroup)
       for (PlaceId i = 0; i < k; ++i)
         group[i] = static_cast<std::uint32_t>(groupOf(observations[i]));
-    for (PlaceId i = 0; i < priors; ++i) {
-      const bool hypothesis = prior[i] > -inf;
-      alive[i] = hypothesis;
-      partial[i] = prior[i] + correction[i];  // read only where alive
-      list[listed] = i;
-      listed += hypothesis;
-    }
-    std::fill(alive + priors, alive + k, std::uint8_t{0});
-    st.aliveList.resize(listed);
-    aliveTotal += st.aliveList.size();
+    st.listed = false;
+    st.priors = priors;
+    st.count = startPartials(prior, correction, priors, partial);
+    aliveTotal += st.count;
   }
   result.statistics.hypotheses = aliveTotal;
   result.statistics.activeWords = nA;
+  // A set whose hypotheses are still implicit (no drop pass yet), listed.
+  auto listAlive = [&](std::size_t s) {
+    SetState& st = state[s];
+    if (st.listed) return;
+    st.count = listHypotheses(sets[s].logPrior.data(), st.priors, sets[s].index->size(),
+                              st.alive.data(), st.aliveList.data());
+    st.aliveList.resize(st.count);
+    st.listed = true;
+  };
 
   auto binOf = [&](std::size_t k, std::uint32_t m, std::uint32_t n) -> const BinValue& {
     for (std::uint32_t b = binStart[k]; b + 1 < binStart[k + 1]; ++b)
@@ -417,7 +548,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     bool finish = false;
     while (end < nA) {
       for (std::size_t s = 0; s < sets.size(); ++s)
-        if (!state[s].aliveList.empty()) work += sets[s].index->postings(active[end].word).size();
+        if (state[s].count > 0) work += sets[s].index->postings(active[end].word).size();
       ++end;
       if (end == nA) break;
       if (givenUp) continue;  // the rest of the words in one batch, no more checks
@@ -441,7 +572,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     for (std::size_t s = 0; s < sets.size(); ++s) {
       const PlaceIndex& index = *sets[s].index;
       SetState& st = state[s];
-      if (st.aliveList.empty()) continue;
+      if (st.count == 0) continue;
       const std::uint32_t* const observations = index.observationCounts().data();
       const std::uint8_t* const alive = st.alive.data();
       double* const partial = st.partial.data();
@@ -527,14 +658,15 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       // Locals and raw pointers: kept in registers (the loop is over every survivor).
       const SetState& st = state[s];
       const double* const partial = st.partial.data();
-      const std::uint32_t* const group = st.group.data();
+      // With one group every place's is 0: not read (a pass over a million places' groups).
+      const std::uint32_t* const group = nG > 1 ? st.group.data() : nullptr;
       const double* const sums = groupSum.data();
       const double* const fullSums = fullGroupSum.data();
       double fourth = top.back().first;
       const bool prune = options_.prune;
       auto visit = [&](PlaceId i, double& best) FABMAP_INLINE_CALLBACK {
         const double p = partial[i];
-        const std::uint32_t g = group[i];
+        const std::uint32_t g = group != nullptr ? group[i] : 0;
         best = std::max(best, p + sums[g]);
         const double bound = p + fullSums[g];
         if (bound > fourth && prune) [[unlikely]] {
@@ -546,17 +678,25 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       };
       // Four maxima side by side, so that each max waits on the one four places back (the
       // same maximum: max is exact); the places are still visited in order for the top four.
-      const PlaceId* const list = st.aliveList.data();
-      const std::size_t n = st.aliveList.size();
+      // A set still implicit visits every place below its priors: those that are not
+      // hypotheses have partial -inf, which neither leads nor enters the top four.
       double b0 = -inf, b1 = -inf, b2 = -inf, b3 = -inf;
-      std::size_t a = 0;
-      for (; a + 4 <= n; a += 4) {
-        visit(list[a], b0);
-        visit(list[a + 1], b1);
-        visit(list[a + 2], b2);
-        visit(list[a + 3], b3);
+      auto visitAll = [&](auto placeAt, std::size_t n) FABMAP_INLINE_CALLBACK {
+        std::size_t a = 0;
+        for (; a + 4 <= n; a += 4) {
+          visit(placeAt(a), b0);
+          visit(placeAt(a + 1), b1);
+          visit(placeAt(a + 2), b2);
+          visit(placeAt(a + 3), b3);
+        }
+        for (; a < n; ++a) visit(placeAt(a), b0);
+      };
+      if (st.listed) {
+        const PlaceId* const list = st.aliveList.data();
+        visitAll([list](std::size_t a) { return list[a]; }, st.count);
+      } else {
+        visitAll([](std::size_t a) { return static_cast<PlaceId>(a); }, st.priors);
       }
-      for (; a < n; ++a) visit(list[a], b0);
       const double best = std::max(std::max(b0, b1), std::max(b2, b3));
       leader = std::max(leader, best);
     }
@@ -603,34 +743,30 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       if (value >= cut && !(bound < sureBelow)) continue;
       dropGaps.raiseFloor(dropGap(value, bound));
     }
-    for (auto& st : state) {
-      BinnedLogSum::Batch gaps(dropGaps);
-      const double* const partial = st.partial.data();
-      const std::uint32_t* const group = st.group.data();
-      const double* const sums = groupSum.data();
-      const double* const fullSums = fullGroupSum.data();
-      std::uint8_t* const alive = st.alive.data();
-      PlaceId* const list = st.aliveList.data();
-      const std::size_t n = st.aliveList.size();
-      std::size_t keep = 0;
-      for (std::size_t a = 0; a < n; ++a) {
-        const PlaceId i = list[a];
-        const double p = partial[i];
-        const std::uint32_t g = group[i];
-        const double value = p + sums[g];
-        const double bound = p + fullSums[g];
-        const bool sure = bound < sureBelow;
-        if (value >= cut && !sure) {
-          list[keep++] = i;
-          continue;
-        }
-        alive[i] = 0;
-        ++dropped;
-        surely += sure;
-        gaps.add(dropGap(value, bound));
-      }
-      st.aliveList.resize(keep);
-      aliveTotal += keep;
+    const CheckCut checkCut{cut,       sureBelow,  leader,          delta,
+                            gainAfter, sureLeader, groupSum.data(), fullGroupSum.data()};
+    for (std::size_t s = 0; s < state.size(); ++s) {
+      SetState& st = state[s];
+      const std::size_t n = st.listed ? st.count : st.priors;
+      if (gapBuffer_.size() < n + 1) gapBuffer_.resize(n + 1);
+      const auto drop = [&](auto listed, auto oneGroup) {
+        return dropBelow<decltype(listed)::value, decltype(oneGroup)::value>(
+            checkCut, st.partial.data(), st.group.data(), st.alive.data(), st.aliveList.data(), n,
+            gapBuffer_.data(), dropGaps);
+      };
+      const Drops d = st.listed ? (nG == 1 ? drop(std::true_type{}, std::true_type{})
+                                           : drop(std::true_type{}, std::false_type{}))
+                                : (nG == 1 ? drop(std::false_type{}, std::true_type{})
+                                           : drop(std::false_type{}, std::false_type{}));
+      if (!st.listed)
+        std::fill(st.alive.begin() + static_cast<std::ptrdiff_t>(st.priors), st.alive.end(),
+                  std::uint8_t{0});
+      dropped += d.dropped;
+      surely += d.surely;
+      st.aliveList.resize(d.kept);
+      st.count = d.kept;
+      st.listed = true;
+      aliveTotal += d.kept;
     }
     result.statistics.discardedLogGap =
         BinnedLogSum::logAdd(result.statistics.discardedLogGap, dropGaps.take());
@@ -640,6 +776,16 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     if (options_.giveUp && droppedTotal * 100 < result.statistics.hypotheses) givenUp = true;
   }
   result.statistics.gaveUp = givenUp;
+  // A set no drop pass listed keeps every hypothesis (a race given up on at its first check:
+  // an unseen place). It is listed only to finish its survivors or to hand them on; else its
+  // likelihoods are written in one pass over its places below.
+  auto handsOnList = [&](std::size_t s, std::size_t survivors) {
+    return options_.survivorListShare > 0.0 &&
+           static_cast<double>(survivors) <=
+               options_.survivorListShare * static_cast<double>(sets[s].index->size());
+  };
+  for (std::size_t s = 0; s < state.size(); ++s)
+    if (processed < nA || handsOnList(s, state[s].count)) listAlive(s);
 
   if (processed < nA) {
     // The remaining active words, finished per survivor from its own word list (their
@@ -658,16 +804,20 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     const PlaceIndex& index = *sets[s].index;
     SetState& st = state[s];
     auto& out = result.logLikelihood[s];
+    if (!st.listed) {
+      impliedLogLikelihoods(st.partial.data(), st.group.data(), fullGroupSum.data(),
+                            sets[s].logPrior.data(), st.priors, index.size(), out);
+      result.statistics.survivors += st.count;
+      continue;
+    }
     out.assign(index.size(), -inf);
     for (PlaceId i : st.aliveList) {
       const std::uint32_t j = st.group[i];
       out[i] = st.partial[i] + fullGroupSum[j] - sets[s].logPrior[i];
     }
     result.statistics.survivors += st.aliveList.size();
-    if (options_.survivorListShare > 0.0 &&
-        static_cast<double>(st.aliveList.size()) <=
-            options_.survivorListShare * static_cast<double>(index.size()))
-      result.survivors[s] = st.aliveList;
+    if (handsOnList(s, st.aliveList.size()))
+      result.survivors[s] = std::vector<PlaceId>(st.aliveList.begin(), st.aliveList.end());
   }
   const double survivors = static_cast<double>(result.statistics.survivors);
   features = discardedFeatures + survivors * v;

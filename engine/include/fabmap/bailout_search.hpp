@@ -48,9 +48,11 @@
 
 #include <cstdint>
 #include <limits>
+#include <memory>
 #include <optional>
 #include <span>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "fabmap/binned_log_sum.hpp"
@@ -181,12 +183,40 @@ class BailoutSearch {
   void setCostModelUsed(bool used) { costModelUsed_ = used; }
 
  private:
+  // A vector's allocator whose resize leaves new elements uninitialised: the race writes its
+  // flags and lists before it reads them, and zeroing a million places' list at every query
+  // (it shrinks to the survivors and grows again) was a pass of its own.
+  template <typename T>
+  struct Uninitialised : std::allocator<T> {
+    template <typename U>
+    struct rebind {
+      using other = Uninitialised<U>;
+    };
+    Uninitialised() = default;
+    template <typename U>
+    explicit Uninitialised(const Uninitialised<U>&) noexcept {}
+    template <typename U>
+    void construct(U* p) noexcept {
+      ::new (static_cast<void*>(p)) U;
+    }
+    template <typename U, typename... Args>
+    void construct(U* p, Args&&... args) {
+      ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
+    }
+  };
   struct SetState {
-    // Log prior + C_i + corrections of the place's own words; meaningful only where alive.
+    // Log prior + C_i + corrections of the place's own words; meaningful only where alive
+    // (-inf for the places below `priors` that are not hypotheses).
     std::vector<double> partial;
     std::vector<std::uint32_t> group;
-    std::vector<std::uint8_t> alive;
-    std::vector<PlaceId> aliveList;
+    // Until the set's first drop pass (`listed` false) its hypotheses are implicit: the places
+    // below `priors` of finite partial; `alive` and `aliveList` are not yet written. The pass
+    // writes both for the hypotheses it keeps, which on a revisit of a large map are a few.
+    std::vector<std::uint8_t, Uninitialised<std::uint8_t>> alive;
+    std::vector<PlaceId, Uninitialised<PlaceId>> aliveList;
+    std::size_t priors = 0;  // places with a prior (the others are no hypotheses)
+    std::size_t count = 0;   // hypotheses alive
+    bool listed = false;
     bool groupsZero = true;  // `group` holds only zeros
   };
 
@@ -197,6 +227,7 @@ class BailoutSearch {
   mutable std::vector<SetState> scratch_;       // per set, reused so large maps do not page-fault
   mutable std::vector<std::int32_t> position_;  // per word: its place in the race, or -1
   mutable BinnedLogSum dropGaps_;               // a check's drops (25 KB: not one per query)
+  mutable std::vector<double, Uninitialised<double>> gapBuffer_;  // a drop pass's gaps
   // Whether racing pays on this map: learned from the queries a place database stores (and
   // replays on reopening), and apart from them from the others (a localizing robot's), which
   // must not move the first: a reopened map could not replay them.

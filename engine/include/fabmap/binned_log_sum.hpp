@@ -96,6 +96,14 @@ class BinnedLogSum {
   }
 
   void add(double x) { Batch(*this).add(x); }
+  // Values below floor() are only counted: a caller that compares values with it beforehand
+  // (without a branch) counts those with countBelowFloor(n) and adds only the others, in order,
+  // which leaves the sum as adding them all would (the floor only ever rises).
+  double floor() const { return floor_; }
+  void countBelowFloor(std::size_t n) {
+    assert(!batchOpen_);
+    skipped_ += n;
+  }
 
   // ln of an upper bound on sum_i exp(x_i) over the values added since the last take(). For
   // values within kRange nats below the ceiling it is above the exact sum by at most
