@@ -384,6 +384,131 @@ TEST(BinnedLogSum, StaysABoundWithARaisedFloorAndThroughBatches) {
   }
 }
 
+// What a check's drop pass does: compare each value with floor() first, count those below it,
+// add the others in order. The sum is then the one adding every value gives, to the bit.
+TEST(BinnedLogSum, CountingTheValuesBelowTheFloorEqualsAddingThem) {
+  std::mt19937_64 rng(9);
+  const double ceiling = -15.0;
+  BinnedLogSum every(ceiling), counted(ceiling);
+  for (int trial = 0; trial < 100; ++trial) {
+    const int n = 1 + static_cast<int>(rng() % 3000);
+    std::uniform_real_distribution<double> below(0.0, trial % 2 == 0 ? 60.0 : 300.0);
+    std::vector<double> xs(n);
+    for (double& x : xs) x = ceiling - below(rng);
+    const double seed = xs[rng() % xs.size()];  // later values may still raise the floor
+    every.raiseFloor(seed);
+    counted.raiseFloor(seed);
+    {
+      BinnedLogSum::Batch batch(every);
+      for (double x : xs) batch.add(x);
+    }
+    const double floor = counted.floor();
+    std::vector<double> rest;
+    std::size_t under = 0;
+    for (double x : xs) {
+      if (x < floor) {
+        ++under;
+      } else {
+        rest.push_back(x);
+      }
+    }
+    counted.countBelowFloor(under);
+    {
+      BinnedLogSum::Batch batch(counted);
+      for (double x : rest) batch.add(x);
+    }
+    EXPECT_EQ(every.take(), counted.take()) << "trial " << trial;
+  }
+}
+
+// Until its first drop pass the race keeps its hypotheses implicit (the places of finite
+// prior), and a race that never drops writes its likelihoods from them in one pass. Against the
+// exact pass, with places that are no hypotheses (a run of -inf priors across tiles, and a
+// prior shorter than the map: the places added after it), on a map where every place was seen
+// once (one group) and on one with places seen up to three times: every survivor's sum is the
+// exact one, every other place -inf, the hypotheses counted right; revisits drop most places and
+// keep the best; unseen places that give up before dropping are answered exactly; and with a
+// tight margin the race finishes its few survivors from their own words.
+TEST(Bailout, ImplicitHypothesesGiveTheExactSumsAndLeaveOutTheOthers) {
+  std::mt19937_64 rng(31);
+  const std::uint32_t v = 2000;
+  const ChowLiuTree tree = randomChowLiuTree(v, rng, optionsForWordsPerObservation(v, 80));
+  const auto map = sampleObservations(tree, 40000, rng);
+  const ObservationModel model(tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  const double inf = std::numeric_limits<double>::infinity();
+  std::size_t gaveUpEarly = 0;
+  for (int groups = 0; groups < 2; ++groups) {
+    PlaceIndex index(model);
+    for (const auto& z : map) index.add(placeFromObservation(z));
+    if (groups == 1)
+      for (PlaceId i = 3; i < 40000; i += 101) {
+        index.addObservation(i, map[(i + 11) % map.size()]);
+        if (i % 2 == 0) index.addObservation(i, map[(i + 5) % map.size()]);
+      }
+    // The last 500 places have no prior at all; 2,000 around a tile boundary a -inf one.
+    std::vector<double> prior(index.size() - 500, std::log(1.0 / 39500.0));
+    for (PlaceId i = 31768; i < 33768; ++i) prior[i] = -inf;
+    std::size_t hypotheses = 0;
+    for (double p : prior) hypotheses += p > -inf;
+    const HypothesisSet sets[] = {{&index, prior}};
+    for (int variant = 0; variant < 2; ++variant) {
+      BailoutOptions o;
+      o.alwaysRace = true;
+      if (variant == 1) o.margin = 0.0;  // few survive: finished from their own word lists
+      BailoutSearch race(model, o);
+      for (int t = 0; t < 8; ++t) {
+        const bool revisit = t % 2 == 0;
+        // Revisits of places that are hypotheses; unseen places sampled afresh.
+        PlaceId j = 0;
+        do {
+          j = std::uniform_int_distribution<PlaceId>(0, 39499)(rng);
+        } while (!(prior[j] > -inf));
+        const Observation z = revisit ? map[j] : sampleObservations(tree, 1, rng)[0];
+        const auto active = activeWords(model, z);
+        std::vector<double> exact;
+        index.logLikelihoods(active, exact, nullptr);
+        const SearchResult r = race.search(active, sets);
+        const std::string where = "groups " + std::to_string(groups) + ", variant " +
+                                  std::to_string(variant) + ", query " + std::to_string(t);
+        ASSERT_TRUE(r.statistics.raced) << where;
+        EXPECT_EQ(r.statistics.hypotheses, hypotheses) << where;
+        ASSERT_EQ(r.logLikelihood[0].size(), index.size()) << where;
+        std::size_t finite = 0, wrong = 0, notHypotheses = 0;
+        PlaceId best = 0;
+        double bestExact = -inf;
+        for (PlaceId i = 0; i < index.size(); ++i) {
+          const double x = r.logLikelihood[0][i];
+          const bool hypothesis = i < prior.size() && prior[i] > -inf;
+          if (hypothesis && exact[i] + prior[i] > bestExact) {
+            bestExact = exact[i] + prior[i];
+            best = i;
+          }
+          if (!(x > -inf)) continue;
+          ++finite;
+          notHypotheses += !hypothesis;
+          wrong += !(std::abs(x - exact[i]) <= 1e-9 * std::abs(exact[i]));
+        }
+        EXPECT_EQ(notHypotheses, 0u) << where;
+        EXPECT_EQ(wrong, 0u) << where << ": survivors whose sum is not the exact one";
+        EXPECT_EQ(finite, r.statistics.survivors) << where;
+        EXPECT_GT(r.logLikelihood[0][best], -inf) << where << ": the best was dropped";
+        if (revisit) {
+          EXPECT_EQ(best, j) << where;
+          EXPECT_LT(r.statistics.survivors, hypotheses / 10) << where;
+          if (r.survivors[0]) {
+            EXPECT_EQ(r.survivors[0]->size(), r.statistics.survivors) << where;
+          }
+        } else if (r.statistics.gaveUpBeforeDropping) {
+          ++gaveUpEarly;
+          EXPECT_EQ(r.statistics.survivors, hypotheses) << where;
+          EXPECT_FALSE(r.survivors[0].has_value()) << where;
+        }
+      }
+    }
+  }
+  EXPECT_GT(gaveUpEarly, 0u) << "no unseen place gave up before dropping: a path left untested";
+}
+
 // What the ranking of eval reads: with the discarded hypotheses counted at their bounds, the
 // bail-out's log-odds of its best place never claim more than the exact calculation's (the
 // same best place, its rivals at least the exact ones with probability 1 - epsilon each).
