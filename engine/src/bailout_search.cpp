@@ -7,6 +7,7 @@
 #include <cassert>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <random>
 #include <type_traits>
 
@@ -204,11 +205,12 @@ template <bool kListed, bool kOneGroup>
   const double sum0 = sums[0], fullSum0 = fullSums[0];
   std::size_t keep = 0, dropped = 0, surely = 0, gathered = 0;
   if constexpr (!kListed) std::fill(alive, alive + n, std::uint8_t{0});  // a store less a place
-  for (std::size_t a = 0; a < n; ++a) {
+  // One hypothesis (the a-th listed, or place a), as the pass judges it.
+  auto judge = [&](std::size_t a) FABMAP_INLINE_CALLBACK {
     const PlaceId i = kListed ? list[a] : static_cast<PlaceId>(a);
     const double p = partial[i];
     if constexpr (!kListed) {
-      if (!(p > -inf)) continue;  // not a hypothesis
+      if (!(p > -inf)) return;  // not a hypothesis
     }
     double value, bound;
     if constexpr (kOneGroup) {
@@ -223,7 +225,7 @@ template <bool kListed, bool kOneGroup>
     if (value >= cut && !sure) {
       alive[i] = 1;
       list[keep++] = i;  // keep <= a: no entry still to be read is written
-      continue;
+      return;
     }
     if constexpr (kListed) alive[i] = 0;
     ++dropped;
@@ -233,7 +235,45 @@ template <bool kListed, bool kOneGroup>
     const double gap = value < cut ? std::min(sureGap, value - leader + delta) : sureGap;
     gapBuffer[gathered] = gap;
     gathered += !(gap < floor);  // as BinnedLogSum's own test (a NaN is added)
+  };
+  std::size_t a = 0;
+  if constexpr (!kListed && kOneGroup) {
+    // A set's first pass, two places at a time: a pair of dropped hypotheses (nearly every pair
+    // on a revisit of a large map) is judged in vector arithmetic, the same operations in the
+    // same order, so the same doubles; any other pair place by place. About half the pass's
+    // time at a million places.
+    using Pair = double __attribute__((vector_size(16)));
+    const Pair vSum = {sum0, sum0}, vFull = {fullSum0, fullSum0}, vCut = {cut, cut},
+               vSureBelow = {sureBelow, sureBelow}, vLeader = {leader, leader},
+               vDelta = {delta, delta}, vGain = {gainAfter, gainAfter},
+               vSureLeader = {sureLeader, sureLeader}, vFloor = {floor, floor},
+               vNone = {-inf, -inf};
+    for (; a + 2 <= n; a += 2) {
+      Pair p;
+      std::memcpy(&p, partial + a, sizeof p);
+      const Pair value = p + vSum, bound = p + vFull;
+      const auto hypothesis = p > vNone;
+      const auto sure = bound < vSureBelow;
+      const auto kept = hypothesis & (value >= vCut) & ~sure;
+      if ((kept[0] | kept[1] | ~hypothesis[0] | ~hypothesis[1]) != 0) {
+        judge(a);
+        judge(a + 1);
+        continue;
+      }
+      dropped += 2;
+      surely += static_cast<std::size_t>((sure[0] & 1) + (sure[1] & 1));
+      const Pair sureGap = bound + vGain - vSureLeader;
+      const Pair trailing = value - vLeader + vDelta;
+      const Pair tighter = trailing < sureGap ? trailing : sureGap;  // std::min(sureGap, t)
+      const Pair gap = value < vCut ? tighter : sureGap;
+      const auto counted = ~(gap < vFloor);
+      gapBuffer[gathered] = gap[0];
+      gathered += static_cast<std::size_t>(counted[0] & 1);
+      gapBuffer[gathered] = gap[1];
+      gathered += static_cast<std::size_t>(counted[1] & 1);
+    }
   }
+  for (; a < n; ++a) judge(a);
   gapSum.countBelowFloor(dropped - gathered);
   BinnedLogSum::Batch gaps(gapSum);
   for (std::size_t b = 0; b < gathered; ++b) gaps.add(gapBuffer[b]);
