@@ -122,8 +122,9 @@ template <typename States>
 // One set's starting sums: every place with a finite prior is a hypothesis, its partial sum its
 // log prior plus its own words' constant C_i (finite); the others' is -inf (a -inf prior), and
 // stays so through the walks. A hypothesis' sum stays finite: every term is the log of a
-// probability the model keeps inside (0, 1), so "partial > -inf" tells the hypotheses apart. Returns how many are hypotheses. Out of line over raw pointers, so
-// that the count stays in a register (inside the search it was kept on the stack).
+// probability the model keeps inside (0, 1), so "partial > -inf" tells the hypotheses apart.
+// Returns how many are hypotheses. Out of line over raw pointers, so that the count stays in a
+// register (inside the search it was kept on the stack).
 [[gnu::noinline]] std::size_t startPartials(const double* prior, const double* correction,
                                             std::size_t priors, double* partial) {
   const double inf = std::numeric_limits<double>::infinity();
