@@ -182,16 +182,24 @@ struct CheckCut {
   const double* fullSums;                       // per group: the same with every active word's base
 };
 
+// A dropped hypothesis' gap, from its value (partial + sums) and bound (partial + fullSums): the
+// tighter of the two bounds on its final gap to the leader. The drop pass's pairs compute the
+// same, lane by lane.
+inline double dropGapOf(const CheckCut& c, double value, double bound) {
+  const double sureGap = bound + c.gainAfter - c.sureLeader;
+  return value < c.cut ? std::min(sureGap, value - c.leader + c.delta) : sureGap;
+}
+
 // A check's drop pass over one set's hypotheses: one whose value (partial plus its group's sum so
 // far) is below `cut`, or whose bound (partial plus its group's full sum) is below `sureBelow`, is
 // dropped (alive cleared, its gap added to `gapSum`); the others stay listed in order.
 // kListed: the `n` hypotheses of `list`; else the set's first drop, over its places 0..n-1 (n its
-// `priors`), the hypotheses those of finite partial: it writes their alive flags (cleared first)
-// and the list of those kept. kOneGroup: every place is in group 0 (`group` is not read).
-// `gapBuffer` holds n + 1 values. Out of line over raw pointers and locals, so that the counters
-// and the sums stay in registers (a byte store may alias anything). Whether a drop's gap lies
-// within the sum's floor is data: as a branch it was mispredicted for the few per cent of a
-// revisit's drops near the best (16 ns each, most of a million-place check). Those gaps are
+// `priors`), the hypotheses those of finite partial: it sets the alive flags of those it keeps
+// (the caller clears them all first) and lists them. kOneGroup: every place is in group 0 (`group`
+// is not read). `gapBuffer` holds n + 1 values. Out of line over raw pointers and locals, so that
+// the counters and the sums stay in registers (a byte store may alias anything). Whether a drop's
+// gap lies within the sum's floor is data: as a branch it was mispredicted for the few per cent of
+// a revisit's drops near the best (16 ns each, most of a million-place check). Those gaps are
 // gathered without a branch and added after the pass, in order: the same sum as adding each in the
 // loop.
 template <bool kListed, bool kOneGroup>
@@ -206,7 +214,6 @@ template <bool kListed, bool kOneGroup>
   const double* const fullSums = c.fullSums;
   const double sum0 = sums[0], fullSum0 = fullSums[0];
   std::size_t keep = 0, dropped = 0, surely = 0, gathered = 0;
-  if constexpr (!kListed) std::fill(alive, alive + n, std::uint8_t{0});  // a store less a place
   // One hypothesis (the a-th listed, or place a), as the pass judges it.
   auto judge = [&](std::size_t a) FABMAP_INLINE_CALLBACK {
     const PlaceId i = kListed ? list[a] : static_cast<PlaceId>(a);
@@ -232,9 +239,7 @@ template <bool kListed, bool kOneGroup>
     if constexpr (kListed) alive[i] = 0;
     ++dropped;
     surely += sure;
-    // The tighter of the two bounds on its final gap to the leader.
-    const double sureGap = bound + gainAfter - sureLeader;
-    const double gap = value < cut ? std::min(sureGap, value - leader + delta) : sureGap;
+    const double gap = dropGapOf(c, value, bound);
     gapBuffer[gathered] = gap;
     gathered += !(gap < floor);  // as BinnedLogSum's own test (a NaN is added)
   };
@@ -767,13 +772,9 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     }
     aliveTotal = 0;
     std::size_t dropped = 0, surely = 0;
-    // A dropped hypothesis' gap from its value (partial + groupSum) and bound (partial +
-    // fullGroupSum): the tighter of the two bounds on its final gap to the leader.
     const double gainAfter = suffixGain[end];
-    auto dropGap = [=](double value, double bound) FABMAP_INLINE_CALLBACK {
-      const double sureGap = bound + gainAfter - sureLeader;
-      return value < cut ? std::min(sureGap, value - leader + delta) : sureGap;
-    };
+    const CheckCut checkCut{cut,       sureBelow,  leader,          delta,
+                            gainAfter, sureLeader, groupSum.data(), fullGroupSum.data()};
     // The best few by their bound are likely the best of the drops: with the floor at theirs
     // from the start, the compare in add() is rarely mispredicted.
     for (const auto& [b, where] : top) {
@@ -783,14 +784,15 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       const double value = p + groupSum[g];
       const double bound = p + fullGroupSum[g];
       if (value >= cut && !(bound < sureBelow)) continue;
-      dropGaps.raiseFloor(dropGap(value, bound));
+      dropGaps.raiseFloor(dropGapOf(checkCut, value, bound));
     }
-    const CheckCut checkCut{cut,       sureBelow,  leader,          delta,
-                            gainAfter, sureLeader, groupSum.data(), fullGroupSum.data()};
     for (std::size_t s = 0; s < state.size(); ++s) {
       SetState& st = state[s];
       const std::size_t n = st.listed ? st.count : st.priors;
       if (gapBuffer_.size() < n + 1) gapBuffer_.resize(n + 1);
+      // A set's first pass sets only its kept places' flags: the others are cleared here, at
+      // once (a store less per dropped place).
+      if (!st.listed) std::fill(st.alive.begin(), st.alive.end(), std::uint8_t{0});
       const auto drop = [&](auto listed, auto oneGroup) {
         return dropBelow<decltype(listed)::value, decltype(oneGroup)::value>(
             checkCut, st.partial.data(), st.group.data(), st.alive.data(), st.aliveList.data(), n,
@@ -800,9 +802,6 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
                                            : drop(std::true_type{}, std::false_type{}))
                                 : (nG == 1 ? drop(std::false_type{}, std::true_type{})
                                            : drop(std::false_type{}, std::false_type{}));
-      if (!st.listed)
-        std::fill(st.alive.begin() + static_cast<std::ptrdiff_t>(st.priors), st.alive.end(),
-                  std::uint8_t{0});
       dropped += d.dropped;
       surely += d.surely;
       st.aliveList.resize(d.kept);
