@@ -5,12 +5,21 @@
 // held-out walk at video rate differs from a sequence of places in just this: neighbouring
 // frames look alike and share the posterior of a revisit (docs/RESULTS.md, "The gate is the
 // posterior of a revisit").
+//
+// With --changed-from N the frames of images N on (0-based; the second traversal) are also
+// seen as a second visit under other conditions would see them: the view shifted sideways
+// (--shift, a share of the width: the crop slides to one side, as a few metres of lateral
+// offset move a scene across the image), darker or brighter (--gamma), out of focus (--blur)
+// and noisier (--noise). Such a copy ranks worse for FAB-MAP than the original and tests the
+// check where appearance has changed between the traversals.
 
 #include <fmt/format.h>
 #include <fmt/os.h>
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <cmath>
+#include <cstdint>
 #include <filesystem>
 #include <memory>
 #include <opencv2/imgcodecs.hpp>
@@ -31,11 +40,91 @@ namespace fs = std::filesystem;
 // motion does to a corridor's far end.
 constexpr double kZoom = 0.22;
 
+struct ChangedConditions {
+  int from = -1;       // first image changed, -1 = none
+  double shift = 0.0;  // share of the width, -0.5..0.5 (negative: to the left)
+  double zoom = 0.0;   // share of the width and height cropped around the centre, 0..0.5
+  double gamma = 1.0;  // > 1 darker, < 1 brighter
+  double blur = 0.0;   // Gaussian sigma in pixels
+  double noise = 0.0;  // Gaussian noise sigma in grey levels
+  std::uint64_t seed = 1;
+};
+
+void validate(const ChangedConditions& c) {
+  if (c.from < -1) throw Error(fmt::format("--changed-from {} is below -1", c.from));
+  if (c.shift < -0.5 || c.shift > 0.5)
+    throw Error(fmt::format("--shift {} is outside -0.5..0.5", c.shift));
+  if (!(c.zoom >= 0.0 && c.zoom <= 0.5))
+    throw Error(fmt::format("--zoom {} is outside 0..0.5", c.zoom));
+  if (!(c.gamma >= 0.2 && c.gamma <= 5.0))
+    throw Error(fmt::format("--gamma {} is outside 0.2..5", c.gamma));
+  if (!(c.blur >= 0.0 && c.blur <= 20.0))
+    throw Error(fmt::format("--blur {} is outside 0..20", c.blur));
+  if (!(c.noise >= 0.0 && c.noise <= 100.0))
+    throw Error(fmt::format("--noise {} is outside 0..100", c.noise));
+}
+
+// The frame as the changed visit sees it: the crop slid sideways, then the photometric changes.
+cv::Mat changed(const cv::Mat& frame, const ChangedConditions& c, cv::RNG& rng) {
+  cv::Mat out = frame;
+  if (c.shift != 0.0) {
+    const double keep = 1.0 - std::abs(c.shift);
+    const int w = std::max(1, static_cast<int>(frame.cols * keep));
+    const int h = std::max(1, static_cast<int>(frame.rows * keep));
+    const cv::Rect crop(c.shift > 0 ? frame.cols - w : 0, (frame.rows - h) / 2, w, h);
+    cv::Mat shifted;  // a new buffer: resizing into `out` would overwrite the frame it reads
+    cv::resize(frame(crop), shifted, frame.size(), 0, 0, cv::INTER_CUBIC);
+    out = shifted;
+  }
+  if (c.zoom > 0.0) {
+    const int w = std::max(1, static_cast<int>(out.cols * (1.0 - c.zoom)));
+    const int h = std::max(1, static_cast<int>(out.rows * (1.0 - c.zoom)));
+    cv::Mat zoomed;
+    cv::resize(out(cv::Rect((out.cols - w) / 2, (out.rows - h) / 2, w, h)), zoomed, out.size(), 0,
+               0, cv::INTER_CUBIC);
+    out = zoomed;
+  }
+  if (c.gamma != 1.0) {
+    cv::Mat lut(1, 256, CV_8U);
+    for (int v = 0; v < 256; ++v)
+      lut.at<std::uint8_t>(v) =
+          cv::saturate_cast<std::uint8_t>(255.0 * std::pow(v / 255.0, c.gamma));
+    cv::Mat mapped;
+    cv::LUT(out, lut, mapped);
+    out = mapped;
+  }
+  if (c.blur > 0.0) {
+    cv::Mat blurred;
+    cv::GaussianBlur(out, blurred, cv::Size(), c.blur);
+    out = blurred;
+  }
+  if (c.noise > 0.0) {
+    cv::Mat noise(out.size(), CV_32FC(out.channels()));
+    rng.fill(noise, cv::RNG::NORMAL, 0.0, c.noise);
+    cv::Mat f;
+    out.convertTo(f, CV_32F);
+    f += noise;
+    f.convertTo(out, out.type());
+  }
+  return out;
+}
+
 void makeDenseCopy(const std::string& imagesDir, const std::string& gtFile, int frames,
-                   const std::string& outDir) {
+                   const std::string& outDir, const ChangedConditions& conditions) {
   if (frames < 1 || frames > 16) throw Error(fmt::format("--frames {} is outside 1..16", frames));
+  validate(conditions);
+  cv::RNG rng(conditions.seed);
   const auto files = listImages(imagesDir, {}, {fs::path(gtFile)});
   const GroundTruth truth = loadGroundTruth(gtFile, files.size());
+  const bool changes = conditions.shift != 0.0 || conditions.zoom != 0.0 ||
+                       conditions.gamma != 1.0 || conditions.blur != 0.0 || conditions.noise != 0.0;
+  if (conditions.from < 0 && changes)
+    throw Error(
+        "--shift, --zoom, --gamma, --blur and --noise change the frames from "
+        "--changed-from on: give it (0-based, the first image of the second traversal)");
+  if (conditions.from >= 0 && static_cast<std::size_t>(conditions.from) >= files.size())
+    throw Error(fmt::format("--changed-from {} is not below the {} images of '{}'", conditions.from,
+                            files.size(), imagesDir));
   const fs::path out(outDir);
   // Frames left by an earlier, longer copy would be read as part of this one.
   if (fs::exists(out) && (!fs::is_directory(out) || !fs::is_empty(out)))
@@ -53,6 +142,8 @@ void makeDenseCopy(const std::string& imagesDir, const std::string& gtFile, int 
         const cv::Rect crop((image.cols - w) / 2, (image.rows - h) / 2, w, h);
         cv::Mat frame;
         cv::resize(image(crop), frame, image.size(), 0, 0, cv::INTER_CUBIC);
+        if (conditions.from >= 0 && i >= static_cast<std::size_t>(conditions.from))
+          frame = changed(frame, conditions, rng);
         const fs::path name = out / fmt::format("{:05}.jpg", i * k + f);
         if (!cv::imwrite(name.string(), frame, {cv::IMWRITE_JPEG_QUALITY, 95}))
           throw Error(fmt::format("cannot write '{}'", name.string()));
@@ -90,7 +181,26 @@ void addDenseCopyCommand(CLI::App& app) {
   c->add_option("--gt", *gt, "its ground truth (as eval reads it)")->required();
   c->add_option("--frames", *frames, "frames per image, 1..16")->capture_default_str();
   c->add_option("--out", *out, "folder to write the frames and gt.csv")->required();
-  c->callback([=] { makeDenseCopy(*images, *gt, *frames, *out); });
+  auto conditions = std::make_shared<ChangedConditions>();
+  c->add_option("--changed-from", conditions->from,
+                "0-based image from which frames are seen under changed conditions (the second "
+                "traversal); -1 = none")
+      ->capture_default_str();
+  c->add_option("--shift", conditions->shift,
+                "changed frames: the view slid sideways by this share of the width (-0.5..0.5)")
+      ->capture_default_str();
+  c->add_option("--zoom", conditions->zoom,
+                "changed frames: this share of the width and height cropped around the centre, "
+                "resized back (0..0.5)")
+      ->capture_default_str();
+  c->add_option("--gamma", conditions->gamma, "changed frames: gamma (> 1 darker)")
+      ->capture_default_str();
+  c->add_option("--blur", conditions->blur, "changed frames: Gaussian blur sigma, pixels")
+      ->capture_default_str();
+  c->add_option("--noise", conditions->noise, "changed frames: Gaussian noise sigma, grey levels")
+      ->capture_default_str();
+  c->add_option("--seed", conditions->seed, "seed of the noise")->capture_default_str();
+  c->callback([=] { makeDenseCopy(*images, *gt, *frames, *out, *conditions); });
 }
 
 }  // namespace fabmap::cli

@@ -91,6 +91,11 @@ expect_error "--frames 17 is outside 1..16" "$fabmap" make-dense-copy --images "
 expect_error "cannot read image" "$fabmap" make-dense-copy --images "$work/bad-image" --gt "$work/dense-gt.csv" --out "$work/dense-bad"
 mkdir -p "$work/dense-used" && : > "$work/dense-used/00000.jpg"
 expect_error "exists and is not an empty folder" "$fabmap" make-dense-copy --images "$work/bad-image" --gt "$work/dense-gt.csv" --out "$work/dense-used"
+expect_error "--shift 0.6 is outside -0.5..0.5" "$fabmap" make-dense-copy --images "$work/empty" --gt "$work/gt.csv" --out "$work/dense" --changed-from 0 --shift 0.6
+expect_error "--gamma 0 is outside 0.2..5" "$fabmap" make-dense-copy --images "$work/empty" --gt "$work/gt.csv" --out "$work/dense" --changed-from 0 --gamma 0
+expect_error "--changed-from -2 is below -1" "$fabmap" make-dense-copy --images "$work/empty" --gt "$work/gt.csv" --out "$work/dense" --changed-from -2
+expect_error "give it (0-based, the first image of the second traversal)" "$fabmap" make-dense-copy --images "$work/bad-image" --gt "$work/dense-gt.csv" --out "$work/dense-bad" --noise 5
+expect_error "--changed-from 5 is not below the 1 images" "$fabmap" make-dense-copy --images "$work/bad-image" --gt "$work/dense-gt.csv" --out "$work/dense-bad" --changed-from 5 --blur 1
 expect_error "--stride 0 keeps no image" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --stride 0
 expect_error "--stride-offset 2 is not below the stride 2" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --stride 2 --stride-offset 2
 expect_error "--stride does not go with --db" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --stride 2 --db "$work/stride-db"

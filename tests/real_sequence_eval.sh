@@ -142,3 +142,43 @@ for g in revisit candidates; do
 done
 awk -v a="$revisit" -v b="$candidates" 'BEGIN { exit !(a > b) }' ||
   { echo "the defaults scored no higher than the previous ones"; exit 1; }
+# The second traversal under changed conditions (fabmap make-dense-copy --changed-from): the view
+# slid sideways by 15% of the width, darker (gamma 1.5) and noisier (sigma 6 grey levels), as a
+# second walk a little to the side on a duller day sees it. The check still verifies most
+# revisits and no wrong place (docs/RESULTS.md, "The defaults under changed conditions").
+changed="$work/changed"
+rm -rf "$changed"
+"$fabmap" --log-level warn make-dense-copy --images "$data" --gt "$data/samples_GT.bmp" \
+  --frames 1 --out "$changed" --changed-from 40 --shift 0.15 --gamma 1.5 --noise 6
+[ "$(find "$changed" -name '*.jpg' | wc -l)" = 84 ] || { echo "expected 84 frames"; exit 1; }
+"$fabmap" --log-level warn words --model "$work/model.fabmap" --images "$changed" \
+  --out "$work/changed.words" --features-out "$work/changed.feat"
+rm -rf "$work/unchanged"
+"$fabmap" --log-level warn make-dense-copy --images "$data" --gt "$data/samples_GT.bmp" \
+  --frames 1 --out "$work/unchanged"
+"$fabmap" --log-level warn words --model "$work/model.fabmap" --images "$work/unchanged" \
+  --out "$work/unchanged.words"
+# The first traversal is copied as a copy without changes copies it: the same words.
+cmp -s <(sed -n 2,41p "$work/changed.words") <(sed -n 2,41p "$work/unchanged.words") ||
+  { echo "the first traversal changed"; exit 1; }
+cmp -s <(sed -n 42,85p "$work/changed.words") <(sed -n 42,85p "$work/unchanged.words") &&
+  { echo "the second traversal did not change"; exit 1; }
+report="$work/changed-two.json"
+"$fabmap" --log-level warn eval --model "$work/model.fabmap" --words "$work/changed.words" \
+  --features "$work/changed.feat" --gt "$changed/gt.csv" --reference-count 40 --tolerance 5 \
+  --report "$report"
+valid_json "$report"
+recall=$(value "$report" recall_at_100_precision)
+wrong=$(wrong_verified "$report")
+echo "changed conditions, two traversals: recall at 100% precision $recall, $wrong wrong verified matches"
+[ "$wrong" = 0 ] || { echo "wrong verified matches under changed conditions"; exit 1; }
+awk -v r="$recall" 'BEGIN { exit !(r >= 0.85) }' || { echo "recall below the floor 0.85"; exit 1; }
+report="$work/changed-loops.json"
+"$fabmap" --log-level warn eval --model "$work/model.fabmap" --words "$work/changed.words" \
+  --features "$work/changed.feat" --gt "$changed/gt.csv" --report "$report"
+valid_json "$report"
+false=$(value "$report" false_loop_closures)
+recall=$(value "$report" recall_at_100_precision)
+echo "changed conditions, loop closure: recall at 100% precision $recall, $false false loop closures"
+[ "$false" = 0 ] || { echo "false loop closures under changed conditions"; exit 1; }
+awk -v r="$recall" 'BEGIN { exit !(r >= 0.6) }' || { echo "recall below the floor 0.6"; exit 1; }
