@@ -46,13 +46,15 @@ struct ChangedConditions {
   double zoom = 0.0;   // share of the width and height cropped around the centre, 0..0.5
   double gamma = 1.0;  // > 1 darker, < 1 brighter
   double blur = 0.0;   // Gaussian sigma in pixels
-  double noise = 0.0;  // Gaussian noise sigma in grey levels
+  // Gaussian noise sigma, grey levels, drawn for each colour channel on its own: the grey
+  // image the pipeline reads (0.299 R + 0.587 G + 0.114 B) has about 0.67 of it.
+  double noise = 0.0;
   std::uint64_t seed = 1;
 };
 
 void validate(const ChangedConditions& c) {
   if (c.from < -1) throw Error(fmt::format("--changed-from {} is below -1", c.from));
-  if (c.shift < -0.5 || c.shift > 0.5)
+  if (!(c.shift >= -0.5 && c.shift <= 0.5))
     throw Error(fmt::format("--shift {} is outside -0.5..0.5", c.shift));
   if (!(c.zoom >= 0.0 && c.zoom <= 0.5))
     throw Error(fmt::format("--zoom {} is outside 0..0.5", c.zoom));
@@ -101,10 +103,11 @@ cv::Mat changed(const cv::Mat& frame, const ChangedConditions& c, cv::RNG& rng) 
   if (c.noise > 0.0) {
     cv::Mat noise(out.size(), CV_32FC(out.channels()));
     rng.fill(noise, cv::RNG::NORMAL, 0.0, c.noise);
-    cv::Mat f;
+    cv::Mat f, noisy;
     out.convertTo(f, CV_32F);
     f += noise;
-    f.convertTo(out, out.type());
+    f.convertTo(noisy, out.type());  // a new buffer: `out` may still be the caller's frame
+    out = noisy;
   }
   return out;
 }
@@ -125,6 +128,11 @@ void makeDenseCopy(const std::string& imagesDir, const std::string& gtFile, int 
   if (conditions.from >= 0 && static_cast<std::size_t>(conditions.from) >= files.size())
     throw Error(fmt::format("--changed-from {} is not below the {} images of '{}'", conditions.from,
                             files.size(), imagesDir));
+  if (conditions.from >= 0 && !changes)
+    spdlog::warn(
+        "--changed-from {} without --shift, --zoom, --gamma, --blur or --noise: the "
+        "frames are copied unchanged",
+        conditions.from);
   const fs::path out(outDir);
   // Frames left by an earlier, longer copy would be read as part of this one.
   if (fs::exists(out) && (!fs::is_directory(out) || !fs::is_empty(out)))
@@ -197,7 +205,9 @@ void addDenseCopyCommand(CLI::App& app) {
       ->capture_default_str();
   c->add_option("--blur", conditions->blur, "changed frames: Gaussian blur sigma, pixels")
       ->capture_default_str();
-  c->add_option("--noise", conditions->noise, "changed frames: Gaussian noise sigma, grey levels")
+  c->add_option("--noise", conditions->noise,
+                "changed frames: Gaussian noise sigma per colour channel, grey levels (about "
+                "0.67 of it in the grey image)")
       ->capture_default_str();
   c->add_option("--seed", conditions->seed, "seed of the noise")->capture_default_str();
   c->callback([=] { makeDenseCopy(*images, *gt, *frames, *out, *conditions); });

@@ -30,9 +30,10 @@ struct RunOptions {
   // Two traversals: the first N images build the map (in --mode), the others only localize
   // (as another robot, so nothing of the first traversal is excluded as recent).
   std::size_t referenceCount = 0;
-  bool independentQueries = false;  // two traversals: no belief carried between queries
-  PrRanking ranking;                // of the PR curve
-  std::size_t tolerance = 0;        // eval: a match within this many frames of a true one counts
+  bool independentQueries = false;           // two traversals: no belief carried between queries
+  PrRanking ranking;                         // of the PR curve
+  std::string rankBy = "log-odds+geometry";  // eval --rank-by: log-odds+geometry | log-odds
+  std::size_t tolerance = 0;  // eval: a match within this many frames of a true one counts
   // A lower frame rate: images strideOffset, strideOffset + stride, ... only (the ground
   // truth with them).
   std::size_t stride = 1, strideOffset = 0;
@@ -348,6 +349,19 @@ Score scoreRun(const SequenceRun& run, const GroundTruth& gt, const RunOptions& 
     const PlaceId candidate = r.verified ? r.candidate : r.best;
     q.posterior = r.hasBest && candidate < r.posterior.size() ? r.posterior[candidate] : 0.0;
     q.score = r.bestLogOdds;
+    // Ranked with the geometry, a verified candidate other than the best place ranks by its
+    // own log-odds (below 0 as a rule, since the best place holds more of the posterior), the
+    // odds its own check's evidence adds to. By log-odds alone, as before: the best place's.
+    if (o.ranking.geometry && r.verified && r.candidate != r.best && q.posterior > 0.0)
+      q.score = std::log(q.posterior) - std::log1p(-q.posterior);
+    // The evidence of the candidate's own check (the passing one, else the best place's):
+    // another candidate's geometry says nothing of it.
+    if (r.verified && !r.verification.empty()) {
+      q.geometry = std::max(0.0, -r.verification.back().check.logFalseAlarms);
+    } else if (r.hasBest) {
+      for (const auto& a : r.verification)
+        if (a.place == r.best) q.geometry = std::max(0.0, -a.check.logFalseAlarms);
+    }
     if (r.hasBest) q.correct = m.placeMatches(run, k, candidate);
     if (q.hasTrueMatch) {
       ++withMatch;
@@ -390,14 +404,17 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
   const VerificationOptions& verification = run.parameters.verification;
   std::size_t verifiable = 0;
   for (const auto& q : run.queries) verifiable += q.verifiable;
+  const std::string unverified =
+      o.ranking.geometry ? " plus its check's geometric evidence (-ln NFA)" : "";
   const std::string ranking =
       verifiable == 0 ? "the best place's log-odds"
       : o.ranking.strongInliers > 0
           ? fmt::format(
                 "verified loop closures with at least {} inliers, then the other verified "
-                "ones, then unverified candidates; by the best place's log-odds within each",
-                o.ranking.strongInliers)
-          : "verified loop closures first, then the best place's log-odds";
+                "ones, then unverified candidates; by the best place's log-odds within each{}",
+                o.ranking.strongInliers, unverified)
+          : fmt::format("verified loop closures first, then the best place's log-odds{}",
+                        unverified);
   spdlog::info(
       "{} queries, {} with a true match (tolerance {} frames{}): recall at 100% precision {} "
       "(at 99%: {}), recall@1 {}, recall@5 {}, average precision {:.3f}; {} loop closures, {} "
@@ -440,7 +457,8 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
     out.print("  \"recall_at_5\": {:.6f},\n", score.recallAt5);
     out.print("  \"average_precision\": {:.6f},\n", e.averagePrecision);
     out.print("  \"ranking\": {},\n", jsonString(ranking));
-    // Thresholds are on the best place's log-odds (ln p / (1 - p)), within the tier.
+    // Thresholds are on the candidate's log-odds (ln p / (1 - p)), within the tier, plus its
+    // check's geometry when ranked by it (--rank-by).
     out.print("  \"log_odds_threshold_at_100_precision\": {},\n",
               jsonNumber(e.thresholdAt100Precision));
     out.print("  \"threshold_at_100_precision_verified\": {},\n",
@@ -546,13 +564,13 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
       out.print(
           "{}\n    {{\"query\": {}, \"image\": {}, \"best_place\": {}, \"posterior\": {:.6g}, "
           "\"verified\": {}, \"checked\": {}, \"inliers\": {}, \"correspondences\": {}, "
-          "\"needed\": {}, \"log_odds\": {}, \"correct\": {}, \"has_true_match\": {}, "
-          "\"decision\": \"{}\"}}",
+          "\"needed\": {}, \"log_odds\": {}, \"geometry\": {:.6g}, \"correct\": {}, "
+          "\"has_true_match\": {}, \"decision\": \"{}\"}}",
           k > first ? "," : "", k, jsonString(run.sequence.names[k]),
           r.hasBest ? std::to_string(candidate) : "null", q.posterior,
           r.verified ? "true" : "false", r.verification.size(), inliers, correspondences,
           r.verified ? r.verification.back().needed : 0,
-          std::isfinite(r.bestLogOdds) ? fmt::format("{:.6g}", r.bestLogOdds) : "null",
+          std::isfinite(r.bestLogOdds) ? fmt::format("{:.6g}", r.bestLogOdds) : "null", q.geometry,
           q.correct ? "true" : "false", q.hasTrueMatch ? "true" : "false", toString(r.decision));
     }
     out.print("\n  ]\n}}\n");
@@ -661,6 +679,11 @@ void addRunCommands(CLI::App& app) {
                 "PR ranking: verified loop closures with at least this many inliers rank above "
                 "the other verified ones (0 = one verified tier)")
       ->capture_default_str();
+  e->add_option("--rank-by", ev->rankBy,
+                "PR ranking within each tier: the best place's log-odds plus the geometric "
+                "evidence of its check, passed or failed (-ln NFA), or log-odds alone")
+      ->check(CLI::IsMember({"log-odds+geometry", "log-odds"}))
+      ->capture_default_str();
   e->add_option("--report", ev->report, "JSON report to write");
   e->add_option("--plot", ev->plot, "precision-recall curve PNG to write");
   e->add_option("--label", ev->label, "legend label of the curve");
@@ -670,6 +693,7 @@ void addRunCommands(CLI::App& app) {
       ->check(CLI::IsMember({"dense", "full", "bailout"}));
   e->callback([ev] {
     checkSequenceSource(*ev);
+    ev->ranking.geometry = ev->rankBy == "log-odds+geometry";
     if (!ev->db.empty() && !ev->compare.empty())
       throw Error("--compare runs the sequence twice and cannot share one --db");
     SequenceRun result = runSequence(*ev);

@@ -92,6 +92,7 @@ expect_error "cannot read image" "$fabmap" make-dense-copy --images "$work/bad-i
 mkdir -p "$work/dense-used" && : > "$work/dense-used/00000.jpg"
 expect_error "exists and is not an empty folder" "$fabmap" make-dense-copy --images "$work/bad-image" --gt "$work/dense-gt.csv" --out "$work/dense-used"
 expect_error "--shift 0.6 is outside -0.5..0.5" "$fabmap" make-dense-copy --images "$work/empty" --gt "$work/gt.csv" --out "$work/dense" --changed-from 0 --shift 0.6
+expect_error "--shift nan is outside -0.5..0.5" "$fabmap" make-dense-copy --images "$work/empty" --gt "$work/gt.csv" --out "$work/dense" --changed-from 0 --shift nan
 expect_error "--gamma 0 is outside 0.2..5" "$fabmap" make-dense-copy --images "$work/empty" --gt "$work/gt.csv" --out "$work/dense" --changed-from 0 --gamma 0
 expect_error "--changed-from -2 is below -1" "$fabmap" make-dense-copy --images "$work/empty" --gt "$work/gt.csv" --out "$work/dense" --changed-from -2
 expect_error "give it (0-based, the first image of the second traversal)" "$fabmap" make-dense-copy --images "$work/bad-image" --gt "$work/dense-gt.csv" --out "$work/dense-bad" --noise 5

@@ -423,5 +423,40 @@ TEST(Evaluation, VerifiedLoopClosuresRankByTheirEvidenceTier) {
   EXPECT_DOUBLE_EQ(evaluatePrecisionRecall(q).recallAt100Precision, 0.0);
 }
 
+TEST(Evaluation, CandidatesRankByLogOddsPlusTheirChecksGeometryWithinTheirTier) {
+  // Unverified only: a wrong place of log-odds 12 and no geometry; right ones of log-odds 8
+  // whose failed check found a model 6 nats beyond chance, and of 3 with none.
+  auto outcome = [](double score, bool correct, double geometry) {
+    QueryOutcome q{true, 1.0, correct, true};
+    q.score = score;
+    q.geometry = geometry;
+    return q;
+  };
+  std::vector<QueryOutcome> q = {outcome(12, false, 0), outcome(8, true, 6), outcome(3, true, 0)};
+  const PrEvaluation byGeometry = evaluatePrecisionRecall(q);
+  EXPECT_DOUBLE_EQ(byGeometry.recallAt100Precision, 1.0 / 3.0);  // of 3 with a true match
+  EXPECT_EQ(byGeometry.curve[0].threshold, 14);                  // log-odds plus geometry
+  PrRanking logOdds;
+  logOdds.geometry = false;
+  EXPECT_DOUBLE_EQ(evaluatePrecisionRecall(q, logOdds).recallAt100Precision, 0.0);
+  // Verified loop closures of the strong tier: a wrong one of log-odds 30 whose geometry is
+  // barely beyond chance ranks below a right one of log-odds 20 with 40 nats of it.
+  auto verified = [&](double score, bool correct, double geometry) {
+    QueryOutcome v = outcome(score, correct, geometry);
+    v.verified = true;
+    v.inliers = 30;
+    return v;
+  };
+  std::vector<QueryOutcome> w = {verified(30, false, 2), verified(20, true, 40)};
+  EXPECT_DOUBLE_EQ(evaluatePrecisionRecall(w).recallAt100Precision, 0.5);
+  EXPECT_DOUBLE_EQ(evaluatePrecisionRecall(w, logOdds).recallAt100Precision, 0.0);
+  // The tiers still come first: no geometry lifts an unverified candidate above a verified one.
+  q.push_back(verified(-5, false, 1));
+  const PrEvaluation tiers = evaluatePrecisionRecall(q);
+  EXPECT_TRUE(tiers.curve[0].verified);
+  EXPECT_EQ(tiers.curve[0].threshold, -4);
+  EXPECT_DOUBLE_EQ(tiers.recallAt100Precision, 0.0);
+}
+
 }  // namespace
 }  // namespace fabmap

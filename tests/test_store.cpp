@@ -433,8 +433,9 @@ TEST(Store, BatchedCommitsSurviveReopening) {
   EXPECT_TRUE(reopened->store().check().ok());
 }
 
-// A decision's checks come back from the database as they were made: passed, inliers and the
-// chance bar included (what a repeated request is answered with, and eval ranks by).
+// A decision's checks come back from the database as they were made: passed, inliers, the
+// chance bar and the ln NFA included (what a repeated request is answered with, and eval ranks
+// by).
 TEST(Store, VerificationChecksRoundTripWithTheirChanceBar) {
   const StoreWorld world = storeWorld();
   const auto db = freshFolder("checks");
@@ -444,8 +445,8 @@ TEST(Store, VerificationChecksRoundTripWithTheirChanceBar) {
   c.observation.result.decision = Decision::NewPlace;
   c.observation.result.placeCreator = "alpha";
   c.observation.result.verifiable = true;
-  c.observation.result.verification = {{3, 0.75, 26, false, {120, 24, false, 26, 26}},
-                                       {5, 0.2, 20, true, {40, 22, true, 16, 20}}};
+  c.observation.result.verification = {{3, 0.75, 26, false, {120, 24, false, 26, 26, 1.25}},
+                                       {5, 0.2, 20, true, {40, 22, true, 16, 20, -13.5}}};
   c.place.model = placeFromObservation(c.observation.words);
   c.robot.observations = 1;
   c.robot.state.hasCreated = true;
@@ -461,6 +462,7 @@ TEST(Store, VerificationChecksRoundTripWithTheirChanceBar) {
   EXPECT_EQ(back->result.verification[0].check.chanceInliers, 26u);
   EXPECT_EQ(back->result.verification[1].check.needed, 20u);
   EXPECT_TRUE(back->result.verification[1].consistent);
+  EXPECT_EQ(back->result.verification[1].check.logFalseAlarms, -13.5);
 }
 
 }  // namespace

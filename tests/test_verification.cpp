@@ -94,6 +94,8 @@ TEST_F(VerificationTest, AcceptsTwoWarpedViewsOfOnePhotograph) {
                             << v.correspondences;
       EXPECT_GE(v.inliers, o.minInliers);
       EXPECT_LE(v.inliers, v.correspondences);
+      // Far beyond chance: a million expected false alarms' worth below one, and more.
+      EXPECT_LT(v.logFalseAlarms, std::log(1e-6)) << name << " " << toString(model);
     }
   }
 }
@@ -110,6 +112,8 @@ TEST_F(VerificationTest, RejectsUnrelatedPhotographs) {
       const PairVerification v = verifyPair(a.features, b.features, o);
       EXPECT_FALSE(v.passed) << x << " vs " << y << ": " << v.inliers << " of "
                              << v.correspondences;
+      // Their best model is within chance, or barely beyond it: little evidence to rank by.
+      EXPECT_GT(v.logFalseAlarms, std::log(1e-3)) << x << " vs " << y;
     }
   }
 }
@@ -378,6 +382,23 @@ TEST(Verification, TheChanceBarIsTheFewestMeaningfulInliers) {
       for (double nfa : {1e-3, 1.0, 100.0})
         EXPECT_EQ(chanceInliers(model, n, 512, 384, 3.0, nfa), direct(model, n, 512, 384, 3.0, nfa))
             << toString(model) << ", " << n << " correspondences, NFA " << nfa;
+  // logFalseAlarms is the same ln NFA(k): the bar is the first k it puts at or below ln NFA,
+  // and it is 0 where there is nothing to judge.
+  for (VerificationModel model : {VerificationModel::Fundamental, VerificationModel::Homography})
+    for (std::uint32_t n : {20u, 50u, 100u, 200u, 500u}) {
+      const std::uint32_t bar = chanceInliers(model, n, 512, 384, 3.0, 1.0);
+      ASSERT_LE(bar, n);
+      EXPECT_LE(logFalseAlarms(model, n, bar, 512, 384, 3.0), 1e-9) << n;
+      if (bar > (model == VerificationModel::Fundamental ? 8u : 5u)) {
+        EXPECT_GT(logFalseAlarms(model, n, bar - 1, 512, 384, 3.0), -1e-9) << n;
+      }
+      EXPECT_LT(logFalseAlarms(model, n, n, 512, 384, 3.0),
+                logFalseAlarms(model, n, bar, 512, 384, 3.0));
+    }
+  EXPECT_EQ(logFalseAlarms(VerificationModel::Fundamental, 7, 7, 512, 384, 3.0), 0.0);
+  EXPECT_EQ(logFalseAlarms(VerificationModel::Fundamental, 50, 0, 512, 384, 3.0), 0.0);
+  EXPECT_EQ(logFalseAlarms(VerificationModel::Fundamental, 50, 30, 0, 0, 3.0), 0.0);
+  EXPECT_EQ(logFalseAlarms(VerificationModel::Off, 50, 30, 512, 384, 3.0), 0.0);
   // What the defaults ask at 512 x 384 (rtabmap-samples): below 20 up to ~50 correspondences,
   // then growing with them.
   EXPECT_EQ(chanceInliers(VerificationModel::Fundamental, 50, 512, 384, 3.0, 1.0), 19u);

@@ -22,19 +22,22 @@ PrEvaluation evaluatePrecisionRecall(const std::vector<QueryOutcome>& outcomes,
     return q->verified && ranking.strongInliers > 0 &&
            q->inliers >= std::max(ranking.strongInliers, q->chanceInliers);
   };
+  auto score = [&](const QueryOutcome* q) {
+    return ranking.geometry ? q->score + q->geometry : q->score;
+  };
   std::stable_sort(detections.begin(), detections.end(),
                    [&](const QueryOutcome* a, const QueryOutcome* b) {
                      if (a->verified != b->verified) return a->verified;
                      if (strong(a) != strong(b)) return strong(a);
-                     return a->score > b->score;
+                     return score(a) > score(b);
                    });
   std::size_t tp = 0, fp = 0;
   double precisionSum = 0.0;
   for (std::size_t i = 0; i < detections.size();) {
-    const double t = detections[i]->score;
+    const double t = score(detections[i]);
     const bool verified = detections[i]->verified, isStrong = strong(detections[i]);
     const std::size_t tpBefore = tp;
-    for (; i < detections.size() && detections[i]->score == t &&
+    for (; i < detections.size() && score(detections[i]) == t &&
            detections[i]->verified == verified && strong(detections[i]) == isStrong;
          ++i)
       (detections[i]->correct ? tp : fp) += 1;

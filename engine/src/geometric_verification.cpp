@@ -96,6 +96,23 @@ std::uint32_t chanceInliers(VerificationModel model, std::uint32_t correspondenc
   return n + 1;
 }
 
+double logFalseAlarms(VerificationModel model, std::uint32_t correspondences, std::uint32_t inliers,
+                      std::uint32_t width, std::uint32_t height, double threshold) {
+  const std::uint32_t n = correspondences, k = inliers;
+  const bool fundamental = model == VerificationModel::Fundamental;
+  const std::uint32_t s = fundamental ? 7 : 4;
+  if (model == VerificationModel::Off || n <= s || k <= s || k > n || width == 0 || height == 0)
+    return 0.0;
+  const double w = width, h = height, area = w * h;
+  const double alpha = std::min(1.0, fundamental ? 2.0 * threshold * std::hypot(w, h) / area
+                                                 : M_PI * threshold * threshold / area);
+  auto logChoose = [](double a, double b) {
+    return std::lgamma(a + 1.0) - std::lgamma(b + 1.0) - std::lgamma(a - b + 1.0);
+  };
+  return std::log((fundamental ? 3.0 : 1.0) * (n - s)) + logChoose(n, k) + logChoose(k, s) +
+         (k - s) * std::log(alpha);
+}
+
 namespace {
 
 // Features sorted by word.
@@ -502,6 +519,12 @@ PairVerification verifyPair(const ObservationFeatures& query, const ObservationF
   }
   result.inliers = featureInliers(mask);
   result.passed = result.inliers >= needed;
+  // The smaller alpha makes a model look less likely by chance: the larger is the safer.
+  auto logNfaIn = [&](const ObservationFeatures& image) {
+    return logFalseAlarms(options.model, result.correspondences, result.inliers, image.width,
+                          image.height, options.ransacThreshold);
+  };
+  result.logFalseAlarms = std::max(logNfaIn(query), logNfaIn(stored));
   return result;
 }
 

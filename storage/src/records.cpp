@@ -182,6 +182,7 @@ proto::ObservationRecord toProto(const StoredObservation& o) {
     v->set_consistent(a.consistent);
     v->set_chance_inliers(a.check.chanceInliers);
     v->set_check_needed(a.check.needed);
+    v->set_log_false_alarms(a.check.logFalseAlarms);
   }
   res.set_verified(s.verified);
   res.set_verifiable(s.verifiable);
@@ -291,12 +292,12 @@ StoredObservation fromProto(const proto::ObservationRecord& r, std::uint32_t voc
   s.raced = res.raced();
   s.race = {res.race_asked(), res.raced(), res.race_cost_share(), res.race_hypotheses()};
   for (const auto& v : res.verification())
-    s.verification.push_back(
-        {v.place(),
-         v.posterior(),
-         v.needed(),
-         v.consistent(),
-         {v.correspondences(), v.inliers(), v.passed(), v.chance_inliers(), v.check_needed()}});
+    s.verification.push_back({v.place(),
+                              v.posterior(),
+                              v.needed(),
+                              v.consistent(),
+                              {v.correspondences(), v.inliers(), v.passed(), v.chance_inliers(),
+                               v.check_needed(), v.log_false_alarms()}});
   s.verified = res.verified();
   s.verifiable = res.verifiable();
   return o;

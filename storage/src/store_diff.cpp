@@ -25,9 +25,13 @@ std::uint64_t comparableHash(StoredPlace p) {
 StoredObservation comparable(StoredObservation o) {
   o.receivedNs = 0;
   o.result.milliseconds = 0;
-  // A check's bars follow from its correspondences and the model, and records written before
-  // they were stored hold 0: a replica rebuilt by a newer build would differ in them alone.
-  for (VerificationAttempt& a : o.result.verification) a.check.chanceInliers = a.check.needed = 0;
+  // A check's bars and its ln NFA follow from its correspondences, inliers and the model, and
+  // records written before they were stored hold 0: a replica rebuilt by a newer build would
+  // differ in them alone.
+  for (VerificationAttempt& a : o.result.verification) {
+    a.check.chanceInliers = a.check.needed = 0;
+    a.check.logFalseAlarms = 0.0;
+  }
   return o;
 }
 
@@ -116,7 +120,9 @@ StoreDiff diffStores(const PlaceStore& a, const PlaceStore& b, std::size_t limit
     }
     if (it->second != comparableHash(o)) {
       const auto other = a.findObservation(o.robot, o.sequence);
-      differ(fmt::format("{}: {}", name, other ? observationDifference(*other, o) : "unreadable"));
+      differ(fmt::format(
+          "{}: {}", name,
+          other ? observationDifference(comparable(*other), comparable(o)) : "unreadable"));
     }
     observations.erase(it);
   });

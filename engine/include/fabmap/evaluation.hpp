@@ -48,13 +48,20 @@ struct QueryOutcome {
   // Ranks the queries for the curve, in three tiers of evidence: verified loop closures whose
   // check found at least the strong-inlier count (PrRanking), then the other verified ones,
   // then every unverified candidate; within a tier by the best place's log-odds
-  // (FilterResult::bestLogOdds, which keeps the order where posteriors round to 1).
+  // (FilterResult::bestLogOdds, which keeps the order where posteriors round to 1) plus the
+  // geometric evidence of the candidate's own check, passed or failed (`geometry`).
   bool verified = false;
   std::uint32_t inliers = 0;  // of the passing check, when verified
   // The passing check's chance bar (PairVerification::chanceInliers): a strong loop closure
   // needs it as well, so that many correspondences cannot make chance look strong.
   std::uint32_t chanceInliers = 0;
   double score = 0.0;
+  // -ln NFA of the candidate's check (the passing one; else the best place's own, failed),
+  // when below one false alarm; else 0 (PairVerification::logFalseAlarms). Added to the
+  // log-odds it is the log of the geometry's likelihood ratio, which the NFA bounds under
+  // chance (a right place's geometry is likely under the right place): a check far beyond
+  // chance, even one that failed its bar, says the place is more likely right.
+  double geometry = 0.0;
 };
 
 // A verified loop closure with at least `strongInliers` inliers ranks above the other verified
@@ -64,10 +71,12 @@ struct QueryOutcome {
 // reach) because the temporal prior backs them, and rank below. 0 = one verified tier.
 struct PrRanking {
   std::uint32_t strongInliers = 20;
+  // Within each tier by log-odds plus QueryOutcome::geometry (false: log-odds alone).
+  bool geometry = true;
 };
 
 struct PrPoint {
-  double threshold;  // on QueryOutcome::score
+  double threshold;  // on QueryOutcome::score (plus geometry, when ranked by it)
   double precision;
   double recall;
   bool verified = false;  // the point's queries are verified loop closures

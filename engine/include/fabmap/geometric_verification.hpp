@@ -95,6 +95,12 @@ struct PairVerification {
   // The inliers this check needed: minInliers raised to the chance bar it applied (the fresh
   // one, or a continued check's at consistentMaxFalseAlarms).
   std::uint32_t needed = 0;
+  // ln NFA of the reported inliers among the reported correspondences (logFalseAlarms below,
+  // at the pair's larger alpha): how far beyond chance the check's geometry is, passed or not.
+  // 0 when there was no model to judge. A failing check reports its best model; a passing one
+  // its refined first model that cleared the bar, so its figure can be below a full run's.
+  // The PR ranking adds -ln NFA to the candidate's log-odds (QueryOutcome::geometry).
+  double logFalseAlarms = 0.0;
   bool operator==(const PairVerification&) const = default;
 };
 
@@ -114,6 +120,14 @@ struct PairVerification {
 std::uint32_t chanceInliers(VerificationModel model, std::uint32_t correspondences,
                             std::uint32_t width, std::uint32_t height, double threshold,
                             double maxFalseAlarms);
+
+// ln NFA(k) above for k = `inliers` of n = `correspondences`: at most 0 when the model is
+// meaningful at 1 expected false alarm, the more negative the less chance explains it. 0 when
+// there is nothing to judge (k or n at most the minimal sample, or the size unknown).
+// chanceInliers(..., m), when it is at most n, is the smallest k > s with
+// logFalseAlarms(...) <= ln m.
+double logFalseAlarms(VerificationModel model, std::uint32_t correspondences, std::uint32_t inliers,
+                      std::uint32_t width, std::uint32_t height, double threshold);
 
 // Correspondences pair the features of each word seen in both images at most
 // options.maxOccurrences times in each; fewer than the model's minimal set, or than
