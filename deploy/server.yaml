@@ -35,14 +35,14 @@ bailout:
 # Geometric verification of loop closures; absent keys keep the model's values (README).
 # verification:
 #   model: fundamental        # fundamental | homography | off
-#   min_inliers: 20
+#   min_inliers: 16
 #   top: 5                    # candidates tried, best posterior first
 #   gate: revisit             # checked when the posterior of a revisit reaches the loop
 #                             # threshold; candidates = their own share (older models)
 #   ransac_threshold: 3       # pixels
 #   consistent_min_inliers: 12  # a candidate continuing a loop closure of the robot's last
 #   consistent_steps: 3         # 3 observations, within 3 places of it (0 = none)
-#   max_false_alarms: 1         # a fresh loop closure needs more inliers than chance gives
+#   max_false_alarms: 0.001     # a fresh loop closure needs more inliers than chance gives
 #                               # its correspondences (a contrario; 0 = a fixed bar only)
 #   consistent_max_false_alarms: 1  # the same for a continued loop closure: its fewer
 #                               # inliers must still be above chance (0 = consistent_min_inliers only)

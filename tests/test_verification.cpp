@@ -450,9 +450,9 @@ TEST(Verification, APlaceReportsAPassingObservationAndThePairsHigherBar) {
     wide.features.push_back(f);
   }
   const std::uint32_t bySquare =
-      chanceInliers(VerificationModel::Fundamental, 150, 400, 400, 3.0, 1.0);
+      chanceInliers(VerificationModel::Fundamental, 150, 400, 400, 3.0, o.maxFalseAlarms);
   const std::uint32_t byWide =
-      chanceInliers(VerificationModel::Fundamental, 150, 1000, 170, 3.0, 1.0);
+      chanceInliers(VerificationModel::Fundamental, 150, 1000, 170, 3.0, o.maxFalseAlarms);
   ASSERT_GT(byWide, bySquare);
   EXPECT_EQ(verifyPair(square, wide, o).chanceInliers, byWide);
   EXPECT_EQ(verifyPair(wide, square, o).chanceInliers, byWide);
@@ -480,7 +480,7 @@ TEST(Verification, ManyRandomCorrespondencesDoNotPassTheChanceBar) {
   EXPECT_GT(barred.chanceInliers, 20u);
   EXPECT_EQ(barred.needed, barred.chanceInliers);
   // A continued loop closure's check asks fewer inliers (12) but applies its own chance bar,
-  // consistentMaxFalseAlarms' (by default the fresh check's 1; 100 here, to tell them apart),
+  // consistentMaxFalseAlarms' (1 by default, above the fresh check's 1e-3; 100 here),
   // and reports the fresh one all the same: chance-level evidence is refused there too.
   VerificationOptions continued;
   continued.chanceBar = false;
@@ -507,7 +507,8 @@ TEST(Verification, ManyRandomCorrespondencesDoNotPassTheChanceBar) {
   EXPECT_TRUE(verifyPair(a, b, continued).passed);
   continued.maxFalseAlarms = 1;
   continued.consistentMaxFalseAlarms = 1e-3;
-  EXPECT_EQ(verifyPair(a, b, continued).needed, barred.chanceInliers);
+  EXPECT_EQ(verifyPair(a, b, continued).needed,
+            chanceInliers(VerificationModel::Fundamental, 1200, 640, 480, 3.0, 1.0));
 
   // The candidate verifier applies the fresh bar to a fresh candidate, the lower one to a
   // continued candidate, and neither when both are off.
@@ -519,7 +520,10 @@ TEST(Verification, ManyRandomCorrespondencesDoNotPassTheChanceBar) {
   EXPECT_FALSE(fresh.passed);
   EXPECT_EQ(fresh.needed, barred.chanceInliers);
   EXPECT_FALSE(next.passed);
-  EXPECT_EQ(next.needed, barred.chanceInliers);  // the default: the same 1 false alarm
+  // The defaults: 1 false alarm for a continued check, fewer (1e-3) for a fresh one.
+  EXPECT_EQ(next.needed, chanceInliers(VerificationModel::Fundamental, 1200, 640, 480, 3.0,
+                                       defaults.consistentMaxFalseAlarms));
+  EXPECT_LT(next.needed, fresh.needed);
   VerificationOptions old = defaults;
   old.maxFalseAlarms = old.consistentMaxFalseAlarms = 0;
   const CandidateVerifier oldVerifier = candidateVerifier(places, a, old);

@@ -31,9 +31,15 @@ std::string toString(VerificationGate gate);
 
 struct VerificationOptions {
   VerificationModel model = VerificationModel::Fundamental;
-  // Inliers a candidate needs. A fundamental matrix has 7 degrees of freedom: RANSAC fits 8-10
-  // inliers to random correspondences easily, so the bar must be well above that.
-  std::uint32_t minInliers = 20;
+  // Inliers a fresh candidate needs at least. A fundamental matrix has 7 degrees of freedom:
+  // RANSAC fits 8-10 inliers to random correspondences easily. 16 keeps a margin of 4 over
+  // the most inliers pairs of unrelated real photographs reach below 25 correspondences (12);
+  // from ~30 correspondences on the chance bar (maxFalseAlarms) asks more. Models trained
+  // before session 23 store 20 (RTAB-Map's default) with a chance bar at 1 false alarm; at
+  // 16 and 1e-3, 96 runs of the real sequence and its copies gained recall at 100% precision
+  // on 33, lost 0.4-2.3 points on 5, and made 1 false loop closure instead of 5
+  // (docs/RESULTS.md, "A stricter chance bar").
+  std::uint32_t minInliers = 16;
   // Inliers a candidate needs when it continues the robot's previous loop closure: at most
   // consistentSteps places from that place along its route (CandidateVerifier says why).
   // 12: above the 8-10 inliers RANSAC fits to random correspondences. 0 = no allowance.
@@ -64,18 +70,20 @@ struct VerificationOptions {
   std::uint32_t observationsPerPlace = 4;
   // The chance bar, a contrario (chanceInliers below): a fresh loop closure also needs more
   // inliers than random correspondences would give a model with at most this many expected
-  // false alarms. It rises with the correspondences (at 512 x 384 and 3 px: 19 inliers for 50,
-  // 26 for 100, 36 for 200), where a fixed 20 comes within chance; 0 = off (models written before
-  // it existed). A continued loop closure has its own setting (next).
-  double maxFalseAlarms = 1.0;
+  // false alarms. It rises with the correspondences (at 512 x 384 and 3 px, at 1e-3: 20
+  // inliers for 40, 22 for 50, 29 for 100, 39 for 200; at 1: 18, 19, 26, 36), where a fixed
+  // bar comes within chance; look-alike real scenes beat the random null, hence 1e-3 rather
+  // than 1 (models trained before session 23). 0 = off (models written before it existed). A
+  // continued loop closure has its own setting (next), 1: its temporal prior is the margin.
+  double maxFalseAlarms = 1e-3;
   // The chance bar of a continued loop closure's check (its fewer inliers, consistentMinInliers,
   // raised to it). The temporal prior lowers the fixed bar, not this one: with 12 inliers
   // alone, chance-level geometry (12 inliers of 82 correspondences, 13 of 33, 12 of 94, 14 of
   // 31) closed four false loops on copies of the real sequence, and 1,000 let one through again
-  // (docs/RESULTS.md). The same 1 as a fresh check's: 13 inliers of 21 correspondences at
-  // 512 x 384, 18 of 45, 24 of 82, 28 of 120. Never above the fresh check's bar (the lower of
-  // the two applies; none when maxFalseAlarms is 0). 0 = none (models written before it
-  // existed: consistentMinInliers alone).
+  // (docs/RESULTS.md). At 1 (a fresh check's too before session 23): 13 inliers of 21
+  // correspondences at 512 x 384, 18 of 45, 24 of 82, 28 of 120. Never above the fresh check's bar
+  // (the lower of the two applies; none when maxFalseAlarms is 0). 0 = none (models written before
+  // it existed: consistentMinInliers alone).
   double consistentMaxFalseAlarms = 1.0;
   // Whether this is a fresh loop closure's check (maxFalseAlarms) or a continued one's
   // (consistentMaxFalseAlarms). Set per check by candidateVerifier, never stored.

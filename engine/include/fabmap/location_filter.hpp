@@ -96,7 +96,7 @@ std::string toString(Decision decision);
 // unrelated look-alike. 0 = no allowance.
 struct CandidateVerifier {
   std::uint32_t top = 1;
-  std::uint32_t minInliers = 20;
+  std::uint32_t minInliers = 16;
   std::uint32_t consistentMinInliers = 0;
   std::uint32_t consistentSteps = 0;
   // `continued`: the candidate continues the robot's loop closure (it needs
