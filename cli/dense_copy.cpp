@@ -66,26 +66,25 @@ void validate(const ChangedConditions& c) {
     throw Error(fmt::format("--noise {} is outside 0..100", c.noise));
 }
 
+// A crop of `keep` of the image's width and height, its left edge at `left` (-1 = centred),
+// vertically centred, resized back to the image's size into a new buffer (resizing into the
+// image itself would overwrite what it reads).
+cv::Mat cropResized(const cv::Mat& image, double keep, int left = -1) {
+  const int w = std::max(1, static_cast<int>(image.cols * keep));
+  const int h = std::max(1, static_cast<int>(image.rows * keep));
+  const cv::Rect crop(left < 0 ? (image.cols - w) / 2 : std::min(left, image.cols - w),
+                      (image.rows - h) / 2, w, h);
+  cv::Mat out;
+  cv::resize(image(crop), out, image.size(), 0, 0, cv::INTER_CUBIC);
+  return out;
+}
+
 // The frame as the changed visit sees it: the crop slid sideways, then the photometric changes.
 cv::Mat changed(const cv::Mat& frame, const ChangedConditions& c, cv::RNG& rng) {
   cv::Mat out = frame;
-  if (c.shift != 0.0) {
-    const double keep = 1.0 - std::abs(c.shift);
-    const int w = std::max(1, static_cast<int>(frame.cols * keep));
-    const int h = std::max(1, static_cast<int>(frame.rows * keep));
-    const cv::Rect crop(c.shift > 0 ? frame.cols - w : 0, (frame.rows - h) / 2, w, h);
-    cv::Mat shifted;  // a new buffer: resizing into `out` would overwrite the frame it reads
-    cv::resize(frame(crop), shifted, frame.size(), 0, 0, cv::INTER_CUBIC);
-    out = shifted;
-  }
-  if (c.zoom > 0.0) {
-    const int w = std::max(1, static_cast<int>(out.cols * (1.0 - c.zoom)));
-    const int h = std::max(1, static_cast<int>(out.rows * (1.0 - c.zoom)));
-    cv::Mat zoomed;
-    cv::resize(out(cv::Rect((out.cols - w) / 2, (out.rows - h) / 2, w, h)), zoomed, out.size(), 0,
-               0, cv::INTER_CUBIC);
-    out = zoomed;
-  }
+  if (c.shift != 0.0)
+    out = cropResized(frame, 1.0 - std::abs(c.shift), c.shift > 0 ? frame.cols : 0);
+  if (c.zoom > 0.0) out = cropResized(out, 1.0 - c.zoom);
   if (c.gamma != 1.0) {
     cv::Mat lut(1, 256, CV_8U);
     for (int v = 0; v < 256; ++v)
@@ -145,11 +144,7 @@ void makeDenseCopy(const std::string& imagesDir, const std::string& gtFile, int 
       if (image.empty()) throw Error(fmt::format("cannot read image '{}'", files[i].string()));
       for (std::size_t f = 0; f < k; ++f) {
         const double scale = 1.0 - kZoom * static_cast<double>(f) / std::max<double>(1.0, k - 1.0);
-        const int w = std::max(1, static_cast<int>(image.cols * scale));
-        const int h = std::max(1, static_cast<int>(image.rows * scale));
-        const cv::Rect crop((image.cols - w) / 2, (image.rows - h) / 2, w, h);
-        cv::Mat frame;
-        cv::resize(image(crop), frame, image.size(), 0, 0, cv::INTER_CUBIC);
+        cv::Mat frame = cropResized(image, scale);
         if (conditions.from >= 0 && i >= static_cast<std::size_t>(conditions.from))
           frame = changed(frame, conditions, rng);
         const fs::path name = out / fmt::format("{:05}.jpg", i * k + f);

@@ -404,7 +404,7 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
   const VerificationOptions& verification = run.parameters.verification;
   std::size_t verifiable = 0;
   for (const auto& q : run.queries) verifiable += q.verifiable;
-  const std::string unverified =
+  const std::string withGeometry =
       o.ranking.geometry ? " plus its check's geometric evidence (-ln NFA)" : "";
   const std::string ranking =
       verifiable == 0 ? "the best place's log-odds"
@@ -412,9 +412,9 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
           ? fmt::format(
                 "verified loop closures with at least {} inliers, then the other verified "
                 "ones, then unverified candidates; by the best place's log-odds within each{}",
-                o.ranking.strongInliers, unverified)
+                o.ranking.strongInliers, withGeometry)
           : fmt::format("verified loop closures first, then the best place's log-odds{}",
-                        unverified);
+                        withGeometry);
   spdlog::info(
       "{} queries, {} with a true match (tolerance {} frames{}): recall at 100% precision {} "
       "(at 99%: {}), recall@1 {}, recall@5 {}, average precision {:.3f}; {} loop closures, {} "

@@ -117,12 +117,18 @@ two() {  # two(MODEL, REPORT, extra...): the dense copy's two traversals
     --report "$report" "$@"
   valid_json "$report"
 }
+# expect_two_traversals(REPORT, WHAT, FLOOR): no wrong verified match, recall at 100% precision
+# at least FLOOR.
+expect_two_traversals() {
+  local recall wrong
+  recall=$(value "$1" recall_at_100_precision)
+  wrong=$(wrong_verified "$1")
+  echo "$2, two traversals: recall at 100% precision $recall, $wrong wrong verified matches"
+  [ "$wrong" = 0 ] || { echo "wrong verified matches: $2"; exit 1; }
+  awk -v r="$recall" -v f="$3" 'BEGIN { exit !(r >= f) }' || { echo "recall below the floor $3"; exit 1; }
+}
 two model "$work/dense-two.json"
-recall=$(value "$work/dense-two.json" recall_at_100_precision)
-wrong=$(wrong_verified "$work/dense-two.json")
-echo "dense copy, two traversals: recall at 100% precision $recall, $wrong wrong verified matches"
-[ "$wrong" = 0 ] || { echo "wrong verified matches on the dense copy"; exit 1; }
-awk -v r="$recall" 'BEGIN { exit !(r >= 0.85) }' || { echo "recall below the floor 0.85"; exit 1; }
+expect_two_traversals "$work/dense-two.json" "dense copy" 0.85
 report="$work/dense-loops.json"
 "$fabmap" --log-level warn eval --model "$work/model.fabmap" --words "$work/dense-model.words" \
   --features "$work/dense-model.feat" --gt "$dense/gt.csv" --tolerance 5 --report "$report"
@@ -168,11 +174,7 @@ report="$work/changed-two.json"
   --features "$work/changed.feat" --gt "$changed/gt.csv" --reference-count 40 --tolerance 5 \
   --report "$report"
 valid_json "$report"
-recall=$(value "$report" recall_at_100_precision)
-wrong=$(wrong_verified "$report")
-echo "changed conditions, two traversals: recall at 100% precision $recall, $wrong wrong verified matches"
-[ "$wrong" = 0 ] || { echo "wrong verified matches under changed conditions"; exit 1; }
-awk -v r="$recall" 'BEGIN { exit !(r >= 0.85) }' || { echo "recall below the floor 0.85"; exit 1; }
+expect_two_traversals "$report" "changed conditions" 0.85
 report="$work/changed-loops.json"
 "$fabmap" --log-level warn eval --model "$work/model.fabmap" --words "$work/changed.words" \
   --features "$work/changed.feat" --gt "$changed/gt.csv" --report "$report"

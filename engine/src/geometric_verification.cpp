@@ -73,6 +73,18 @@ void VerificationOptions::validate() const {
         consistentMaxFalseAlarms));
 }
 
+namespace {
+
+// The chance that a random correspondence lies within `threshold` of a model: 2 t D / A for an
+// epipolar line across an image of diameter D and area A, pi t^2 / A for a point.
+double chanceAlpha(bool fundamental, double width, double height, double threshold) {
+  const double area = width * height;
+  return std::min(1.0, fundamental ? 2.0 * threshold * std::hypot(width, height) / area
+                                   : M_PI * threshold * threshold / area);
+}
+
+}  // namespace
+
 std::uint32_t chanceInliers(VerificationModel model, std::uint32_t correspondences,
                             std::uint32_t width, std::uint32_t height, double threshold,
                             double maxFalseAlarms) {
@@ -80,9 +92,7 @@ std::uint32_t chanceInliers(VerificationModel model, std::uint32_t correspondenc
   const bool fundamental = model == VerificationModel::Fundamental;
   const std::uint32_t s = fundamental ? 7 : 4;
   if (n <= s || width == 0 || height == 0 || !(maxFalseAlarms > 0.0)) return s + 1;
-  const double w = width, h = height, area = w * h;
-  const double alpha = std::min(1.0, fundamental ? 2.0 * threshold * std::hypot(w, h) / area
-                                                 : M_PI * threshold * threshold / area);
+  const double alpha = chanceAlpha(fundamental, width, height, threshold);
   // ln NFA(k), k = s + 1, ..., n, by the ratio of consecutive terms:
   // NFA(k + 1) / NFA(k) = (n - k) / (k + 1 - s) * alpha.
   const double bar = std::log(maxFalseAlarms), logAlpha = std::log(alpha);
@@ -103,9 +113,7 @@ double logFalseAlarms(VerificationModel model, std::uint32_t correspondences, st
   const std::uint32_t s = fundamental ? 7 : 4;
   if (model == VerificationModel::Off || n <= s || k <= s || k > n || width == 0 || height == 0)
     return 0.0;
-  const double w = width, h = height, area = w * h;
-  const double alpha = std::min(1.0, fundamental ? 2.0 * threshold * std::hypot(w, h) / area
-                                                 : M_PI * threshold * threshold / area);
+  const double alpha = chanceAlpha(fundamental, width, height, threshold);
   auto logChoose = [](double a, double b) {
     return std::lgamma(a + 1.0) - std::lgamma(b + 1.0) - std::lgamma(a - b + 1.0);
   };
