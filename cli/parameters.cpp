@@ -1,5 +1,7 @@
 #include "parameters.hpp"
 
+#include <map>
+
 namespace fabmap::cli {
 
 void ParameterOptions::addTo(CLI::App& c) {
@@ -39,8 +41,9 @@ void ParameterOptions::addTo(CLI::App& c) {
                 "geometric verification of loop closures: fundamental, homography or off "
                 "[fundamental]")
       ->check(CLI::IsMember({"fundamental", "homography", "off"}));
-  g->add_option("--min-inliers", minInliers,
-                "verification: RANSAC inliers a loop closure needs [20]");
+  g->add_option(
+      "--min-inliers", minInliers,
+      "verification: RANSAC inliers a loop closure needs [the model's; 16 since session 23]");
   g->add_option("--verify-top", verifyTop,
                 "verification: candidates tried, best posterior first [5]");
   g->add_option("--verify-gate", verifyGate,
@@ -56,7 +59,7 @@ void ParameterOptions::addTo(CLI::App& c) {
   g->add_option("--max-false-alarms", maxFalseAlarms,
                 "verification: a fresh loop closure also needs more inliers than chance gives "
                 "its correspondences, at this many expected false alarms (a contrario); 0 = no "
-                "such bar [1]");
+                "such bar [the model's; 0.001 since session 23]");
   g->add_option("--consistent-max-false-alarms", consistentMaxFalseAlarms,
                 "verification: the chance bar of a loop closure that continues the robot's "
                 "previous one (its --consistent-min-inliers raised to it), at this many expected "
@@ -64,6 +67,11 @@ void ParameterOptions::addTo(CLI::App& c) {
   g->add_option("--consistent-steps", consistentSteps,
                 "verification: how many observations back, and places away, a candidate "
                 "continues a loop closure [3]");
+  g->add_option("--second-words", secondWords,
+                "verification: correspondences also through each feature's second-nearest word "
+                "(features carry it since session 24): on or off [the model's; on since session "
+                "24]")
+      ->transform(CLI::IsMember(std::map<std::string, bool>{{"on", true}, {"off", false}}));
 }
 
 ModelParameters ParameterOptions::applyTo(ModelParameters p) const {

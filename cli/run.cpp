@@ -476,15 +476,16 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
     out.print(
         "  \"verification\": {{\"model\": {}, \"min_inliers\": {}, \"top\": {}, \"gate\": {}, "
         "\"ransac_threshold\": {}, \"consistent_min_inliers\": {}, \"consistent_steps\": {}, "
-        "\"max_false_alarms\": {}, \"consistent_max_false_alarms\": {}, "
+        "\"max_false_alarms\": {}, \"consistent_max_false_alarms\": {}, \"second_words\": {}, "
         "\"loop_closures_continued\": {}, "
         "\"verifiable_observations\": {}, \"checks\": {}, "
         "\"median_check_ms\": {:.4f}, \"p99_check_ms\": {:.4f}}},\n",
         jsonString(toString(verification.model)), verification.minInliers, verification.top,
         jsonString(toString(verification.gate)), verification.ransacThreshold,
         verification.consistentMinInliers, verification.consistentSteps,
-        verification.maxFalseAlarms, verification.consistentMaxFalseAlarms, continued, verifiable,
-        run.checkMs.size(), run.checkMs.empty() ? 0.0 : median(run.checkMs),
+        verification.maxFalseAlarms, verification.consistentMaxFalseAlarms,
+        verification.secondWords ? "true" : "false", continued, verifiable, run.checkMs.size(),
+        run.checkMs.empty() ? 0.0 : median(run.checkMs),
         run.checkMs.empty() ? 0.0 : quantile(run.checkMs, 0.99));
     out.print("  \"mean_update_ms\": {:.6f},\n", meanMs);
     out.print("  \"median_update_ms\": {:.6f},\n", median(run.updateMs));

@@ -46,6 +46,8 @@ bailout:
 #                               # its correspondences (a contrario; 0 = a fixed bar only)
 #   consistent_max_false_alarms: 1  # the same for a continued loop closure: its fewer
 #                               # inliers must still be above chance (0 = consistent_min_inliers only)
+#   second_words: true        # correspondences also through each feature's second-nearest
+#                             # word (robots send it since session 24; older models: false)
 # The read-only web view and Prometheus metrics (docs/WEB.md); off without this section.
 # http:
 #   address: 127.0.0.1      # keep it on loopback; TLS termination in front for anything else

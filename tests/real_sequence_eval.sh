@@ -184,3 +184,32 @@ recall=$(value "$report" recall_at_100_precision)
 echo "changed conditions, loop closure: recall at 100% precision $recall, $false false loop closures"
 [ "$false" = 0 ] || { echo "false loop closures under changed conditions"; exit 1; }
 awk -v r="$recall" 'BEGIN { exit !(r >= 0.6) }' || { echo "recall below the floor 0.6"; exit 1; }
+# Harder: the held-back walk's regime (slid 25%, gamma 2, blur 1.5, noise 10): FAB-MAP still
+# ranks the revisits, but words alone leave too few correspondences to verify most of them.
+# Pairing features through their second-nearest words too verifies more revisits, and no
+# wrong place (docs/RESULTS.md, "Second words").
+harder="$work/harder"
+rm -rf "$harder"
+"$fabmap" --log-level warn make-dense-copy --images "$data" --gt "$data/samples_GT.bmp" \
+  --frames 1 --out "$harder" --changed-from 40 --shift 0.25 --gamma 2 --blur 1.5 --noise 10
+"$fabmap" --log-level warn words --model "$work/model.fabmap" --images "$harder" \
+  --out "$work/harder.words" --features-out "$work/harder.feat"
+verified() { jq '[.best_matches[] | select(.verified)] | length' "$1"; }
+for sw in on off; do
+  "$fabmap" --log-level warn eval --model "$work/model.fabmap" --words "$work/harder.words" \
+    --features "$work/harder.feat" --gt "$harder/gt.csv" --second-words $sw \
+    --report "$work/harder-$sw.json"
+  valid_json "$work/harder-$sw.json"
+  echo "held-back regime, loop closure, second words $sw: recall at 100% precision" \
+    "$(value "$work/harder-$sw.json" recall_at_100_precision), $(verified "$work/harder-$sw.json") verified," \
+    "$(value "$work/harder-$sw.json" false_loop_closures) false loop closures"
+  [ "$(value "$work/harder-$sw.json" false_loop_closures)" = 0 ] ||
+    { echo "false loop closures in the held-back regime (second words $sw)"; exit 1; }
+  [ "$(wrong_verified "$work/harder-$sw.json")" = 0 ] ||
+    { echo "wrong verified matches in the held-back regime (second words $sw)"; exit 1; }
+done
+[ "$(verified "$work/harder-on.json")" -gt "$(verified "$work/harder-off.json")" ] ||
+  { echo "second words verified no more revisits"; exit 1; }
+awk -v a="$(value "$work/harder-on.json" recall_at_100_precision)" \
+  -v b="$(value "$work/harder-off.json" recall_at_100_precision)" 'BEGIN { exit !(a > b) }' ||
+  { echo "second words did not raise recall at 100% precision"; exit 1; }

@@ -101,6 +101,7 @@ TEST(ModelFile, RoundTrips) {
     EXPECT_EQ(back.parameters.verification.consistentMaxFalseAlarms, 40.0);
     EXPECT_EQ(back.parameters.verification.top, 7u);
     EXPECT_EQ(back.parameters.verification.gate, VerificationGate::Revisit);  // the default
+    EXPECT_TRUE(back.parameters.verification.secondWords);                    // the default
     EXPECT_EQ(back.description, "test model");
     ASSERT_EQ(back.vocabulary.has_value(), vocab);
     if (vocab) {
@@ -124,8 +125,9 @@ TEST(ModelFile, AModelFromBeforeTemporalConsistencyKeepsItsIdAndHasNone) {
   EXPECT_EQ(m.parameters.verification.consistentSteps, 0u);
   EXPECT_EQ(m.parameters.verification.maxFalseAlarms, 0.0);  // no chance bar: replays as stored
   EXPECT_EQ(m.parameters.verification.consistentMaxFalseAlarms, 0.0);
-  // Its checks are gated on the candidates' posterior, as when it was written.
+  // Its checks are gated on the candidates' posterior, as when it was written, by words alone.
   EXPECT_EQ(m.parameters.verification.gate, VerificationGate::Candidates);
+  EXPECT_FALSE(m.parameters.verification.secondWords);
   EXPECT_TRUE(m.parameters.verification.enabled());
 }
 
@@ -141,6 +143,50 @@ TEST(ModelFile, TheGateIsStoredAndAnOverrideReplacesIt) {
   EXPECT_EQ(o.applyTo(m.parameters).verification.gate, VerificationGate::Revisit);
   o.verifyGate = "everything";
   EXPECT_THROW(o.applyTo(m.parameters), Error);
+}
+
+TEST(ModelFile, SecondWordsAreStoredAndAnOverrideReplacesThem) {
+  TempDir dir;
+  Model m = sampleModel(false);
+  m.parameters.verification.secondWords = false;
+  saveModel(m, dir / "words-only.fabmap");
+  const Model back = loadModel(dir / "words-only.fabmap");
+  EXPECT_FALSE(back.parameters.verification.secondWords);
+  ParameterOverrides o;
+  o.secondWords = true;
+  EXPECT_TRUE(o.applyTo(back.parameters).verification.secondWords);
+}
+
+// Feature files: version 2 carries each feature's second word (-1 = none); version 1 (word x
+// y triples, written before session 24) is still read, with none.
+TEST(FeatureFile, RoundTripsVersionTwoAndReadsVersionOne) {
+  TempDir dir;
+  writeText(dir / "w.txt", "10 2\n1 2 3\n\n");
+  const WordData words = readWordFile(dir / "w.txt");
+  std::vector<ObservationFeatures> f(2);
+  f[0] = {64, 48, {{1, 0.5f, 1.25f, 7}, {3, 63.0f, 47.5f, kNoWord}, {2, 10.0f, 10.0f, 9}}};
+  writeFeatureFile((dir / "f.txt").string(), f);
+  EXPECT_EQ(readBytes(dir / "f.txt").substr(0, 20), "fabmap-features 2 2\n");
+  EXPECT_EQ(readFeatureFile((dir / "f.txt").string(), words), f);
+  writeText(dir / "v1.txt", "fabmap-features 1 2\n64 48 1 0.5 1.25 3 63 47.5\n0 0\n");
+  const auto v1 = readFeatureFile((dir / "v1.txt").string(), words);
+  ASSERT_EQ(v1[0].features.size(), 2u);
+  EXPECT_EQ(v1[0].features[1], (WordFeature{3, 63.0f, 47.5f, kNoWord}));
+  EXPECT_TRUE(v1[1].empty());
+  auto err = [&](const std::string& text) {
+    writeText(dir / "bad.txt", text);
+    return errorOf([&] { readFeatureFile((dir / "bad.txt").string(), words); });
+  };
+  EXPECT_NE(err("fabmap-features 2 2\n64 48 1 0.5 1.25\n0 0\n").find("'word second x y'"),
+            std::string::npos);
+  EXPECT_NE(
+      err("fabmap-features 2 2\n64 48 1 10 0.5 1.25\n0 0\n").find("second word 10, out of range"),
+      std::string::npos);
+  EXPECT_NE(err("fabmap-features 2 2\n64 48 1 1 0.5 1.25\n0 0\n").find("the same as its word"),
+            std::string::npos);
+  EXPECT_NE(err("fabmap-features 2 2\n64 48 1 -2 0.5 1.25\n0 0\n").find("-1 = none"),
+            std::string::npos);
+  EXPECT_NE(err("fabmap-features 3 2\n").find("header"), std::string::npos);
 }
 
 TEST(ModelFile, BadFilesGiveClearErrors) {

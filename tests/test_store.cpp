@@ -465,5 +465,39 @@ TEST(Store, VerificationChecksRoundTripWithTheirChanceBar) {
   EXPECT_EQ(back->result.verification[1].check.logFalseAlarms, -13.5);
 }
 
+// An observation's features keep their second words through the database; a feature without
+// one, and a record written before they existed (no second_words), read kNoWord.
+TEST(Store, FeaturesKeepTheirSecondWords) {
+  const StoreWorld world = storeWorld();
+  const auto db = freshFolder("second-words");
+  auto change = [&](std::uint64_t sequence, ObservationFeatures features) {
+    MapChange c;
+    c.observation.robot = c.place.creator = c.robot.name = "alpha";
+    c.observation.sequence = sequence;
+    c.observation.words = world.observation(0, static_cast<int>(sequence));
+    c.observation.features = std::move(features);
+    c.observation.result.decision = Decision::NewPlace;
+    c.observation.result.placeCreator = "alpha";
+    c.place.model = placeFromObservation(c.observation.words);
+    c.robot.observations = sequence + 1;
+    c.robot.state.hasCreated = true;
+    return c;
+  };
+  const Observation z0 = world.observation(0, 0), z1 = world.observation(0, 1);
+  ASSERT_GE(z0.size(), 2u);
+  ASSERT_GE(z1.size(), 1u);
+  const ObservationFeatures with{
+      100, 80, {{z0[0], 1.0f, 2.0f, z0[1]}, {z0[1], 3.0f, 4.0f, kNoWord}}};
+  const ObservationFeatures without{100, 80, {{z1[0], 5.0f, 6.0f, kNoWord}}};
+  {
+    auto store = PlaceStore::create(db, world.model);
+    store->commit(change(0, with));
+    store->commit(change(1, without));
+  }
+  const auto store = PlaceStore::open(db);
+  EXPECT_EQ(store->findObservation("alpha", 0)->features, with);
+  EXPECT_EQ(store->findObservation("alpha", 1)->features, without);
+}
+
 }  // namespace
 }  // namespace fabmap

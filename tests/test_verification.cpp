@@ -131,6 +131,42 @@ TEST_F(VerificationTest, FeaturesFollowTheModelsSettingsAndBelongToTheirWords) {
   EXPECT_THROW(validateFeatures(d.features, d.words, vocabulary_->size(), 100, "test"), Error);
 }
 
+// A descriptor's second-nearest word is the next centre out, found apart from the nearest so
+// that the words stay exactly the image's (wordsOfImage).
+TEST_F(VerificationTest, EachFeatureCarriesItsSecondNearestWord) {
+  const cv::Mat photo = grey("building.jpg");
+  const auto d = vocabulary_->describeImage(photo);
+  EXPECT_EQ(d.words, vocabulary_->wordsOfImage(photo));
+  const ImageFeatures f = extractFeatures(photo, vocabulary_->features());
+  ASSERT_EQ(static_cast<std::size_t>(f.descriptors.rows), d.features.features.size());
+  const cv::Mat& centres = vocabulary_->centers();
+  std::size_t exact = 0;
+  for (std::size_t i = 0; i < d.features.features.size(); ++i) {
+    const WordFeature& w = d.features.features[i];
+    ASSERT_NE(w.second, kNoWord);
+    ASSERT_NE(w.second, w.word);
+    ASSERT_LT(w.second, vocabulary_->size());
+    // FLANN is approximate: the second word is never nearer than the word, and is the true
+    // second-nearest centre for most features.
+    const cv::Mat row = f.descriptors.row(static_cast<int>(i));
+    const double toWord = cv::norm(row, centres.row(static_cast<int>(w.word)));
+    const double toSecond = cv::norm(row, centres.row(static_cast<int>(w.second)));
+    EXPECT_GE(toSecond, toWord * (1 - 1e-6));
+    double best = 1e300, second = 1e300;
+    for (int c = 0; c < centres.rows; ++c) {
+      const double dist = cv::norm(row, centres.row(c));
+      if (dist < best)
+        second = best, best = dist;
+      else if (dist < second)
+        second = dist;
+    }
+    exact += std::abs(toSecond - second) <= 1e-4 * second;
+  }
+  EXPECT_GE(exact, d.features.features.size() * 6 / 10)
+      << exact << " of " << d.features.features.size() << " second words are the second-nearest";
+  EXPECT_NO_THROW(validateFeatures(d.features, d.words, vocabulary_->size(), 500, "test"));
+}
+
 TEST(Verification, MalformedFeaturesAreRefused) {
   const Observation z = {3, 7, 9};
   ObservationFeatures f{100, 80, {{3, 10, 10}, {7, 99.5f, 79.5f}, {9, 0, 0}}};
@@ -164,6 +200,15 @@ TEST(Verification, MalformedFeaturesAreRefused) {
   g = f;
   g.width = 0;
   refused(g, "0 x 80");
+  g = f;
+  g.features[0].second = 10;  // a second word must be a word of the vocabulary
+  refused(g, "second word 10, out of range");
+  g = f;
+  g.features[1].second = 7;
+  refused(g, "second word 7, the same as its word");
+  g = f;
+  g.features[1].second = 4;  // any word of the vocabulary: the observation need not hold it
+  EXPECT_NO_THROW(validateFeatures(g, z, 10, 3, "f"));
   EXPECT_NO_THROW(validateFeatures(ObservationFeatures{}, z, 10, 3, "f"));  // none: fine
 }
 
@@ -253,6 +298,56 @@ std::vector<cv::Point3d> scene(std::uint64_t seed, bool planar) {
   std::vector<cv::Point3d> points;
   for (int i = 0; i < 200; ++i) points.push_back({u(rng), u(rng) * 0.7, planar ? 8.0 : depth(rng)});
   return points;
+}
+
+// How second words pair: a feature's second word with the other's word, never two second
+// words, and a pair of features found through two words once. The check by words alone comes
+// first; with second words on, each of the two tests has half the false alarms.
+TEST(Verification, SecondWordsPairWithWordsOnlyAndEachPairOnce) {
+  TwoViews v = project(scene(3, false), 0.15, {0.8, 0.05, 0.6}, 3, 0.2);
+  ASSERT_GE(v.a.features.size(), 60u);
+  VerificationOptions on, off;
+  off.secondWords = false;
+  const PairVerification byWords = verifyPair(v.a, v.b, off);
+  ASSERT_TRUE(byWords.passed);
+  // No second words: the check by words alone, at half the false alarms (a test of two).
+  VerificationOptions halved = off;
+  halved.maxFalseAlarms /= 2;
+  halved.consistentMaxFalseAlarms /= 2;
+  const PairVerification first = verifyPair(v.a, v.b, on), half = verifyPair(v.a, v.b, halved);
+  EXPECT_EQ(first.correspondences, half.correspondences);
+  EXPECT_EQ(first.inliers, half.inliers);
+  EXPECT_EQ(first.chanceInliers, half.chanceInliers);
+  EXPECT_EQ(first.needed, half.needed);
+  EXPECT_TRUE(first.passed);
+  EXPECT_NEAR(first.logFalseAlarms, half.logFalseAlarms + std::log(2.0), 1e-9);
+  // Every word of the query moved to a fresh id, the old one its second: words alone pair
+  // nothing, second words pair them all back.
+  ObservationFeatures moved = v.a;
+  for (WordFeature& f : moved.features) f.second = f.word, f.word += 100000;
+  EXPECT_EQ(verifyPair(moved, v.b, off).correspondences, 0u);
+  const PairVerification back = verifyPair(moved, v.b, on);
+  EXPECT_EQ(back.correspondences, byWords.correspondences);
+  EXPECT_TRUE(back.passed);
+  // With second words off, features that carry them are checked by their words alone.
+  ObservationFeatures marked = v.a;
+  for (WordFeature& f : marked.features) f.second = f.word + 100000;
+  EXPECT_EQ(verifyPair(marked, v.b, off), byWords);
+  // Both sides' second words the same, their words different: no pair.
+  ObservationFeatures a2 = v.a, b2 = v.b;
+  for (WordFeature& f : a2.features) f.second = f.word + 200000, f.word += 100000;
+  for (WordFeature& f : b2.features) f.second = f.word + 200000, f.word += 300000;
+  EXPECT_EQ(verifyPair(a2, b2, on).correspondences, 0u);
+  // Crosswise (each one's word the other's second): two ways to the same pair, counted once.
+  ObservationFeatures a3 = v.a, b3 = v.b;
+  for (std::size_t i = 0; i < a3.features.size(); ++i) {
+    a3.features[i].second = a3.features[i].word + 100000;
+    b3.features[i].second = b3.features[i].word;
+    b3.features[i].word += 100000;
+  }
+  const PairVerification crosswise = verifyPair(a3, b3, on);
+  EXPECT_EQ(crosswise.correspondences, byWords.correspondences);
+  EXPECT_TRUE(crosswise.passed);
 }
 
 TEST(Verification, TheCandidateVerifierChecksWithTheInliersTheFilterAsksFor) {
@@ -449,10 +544,12 @@ TEST(Verification, APlaceReportsAPassingObservationAndThePairsHigherBar) {
     square.features.push_back(f);
     wide.features.push_back(f);
   }
+  // With second words each of the check's two tests has half the false alarms.
+  const double perTest = o.secondWords ? o.maxFalseAlarms / 2 : o.maxFalseAlarms;
   const std::uint32_t bySquare =
-      chanceInliers(VerificationModel::Fundamental, 150, 400, 400, 3.0, o.maxFalseAlarms);
+      chanceInliers(VerificationModel::Fundamental, 150, 400, 400, 3.0, perTest);
   const std::uint32_t byWide =
-      chanceInliers(VerificationModel::Fundamental, 150, 1000, 170, 3.0, o.maxFalseAlarms);
+      chanceInliers(VerificationModel::Fundamental, 150, 1000, 170, 3.0, perTest);
   ASSERT_GT(byWide, bySquare);
   EXPECT_EQ(verifyPair(square, wide, o).chanceInliers, byWide);
   EXPECT_EQ(verifyPair(wide, square, o).chanceInliers, byWide);

@@ -197,7 +197,8 @@ wire::ReplyMsg MapClient::query(std::uint64_t sequence, const Vocabulary::ImageW
     m.imageWidth = image.features.width;
     m.imageHeight = image.features.height;
     m.features.reserve(image.features.features.size());
-    for (const auto& f : image.features.features) m.features.push_back({f.word, f.x, f.y});
+    for (const auto& f : image.features.features)
+      m.features.push_back({f.word, f.x, f.y, f.second});
   }
   return send(m);
 }

@@ -98,8 +98,8 @@ ObservationMsg fromSample(const fabmap_wire_Observation& s) {
   if (s.features._length > 0 && s.features._buffer != nullptr) {
     m.features.reserve(s.features._length);
     for (std::uint32_t i = 0; i < s.features._length; ++i)
-      m.features.push_back(
-          {s.features._buffer[i].word, s.features._buffer[i].x, s.features._buffer[i].y});
+      m.features.push_back({s.features._buffer[i].word, s.features._buffer[i].x,
+                            s.features._buffer[i].y, s.features._buffer[i].second_word});
   }
   return m;
 }

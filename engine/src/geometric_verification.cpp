@@ -6,8 +6,10 @@
 #include <cmath>
 #include <numeric>
 #include <opencv2/calib3d.hpp>
+#include <optional>
 #include <random>
 #include <tuple>
+#include <unordered_set>
 #include <utility>
 
 namespace fabmap {
@@ -123,11 +125,25 @@ double logFalseAlarms(VerificationModel model, std::uint32_t correspondences, st
 
 namespace {
 
-// Features sorted by word.
-std::vector<WordFeature> byWord(const ObservationFeatures& f) {
-  std::vector<WordFeature> all = f.features;
+// A sighting of a word in an image: a feature's word, or (with second words) its second word.
+struct Sighting {
+  WordId word;
+  std::uint32_t feature;  // index in ObservationFeatures::features
+  bool second;
+};
+
+// The sightings of an image sorted by word (in feature order within a word, each feature's own
+// word before its second).
+std::vector<Sighting> byWord(const ObservationFeatures& f, bool secondWords) {
+  std::vector<Sighting> all;
+  all.reserve(f.features.size() * (secondWords ? 2 : 1));
+  for (std::uint32_t i = 0; i < f.features.size(); ++i) {
+    all.push_back({f.features[i].word, i, false});
+    if (secondWords && f.features[i].second != kNoWord)
+      all.push_back({f.features[i].second, i, true});
+  }
   std::stable_sort(all.begin(), all.end(),
-                   [](const WordFeature& a, const WordFeature& b) { return a.word < b.word; });
+                   [](const Sighting& a, const Sighting& b) { return a.word < b.word; });
   return all;
 }
 
@@ -446,18 +462,24 @@ void fundamentalRansac(const std::vector<cv::Point2f>& pa, const std::vector<cv:
   }
 }
 
-}  // namespace
-
-PairVerification verifyPair(const ObservationFeatures& query, const ObservationFeatures& stored,
-                            const VerificationOptions& options) {
+// One check: correspondences by words alone, or through second words too (`secondWords`), each
+// chance bar at `share` of its expected false alarms. Returns nothing when there are exactly
+// `unless` correspondences (second words that pair nothing new: the check would repeat).
+std::optional<PairVerification> checkPair(const ObservationFeatures& query,
+                                          const ObservationFeatures& stored,
+                                          const VerificationOptions& options, bool secondWords,
+                                          double share,
+                                          std::optional<std::uint32_t> unless = std::nullopt) {
   PairVerification result;
-  if (!options.enabled() || query.empty() || stored.empty()) return result;
-  const auto a = byWord(query), b = byWord(stored);
+  const auto a = byWord(query, secondWords), b = byWord(stored, secondWords);
   // Tentative correspondences: every pair of features of a word seen at most
   // options.maxOccurrences times in each image (a word seen more often, on a repeated
-  // texture, says nothing about where).
+  // texture, says nothing about where), a feature's second word counting as a sighting; two
+  // second words never pair (neither feature is that word's), and a pair of features found
+  // through two words counts once.
   std::vector<cv::Point2f> pa, pb;
-  std::vector<std::pair<std::uint32_t, std::uint32_t>> index;  // feature of a, of b
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> index;  // feature of query, of stored
+  std::unordered_set<std::uint64_t> paired;
   for (std::size_t i = 0, j = 0; i < a.size() && j < b.size();) {
     if (a[i].word < b[j].word) {
       ++i;
@@ -470,9 +492,13 @@ PairVerification verifyPair(const ObservationFeatures& query, const ObservationF
       if (ie - i <= options.maxOccurrences && je - j <= options.maxOccurrences) {
         for (std::size_t x = i; x < ie; ++x) {
           for (std::size_t y = j; y < je; ++y) {
-            pa.emplace_back(a[x].x, a[x].y);
-            pb.emplace_back(b[y].x, b[y].y);
-            index.emplace_back(static_cast<std::uint32_t>(x), static_cast<std::uint32_t>(y));
+            if (a[x].second && b[y].second) continue;
+            const std::uint32_t fa = a[x].feature, fb = b[y].feature;
+            if (secondWords && !paired.insert((std::uint64_t{fa} << 32) | fb).second) continue;
+            const WordFeature &qa = query.features[fa], &sb = stored.features[fb];
+            pa.emplace_back(qa.x, qa.y);
+            pb.emplace_back(sb.x, sb.y);
+            index.emplace_back(fa, fb);
           }
         }
       }
@@ -481,9 +507,11 @@ PairVerification verifyPair(const ObservationFeatures& query, const ObservationF
     }
   }
   result.correspondences = static_cast<std::uint32_t>(pa.size());
+  if (unless && result.correspondences == *unless) return std::nullopt;
   // Each image's alpha differs with its size: the higher bar of the two is the safer.
   auto pairBar = [&](double falseAlarms) {
     std::uint32_t bar = 0;
+    falseAlarms *= share;
     if (falseAlarms > 0.0)
       for (const ObservationFeatures* image : {&query, &stored})
         bar = std::max(bar, chanceInliers(options.model, result.correspondences, image->width,
@@ -502,7 +530,7 @@ PairVerification verifyPair(const ObservationFeatures& query, const ObservationF
   if (pa.size() < std::max<std::size_t>(minimal, needed)) return result;
   // Inliers are features, not pairs: a feature of a repeated word counts once on each side.
   auto featureInliers = [&](const std::vector<std::uint8_t>& mask) {
-    std::vector<std::uint8_t> usedA(a.size(), 0), usedB(b.size(), 0);
+    std::vector<std::uint8_t> usedA(query.features.size(), 0), usedB(stored.features.size(), 0);
     std::uint32_t inA = 0, inB = 0;
     for (std::size_t k = 0; k < mask.size(); ++k) {
       if (!mask[k]) continue;
@@ -533,7 +561,28 @@ PairVerification verifyPair(const ObservationFeatures& query, const ObservationF
                           image.height, options.ransacThreshold);
   };
   result.logFalseAlarms = std::max(logNfaIn(query), logNfaIn(stored));
+  if (result.logFalseAlarms != 0.0) result.logFalseAlarms -= std::log(share);
   return result;
+}
+
+}  // namespace
+
+PairVerification verifyPair(const ObservationFeatures& query, const ObservationFeatures& stored,
+                            const VerificationOptions& options) {
+  if (!options.enabled() || query.empty() || stored.empty()) return {};
+  if (!options.secondWords) return *checkPair(query, stored, options, false, 1.0);
+  // Two tests, each at half the false alarms (Bonferroni), so both together expect no more than
+  // one alone. Words alone first: where the nearest words already match (a revisit seen much as
+  // before), second words add mostly chance correspondences, which raise the bar more than the
+  // inliers (two warped views of building.jpg: 33 inliers of 112 correspondences, of 147 with
+  // second words). Second words then rescue the revisits whose words split.
+  const PairVerification byWords = *checkPair(query, stored, options, false, 0.5);
+  if (byWords.passed) return byWords;
+  // Its correspondences include those by words alone: as many means the same ones.
+  const std::optional<PairVerification> both =
+      checkPair(query, stored, options, true, 0.5, byWords.correspondences);
+  if (both && (both->passed || both->logFalseAlarms < byWords.logFalseAlarms)) return *both;
+  return byWords;
 }
 
 void PlaceFeatures::add(PlaceId place, ObservationFeatures features) {

@@ -83,6 +83,7 @@ proto::Model toProto(const Model& model) {
   p->set_consistent_max_false_alarms(mp.verification.consistentMaxFalseAlarms);
   if (mp.verification.gate != VerificationGate::Candidates)
     p->set_verify_gate(toString(mp.verification.gate));
+  p->set_second_words(mp.verification.secondWords);
   return m;
 }
 
@@ -180,6 +181,7 @@ Model fromProto(const proto::Model& m, const std::string& where) {
   mp.verification.consistentMaxFalseAlarms = p.consistent_max_false_alarms();
   mp.verification.gate = p.verify_gate().empty() ? VerificationGate::Candidates
                                                  : parseVerificationGate(p.verify_gate());
+  mp.verification.secondWords = p.second_words();
   try {
     mp.detector.validate();
     mp.filter.validate();
@@ -220,6 +222,7 @@ ModelParameters ParameterOverrides::applyTo(ModelParameters p) const {
   if (maxFalseAlarms) p.verification.maxFalseAlarms = *maxFalseAlarms;
   if (consistentMaxFalseAlarms) p.verification.consistentMaxFalseAlarms = *consistentMaxFalseAlarms;
   if (verifyGate) p.verification.gate = parseVerificationGate(*verifyGate);
+  if (secondWords) p.verification.secondWords = *secondWords;
   p.detector.validate();
   p.filter.validate();
   p.verification.validate();

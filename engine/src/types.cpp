@@ -39,6 +39,11 @@ void validateFeatures(const ObservationFeatures& f, const Observation& z,
           fmt::format("{}: feature {} has word id {}, out of range (vocabulary has {} words)",
                       context, i, w.word, vocabularySize));
     }
+    if (w.second != kNoWord && (w.second >= vocabularySize || w.second == w.word)) {
+      throw Error(fmt::format(
+          "{}: feature {} has second word {}, {} (vocabulary has {} words)", context, i, w.second,
+          w.second == w.word ? "the same as its word" : "out of range", vocabularySize));
+    }
     // Written as a negation so that NaN positions fail too.
     if (!(w.x >= 0.0f && w.x < static_cast<float>(f.width) && w.y >= 0.0f &&
           w.y < static_cast<float>(f.height))) {

@@ -113,6 +113,33 @@ std::vector<WordId> nearest(const cv::Mat& data, const cv::Mat& centers, cv::fla
   return result;
 }
 
+// The second-nearest centre of each row, given its nearest (`first`): the nearer of the two
+// closest centres found that is not `first` (kNoWord with a single centre). A separate search,
+// so that the nearest words stay exactly those of `nearest` above (a 2-NN FLANN search prunes
+// differently and can return another first neighbour).
+std::vector<WordId> secondNearest(const cv::Mat& data, const cv::Mat& centers,
+                                  cv::flann::Index* index, const std::vector<WordId>& first) {
+  std::vector<WordId> result(data.rows, kNoWord);
+  if (data.rows == 0 || centers.rows < 2) return result;
+  auto pick = [&](int r, int a, int b) {
+    result[r] =
+        static_cast<WordId>(a) != first[r] ? static_cast<WordId>(a) : static_cast<WordId>(b);
+  };
+  if (index != nullptr) {
+    cv::Mat indices, dists;
+    index->knnSearch(data, indices, dists, 2, cv::flann::SearchParams(64));
+    for (int r = 0; r < data.rows; ++r) pick(r, indices.at<int>(r, 0), indices.at<int>(r, 1));
+  } else {
+    cv::BFMatcher matcher(cv::NORM_L2);
+    std::vector<std::vector<cv::DMatch>> matches;
+    matcher.knnMatch(data, centers, matches, 2);
+    for (const auto& m : matches) pick(m[0].queryIdx, m[0].trainIdx, m[1].trainIdx);
+  }
+  for (int r = 0; r < data.rows; ++r)
+    if (result[r] == first[r]) result[r] = kNoWord;  // FLANN found one centre only
+  return result;
+}
+
 }  // namespace
 
 Vocabulary::Vocabulary(FeatureOptions features, cv::Mat centers, Quantizer quantizer)
@@ -150,12 +177,13 @@ Observation Vocabulary::wordsOfImage(const cv::Mat& grey) const {
 Vocabulary::ImageWords Vocabulary::describeImage(const cv::Mat& grey) const {
   const ImageFeatures f = extractFeatures(grey, features_);
   const std::vector<WordId> nearest = nearestWords(f.descriptors);
+  const std::vector<WordId> second = secondNearest(f.descriptors, centers_, index_.get(), nearest);
   ImageWords out;
   out.features.width = static_cast<std::uint32_t>(f.size.width);
   out.features.height = static_cast<std::uint32_t>(f.size.height);
   out.features.features.reserve(nearest.size());
   for (std::size_t i = 0; i < nearest.size(); ++i)
-    out.features.features.push_back({nearest[i], f.points[i].x, f.points[i].y});
+    out.features.features.push_back({nearest[i], f.points[i].x, f.points[i].y, second[i]});
   out.words = nearest;
   std::sort(out.words.begin(), out.words.end());
   out.words.erase(std::unique(out.words.begin(), out.words.end()), out.words.end());

@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 #include <charconv>
+#include <cstdlib>
 #include <fstream>
 #include <sstream>
 
@@ -100,8 +101,8 @@ std::vector<ObservationFeatures> readFeatureFile(const std::string& path, const 
     header.str(line);
     header >> magic >> version >> n;
   }
-  if (magic != "fabmap-features" || version != 1 || header.fail()) {
-    throw Error(fmt::format("{}:1: expected the header 'fabmap-features 1 N'", path));
+  if (magic != "fabmap-features" || (version != 1 && version != 2) || header.fail()) {
+    throw Error(fmt::format("{}:1: expected the header 'fabmap-features 2 N' (or 1 N)", path));
   }
   if (n != words.observations.size()) {
     throw Error(fmt::format("{}:1: {} images, but the word file has {}", path, n,
@@ -120,15 +121,39 @@ std::vector<ObservationFeatures> readFeatureFile(const std::string& path, const 
       throw Error(fmt::format("{}: expected 'WIDTH HEIGHT' (0..65536) first", where));
     f.width = static_cast<std::uint32_t>(width);
     f.height = static_cast<std::uint32_t>(height);
-    std::int64_t word = 0;
-    float x = 0, y = 0;
-    while (fields >> word) {
-      if (!(fields >> x >> y)) throw Error(fmt::format("{}: a feature needs 'word x y'", where));
+    // Token by token, each whole: "1.5" is not a word id (a stream would read 1, then .5).
+    const std::size_t perFeature = version == 2 ? 4 : 3;
+    const char* layout = version == 2 ? "word second x y" : "word x y";
+    std::vector<std::string> tokens;
+    for (std::string t; fields >> t;) tokens.push_back(std::move(t));
+    if (tokens.size() % perFeature != 0)
+      throw Error(fmt::format("{}: a feature needs '{}'", where, layout));
+    auto integer = [&](const std::string& t, const char* what) {
+      std::int64_t v = 0;
+      const auto [end, ec] = std::from_chars(t.data(), t.data() + t.size(), v);
+      if (ec != std::errc() || end != t.data() + t.size())
+        throw Error(fmt::format("{}: {} '{}' is not an integer", where, what, t));
+      return v;
+    };
+    auto real = [&](const std::string& t) {
+      char* end = nullptr;
+      const float v = std::strtof(t.c_str(), &end);
+      if (t.empty() || end != t.c_str() + t.size())
+        throw Error(fmt::format("{}: position '{}' is not a number", where, t));
+      return v;
+    };
+    for (std::size_t k = 0; k < tokens.size(); k += perFeature) {
+      const std::int64_t word = integer(tokens[k], "word id");
+      const std::int64_t second = version == 2 ? integer(tokens[k + 1], "second word id") : -1;
+      const float x = real(tokens[k + perFeature - 2]), y = real(tokens[k + perFeature - 1]);
       if (word < 0 || word > 0xFFFFFFFFll)
         throw Error(fmt::format("{}: word id {} is out of range", where, word));
-      f.features.push_back({static_cast<WordId>(word), x, y});
+      if (second < -1 || second >= 0xFFFFFFFFll)
+        throw Error(
+            fmt::format("{}: second word id {} is out of range (-1 = none)", where, second));
+      f.features.push_back(
+          {static_cast<WordId>(word), x, y, second < 0 ? kNoWord : static_cast<WordId>(second)});
     }
-    if (!fields.eof()) throw Error(fmt::format("{}: not a number among the features", where));
     validateFeatures(f, words.observations[i], words.vocabularySize, 0, where);
     out.push_back(std::move(f));
   }
@@ -138,10 +163,13 @@ std::vector<ObservationFeatures> readFeatureFile(const std::string& path, const 
 void writeFeatureFile(const std::string& path, const std::vector<ObservationFeatures>& features) {
   std::ofstream out(path);
   if (!out) throw Error(fmt::format("cannot write feature file '{}'", path));
-  out << "fabmap-features 1 " << features.size() << "\n";
+  out << "fabmap-features 2 " << features.size() << "\n";
   for (const auto& f : features) {
     out << f.width << ' ' << f.height;
-    for (const auto& w : f.features) out << fmt::format(" {} {} {}", w.word, w.x, w.y);
+    for (const auto& w : f.features) {
+      out << fmt::format(" {} {} {} {}", w.word,
+                         w.second == kNoWord ? std::int64_t{-1} : std::int64_t{w.second}, w.x, w.y);
+    }
     out << '\n';
   }
   if (!out) throw Error(fmt::format("cannot write feature file '{}'", path));

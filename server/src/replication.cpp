@@ -69,7 +69,7 @@ wire::LogEntryMsg entryOf(const StoredObservation& o, std::uint64_t modelId) {
   m.imageWidth = o.features.width;
   m.imageHeight = o.features.height;
   m.features.reserve(o.features.features.size());
-  for (const auto& f : o.features.features) m.features.push_back({f.word, f.x, f.y});
+  for (const auto& f : o.features.features) m.features.push_back({f.word, f.x, f.y, f.second});
   return e;
 }
 
@@ -182,9 +182,10 @@ void MapServer::takeServerStates(bool stalled) {
       // freeze's, not the peer's (believed, a standby would take over from a live primary).
       // Silence (below) still catches a peer really gone.
       if (now - stalledAt_ < 2 * lease) {
-        spdlog::info("replication: server '{}' reported gone just after this process was "
-                     "frozen: not believed, its silence decides",
-                     name);
+        spdlog::info(
+            "replication: server '{}' reported gone just after this process was "
+            "frozen: not believed, its silence decides",
+            name);
         continue;
       }
       spdlog::info("replication: server '{}' ({}) is gone", name, wire::roleName(peer.state.role));

@@ -13,7 +13,7 @@ inline ObservationFeatures featuresOf(const wire::ObservationMsg& m) {
   f.width = m.imageWidth;
   f.height = m.imageHeight;
   f.features.reserve(m.features.size());
-  for (const auto& w : m.features) f.features.push_back({w.word, w.x, w.y});
+  for (const auto& w : m.features) f.features.push_back({w.word, w.x, w.y, w.secondWord});
   return f;
 }
 

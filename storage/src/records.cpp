@@ -1,6 +1,7 @@
 #include "records.hpp"
 
 #include <fmt/format.h>
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 
@@ -147,6 +148,10 @@ proto::ObservationRecord toProto(const StoredObservation& o) {
       f.add_x(w.x);
       f.add_y(w.y);
     }
+    const bool seconds = std::any_of(o.features.features.begin(), o.features.features.end(),
+                                     [](const WordFeature& w) { return w.second != kNoWord; });
+    if (seconds)
+      for (const auto& w : o.features.features) f.add_second_words(w.second);
   }
   proto::ResultRecord& res = *r.mutable_result();
   const StoredResult& s = o.result;
@@ -252,13 +257,15 @@ StoredObservation fromProto(const proto::ObservationRecord& r, std::uint32_t voc
   o.index = r.index();
   if (r.has_features()) {
     const auto& f = r.features();
-    if (f.words_size() != f.x_size() || f.words_size() != f.y_size())
-      bad(where, fmt::format("features have {} words, {} x and {} y", f.words_size(), f.x_size(),
-                             f.y_size()));
+    if (f.words_size() != f.x_size() || f.words_size() != f.y_size() ||
+        (f.second_words_size() != 0 && f.second_words_size() != f.words_size()))
+      bad(where, fmt::format("features have {} words, {} x, {} y and {} second words",
+                             f.words_size(), f.x_size(), f.y_size(), f.second_words_size()));
     o.features.width = f.width();
     o.features.height = f.height();
     for (int i = 0; i < f.words_size(); ++i)
-      o.features.features.push_back({f.words(i), f.x(i), f.y(i)});
+      o.features.features.push_back(
+          {f.words(i), f.x(i), f.y(i), f.second_words_size() ? f.second_words(i) : kNoWord});
     try {
       validateFeatures(o.features, o.words, vocabularySize, 0, "features");
     } catch (const Error& e) {

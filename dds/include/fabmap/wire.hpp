@@ -36,6 +36,7 @@ std::string statusName(std::int32_t status);  // "ok", "wrong-vocabulary", ...
 struct FeatureMsg {
   std::uint32_t word = 0;
   float x = 0.0f, y = 0.0f;
+  std::uint32_t secondWord = 0xFFFFFFFFu;  // fabmap::kNoWord: none
 };
 
 struct ObservationMsg {

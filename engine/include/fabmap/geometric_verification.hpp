@@ -65,6 +65,21 @@ struct VerificationOptions {
   // their features); 1 = words seen exactly once. 2 doubles the correct candidates' inliers
   // on real images and adds one or two to wrong ones' (docs/RESULTS.md).
   std::uint32_t maxOccurrences = 2;
+  // When the check by words alone fails, a second check whose correspondences also pair a
+  // feature's second-nearest word (WordFeature::second) with the other image's feature of that
+  // word; each test at half the expected false alarms (maxFalseAlarms, consistentMaxFalseAlarms),
+  // so that the two together expect no more than one. A descriptor near the boundary of two
+  // words lands in either on a revisit seen from elsewhere, through blur, noise or another
+  // exposure, and pairing by the nearest word alone loses that match ("lost in quantization":
+  // Philbin, Chum, Isard, Sivic & Zisserman 2008, soft assignment). Words alone go first because
+  // where they already match, second words add mostly chance correspondences, which raise the
+  // bar more than the inliers. On a copy of the real sequence whose second traversal is slid,
+  // blurred, noisier and darker (the regime of a second walk a few metres to the side), the
+  // queries with a passing true place rose from 4 to 12 of 44, with none of 1,169 false pairs
+  // passing; over 108 runs of the real sequence and its copies recall at 100% precision rose
+  // on 57, fell on 6 (docs/RESULTS.md, "Second words"). Features without one (kNoWord) pair by
+  // their word only. Models written before session 24 read false: their maps replay as stored.
+  bool secondWords = true;
   // Stored observations (with features) of one candidate place tried, newest first
   // (1..PlaceFeatures::kKept).
   std::uint32_t observationsPerPlace = 4;
@@ -138,7 +153,11 @@ double logFalseAlarms(VerificationModel model, std::uint32_t correspondences, st
                       std::uint32_t width, std::uint32_t height, double threshold);
 
 // Correspondences pair the features of each word seen in both images at most
-// options.maxOccurrences times in each; fewer than the model's minimal set, or than
+// options.maxOccurrences times in each (with options.secondWords, when this check fails, a
+// second one where a feature's second word is a sighting too, never paired with another second
+// word, each pair of features once; each check's chance bars at half the false alarms, its ln
+// NFA raised by ln 2; the passing one is reported, else the one with the lower ln NFA, words
+// alone on a tie); fewer than the model's minimal set, or than
 // options.minInliers (raised to the chance bar, above: maxFalseAlarms' when options.chanceBar,
 // else consistentMaxFalseAlarms'; the result's `needed`), fail without
 // RANSAC. Inliers are counted as features (a feature in

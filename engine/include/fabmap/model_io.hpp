@@ -39,6 +39,7 @@ struct ParameterOverrides {
   std::optional<std::uint64_t> samplesSeed;
   std::optional<bool> alwaysRace;
   std::optional<bool> learnWhenToRace;  // BailoutOptions::learnWhenToRace
+  std::optional<bool> secondWords;      // VerificationOptions::secondWords
 
   // `parameters` with the overrides applied; throws Error naming an invalid result.
   ModelParameters applyTo(ModelParameters parameters) const;

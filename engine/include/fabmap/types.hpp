@@ -17,11 +17,19 @@ using WordId = std::uint32_t;
 // checks it at the boundaries (files, the network).
 using Observation = std::vector<WordId>;
 
+// No word: a feature without a second-nearest word (kNoWord as WordFeature::second).
+inline constexpr WordId kNoWord = 0xFFFFFFFFu;
+
 // One kept feature of an image: its word and where it was seen, in pixels of the image the
-// features were extracted from (after scaling to the model's image size).
+// features were extracted from (after scaling to the model's image size). `second` is the
+// next nearest word to the feature's descriptor (kNoWord when unknown: producers before
+// session 24): a descriptor near the boundary of two words lands in either on another visit,
+// so geometric verification may pair features through it (VerificationOptions::secondWords).
+// It is never one of the observation's words by necessity, and never equals `word`.
 struct WordFeature {
   WordId word = 0;
   float x = 0.0f, y = 0.0f;
+  WordId second = kNoWord;
   bool operator==(const WordFeature&) const = default;
 };
 
@@ -46,8 +54,9 @@ void validateObservation(const Observation& z, std::uint32_t vocabularySize,
                          std::string_view context);
 
 // Throws Error naming `context` when `f` does not belong to `z`: a feature's word not in `z`
-// or >= V, a position outside [0, width) x [0, height), a size of 0 or above 65,536 with
-// features, or more than `maxFeatures` features (0 = no limit).
+// or >= V, a second word >= V (other than kNoWord) or equal to its word, a position outside [0,
+// width) x [0, height), a size of 0 or above 65,536 with features, or more than `maxFeatures`
+// features (0 = no limit).
 void validateFeatures(const ObservationFeatures& f, const Observation& z,
                       std::uint32_t vocabularySize, std::size_t maxFeatures,
                       std::string_view context);

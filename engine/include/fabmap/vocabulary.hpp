@@ -63,7 +63,8 @@ class Vocabulary {
   Observation quantize(const cv::Mat& descriptors) const;
   // Features of a grey image, quantized.
   Observation wordsOfImage(const cv::Mat& grey) const;
-  // The same, with each kept feature's word and position (geometric verification).
+  // The same, with each kept feature's word, its second-nearest word and its position
+  // (geometric verification). The words are exactly wordsOfImage's.
   struct ImageWords {
     Observation words;
     ObservationFeatures features;

@@ -21,12 +21,15 @@ struct WordData {
 WordData readWordFile(const std::string& path);
 void writeWordFile(const std::string& path, const WordData& data);
 
-// The companion of a word file: each image's features (word and position), so that features
-// computed elsewhere can be verified geometrically.
-//   line 1: "fabmap-features 1 N"
+// The companion of a word file: each image's features (word, second-nearest word and
+// position), so that features computed elsewhere can be verified geometrically.
+//   line 1: "fabmap-features 2 N"
 //   then N lines, one per image in the word file's order:
-//     "WIDTH HEIGHT  w x y  w x y ..." (image size in pixels, then a triple per feature: word
-//     id, column, row); "0 0" is an image without features (unverifiable).
+//     "WIDTH HEIGHT  w s x y  w s x y ..." (image size in pixels, then per feature: word id,
+//     second-nearest word id or -1 when unknown, column, row); "0 0" is an image without
+//     features (unverifiable).
+// Version 1 files ("fabmap-features 1 N", triples "w x y") are read too: no second words.
+// Files are always written as version 2.
 // readFeatureFile checks each line against its observation (validateFeatures) and throws
 // Error naming the file and line.
 std::vector<ObservationFeatures> readFeatureFile(const std::string& path, const WordData& words);

@@ -18,9 +18,9 @@
 //            samples_seed: 1}
 //   bailout: {epsilon: 1e-5, margin: 15, bound: auto, order: information-gain,
 //             always_race: false, learn_when_to_race: true}
-//   verification: {model: fundamental, min_inliers: 20, top: 5, ransac_threshold: 3,
-//                  consistent_min_inliers: 12, consistent_steps: 3, max_false_alarms: 1,
-//                  consistent_max_false_alarms: 1, gate: revisit}
+//   verification: {model: fundamental, min_inliers: 16, top: 5, ransac_threshold: 3,
+//                  consistent_min_inliers: 12, consistent_steps: 3, max_false_alarms: 1e-3,
+//                  consistent_max_false_alarms: 1, gate: revisit, second_words: true}
 //   http: {enabled: true, address: 127.0.0.1, port: 8080, token_file: token,
 //          max_connections: 4, max_queued: 32, rate_per_second: 50, burst: 100, recent: 50}
 //                              # the read-only web view (http_view.hpp); off without `http`
