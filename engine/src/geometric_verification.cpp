@@ -426,6 +426,21 @@ void fundamentalRansac(const std::vector<cv::Point2f>& pa, const std::vector<cv:
   mask.assign(n, 0);
   constexpr double kConfidence = 0.999;
   double iterations = maxIterations;
+  // The check asks whether some model explains `needed` features: were there one, a sample of
+  // 7 of its inliers comes at least as often as (needed / n)^7 per iteration, so after the
+  // iterations below it is found with the same confidence. At least 100: a sample of noisy
+  // inliers does not always give a model explaining the others, which matters where the bar is
+  // near n. A failing check, whose best model explains fewer, would otherwise run to the cap;
+  // with second words it has just enough correspondences to try (rtabmap-samples: median check
+  // 1.7-2.1 -> 0.44 ms; docs/RESULTS.md, "Second words").
+  {
+    constexpr double kFewest = 100;
+    const double w = std::min(1.0, static_cast<double>(needed) / static_cast<double>(n));
+    const double miss = 1.0 - std::pow(w, 7);
+    const double enough =
+        miss <= 0.0 ? kFewest : std::ceil(std::log(1.0 - kConfidence) / std::log(miss));
+    iterations = std::min<double>(iterations, std::max(kFewest, enough));
+  }
   for (int it = 0; it < iterations; ++it) {
     std::size_t sample[7];
     for (int k = 0; k < 7; ++k) {
