@@ -390,7 +390,8 @@ TEST(Verification, ConsistencySettingsAreChecked) {
 
 // A passing check reports about as many inliers as the best model explains, not as many as
 // the first model that reached min_inliers (the local optimisation): the count ranks verified
-// loop closures. Reference: the same RANSAC run to the end (asked for every correspondence).
+// loop closures. Reference: the same RANSAC asked for every correspondence (it cannot pass, and
+// reports its best model).
 TEST(Verification, APassingCheckReportsTheInliersOfARefinedModel) {
   VerificationOptions o;
   for (std::uint64_t seed = 1; seed <= 6; ++seed) {

@@ -165,7 +165,9 @@ double logFalseAlarms(VerificationModel model, std::uint32_t correspondences, st
 // whose inliers reach the bar (min inliers, or the chance bar when higher) and refines it
 // (LO-RANSAC: least-squares refits while they explain more features), so a passing check
 // reports about as many inliers as the best model explains, and never fewer than the bar; a
-// failing one reports its best model's. The chance bar uses the pair's larger alpha (the image
+// failing one reports its best model's, found within the iterations a model reaching the bar
+// would need to be sampled at 0.999 confidence ((bar / correspondences)^7 per iteration; at
+// least 100, at most ransacIterations). The chance bar uses the pair's larger alpha (the image
 // whose diameter / area is larger).
 // Deterministic: both RANSACs (ours, OpenCV's for the homography) have fixed seeds.
 PairVerification verifyPair(const ObservationFeatures& query, const ObservationFeatures& stored,
