@@ -104,8 +104,11 @@ class WebPoller {
 // Synthetic features of an observation: every word sits at a fixed place of a 640 x 480
 // "scene" (a hash of its id), seen with 1 px of noise; a third of them land anywhere
 // instead (outliers). A revisit then passes the check as a real one does (most of its
-// shared words agree); the positions say nothing about which place it is.
-ObservationFeatures syntheticFeatures(const Observation& z, std::uint64_t seed) {
+// shared words agree); the positions say nothing about which place it is. Each feature also
+// carries a second word (another word of the vocabulary, fixed per word), as a robot's client
+// sends: where words alone fail, the check runs again with them.
+ObservationFeatures syntheticFeatures(const Observation& z, std::uint64_t seed,
+                                      std::uint32_t vocabularySize) {
   std::mt19937_64 rng(seed);
   std::normal_distribution<float> noise(0.0f, 1.0f);
   std::uniform_real_distribution<float> x(0.0f, 639.0f), y(0.0f, 479.0f);
@@ -116,12 +119,12 @@ ObservationFeatures syntheticFeatures(const Observation& z, std::uint64_t seed) 
     float px = static_cast<float>(h % 600) + 20.0f + noise(rng);
     float py = static_cast<float>((h >> 20) % 440) + 20.0f + noise(rng);
     if (outlier(rng)) px = x(rng), py = y(rng);
-    f.features.push_back({q, px, py});
+    const WordId second = static_cast<WordId>((q + 1 + (h >> 40) % 97) % vocabularySize);
+    f.features.push_back({q, px, py, second == q ? kNoWord : second});
   }
   return f;
 }
 
-ObservationFeatures syntheticFeatures(const Observation& z, std::uint64_t seed);
 
 void buildMap(const World& world, const Model& model, const fs::path& db, bool features) {
   fs::remove_all(db);
@@ -131,7 +134,7 @@ void buildMap(const World& world, const Model& model, const fs::path& db, bool f
   std::vector<MapChange> batch;
   for (PlaceId id = 0; id < world.map.size(); ++id) {
     batch.push_back(newPlaceChange("surveyor", id, world.map[id], id));
-    if (features) batch.back().observation.features = syntheticFeatures(world.map[id], ~id);
+    if (features) batch.back().observation.features = syntheticFeatures(world.map[id], ~id, model.vocabularySize());
     if (batch.size() == 1000 || id + 1 == world.map.size()) {
       store->commit(batch);
       batch.clear();
@@ -231,7 +234,8 @@ void run(const ServiceBenchOptions& o) {
               const std::size_t index = (k * maxRobots + i) % world.queries.size();
               Vocabulary::ImageWords image;
               image.words = world.queries[index];
-              if (o.features) image.features = syntheticFeatures(image.words, index);
+              if (o.features)
+                image.features = syntheticFeatures(image.words, index, o.vocabularySize);
               const auto t0 = Clock::now();
               try {
                 const wire::ReplyMsg r = clients[i]->query(sequenceBase + k, image);
