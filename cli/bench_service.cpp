@@ -125,7 +125,6 @@ ObservationFeatures syntheticFeatures(const Observation& z, std::uint64_t seed,
   return f;
 }
 
-
 void buildMap(const World& world, const Model& model, const fs::path& db, bool features) {
   fs::remove_all(db);
   StoreOptions batched;
@@ -134,7 +133,9 @@ void buildMap(const World& world, const Model& model, const fs::path& db, bool f
   std::vector<MapChange> batch;
   for (PlaceId id = 0; id < world.map.size(); ++id) {
     batch.push_back(newPlaceChange("surveyor", id, world.map[id], id));
-    if (features) batch.back().observation.features = syntheticFeatures(world.map[id], ~id, model.vocabularySize());
+    if (features)
+      batch.back().observation.features =
+          syntheticFeatures(world.map[id], ~id, model.vocabularySize());
     if (batch.size() == 1000 || id + 1 == world.map.size()) {
       store->commit(batch);
       batch.clear();

@@ -97,46 +97,48 @@ std::shared_ptr<cv::flann::Index> buildIndex(const cv::Mat& centers, std::uint64
   return std::make_shared<cv::flann::Index>(centers, cv::flann::KDTreeIndexParams(4));
 }
 
+// The k nearest centres of each row, nearest first, as a rows x k CV_32S matrix: FLANN's
+// (approximate) when there is an index, else brute force. FLANN marks a missing one -1.
+cv::Mat nearestCentres(const cv::Mat& data, const cv::Mat& centers, cv::flann::Index* index,
+                       int k) {
+  cv::Mat indices;
+  if (index != nullptr) {
+    cv::Mat dists;
+    index->knnSearch(data, indices, dists, k, cv::flann::SearchParams(64));
+  } else {
+    indices.create(data.rows, k, CV_32S);
+    cv::BFMatcher matcher(cv::NORM_L2);
+    std::vector<std::vector<cv::DMatch>> matches;
+    matcher.knnMatch(data, centers, matches, k);
+    for (const auto& m : matches)
+      for (int c = 0; c < k; ++c) indices.at<int>(m[0].queryIdx, c) = m[c].trainIdx;
+  }
+  return indices;
+}
+
 std::vector<WordId> nearest(const cv::Mat& data, const cv::Mat& centers, cv::flann::Index* index) {
   std::vector<WordId> result(data.rows);
   if (data.rows == 0) return result;
-  if (index != nullptr) {
-    cv::Mat indices, dists;
-    index->knnSearch(data, indices, dists, 1, cv::flann::SearchParams(64));
-    for (int r = 0; r < data.rows; ++r) result[r] = static_cast<WordId>(indices.at<int>(r, 0));
-  } else {
-    cv::BFMatcher matcher(cv::NORM_L2);
-    std::vector<cv::DMatch> matches;
-    matcher.match(data, centers, matches);
-    for (const auto& m : matches) result[m.queryIdx] = static_cast<WordId>(m.trainIdx);
-  }
+  const cv::Mat indices = nearestCentres(data, centers, index, 1);
+  for (int r = 0; r < data.rows; ++r) result[r] = static_cast<WordId>(indices.at<int>(r, 0));
   return result;
 }
 
 // The second-nearest centre of each row, given its nearest (`first`): the nearer of the two
-// closest centres found that is not `first` (kNoWord with a single centre). A separate search,
-// so that the nearest words stay exactly those of `nearest` above (a 2-NN FLANN search prunes
-// differently and can return another first neighbour).
+// closest centres found that is not `first` (kNoWord with a single centre, or when FLANN found
+// one only). A separate search, so that the nearest words stay exactly those of `nearest`
+// above (a 2-NN FLANN search prunes differently and can return another first neighbour).
 std::vector<WordId> secondNearest(const cv::Mat& data, const cv::Mat& centers,
                                   cv::flann::Index* index, const std::vector<WordId>& first) {
   std::vector<WordId> result(data.rows, kNoWord);
   if (data.rows == 0 || centers.rows < 2) return result;
-  auto pick = [&](int r, int a, int b) {
-    result[r] =
-        static_cast<WordId>(a) != first[r] ? static_cast<WordId>(a) : static_cast<WordId>(b);
-  };
-  if (index != nullptr) {
-    cv::Mat indices, dists;
-    index->knnSearch(data, indices, dists, 2, cv::flann::SearchParams(64));
-    for (int r = 0; r < data.rows; ++r) pick(r, indices.at<int>(r, 0), indices.at<int>(r, 1));
-  } else {
-    cv::BFMatcher matcher(cv::NORM_L2);
-    std::vector<std::vector<cv::DMatch>> matches;
-    matcher.knnMatch(data, centers, matches, 2);
-    for (const auto& m : matches) pick(m[0].queryIdx, m[0].trainIdx, m[1].trainIdx);
+  const cv::Mat indices = nearestCentres(data, centers, index, 2);
+  for (int r = 0; r < data.rows; ++r) {
+    const auto a = static_cast<WordId>(indices.at<int>(r, 0));
+    const auto b = static_cast<WordId>(indices.at<int>(r, 1));
+    const WordId second = a != first[r] ? a : b;
+    result[r] = second == first[r] ? kNoWord : second;
   }
-  for (int r = 0; r < data.rows; ++r)
-    if (result[r] == first[r]) result[r] = kNoWord;  // FLANN found one centre only
   return result;
 }
 
