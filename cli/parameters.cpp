@@ -72,6 +72,10 @@ void ParameterOptions::addTo(CLI::App& c) {
                 "(features carry it since session 24): on or off [the model's; on since session "
                 "24]")
       ->transform(CLI::IsMember(std::map<std::string, bool>{{"on", true}, {"off", false}}));
+  g->add_option("--tight-fit-factor", tightFitFactor,
+                "verification: a model whose inliers fit well within --ransac-threshold may "
+                "pass with fewer of them, at this factor of the check's expected false alarms "
+                "(0..1; 0 = no such pass) [the model's; 0.001 since session 25]");
 }
 
 ModelParameters ParameterOptions::applyTo(ModelParameters p) const {

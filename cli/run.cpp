@@ -23,6 +23,14 @@ namespace fabmap::cli {
 
 namespace {
 
+// " within X px" for a check that passed by a tight fit (fewer inliers than its bar asks at the
+// RANSAC threshold), else nothing.
+std::string tightFit(const PairVerification& check, const VerificationOptions& options) {
+  return check.passed && check.fitPixels < options.ransacThreshold
+             ? fmt::format(" within {:.2f} px", check.fitPixels)
+             : std::string();
+}
+
 struct RunOptions {
   std::string model, images, words, features, out, decisions, mode = "loop-closure",
                                                               robot = "robot";
@@ -206,10 +214,10 @@ void runFilter(const RunOptions& o, SequenceRun& run) {
     if (!r.verification.empty() && spdlog::should_log(spdlog::level::debug)) {
       std::string checks;
       for (const VerificationAttempt& a : r.verification)
-        checks +=
-            fmt::format(" place {} (p = {:.4f}): {} of {} correspondences, {} needed{};", a.place,
-                        a.posterior, a.check.inliers, a.check.correspondences, a.needed,
-                        a.consistent ? " (continues the previous loop closure)" : "");
+        checks += fmt::format(" place {} (p = {:.4f}): {} of {} correspondences, {} needed{}{};",
+                              a.place, a.posterior, a.check.inliers, a.check.correspondences,
+                              a.needed, tightFit(a.check, verification),
+                              a.consistent ? " (continues the previous loop closure)" : "");
       spdlog::debug("{}: checked{}", run.sequence.names[k], checks);
     }
     if (r.decision != Decision::None) {
@@ -222,7 +230,8 @@ void runFilter(const RunOptions& o, SequenceRun& run) {
             r.place, images.front() < n ? run.sequence.names[images.front()] : "?",
             r.posterior[r.place],
             r.verified
-                ? fmt::format(", verified with {} inliers{}", r.verification.back().check.inliers,
+                ? fmt::format(", verified with {} inliers{}{}", r.verification.back().check.inliers,
+                              tightFit(r.verification.back().check, verification),
                               r.verification.back().consistent
                                   ? fmt::format(" ({} needed: it continues the previous loop "
                                                 "closure)",
@@ -477,15 +486,15 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
         "  \"verification\": {{\"model\": {}, \"min_inliers\": {}, \"top\": {}, \"gate\": {}, "
         "\"ransac_threshold\": {}, \"consistent_min_inliers\": {}, \"consistent_steps\": {}, "
         "\"max_false_alarms\": {}, \"consistent_max_false_alarms\": {}, \"second_words\": {}, "
-        "\"loop_closures_continued\": {}, "
+        "\"tight_fit_factor\": {}, \"loop_closures_continued\": {}, "
         "\"verifiable_observations\": {}, \"checks\": {}, "
         "\"median_check_ms\": {:.4f}, \"p99_check_ms\": {:.4f}}},\n",
         jsonString(toString(verification.model)), verification.minInliers, verification.top,
         jsonString(toString(verification.gate)), verification.ransacThreshold,
         verification.consistentMinInliers, verification.consistentSteps,
         verification.maxFalseAlarms, verification.consistentMaxFalseAlarms,
-        verification.secondWords ? "true" : "false", continued, verifiable, run.checkMs.size(),
-        run.checkMs.empty() ? 0.0 : median(run.checkMs),
+        verification.secondWords ? "true" : "false", verification.tightFitFactor, continued,
+        verifiable, run.checkMs.size(), run.checkMs.empty() ? 0.0 : median(run.checkMs),
         run.checkMs.empty() ? 0.0 : quantile(run.checkMs, 0.99));
     out.print("  \"mean_update_ms\": {:.6f},\n", meanMs);
     out.print("  \"median_update_ms\": {:.6f},\n", median(run.updateMs));
@@ -565,12 +574,14 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
       out.print(
           "{}\n    {{\"query\": {}, \"image\": {}, \"best_place\": {}, \"posterior\": {:.6g}, "
           "\"verified\": {}, \"checked\": {}, \"inliers\": {}, \"correspondences\": {}, "
-          "\"needed\": {}, \"log_odds\": {}, \"geometry\": {:.6g}, \"correct\": {}, "
+          "\"needed\": {}, \"fit_pixels\": {:.3g}, \"log_odds\": {}, \"geometry\": {:.6g}, "
+          "\"correct\": {}, "
           "\"has_true_match\": {}, \"decision\": \"{}\"}}",
           k > first ? "," : "", k, jsonString(run.sequence.names[k]),
           r.hasBest ? std::to_string(candidate) : "null", q.posterior,
           r.verified ? "true" : "false", r.verification.size(), inliers, correspondences,
           r.verified ? r.verification.back().needed : 0,
+          r.verified ? r.verification.back().check.fitPixels : 0.0,
           std::isfinite(r.bestLogOdds) ? fmt::format("{:.6g}", r.bestLogOdds) : "null", q.geometry,
           q.correct ? "true" : "false", q.hasTrueMatch ? "true" : "false", toString(r.decision));
     }

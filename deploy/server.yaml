@@ -48,6 +48,8 @@ bailout:
 #                               # inliers must still be above chance (0 = consistent_min_inliers only)
 #   second_words: true        # correspondences also through each feature's second-nearest
 #                             # word (robots send it since session 24; older models: false)
+#   tight_fit_factor: 0.001   # inliers fitting well within ransac_threshold pass with fewer
+#                             # of them, at this factor of the bar's false alarms (0 = none)
 # The read-only web view and Prometheus metrics (docs/WEB.md); off without this section.
 # http:
 #   address: 127.0.0.1      # keep it on loopback; TLS termination in front for anything else

@@ -82,6 +82,8 @@ printf 'domain: 5\ndatabase: db\nverification: {max_false_alarms: -1}\n' > "$wor
 expect_error "max false alarms -1 is outside 0..1e6" "$fabmap" serve --config "$work/nfa.yaml"
 printf 'domain: 5\ndatabase: db\nverification: {consistent_max_false_alarms: 2e9}\n' > "$work/cnfa.yaml"
 expect_error "consistent max false alarms 2000000000 is outside 0..1e6" "$fabmap" serve --config "$work/cnfa.yaml"
+printf 'domain: 5\ndatabase: db\nverification: {tight_fit_factor: -1}\n' > "$work/tight.yaml"
+expect_error "tight fit factor -1 is outside 0..1" "$fabmap" serve --config "$work/tight.yaml"
 printf 'domain: 5\ndatabase: db\nverification: {gate: everything}\n' > "$work/gate.yaml"
 expect_error "unknown verification gate 'everything' (expected revisit or candidates)" "$fabmap" serve --config "$work/gate.yaml"
 expect_error "--frames 0 is outside 1..16" "$fabmap" make-dense-copy --images "$work/empty" --gt "$work/gt.csv" --frames 0 --out "$work/dense"
@@ -101,6 +103,7 @@ expect_error "--stride 0 keeps no image" "$fabmap" run --model "$work/words.fabm
 expect_error "--stride-offset 2 is not below the stride 2" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --stride 2 --stride-offset 2
 expect_error "--stride does not go with --db" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --stride 2 --db "$work/stride-db"
 expect_error "consistent max false alarms -3 is outside 0..1e6" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --consistent-max-false-alarms -3
+expect_error "tight fit factor 2 is outside 0..1" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --tight-fit-factor 2
 printf 'database: db\nfilter: {p_new: .nan}\n' > "$work/nan.yaml"
 expect_error "filter.p_new: must be a finite number" "$fabmap" serve --config "$work/nan.yaml"
 printf 'database: db\nlimits: {max_words: -3}\n' > "$work/negative.yaml"

@@ -102,6 +102,7 @@ TEST(ModelFile, RoundTrips) {
     EXPECT_EQ(back.parameters.verification.top, 7u);
     EXPECT_EQ(back.parameters.verification.gate, VerificationGate::Revisit);  // the default
     EXPECT_TRUE(back.parameters.verification.secondWords);                    // the default
+    EXPECT_EQ(back.parameters.verification.tightFitFactor, 1e-3);             // the default
     EXPECT_EQ(back.description, "test model");
     ASSERT_EQ(back.vocabulary.has_value(), vocab);
     if (vocab) {
@@ -128,6 +129,7 @@ TEST(ModelFile, AModelFromBeforeTemporalConsistencyKeepsItsIdAndHasNone) {
   // Its checks are gated on the candidates' posterior, as when it was written, by words alone.
   EXPECT_EQ(m.parameters.verification.gate, VerificationGate::Candidates);
   EXPECT_FALSE(m.parameters.verification.secondWords);
+  EXPECT_EQ(m.parameters.verification.tightFitFactor, 0.0);  // no pass by a tight fit
   EXPECT_TRUE(m.parameters.verification.enabled());
 }
 
@@ -155,6 +157,22 @@ TEST(ModelFile, SecondWordsAreStoredAndAnOverrideReplacesThem) {
   ParameterOverrides o;
   o.secondWords = true;
   EXPECT_TRUE(o.applyTo(back.parameters).verification.secondWords);
+}
+
+TEST(ModelFile, TheTightFitFactorIsStoredAndAnOverrideReplacesIt) {
+  TempDir dir;
+  Model m = sampleModel(false);
+  m.parameters.verification.tightFitFactor = 0.0;
+  saveModel(m, dir / "no-tight-fit.fabmap");
+  const Model back = loadModel(dir / "no-tight-fit.fabmap");
+  EXPECT_EQ(back.parameters.verification.tightFitFactor, 0.0);
+  ParameterOverrides o;
+  o.tightFitFactor = 0.01;
+  EXPECT_EQ(o.applyTo(back.parameters).verification.tightFitFactor, 0.01);
+  for (double bad : {-0.5, 2.0, std::nan("")}) {
+    o.tightFitFactor = bad;
+    EXPECT_THROW(o.applyTo(back.parameters), Error) << bad;
+  }
 }
 
 // Feature files: version 2 carries each feature's second word (-1 = none); version 1 (word x

@@ -643,5 +643,88 @@ TEST(Verification, ManyRandomCorrespondencesDoNotPassTheChanceBar) {
                            << real.chanceInliers;
 }
 
+// A pass by a tight fit (VerificationOptions::tightFitFactor): a scene's 24 correspondences,
+// fitting within about a pixel (0.5 px noise), among 64 random ones that lift the bar at the
+// full 3 px above 24 (which chance inliers within 3 px sometimes reach). On, more scenes pass,
+// some within less than 3 px with fewer inliers than `needed` and an ln NFA below the tight
+// bar. Random correspondences alone never pass by a tight fit, and a check that passes without
+// it passes with it.
+TEST(Verification, ATightFitPassesWithFewerInliersAndChanceDoesNot) {
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<float> x(0, 640), y(0, 480);
+  ASSERT_EQ(VerificationOptions{}.tightFitFactor, 1e-3);  // the default
+  // Enough iterations to sample the scene's model (a quarter of the correspondences): what is
+  // tested here is the bar, not how often RANSAC's 2,000 draw 7 inliers.
+  VerificationOptions on;
+  on.ransacIterations = 100000;
+  VerificationOptions off = on;
+  off.tightFitFactor = 0;
+  int tight = 0, passedWith = 0, passedWithout = 0;
+  for (std::uint64_t seed = 1; seed <= 8; ++seed) {
+    const TwoViews scene24 = project(scene(seed, false), 0.1, {0.6, 0.0, 0.4}, seed, 0.0);
+    ObservationFeatures a{640, 480, {}}, b{640, 480, {}};
+    for (std::size_t i = 0; i < 24; ++i) {
+      a.features.push_back(scene24.a.features[i]);
+      b.features.push_back(scene24.b.features[i]);
+    }
+    for (WordId q = 24; q < 24 + 64; ++q) {
+      a.features.push_back({q, x(rng), y(rng)});
+      b.features.push_back({q, x(rng), y(rng)});
+    }
+    const PairVerification without = verifyPair(a, b, off), with = verifyPair(a, b, on);
+    ASSERT_GT(without.needed, 24u) << "seed " << seed;
+    passedWithout += without.passed;
+    passedWith += with.passed;
+    if (without.passed) EXPECT_TRUE(with.passed) << "seed " << seed;
+    if (!with.passed) {
+      EXPECT_EQ(with.fitPixels, 0.0);
+      continue;
+    }
+    if (with.inliers >= with.needed) {  // chance inliers and the refinement reached the bar
+      EXPECT_EQ(with.fitPixels, on.ransacThreshold);
+      continue;
+    }
+    ++tight;
+    EXPECT_GE(with.inliers, on.minInliers);
+    EXPECT_GE(with.fitPixels, 0.5);
+    EXPECT_LT(with.fitPixels, on.ransacThreshold);
+    EXPECT_LT(with.logFalseAlarms, std::log(on.maxFalseAlarms * on.tightFitFactor));
+  }
+  EXPECT_GE(tight, 1) << "of 8 scenes passed by a tight fit";
+  EXPECT_GE(passedWith, passedWithout + 2)
+      << passedWith << " of 8 passed, " << passedWithout << " without a tight fit";
+
+  on = VerificationOptions{};
+  off = on;
+  off.tightFitFactor = 0;
+  for (std::uint32_t n : {30u, 60u, 120u, 400u}) {
+    for (std::uint64_t seed = 1; seed <= 10; ++seed) {
+      ObservationFeatures a{640, 480, {}}, b{640, 480, {}};
+      for (WordId q = 0; q < n; ++q) {
+        a.features.push_back({q, x(rng), y(rng)});
+        b.features.push_back({q, x(rng), y(rng)});
+      }
+      const PairVerification r = verifyPair(a, b, on);
+      EXPECT_FALSE(r.passed) << n << " random correspondences, seed " << seed << ": " << r.inliers
+                             << " inliers within " << r.fitPixels << " px";
+      VerificationOptions continued = on;
+      continued.chanceBar = false;
+      continued.minInliers = on.consistentMinInliers;
+      EXPECT_FALSE(verifyPair(a, b, continued).passed) << n << ", continued, seed " << seed;
+    }
+  }
+
+  for (std::uint64_t seed = 1; seed <= 6; ++seed) {
+    for (double outliers : {0.3, 0.6, 0.8}) {
+      const TwoViews v = project(scene(seed, false), 0.15, {0.8, 0.05, 0.6}, seed, outliers);
+      const PairVerification without = verifyPair(v.a, v.b, off), with = verifyPair(v.a, v.b, on);
+      if (without.passed) {
+        EXPECT_TRUE(with.passed) << "seed " << seed << ", outliers " << outliers;
+        EXPECT_LE(with.logFalseAlarms, without.logFalseAlarms + 1e-9);
+      }
+    }
+  }
+}
+
 }  // namespace
 }  // namespace fabmap

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <limits>
 #include <numeric>
 #include <opencv2/calib3d.hpp>
 #include <optional>
@@ -68,6 +69,9 @@ void VerificationOptions::validate() const {
   if (!(maxFalseAlarms >= 0.0 && maxFalseAlarms <= 1e6))
     throw Error(
         fmt::format("max false alarms {} is outside 0..1e6 (0 = no chance bar)", maxFalseAlarms));
+  if (!(tightFitFactor >= 0.0 && tightFitFactor <= 1.0))
+    throw Error(fmt::format("tight fit factor {} is outside 0..1 (0 = no pass by a tight fit)",
+                            tightFitFactor));
   if (!(consistentMaxFalseAlarms >= 0.0 && consistentMaxFalseAlarms <= 1e6))
     throw Error(fmt::format(
         "consistent max false alarms {} is outside 0..1e6 (0 = no chance bar on a continued "
@@ -124,6 +128,8 @@ double logFalseAlarms(VerificationModel model, std::uint32_t correspondences, st
 }
 
 namespace {
+
+constexpr double kFinestResidual = 0.5;  // pixels (VerificationOptions::tightFitFactor)
 
 // A sighting of a word in an image: a feature's word, or (with second words) its second word.
 struct Sighting {
@@ -318,6 +324,18 @@ Mat3 denormalise(const Mat3& f, const Normalisation& t1, const Normalisation& t2
   return out;
 }
 
+// The square of the larger of the distances of x2 from F x1's line and of x1 from F^T x2's.
+double epipolarResidual2(const Mat3& f, const cv::Point2f& x1, const cv::Point2f& x2) {
+  const double a = f[0] * x1.x + f[1] * x1.y + f[2];
+  const double b = f[3] * x1.x + f[4] * x1.y + f[5];
+  const double c = f[6] * x1.x + f[7] * x1.y + f[8];
+  const double d = x2.x * a + x2.y * b + c;  // x2^T F x1
+  const double a2 = f[0] * x2.x + f[3] * x2.y + f[6];
+  const double b2 = f[1] * x2.x + f[4] * x2.y + f[7];
+  const double line = std::min(a * a + b * b, a2 * a2 + b2 * b2);
+  return line > 0.0 ? d * d / line : std::numeric_limits<double>::infinity();
+}
+
 // Whether x2 lies within `threshold` pixels of F x1's line and x1 of F^T x2's.
 bool epipolarInlier(const Mat3& f, const cv::Point2f& x1, const cv::Point2f& x2,
                     double threshold2) {
@@ -410,12 +428,16 @@ void refineInliers(const std::vector<cv::Point2f>& pa, const std::vector<cv::Poi
 }
 
 // The RANSAC itself: fills `mask` with the inliers of the first model whose inliers, counted
-// by `features`, reach `needed` (then refined, see refineInliers), or of the best model when
-// none does.
-template <typename FeatureCount>
+// by `features`, reach `needed`, or that `judge` (ln NFA - ln bar of a tight fit) passes at
+// most 0 (then refined, see refineInliers), or of the best model when none does. Only models
+// explaining at least `fewest` features are judged; `bestJudged` gets the lowest judgement.
+// A model passing either way explains at least min(needed, fewest) features: the iterations
+// are those that find such a model at 0.999 confidence.
+template <typename FeatureCount, typename Judge>
 void fundamentalRansac(const std::vector<cv::Point2f>& pa, const std::vector<cv::Point2f>& pb,
                        double threshold, int maxIterations, std::uint32_t needed,
-                       FeatureCount features, std::vector<std::uint8_t>& mask) {
+                       std::uint32_t fewest, FeatureCount features, Judge judge,
+                       std::vector<std::uint8_t>& mask, double& bestJudged) {
   const std::size_t n = pa.size();
   std::vector<cv::Point2d> na, nb;
   const Normalisation ta = normalise(pa, na), tb = normalise(pb, nb);
@@ -435,7 +457,8 @@ void fundamentalRansac(const std::vector<cv::Point2f>& pa, const std::vector<cv:
   // 1.7-2.1 -> 0.44 ms; docs/RESULTS.md, "Second words").
   {
     constexpr double kFewest = 100;
-    const double w = std::min(1.0, static_cast<double>(needed) / static_cast<double>(n));
+    const double w =
+        std::min(1.0, static_cast<double>(std::min(needed, fewest)) / static_cast<double>(n));
     const double miss = 1.0 - std::pow(w, 7);
     const double enough =
         miss <= 0.0 ? kFewest : std::ceil(std::log(1.0 - kConfidence) / std::log(miss));
@@ -460,6 +483,19 @@ void fundamentalRansac(const std::vector<cv::Point2f>& pa, const std::vector<cv:
       for (std::size_t i = 0; i < n; ++i) {
         current[i] = epipolarInlier(f, pa[i], pb[i], threshold2);
         count += current[i];
+      }
+      // A model explaining fewer than `fewest` features at the full threshold cannot pass at a
+      // tighter one either. Minimal-sample models only, as AC-RANSAC judges: their
+      // least-squares refits fit look-alike corridors' structured correspondences tighter too,
+      // and made more false loop closures on the real sequence's copies (docs/RESULTS.md).
+      if (count >= fewest && features(current) >= fewest) {
+        const double judged = judge(f, current);
+        bestJudged = std::min(bestJudged, judged);
+        if (judged <= 0.0) {
+          mask = current;
+          refineInliers(pa, pb, threshold2, features, mask, rng);
+          return;
+        }
       }
       if (count <= bestCount) continue;
       bestCount = count;
@@ -556,9 +592,62 @@ std::optional<PairVerification> checkPair(const ObservationFeatures& query,
     return std::min(inA, inB);
   };
   std::vector<std::uint8_t> mask;
+  // The chance bar at the model's own precision (VerificationOptions::tightFitFactor): the k
+  // best-fitting correspondences of a model lie within their k-th residual r_k, so NFA(k) may
+  // take alpha at r_k rather than at the full threshold. A true pair's inliers fit to a pixel or
+  // so where chance ones spread over the whole threshold. r_k is at least kFinestResidual,
+  // SIFT's keypoint precision at this image size, so that points a model fits exactly (its
+  // sample's own) earn no more than that.
+  const double falseAlarms =
+      options.chanceBar ? options.maxFalseAlarms
+                        : std::max(options.maxFalseAlarms, options.consistentMaxFalseAlarms);
+  const bool adaptive =
+      options.tightFitFactor > 0.0 && falseAlarms > 0.0 && options.maxFalseAlarms > 0.0;
+  const double logBar =
+      adaptive ? std::log(falseAlarms * share) + std::log(options.tightFitFactor) : 0.0;
+  double bestJudged = std::numeric_limits<double>::infinity(), judgedPixels = 0.0;
+  double passedPixels = 0.0;
+  std::vector<std::pair<double, std::uint32_t>> residuals;
+  std::vector<std::uint8_t> usedA(query.features.size()), usedB(stored.features.size());
+  // ln NFA - ln bar of the best k of `f`'s inliers with at least minInliers features, and
+  // (judgedPixels) the residual they fit within.
+  auto judge = [&](const Mat3& f, const std::vector<std::uint8_t>& inlier) {
+    residuals.clear();
+    for (std::uint32_t k = 0; k < inlier.size(); ++k)
+      if (inlier[k]) residuals.emplace_back(epipolarResidual2(f, pa[k], pb[k]), k);
+    std::sort(residuals.begin(), residuals.end());
+    std::fill(usedA.begin(), usedA.end(), 0);
+    std::fill(usedB.begin(), usedB.end(), 0);
+    std::uint32_t inA = 0, inB = 0;
+    double best = std::numeric_limits<double>::infinity();
+    for (const auto& [r2, k] : residuals) {
+      inA += !usedA[index[k].first];
+      inB += !usedB[index[k].second];
+      usedA[index[k].first] = usedB[index[k].second] = 1;
+      const std::uint32_t m = std::min(inA, inB);
+      if (m < options.minInliers) continue;
+      const double r = std::max(kFinestResidual, std::sqrt(r2));
+      double logNfa = -std::numeric_limits<double>::infinity();
+      for (const ObservationFeatures* image : {&query, &stored})
+        logNfa = std::max(logNfa, logFalseAlarms(options.model, result.correspondences, m,
+                                                 image->width, image->height, r));
+      if (logNfa - logBar < best) best = logNfa - logBar, judgedPixels = r;
+    }
+    if (best <= 0.0) passedPixels = judgedPixels;
+    return best;
+  };
   if (options.model == VerificationModel::Fundamental) {
-    fundamentalRansac(pa, pb, options.ransacThreshold, options.ransacIterations, needed,
-                      featureInliers, mask);
+    // The fewest features a model passing by a tight fit explains: it fits no better than
+    // kFinestResidual.
+    std::uint32_t fewest = std::numeric_limits<std::uint32_t>::max();
+    if (adaptive) {
+      fewest = options.minInliers;
+      for (const ObservationFeatures* image : {&query, &stored})
+        fewest = std::max(fewest, chanceInliers(options.model, result.correspondences, image->width,
+                                                image->height, kFinestResidual, std::exp(logBar)));
+    }
+    fundamentalRansac(pa, pb, options.ransacThreshold, options.ransacIterations, needed, fewest,
+                      featureInliers, judge, mask, bestJudged);
   } else {
     try {
       const cv::Mat model = cv::findHomography(pa, pb, cv::RANSAC, options.ransacThreshold, mask,
@@ -569,7 +658,9 @@ std::optional<PairVerification> checkPair(const ObservationFeatures& query,
     }
   }
   result.inliers = featureInliers(mask);
-  result.passed = result.inliers >= needed;
+  result.passed = result.inliers >= needed || bestJudged <= 0.0;
+  if (result.passed)
+    result.fitPixels = result.inliers >= needed ? options.ransacThreshold : passedPixels;
   // The smaller alpha makes a model look less likely by chance: the larger is the safer.
   auto logNfaIn = [&](const ObservationFeatures& image) {
     return logFalseAlarms(options.model, result.correspondences, result.inliers, image.width,
@@ -577,6 +668,8 @@ std::optional<PairVerification> checkPair(const ObservationFeatures& query,
   };
   result.logFalseAlarms = std::max(logNfaIn(query), logNfaIn(stored));
   if (result.logFalseAlarms != 0.0) result.logFalseAlarms -= std::log(share);
+  if (std::isfinite(bestJudged))
+    result.logFalseAlarms = std::min(result.logFalseAlarms, bestJudged + logBar - std::log(share));
   return result;
 }
 

@@ -84,6 +84,7 @@ proto::Model toProto(const Model& model) {
   if (mp.verification.gate != VerificationGate::Candidates)
     p->set_verify_gate(toString(mp.verification.gate));
   p->set_second_words(mp.verification.secondWords);
+  p->set_tight_fit_factor(mp.verification.tightFitFactor);
   return m;
 }
 
@@ -182,6 +183,7 @@ Model fromProto(const proto::Model& m, const std::string& where) {
   mp.verification.gate = p.verify_gate().empty() ? VerificationGate::Candidates
                                                  : parseVerificationGate(p.verify_gate());
   mp.verification.secondWords = p.second_words();
+  mp.verification.tightFitFactor = p.tight_fit_factor();
   try {
     mp.detector.validate();
     mp.filter.validate();
@@ -223,6 +225,7 @@ ModelParameters ParameterOverrides::applyTo(ModelParameters p) const {
   if (consistentMaxFalseAlarms) p.verification.consistentMaxFalseAlarms = *consistentMaxFalseAlarms;
   if (verifyGate) p.verification.gate = parseVerificationGate(*verifyGate);
   if (secondWords) p.verification.secondWords = *secondWords;
+  if (tightFitFactor) p.verification.tightFitFactor = *tightFitFactor;
   p.detector.validate();
   p.filter.validate();
   p.verification.validate();

@@ -292,7 +292,7 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
     r.allowOnly(v, "verification",
                 {"model", "min_inliers", "top", "ransac_threshold", "consistent_min_inliers",
                  "consistent_steps", "max_false_alarms", "consistent_max_false_alarms", "gate",
-                 "second_words"});
+                 "second_words", "tight_fit_factor"});
     p.verify = r.get<std::string>(v, "verification", "model");
     p.minInliers = r.get<std::uint32_t>(v, "verification", "min_inliers");
     p.verifyTop = r.get<std::uint32_t>(v, "verification", "top");
@@ -303,6 +303,7 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
     p.consistentMaxFalseAlarms = r.get<double>(v, "verification", "consistent_max_false_alarms");
     p.verifyGate = r.get<std::string>(v, "verification", "gate");
     p.secondWords = r.get<bool>(v, "verification", "second_words");
+    p.tightFitFactor = r.get<double>(v, "verification", "tight_fit_factor");
   }
   // The parameters are checked again against the model's when the server starts; checking
   // them here on defaults names a bad value before anything is opened.

@@ -100,6 +100,17 @@ struct VerificationOptions {
   // (the lower of the two applies; none when maxFalseAlarms is 0). 0 = none (models written before
   // it existed: consistentMinInliers alone).
   double consistentMaxFalseAlarms = 1.0;
+  // A fit tighter than ransacThreshold (AC-RANSAC: Moisan & Stival 2004; Moulon, Monasse &
+  // Marlet 2012): a model's k best-fitting correspondences lie within their k-th residual r_k,
+  // and alpha at r_k is smaller than at the full threshold, so a model whose inliers fit to a
+  // pixel passes with fewer of them. Such a pass needs this factor of the check's expected
+  // false alarms (the fresh or the continued bar): the random null of the bar is further from
+  // look-alike corridors at a tight fit, whose repeated doors and lights line up along the
+  // epipolar lines. At 1 (the bar's own), 108 runs of the real sequence and its copies gained
+  // on 45 and lost on 10 with 22 more false closures; at 1e-2 on 36 and 1; at 1e-3 on 29, none
+  // lower, no false closure more (docs/RESULTS.md, "A tight fit"). 0 = off (models written
+  // before session 25: their maps replay as stored).
+  double tightFitFactor = 1e-3;
   // Whether this is a fresh loop closure's check (maxFalseAlarms) or a continued one's
   // (consistentMaxFalseAlarms). Set per check by candidateVerifier, never stored.
   bool chanceBar = true;
@@ -124,6 +135,10 @@ struct PairVerification {
   // its refined first model that cleared the bar, so its figure can be below a full run's.
   // The PR ranking adds -ln NFA to the candidate's log-odds (QueryOutcome::geometry).
   double logFalseAlarms = 0.0;
+  // The residual in pixels within which the passing model's inliers fit: the RANSAC threshold,
+  // or less for a pass by a tight fit (VerificationOptions::tightFitFactor), which can pass
+  // with fewer inliers than `needed`. 0 when the check failed.
+  double fitPixels = 0.0;
   bool operator==(const PairVerification&) const = default;
 };
 
