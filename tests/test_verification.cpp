@@ -675,7 +675,9 @@ TEST(Verification, ATightFitPassesWithFewerInliersAndChanceDoesNot) {
     ASSERT_GT(without.needed, 24u) << "seed " << seed;
     passedWithout += without.passed;
     passedWith += with.passed;
-    if (without.passed) EXPECT_TRUE(with.passed) << "seed " << seed;
+    if (without.passed) {
+      EXPECT_TRUE(with.passed) << "seed " << seed;
+    }
     if (!with.passed) {
       EXPECT_EQ(with.fitPixels, 0.0);
       continue;
