@@ -23,11 +23,11 @@ namespace fabmap::cli {
 
 namespace {
 
-// " within X px" for a check that passed by a tight fit (fewer inliers than its bar asks at the
-// RANSAC threshold), else nothing.
+// What a check that passed by a tight fit (fewer inliers than its bar asks at the RANSAC
+// threshold) says of it, else nothing.
 std::string tightFit(const PairVerification& check, const VerificationOptions& options) {
   return check.passed && check.fitPixels < options.ransacThreshold
-             ? fmt::format(" within {:.2f} px", check.fitPixels)
+             ? fmt::format(", passed by a tight fit within {:.2f} px", check.fitPixels)
              : std::string();
 }
 

@@ -446,7 +446,7 @@ TEST(Store, VerificationChecksRoundTripWithTheirChanceBar) {
   c.observation.result.placeCreator = "alpha";
   c.observation.result.verifiable = true;
   c.observation.result.verification = {{3, 0.75, 26, false, {120, 24, false, 26, 26, 1.25}},
-                                       {5, 0.2, 20, true, {40, 22, true, 16, 20, -13.5}}};
+                                       {5, 0.2, 20, true, {40, 18, true, 16, 20, -15.5, 1.25}}};
   c.place.model = placeFromObservation(c.observation.words);
   c.robot.observations = 1;
   c.robot.state.hasCreated = true;
@@ -462,7 +462,10 @@ TEST(Store, VerificationChecksRoundTripWithTheirChanceBar) {
   EXPECT_EQ(back->result.verification[0].check.chanceInliers, 26u);
   EXPECT_EQ(back->result.verification[1].check.needed, 20u);
   EXPECT_TRUE(back->result.verification[1].consistent);
-  EXPECT_EQ(back->result.verification[1].check.logFalseAlarms, -13.5);
+  EXPECT_EQ(back->result.verification[1].check.logFalseAlarms, -15.5);
+  // A pass by a tight fit: fewer inliers than needed, within 1.25 px.
+  EXPECT_EQ(back->result.verification[1].check.fitPixels, 1.25);
+  EXPECT_EQ(back->result.verification[0].check.fitPixels, 0.0);
 }
 
 // An observation's features keep their second words through the database; a feature without

@@ -647,8 +647,8 @@ TEST(Verification, ManyRandomCorrespondencesDoNotPassTheChanceBar) {
 // fitting within about a pixel (0.5 px noise), among 64 random ones that lift the bar at the
 // full 3 px above 24 (which chance inliers within 3 px sometimes reach). On, more scenes pass,
 // some within less than 3 px with fewer inliers than `needed` and an ln NFA below the tight
-// bar. Random correspondences alone never pass by a tight fit, and a check that passes without
-// it passes with it.
+// bar. A structure spread evenly over the 3 px, and random correspondences alone, never pass
+// by a tight fit, and a check that passes without it passes with it.
 TEST(Verification, ATightFitPassesWithFewerInliersAndChanceDoesNot) {
   std::mt19937_64 rng(5);
   std::uniform_real_distribution<float> x(0, 640), y(0, 480);
@@ -695,6 +695,32 @@ TEST(Verification, ATightFitPassesWithFewerInliersAndChanceDoesNot) {
   EXPECT_GE(tight, 1) << "of 8 scenes passed by a tight fit";
   EXPECT_GE(passedWith, passedWithout + 2)
       << passedWith << " of 8 passed, " << passedWithout << " without a tight fit";
+
+  // Structure without precision: 24 correspondences of a sideways step (epipolar lines
+  // horizontal), each up to 3 px off its line, uniformly, among the same 64 random ones. They
+  // fit an epipolar model within the threshold, but no better than chance would within it:
+  // no pass by a tight fit, with as many iterations.
+  for (std::uint64_t seed = 1; seed <= 8; ++seed) {
+    std::uniform_real_distribution<float> off3(-3.0f, 3.0f), disparity(5.0f, 60.0f);
+    ObservationFeatures a{640, 480, {}}, b{640, 480, {}};
+    for (WordId q = 0; q < 24;) {
+      const float x1 = x(rng), y1 = y(rng), x2 = x1 - disparity(rng), y2 = y1 + off3(rng);
+      if (x2 < 0 || y2 < 0 || y2 >= 480) continue;
+      a.features.push_back({q, x1, y1});
+      b.features.push_back({q, x2, y2});
+      ++q;
+    }
+    for (WordId q = 24; q < 24 + 64; ++q) {
+      a.features.push_back({q, x(rng), y(rng)});
+      b.features.push_back({q, x(rng), y(rng)});
+    }
+    // (It may pass at the full threshold: it is an epipolar structure within 3 px, and chance
+    // inliers can lift it to the bar.)
+    const PairVerification r = verifyPair(a, b, on);
+    EXPECT_FALSE(r.passed && r.fitPixels < on.ransacThreshold)
+        << "loose structure, seed " << seed << ": " << r.inliers << " inliers of "
+        << r.correspondences << ", within " << r.fitPixels << " px";
+  }
 
   on = VerificationOptions{};
   off = on;

@@ -432,7 +432,8 @@ void refineInliers(const std::vector<cv::Point2f>& pa, const std::vector<cv::Poi
 // most 0 (then refined, see refineInliers), or of the best model when none does. Only models
 // explaining at least `fewest` features are judged; `bestJudged` gets the lowest judgement.
 // A model passing either way explains at least min(needed, fewest) features: the iterations
-// are those that find such a model at 0.999 confidence.
+// start at those that sample such a model at 0.999 confidence, and stop earlier once the best
+// model so far would have been sampled at it.
 template <typename FeatureCount, typename Judge>
 void fundamentalRansac(const std::vector<cv::Point2f>& pa, const std::vector<cv::Point2f>& pb,
                        double threshold, int maxIterations, std::uint32_t needed,
@@ -504,6 +505,11 @@ void fundamentalRansac(const std::vector<cv::Point2f>& pa, const std::vector<cv:
         refineInliers(pa, pb, threshold2, features, mask, rng);
         return;
       }
+      // The standard adaptive stop: the best model so far would have been sampled at this
+      // confidence. A model passing by a tight fit with fewer features than that one may then
+      // go unsampled. Searching on for one of `fewest` features (min(count, fewest) here)
+      // verified more revisits on the real sequence's copies, and made 5 more false loop
+      // closures or wrong verified matches (docs/RESULTS.md, "A tight fit").
       const double w = static_cast<double>(count) / static_cast<double>(n);
       const double miss = 1.0 - std::pow(w, 7);
       if (miss <= 0.0) return;
@@ -601,8 +607,8 @@ std::optional<PairVerification> checkPair(const ObservationFeatures& query,
   const double falseAlarms =
       options.chanceBar ? options.maxFalseAlarms
                         : std::max(options.maxFalseAlarms, options.consistentMaxFalseAlarms);
-  const bool adaptive =
-      options.tightFitFactor > 0.0 && falseAlarms > 0.0 && options.maxFalseAlarms > 0.0;
+  const bool adaptive = options.tightFitFactor > 0.0 && falseAlarms > 0.0 &&
+                        options.maxFalseAlarms > 0.0 && options.ransacThreshold > kFinestResidual;
   const double logBar =
       adaptive ? std::log(falseAlarms * share) + std::log(options.tightFitFactor) : 0.0;
   double bestJudged = std::numeric_limits<double>::infinity(), judgedPixels = 0.0;
@@ -668,6 +674,11 @@ std::optional<PairVerification> checkPair(const ObservationFeatures& query,
   };
   result.logFalseAlarms = std::max(logNfaIn(query), logNfaIn(stored));
   if (result.logFalseAlarms != 0.0) result.logFalseAlarms -= std::log(share);
+  // AC-RANSAC's figure: the lowest ln NFA of any model the check judged at its own residuals,
+  // when lower than its reported model's at the full threshold. For a failed check it is
+  // evidence the PR ranking uses (QueryOutcome::geometry); reporting the reported model's
+  // alone there gained 12 points on the real sequence's copies where this gains 41
+  // (docs/RESULTS.md, "A tight fit").
   if (std::isfinite(bestJudged))
     result.logFalseAlarms = std::min(result.logFalseAlarms, bestJudged + logBar - std::log(share));
   return result;

@@ -188,6 +188,7 @@ proto::ObservationRecord toProto(const StoredObservation& o) {
     v->set_chance_inliers(a.check.chanceInliers);
     v->set_check_needed(a.check.needed);
     v->set_log_false_alarms(a.check.logFalseAlarms);
+    v->set_fit_pixels(a.check.fitPixels);
   }
   res.set_verified(s.verified);
   res.set_verifiable(s.verifiable);
@@ -304,7 +305,7 @@ StoredObservation fromProto(const proto::ObservationRecord& r, std::uint32_t voc
                               v.needed(),
                               v.consistent(),
                               {v.correspondences(), v.inliers(), v.passed(), v.chance_inliers(),
-                               v.check_needed(), v.log_false_alarms()}});
+                               v.check_needed(), v.log_false_alarms(), v.fit_pixels()}});
   s.verified = res.verified();
   s.verifiable = res.verifiable();
   return o;

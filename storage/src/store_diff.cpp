@@ -25,12 +25,12 @@ std::uint64_t comparableHash(StoredPlace p) {
 StoredObservation comparable(StoredObservation o) {
   o.receivedNs = 0;
   o.result.milliseconds = 0;
-  // A check's bars and its ln NFA follow from its correspondences, inliers and the model, and
-  // records written before they were stored hold 0: a replica rebuilt by a newer build would
-  // differ in them alone.
+  // A check's bars, its ln NFA and its fit follow from its correspondences, inliers and the
+  // model, and records written before they were stored hold 0: a replica rebuilt by a newer
+  // build would differ in them alone.
   for (VerificationAttempt& a : o.result.verification) {
     a.check.chanceInliers = a.check.needed = 0;
-    a.check.logFalseAlarms = 0.0;
+    a.check.logFalseAlarms = a.check.fitPixels = 0.0;
   }
   return o;
 }

@@ -133,6 +133,8 @@ struct PairVerification {
   // at the pair's larger alpha): how far beyond chance the check's geometry is, passed or not.
   // 0 when there was no model to judge. A failing check reports its best model; a passing one
   // its refined first model that cleared the bar, so its figure can be below a full run's.
+  // With a tight fit (tightFitFactor) it is the lower of that and the lowest of the models the
+  // check judged at their own residuals (AC-RANSAC's figure), passed or not.
   // The PR ranking adds -ln NFA to the candidate's log-odds (QueryOutcome::geometry).
   double logFalseAlarms = 0.0;
   // The residual in pixels within which the passing model's inliers fit: the RANSAC threshold,
