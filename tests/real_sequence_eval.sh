@@ -213,3 +213,22 @@ done
 awk -v a="$(value "$work/harder-on.json" recall_at_100_precision)" \
   -v b="$(value "$work/harder-off.json" recall_at_100_precision)" 'BEGIN { exit !(a > b) }' ||
   { echo "second words did not raise recall at 100% precision"; exit 1; }
+# A tight fit (docs/RESULTS.md, "A tight fit"): the weak vocabulary on the original sequence, in
+# loop closure, with a pass by a tight fit and without one. The lowest ln NFA of the models a
+# check judged ranks the unverified candidates better (seed 1: 70.5 -> 72.7%); no false loop
+# closure and no wrong verified match either way.
+for tf in 1e-3 0; do
+  "$fabmap" --log-level warn eval --model "$work/weak.fabmap" --images "$data" \
+    --gt "$data/samples_GT.bmp" --tight-fit-factor $tf --report "$work/weak-tight-$tf.json"
+  valid_json "$work/weak-tight-$tf.json"
+  echo "weak vocabulary, loop closure, tight fit factor $tf: recall at 100% precision" \
+    "$(value "$work/weak-tight-$tf.json" recall_at_100_precision)," \
+    "$(value "$work/weak-tight-$tf.json" false_loop_closures) false loop closures"
+  [ "$(value "$work/weak-tight-$tf.json" false_loop_closures)" = 0 ] ||
+    { echo "false loop closures (tight fit factor $tf)"; exit 1; }
+  [ "$(wrong_verified "$work/weak-tight-$tf.json")" = 0 ] ||
+    { echo "wrong verified matches (tight fit factor $tf)"; exit 1; }
+done
+awk -v a="$(value "$work/weak-tight-1e-3.json" recall_at_100_precision)" \
+  -v b="$(value "$work/weak-tight-0.json" recall_at_100_precision)" 'BEGIN { exit !(a > b) }' ||
+  { echo "a tight fit did not raise recall at 100% precision"; exit 1; }
