@@ -643,6 +643,17 @@ TEST(Verification, ManyRandomCorrespondencesDoNotPassTheChanceBar) {
                            << real.chanceInliers;
 }
 
+// Appends `count` correspondences at random positions of a 640 x 480 image pair, words from
+// `first` on.
+void addRandomCorrespondences(ObservationFeatures& a, ObservationFeatures& b, WordId first,
+                              WordId count, std::mt19937_64& rng) {
+  std::uniform_real_distribution<float> x(0, 640), y(0, 480);
+  for (WordId q = first; q < first + count; ++q) {
+    a.features.push_back({q, x(rng), y(rng)});
+    b.features.push_back({q, x(rng), y(rng)});
+  }
+}
+
 // A pass by a tight fit (VerificationOptions::tightFitFactor): a scene's 24 correspondences,
 // fitting within about a pixel (0.5 px noise), among 64 random ones that lift the bar at the
 // full 3 px above 24 (which chance inliers within 3 px sometimes reach). On, more scenes pass,
@@ -667,10 +678,7 @@ TEST(Verification, ATightFitPassesWithFewerInliersAndChanceDoesNot) {
       a.features.push_back(scene24.a.features[i]);
       b.features.push_back(scene24.b.features[i]);
     }
-    for (WordId q = 24; q < 24 + 64; ++q) {
-      a.features.push_back({q, x(rng), y(rng)});
-      b.features.push_back({q, x(rng), y(rng)});
-    }
+    addRandomCorrespondences(a, b, 24, 64, rng);
     const PairVerification without = verifyPair(a, b, off), with = verifyPair(a, b, on);
     ASSERT_GT(without.needed, 24u) << "seed " << seed;
     passedWithout += without.passed;
@@ -710,10 +718,7 @@ TEST(Verification, ATightFitPassesWithFewerInliersAndChanceDoesNot) {
       b.features.push_back({q, x2, y2});
       ++q;
     }
-    for (WordId q = 24; q < 24 + 64; ++q) {
-      a.features.push_back({q, x(rng), y(rng)});
-      b.features.push_back({q, x(rng), y(rng)});
-    }
+    addRandomCorrespondences(a, b, 24, 64, rng);
     // (It may pass at the full threshold: it is an epipolar structure within 3 px, and chance
     // inliers can lift it to the bar.)
     const PairVerification r = verifyPair(a, b, on);
@@ -728,10 +733,7 @@ TEST(Verification, ATightFitPassesWithFewerInliersAndChanceDoesNot) {
   for (std::uint32_t n : {30u, 60u, 120u, 400u}) {
     for (std::uint64_t seed = 1; seed <= 10; ++seed) {
       ObservationFeatures a{640, 480, {}}, b{640, 480, {}};
-      for (WordId q = 0; q < n; ++q) {
-        a.features.push_back({q, x(rng), y(rng)});
-        b.features.push_back({q, x(rng), y(rng)});
-      }
+      addRandomCorrespondences(a, b, 0, n, rng);
       const PairVerification r = verifyPair(a, b, on);
       EXPECT_FALSE(r.passed) << n << " random correspondences, seed " << seed << ": " << r.inliers
                              << " inliers within " << r.fitPixels << " px";

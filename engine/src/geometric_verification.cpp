@@ -566,22 +566,23 @@ std::optional<PairVerification> checkPair(const ObservationFeatures& query,
   result.correspondences = static_cast<std::uint32_t>(pa.size());
   if (unless && result.correspondences == *unless) return std::nullopt;
   // Each image's alpha differs with its size: the higher bar of the two is the safer.
-  auto pairBar = [&](double falseAlarms) {
+  auto pairBar = [&](double falseAlarms, double threshold) {
     std::uint32_t bar = 0;
     falseAlarms *= share;
     if (falseAlarms > 0.0)
       for (const ObservationFeatures* image : {&query, &stored})
         bar = std::max(bar, chanceInliers(options.model, result.correspondences, image->width,
-                                          image->height, options.ransacThreshold, falseAlarms));
+                                          image->height, threshold, falseAlarms));
     return bar;
   };
-  result.chanceInliers = pairBar(options.maxFalseAlarms);
+  result.chanceInliers = pairBar(options.maxFalseAlarms, options.ransacThreshold);
   // A continued check's bar is never above the fresh one's (a lower bar for more false
   // alarms; none when the fresh check has none), so its allowance never turns into a penalty.
   const std::uint32_t needed = std::max(
-      options.minInliers, options.chanceBar ? result.chanceInliers
-                                            : std::min(result.chanceInliers,
-                                                       pairBar(options.consistentMaxFalseAlarms)));
+      options.minInliers,
+      options.chanceBar ? result.chanceInliers
+                        : std::min(result.chanceInliers, pairBar(options.consistentMaxFalseAlarms,
+                                                                 options.ransacThreshold)));
   result.needed = needed;
   const std::size_t minimal = options.model == VerificationModel::Fundamental ? 8 : 4;
   if (pa.size() < std::max<std::size_t>(minimal, needed)) return result;
@@ -607,16 +608,15 @@ std::optional<PairVerification> checkPair(const ObservationFeatures& query,
   const double falseAlarms =
       options.chanceBar ? options.maxFalseAlarms
                         : std::max(options.maxFalseAlarms, options.consistentMaxFalseAlarms);
-  const bool adaptive = options.tightFitFactor > 0.0 && falseAlarms > 0.0 &&
-                        options.maxFalseAlarms > 0.0 && options.ransacThreshold > kFinestResidual;
+  const bool adaptive = options.tightFitFactor > 0.0 && options.maxFalseAlarms > 0.0 &&
+                        options.ransacThreshold > kFinestResidual;
   const double logBar =
       adaptive ? std::log(falseAlarms * share) + std::log(options.tightFitFactor) : 0.0;
-  double bestJudged = std::numeric_limits<double>::infinity(), judgedPixels = 0.0;
-  double passedPixels = 0.0;
+  double bestJudged = std::numeric_limits<double>::infinity(), passedPixels = 0.0;
   std::vector<std::pair<double, std::uint32_t>> residuals;
   std::vector<std::uint8_t> usedA(query.features.size()), usedB(stored.features.size());
-  // ln NFA - ln bar of the best k of `f`'s inliers with at least minInliers features, and
-  // (judgedPixels) the residual they fit within.
+  // ln NFA - ln bar of the best k of `f`'s inliers with at least minInliers features; when it
+  // passes, passedPixels gets the residual they fit within.
   auto judge = [&](const Mat3& f, const std::vector<std::uint8_t>& inlier) {
     residuals.clear();
     for (std::uint32_t k = 0; k < inlier.size(); ++k)
@@ -625,7 +625,7 @@ std::optional<PairVerification> checkPair(const ObservationFeatures& query,
     std::fill(usedA.begin(), usedA.end(), 0);
     std::fill(usedB.begin(), usedB.end(), 0);
     std::uint32_t inA = 0, inB = 0;
-    double best = std::numeric_limits<double>::infinity();
+    double best = std::numeric_limits<double>::infinity(), pixels = 0.0;
     for (const auto& [r2, k] : residuals) {
       inA += !usedA[index[k].first];
       inB += !usedB[index[k].second];
@@ -637,21 +637,18 @@ std::optional<PairVerification> checkPair(const ObservationFeatures& query,
       for (const ObservationFeatures* image : {&query, &stored})
         logNfa = std::max(logNfa, logFalseAlarms(options.model, result.correspondences, m,
                                                  image->width, image->height, r));
-      if (logNfa - logBar < best) best = logNfa - logBar, judgedPixels = r;
+      if (logNfa - logBar < best) best = logNfa - logBar, pixels = r;
     }
-    if (best <= 0.0) passedPixels = judgedPixels;
+    if (best <= 0.0) passedPixels = pixels;
     return best;
   };
   if (options.model == VerificationModel::Fundamental) {
     // The fewest features a model passing by a tight fit explains: it fits no better than
     // kFinestResidual.
-    std::uint32_t fewest = std::numeric_limits<std::uint32_t>::max();
-    if (adaptive) {
-      fewest = options.minInliers;
-      for (const ObservationFeatures* image : {&query, &stored})
-        fewest = std::max(fewest, chanceInliers(options.model, result.correspondences, image->width,
-                                                image->height, kFinestResidual, std::exp(logBar)));
-    }
+    const std::uint32_t fewest =
+        adaptive ? std::max(options.minInliers,
+                            pairBar(falseAlarms * options.tightFitFactor, kFinestResidual))
+                 : std::numeric_limits<std::uint32_t>::max();
     fundamentalRansac(pa, pb, options.ransacThreshold, options.ransacIterations, needed, fewest,
                       featureInliers, judge, mask, bestJudged);
   } else {

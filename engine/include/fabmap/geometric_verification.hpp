@@ -107,7 +107,7 @@ struct VerificationOptions {
   // false alarms (the fresh or the continued bar): the random null of the bar is further from
   // look-alike corridors at a tight fit, whose repeated doors and lights line up along the
   // epipolar lines. At 1 (the bar's own), 108 runs of the real sequence and its copies gained
-  // on 45 and lost on 10 with 22 more false closures; at 1e-2 on 36 and 1; at 1e-3 on 29, none
+  // on 45 and lost on 10 with 22 more false closures; at 1e-2 on 36 and 1; at 1e-3 on 27, none
   // lower, no false closure more (docs/RESULTS.md, "A tight fit"). 0 = off (models written
   // before session 25: their maps replay as stored).
   double tightFitFactor = 1e-3;
