@@ -76,6 +76,20 @@ void ParameterOptions::addTo(CLI::App& c) {
                 "verification: a model whose inliers fit well within --ransac-threshold may "
                 "pass with fewer of them, at this factor of the check's expected false alarms "
                 "(0..1; 0 = no such pass) [the model's; 0.001 since session 25]");
+  g->add_option("--signature-ratio", signatureRatio,
+                "verification: where both images' features carry descriptor signatures, pair "
+                "each feature with the other image's nearest by signature when it is nearer than "
+                "this ratio times the next (0..1; 0 = by words) [the model's; 0.6 since session "
+                "26]");
+  g->add_option("--near-past", nearPast,
+                "verification: candidates among the places of the robot's last N observations "
+                "are checked by words alone, not signatures (0..256; 0 = none) [the model's; 30 "
+                "since session 26]");
+  g->add_option("--best-of-passing", bestOfPassing,
+                "verification: check every candidate of --verify-top and close with the passing "
+                "one least likely by chance, not the first: on or off [the model's; on since "
+                "session 26]")
+      ->transform(CLI::IsMember(std::map<std::string, bool>{{"on", true}, {"off", false}}));
 }
 
 ModelParameters ParameterOptions::applyTo(ModelParameters p) const {

@@ -196,15 +196,19 @@ void runFilter(const RunOptions& o, SequenceRun& run) {
       r = repeated ? storedResult(a.observation.result) : std::move(*a.result);
     } else {
       CandidateVerifier verifier = candidateVerifier(placeFeatures, features, verification);
-      verifier.check = [&, check = std::move(verifier.check)](PlaceId place, std::uint32_t needed,
-                                                              bool continued) {
-        const auto t0 = std::chrono::steady_clock::now();
-        PairVerification v = check(place, needed, continued);
-        run.checkMs.push_back(
-            std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
-                .count());
-        return v;
+      auto timed = [&run](auto check) {
+        return
+            [&run, check = std::move(check)](PlaceId place, std::uint32_t needed, bool continued) {
+              const auto t0 = std::chrono::steady_clock::now();
+              PairVerification v = check(place, needed, continued);
+              run.checkMs.push_back(
+                  std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
+                      .count());
+              return v;
+            };
       };
+      verifier.check = timed(std::move(verifier.check));
+      verifier.checkByWords = timed(std::move(verifier.checkByWords));
       r = filter->process(robot, run.sequence.observations[k], mode,
                           verifiable ? &verifier : nullptr, track);
       if (r.decision != Decision::None) placeFeatures.add(r.place, features);
@@ -486,15 +490,18 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
         "  \"verification\": {{\"model\": {}, \"min_inliers\": {}, \"top\": {}, \"gate\": {}, "
         "\"ransac_threshold\": {}, \"consistent_min_inliers\": {}, \"consistent_steps\": {}, "
         "\"max_false_alarms\": {}, \"consistent_max_false_alarms\": {}, \"second_words\": {}, "
-        "\"tight_fit_factor\": {}, \"loop_closures_continued\": {}, "
+        "\"tight_fit_factor\": {}, \"signature_ratio\": {}, \"near_past\": {}, "
+        "\"best_of_passing\": {}, \"loop_closures_continued\": {}, "
         "\"verifiable_observations\": {}, \"checks\": {}, "
         "\"median_check_ms\": {:.4f}, \"p99_check_ms\": {:.4f}}},\n",
         jsonString(toString(verification.model)), verification.minInliers, verification.top,
         jsonString(toString(verification.gate)), verification.ransacThreshold,
         verification.consistentMinInliers, verification.consistentSteps,
         verification.maxFalseAlarms, verification.consistentMaxFalseAlarms,
-        verification.secondWords ? "true" : "false", verification.tightFitFactor, continued,
-        verifiable, run.checkMs.size(), run.checkMs.empty() ? 0.0 : median(run.checkMs),
+        verification.secondWords ? "true" : "false", verification.tightFitFactor,
+        verification.signatureRatio, verification.nearPast,
+        verification.bestOfPassing ? "true" : "false", continued, verifiable, run.checkMs.size(),
+        run.checkMs.empty() ? 0.0 : median(run.checkMs),
         run.checkMs.empty() ? 0.0 : quantile(run.checkMs, 0.99));
     out.print("  \"mean_update_ms\": {:.6f},\n", meanMs);
     out.print("  \"median_update_ms\": {:.6f},\n", median(run.updateMs));

@@ -50,6 +50,10 @@ bailout:
 #                             # word (robots send it since session 24; older models: false)
 #   tight_fit_factor: 0.001   # inliers fitting well within ransac_threshold pass with fewer
 #                             # of them, at this factor of the bar's false alarms (0 = none)
+#   signature_ratio: 0.6      # features carrying descriptor signatures (robots send them since
+#                             # session 26) pair by nearest signature, ratio-tested (0 = by words)
+#   near_past: 30             # candidates of the robot's last 30 observations: by words alone
+#   best_of_passing: true     # every candidate checked; the loop closes with the best passing one
 # The read-only web view and Prometheus metrics (docs/WEB.md); off without this section.
 # http:
 #   address: 127.0.0.1      # keep it on loopback; TLS termination in front for anything else

@@ -18,6 +18,7 @@ add_library(fabmap_engine STATIC
   src/model_io.cpp
   src/vocabulary.cpp
   src/geometric_verification.cpp
+  src/descriptor_signature.cpp
   src/worker_pool.cpp
   src/image_folder.cpp
   src/ground_truth.cpp

@@ -27,11 +27,13 @@ done
 "$fabmap" --log-level warn words --model model.fabmap --images "$data" --out seq.words \
   --features-out seq.features
 [ "$(head -n 1 seq.words)" = "100 84" ] || fail "words read $(head -n 1 seq.words) (expected '100 84')"
-[ "$(head -n 1 seq.features)" = "fabmap-features 2 84" ] || fail "feature file header $(head -n 1 seq.features)"
-most=$(awk 'NR > 1 { n = (NF - 2) / 4; if (n > m) m = n } END { print m + 0 }' seq.features)
-# Every feature carries a second-nearest word other than its own.
-awk 'NR > 1 { for (i = 3; i < NF; i += 4) if ($(i + 1) < 0 || $(i + 1) == $i) bad = 1 }
+[ "$(head -n 1 seq.features)" = "fabmap-features 3 84" ] || fail "feature file header $(head -n 1 seq.features)"
+most=$(awk 'NR > 1 { n = (NF - 2) / 5; if (n > m) m = n } END { print m + 0 }' seq.features)
+# Every feature carries a second-nearest word other than its own, and its signature.
+awk 'NR > 1 { for (i = 3; i < NF; i += 5) if ($(i + 1) < 0 || $(i + 1) == $i) bad = 1 }
   END { exit bad }' seq.features || fail "words: a feature without a second word, or its own"
+awk 'NR > 1 { for (i = 7; i <= NF; i += 5) if (length($i) != 32 || $i !~ /^[0-9a-f]+$/) bad = 1 }
+  END { exit bad }' seq.features || fail "words: a feature without its signature"
 
 [ "$most" -le 200 ] && [ "$most" -gt 50 ] || fail "words: $most features in one image (limit 200)"
 echo "words: 84 images, at most $most features each"

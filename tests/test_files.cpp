@@ -176,36 +176,59 @@ TEST(ModelFile, TheTightFitFactorIsStoredAndAnOverrideReplacesIt) {
   }
 }
 
-// Feature files: version 2 carries each feature's second word (-1 = none); version 1 (word x
-// y triples, written before session 24) is still read, with none.
-TEST(FeatureFile, RoundTripsVersionTwoAndReadsVersionOne) {
+// Feature files: version 3 carries each feature's second word (-1 = none) and its signature
+// (32 hex digits, "-" = none); versions 2 (no signatures, written in sessions 24-25) and 1
+// (word x y triples, before session 24) are still read, without them.
+TEST(FeatureFile, RoundTripsVersionThreeAndReadsVersionsOneAndTwo) {
   TempDir dir;
-  writeText(dir / "w.txt", "10 2\n1 2 3\n\n");
+  writeText(dir / "w.txt", "10 3\n1 2 3\n\n1\n");
   const WordData words = readWordFile(dir / "w.txt");
-  std::vector<ObservationFeatures> f(2);
+  std::vector<ObservationFeatures> f(3);
   f[0] = {64, 48, {{1, 0.5f, 1.25f, 7}, {3, 63.0f, 47.5f, kNoWord}, {2, 10.0f, 10.0f, 9}}};
+  f[2] = {64, 48, {{1, 2.0f, 3.0f, kNoWord, {0x0123456789abcdefull, 0xfedcba9876543210ull}}}, true};
   writeFeatureFile((dir / "f.txt").string(), f);
-  EXPECT_EQ(readBytes(dir / "f.txt").substr(0, 20), "fabmap-features 2 2\n");
+  const std::string text = readBytes(dir / "f.txt");
+  EXPECT_EQ(text.substr(0, 20), "fabmap-features 3 3\n");
+  EXPECT_NE(text.find("fedcba98765432100123456789abcdef"), std::string::npos) << text;
   EXPECT_EQ(readFeatureFile((dir / "f.txt").string(), words), f);
-  writeText(dir / "v1.txt", "fabmap-features 1 2\n64 48 1 0.5 1.25 3 63 47.5\n0 0\n");
+  writeText(dir / "v1.txt", "fabmap-features 1 3\n64 48 1 0.5 1.25 3 63 47.5\n0 0\n0 0\n");
   const auto v1 = readFeatureFile((dir / "v1.txt").string(), words);
   ASSERT_EQ(v1[0].features.size(), 2u);
   EXPECT_EQ(v1[0].features[1], (WordFeature{3, 63.0f, 47.5f, kNoWord}));
+  EXPECT_FALSE(v1[0].hasSignatures);
   EXPECT_TRUE(v1[1].empty());
+  writeText(dir / "v2.txt", "fabmap-features 2 3\n64 48 1 7 0.5 1.25\n0 0\n0 0\n");
+  const auto v2 = readFeatureFile((dir / "v2.txt").string(), words);
+  ASSERT_EQ(v2[0].features.size(), 1u);
+  EXPECT_EQ(v2[0].features[0], (WordFeature{1, 0.5f, 1.25f, 7}));
+  EXPECT_FALSE(v2[0].hasSignatures);
   auto err = [&](const std::string& text) {
     writeText(dir / "bad.txt", text);
     return errorOf([&] { readFeatureFile((dir / "bad.txt").string(), words); });
   };
-  EXPECT_NE(err("fabmap-features 2 2\n64 48 1 0.5 1.25\n0 0\n").find("'word second x y'"),
+  EXPECT_NE(err("fabmap-features 2 3\n64 48 1 0.5 1.25\n0 0\n0 0\n").find("'word second x y'"),
             std::string::npos);
-  EXPECT_NE(
-      err("fabmap-features 2 2\n64 48 1 10 0.5 1.25\n0 0\n").find("second word 10, out of range"),
-      std::string::npos);
-  EXPECT_NE(err("fabmap-features 2 2\n64 48 1 1 0.5 1.25\n0 0\n").find("the same as its word"),
+  EXPECT_NE(err("fabmap-features 3 3\n64 48 1 -1 0.5 1.25\n0 0\n0 0\n")
+                .find("'word second x y signature'"),
             std::string::npos);
-  EXPECT_NE(err("fabmap-features 2 2\n64 48 1 -2 0.5 1.25\n0 0\n").find("-1 = none"),
+  EXPECT_NE(err("fabmap-features 2 3\n64 48 1 10 0.5 1.25\n0 0\n0 0\n")
+                .find("second word 10, out of range"),
             std::string::npos);
-  EXPECT_NE(err("fabmap-features 3 2\n").find("header"), std::string::npos);
+  EXPECT_NE(err("fabmap-features 2 3\n64 48 1 1 0.5 1.25\n0 0\n0 0\n").find("the same as its word"),
+            std::string::npos);
+  EXPECT_NE(err("fabmap-features 2 3\n64 48 1 -2 0.5 1.25\n0 0\n0 0\n").find("-1 = none"),
+            std::string::npos);
+  EXPECT_NE(err("fabmap-features 3 3\n64 48 1 -1 0.5 1.25 12ab\n0 0\n0 0\n").find("32 hex digits"),
+            std::string::npos);
+  EXPECT_NE(err("fabmap-features 3 3\n64 48 1 -1 0.5 1.25 0123456789abcdefg123456789abcdef\n0 "
+                "0\n0 0\n")
+                .find("32 hex digits"),
+            std::string::npos);
+  EXPECT_NE(err("fabmap-features 3 3\n64 48 1 -1 0.5 1.25 - 2 -1 1 1 "
+                "0123456789abcdef0123456789abcdef\n0 0\n0 0\n")
+                .find("either every feature has a signature or none"),
+            std::string::npos);
+  EXPECT_NE(err("fabmap-features 4 3\n").find("header"), std::string::npos);
 }
 
 TEST(ModelFile, BadFilesGiveClearErrors) {

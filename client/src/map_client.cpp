@@ -198,7 +198,8 @@ wire::ReplyMsg MapClient::query(std::uint64_t sequence, const Vocabulary::ImageW
     m.imageHeight = image.features.height;
     m.features.reserve(image.features.features.size());
     for (const auto& f : image.features.features)
-      m.features.push_back({f.word, f.x, f.y, f.second});
+      m.features.push_back({f.word, f.x, f.y, f.second, f.signature[0], f.signature[1]});
+    m.signatures = image.features.hasSignatures;
   }
   return send(m);
 }

@@ -1,6 +1,7 @@
 #include "fabmap/wire.hpp"
 
 #include <fmt/format.h>
+#include <cstddef>
 
 #include <algorithm>
 
@@ -14,6 +15,8 @@ static_assert(kMaxTop == fabmap_wire_MAX_TOP);
 static_assert(kMaxFeatures == fabmap_wire_MAX_IMAGE_FEATURES);
 static_assert(kBadFeatures == fabmap_wire_STATUS_BAD_FEATURES);
 static_assert(sizeof(fabmap_wire_Feature) == sizeof(FeatureMsg));
+static_assert(offsetof(fabmap_wire_Feature, signature_low) == offsetof(FeatureMsg, signatureLow));
+static_assert(offsetof(fabmap_wire_Feature, signature_high) == offsetof(FeatureMsg, signatureHigh));
 static_assert(kLocalizeOnly == fabmap_wire_MODE_LOCALIZE_ONLY);
 static_assert(kInternal == fabmap_wire_STATUS_INTERNAL);
 static_assert(kLoopClosure == fabmap_wire_DECISION_LOOP_CLOSURE);
@@ -99,8 +102,11 @@ ObservationMsg fromSample(const fabmap_wire_Observation& s) {
     m.features.reserve(s.features._length);
     for (std::uint32_t i = 0; i < s.features._length; ++i)
       m.features.push_back({s.features._buffer[i].word, s.features._buffer[i].x,
-                            s.features._buffer[i].y, s.features._buffer[i].second_word});
+                            s.features._buffer[i].y, s.features._buffer[i].second_word,
+                            s.features._buffer[i].signature_low,
+                            s.features._buffer[i].signature_high});
   }
+  m.signatures = s.signatures && !m.features.empty();
   return m;
 }
 
@@ -121,6 +127,7 @@ fabmap_wire_Observation toSample(const ObservationMsg& m) {
   s.features._buffer =
       reinterpret_cast<fabmap_wire_Feature*>(const_cast<FeatureMsg*>(m.features.data()));
   s.features._release = false;
+  s.signatures = m.signatures;
   return s;
 }
 

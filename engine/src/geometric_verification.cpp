@@ -77,6 +77,11 @@ void VerificationOptions::validate() const {
         "consistent max false alarms {} is outside 0..1e6 (0 = no chance bar on a continued "
         "loop closure)",
         consistentMaxFalseAlarms));
+  if (!(signatureRatio >= 0.0 && signatureRatio <= 1.0))
+    throw Error(fmt::format(
+        "signature ratio {} is outside 0..1 (0 = correspondences by words alone)", signatureRatio));
+  if (nearPast > kNearPastKept)
+    throw Error(fmt::format("near past {} is outside 0..{}", nearPast, kNearPastKept));
 }
 
 namespace {
@@ -519,22 +524,20 @@ void fundamentalRansac(const std::vector<cv::Point2f>& pa, const std::vector<cv:
   }
 }
 
-// One check: correspondences by words alone, or through second words too (`secondWords`), each
-// chance bar at `share` of its expected false alarms. Returns nothing when there are exactly
-// `unless` correspondences (second words that pair nothing new: the check would repeat).
-std::optional<PairVerification> checkPair(const ObservationFeatures& query,
-                                          const ObservationFeatures& stored,
-                                          const VerificationOptions& options, bool secondWords,
-                                          double share,
-                                          std::optional<std::uint32_t> unless = std::nullopt) {
-  PairVerification result;
+enum class Pairing { Words, SecondWords, Signatures };
+
+// The correspondences of words (`secondWords`: and of second words): feature of the query, of
+// the stored image.
+std::vector<std::pair<std::uint32_t, std::uint32_t>> wordPairs(const ObservationFeatures& query,
+                                                               const ObservationFeatures& stored,
+                                                               const VerificationOptions& options,
+                                                               bool secondWords) {
   const auto a = byWord(query, secondWords), b = byWord(stored, secondWords);
   // Tentative correspondences: every pair of features of a word seen at most
   // options.maxOccurrences times in each image (a word seen more often, on a repeated
   // texture, says nothing about where), a feature's second word counting as a sighting; two
   // second words never pair (neither feature is that word's), and a pair of features found
   // through two words counts once.
-  std::vector<cv::Point2f> pa, pb;
   std::vector<std::pair<std::uint32_t, std::uint32_t>> index;  // feature of query, of stored
   std::unordered_set<std::uint64_t> paired;
   for (std::size_t i = 0, j = 0; i < a.size() && j < b.size();) {
@@ -552,9 +555,6 @@ std::optional<PairVerification> checkPair(const ObservationFeatures& query,
             if (a[x].second && b[y].second) continue;
             const std::uint32_t fa = a[x].feature, fb = b[y].feature;
             if (secondWords && !paired.insert((std::uint64_t{fa} << 32) | fb).second) continue;
-            const WordFeature &qa = query.features[fa], &sb = stored.features[fb];
-            pa.emplace_back(qa.x, qa.y);
-            pb.emplace_back(sb.x, sb.y);
             index.emplace_back(fa, fb);
           }
         }
@@ -562,6 +562,59 @@ std::optional<PairVerification> checkPair(const ObservationFeatures& query,
       i = ie;
       j = je;
     }
+  }
+  return index;
+}
+
+// Each query feature with the stored feature whose signature is nearest, when it is nearer than
+// `ratio` times the next nearest (Lowe's ratio test, on Hamming distances): the matching RTAB-Map
+// and ORB-SLAM verify with, on descriptors rather than words. A pair whose words differ matches
+// too: a revisit seen through blur, noise or from a few metres aside moves many descriptors
+// across word boundaries (docs/RESULTS.md, "Signatures").
+std::vector<std::pair<std::uint32_t, std::uint32_t>> signaturePairs(
+    const ObservationFeatures& query, const ObservationFeatures& stored, double ratio) {
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> index;
+  const auto& b = stored.features;
+  if (b.size() < 2) return index;
+  for (std::uint32_t i = 0; i < query.features.size(); ++i) {
+    const Signature& s = query.features[i].signature;
+    int best = std::numeric_limits<int>::max(), next = best;
+    std::uint32_t at = 0;
+    for (std::uint32_t j = 0; j < b.size(); ++j) {
+      const int d = hammingDistance(s, b[j].signature);
+      if (d < best) {
+        next = best;
+        best = d;
+        at = j;
+      } else if (d < next) {
+        next = d;
+      }
+    }
+    if (best < ratio * next) index.emplace_back(i, at);
+  }
+  return index;
+}
+
+// One check: correspondences by words alone, through second words too, or by signatures
+// (`pairing`), each chance bar at `share` of its expected false alarms. Returns nothing when there
+// are exactly `unless` correspondences (second words that pair nothing new: the check would
+// repeat).
+std::optional<PairVerification> checkPair(const ObservationFeatures& query,
+                                          const ObservationFeatures& stored,
+                                          const VerificationOptions& options, Pairing pairing,
+                                          double share,
+                                          std::optional<std::uint32_t> unless = std::nullopt) {
+  PairVerification result;
+  const std::vector<std::pair<std::uint32_t, std::uint32_t>> index =
+      pairing == Pairing::Signatures
+          ? signaturePairs(query, stored, options.signatureRatio)
+          : wordPairs(query, stored, options, pairing == Pairing::SecondWords);
+  std::vector<cv::Point2f> pa, pb;
+  pa.reserve(index.size());
+  pb.reserve(index.size());
+  for (const auto& [fa, fb] : index) {
+    pa.emplace_back(query.features[fa].x, query.features[fa].y);
+    pb.emplace_back(stored.features[fb].x, stored.features[fb].y);
   }
   result.correspondences = static_cast<std::uint32_t>(pa.size());
   if (unless && result.correspondences == *unless) return std::nullopt;
@@ -686,17 +739,20 @@ std::optional<PairVerification> checkPair(const ObservationFeatures& query,
 PairVerification verifyPair(const ObservationFeatures& query, const ObservationFeatures& stored,
                             const VerificationOptions& options) {
   if (!options.enabled() || query.empty() || stored.empty()) return {};
-  if (!options.secondWords) return *checkPair(query, stored, options, false, 1.0);
+  // Signatures on both sides match features whatever their words: one check, at the full bar.
+  if (options.signatureRatio > 0.0 && query.hasSignatures && stored.hasSignatures)
+    return *checkPair(query, stored, options, Pairing::Signatures, 1.0);
+  if (!options.secondWords) return *checkPair(query, stored, options, Pairing::Words, 1.0);
   // Two tests, each at half the false alarms (Bonferroni), so both together expect no more than
   // one alone. Words alone first: where the nearest words already match (a revisit seen much as
   // before), second words add mostly chance correspondences, which raise the bar more than the
   // inliers (two warped views of building.jpg: 33 inliers of 112 correspondences, of 147 with
   // second words). Second words then rescue the revisits whose words split.
-  const PairVerification byWords = *checkPair(query, stored, options, false, 0.5);
+  const PairVerification byWords = *checkPair(query, stored, options, Pairing::Words, 0.5);
   if (byWords.passed) return byWords;
   // Its correspondences include those by words alone: as many means the same ones.
   const std::optional<PairVerification> both =
-      checkPair(query, stored, options, true, 0.5, byWords.correspondences);
+      checkPair(query, stored, options, Pairing::SecondWords, 0.5, byWords.correspondences);
   if (both && (both->passed || both->logFalseAlarms < byWords.logFalseAlarms)) return *both;
   return byWords;
 }

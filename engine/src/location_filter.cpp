@@ -465,6 +465,8 @@ void LocationFilter::restoreRobot(const std::string& robot, const RobotSnapshot&
   }
   for (PlaceId id : snapshot.recent)
     if (id >= k) throw bad(fmt::format("recent place {}", id));
+  for (PlaceId id : snapshot.nearPast)
+    if (id >= k) throw bad(fmt::format("place {} of its near past", id));
   if (snapshot.hasCreated && snapshot.lastCreated >= k)
     throw bad(fmt::format("last created place {}", snapshot.lastCreated));
   if (snapshot.hasCreated && robotNames_[meta_[snapshot.lastCreated].creator] != robot)
@@ -477,6 +479,9 @@ void LocationFilter::restoreRobot(const std::string& robot, const RobotSnapshot&
                       snapshot.recent.end());
   state.hasCreated = snapshot.hasCreated;
   state.lastCreated = snapshot.lastCreated;
+  const std::size_t near = std::min<std::size_t>(snapshot.nearPast.size(), kNearPastKept);
+  state.nearPast.assign(snapshot.nearPast.end() - static_cast<std::ptrdiff_t>(near),
+                        snapshot.nearPast.end());
 }
 
 std::optional<RobotSnapshot> LocationFilter::robot(const std::string& robot) const {
@@ -486,7 +491,8 @@ std::optional<RobotSnapshot> LocationFilter::robot(const std::string& robot) con
   return RobotSnapshot{state.belief,
                        {state.recent.begin(), state.recent.end()},
                        state.hasCreated,
-                       state.lastCreated};
+                       state.lastCreated,
+                       {state.nearPast.begin(), state.nearPast.end()}};
 }
 
 void LocationFilter::keepBelief(std::vector<std::pair<PlaceId, double>>& belief,
@@ -552,7 +558,8 @@ std::optional<PlaceId> LocationFilter::recentClosure(const RobotState& state,
 }
 
 void LocationFilter::verify(const CandidateVerifier& verifier, std::optional<PlaceId> closedWith,
-                            const std::vector<PlaceId>* support, FilterResult& r) const {
+                            const RobotState* state, const std::vector<PlaceId>* support,
+                            FilterResult& r) const {
   // The top candidates among the eligible places, best posterior first (ties: lower id).
   const std::size_t top = std::max<std::uint32_t>(1, verifier.top);
   std::vector<PlaceId> candidates;
@@ -587,7 +594,13 @@ void LocationFilter::verify(const CandidateVerifier& verifier, std::optional<Pla
     a.consistent = closedWith && near(*closedWith, j, verifier.consistentSteps);
     a.needed = a.consistent ? std::min(verifier.consistentMinInliers, verifier.minInliers)
                             : verifier.minInliers;
-    a.check = verifier.check(j, a.needed, a.consistent);
+    const bool nearPast =
+        verifier.checkByWords && state != nullptr && verifier.nearPast > 0 &&
+        std::find(state->nearPast.end() - static_cast<std::ptrdiff_t>(std::min<std::size_t>(
+                                              verifier.nearPast, state->nearPast.size())),
+                  state->nearPast.end(), j) != state->nearPast.end();
+    a.check = nearPast ? verifier.checkByWords(j, a.needed, a.consistent)
+                       : verifier.check(j, a.needed, a.consistent);
     // The check raised the bar to the chance bar it applied; a check with nothing to compare
     // (no features) reports none, and a fresh one is still said to need the fresh bar.
     a.needed = std::max(a.needed, a.check.needed);
@@ -595,10 +608,18 @@ void LocationFilter::verify(const CandidateVerifier& verifier, std::optional<Pla
     r.verification.push_back(a);
     if (a.check.passed) {
       r.verified = true;
-      r.candidate = j;
-      return;
+      if (!verifier.bestOfPassing) break;
     }
   }
+  if (!r.verified) return;
+  // The passing check least likely by chance (the first of equals), moved last.
+  auto chosen = r.verification.end();
+  for (auto it = r.verification.begin(); it != r.verification.end(); ++it)
+    if (it->check.passed &&
+        (chosen == r.verification.end() || it->check.logFalseAlarms < chosen->check.logFalseAlarms))
+      chosen = it;
+  std::rotate(chosen, chosen + 1, r.verification.end());
+  r.candidate = r.verification.back().place;
 }
 
 FilterResult LocationFilter::process(const std::string& robot, const Observation& z,
@@ -737,7 +758,7 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
     std::optional<PlaceId> closedWith;
     if (verifier->consistentMinInliers > 0 && verifier->consistentSteps > 0)
       closedWith = recentClosure(*state, track, verifier->consistentSteps);
-    verify(*verifier, closedWith, listed, r);
+    verify(*verifier, closedWith, changesMap ? state : nullptr, listed, r);
   }
 
   if (!changesMap) {
@@ -767,6 +788,8 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
   }
   state->recent.push_back(r.place);
   while (state->recent.size() > parameters_.excludeRecent) state->recent.pop_front();
+  state->nearPast.push_back(r.place);
+  while (state->nearPast.size() > kNearPastKept) state->nearPast.pop_front();
   return r;
 }
 
@@ -783,7 +806,16 @@ CandidateVerifier candidateVerifier(const PlaceFeatures& features, const Observa
         o.chanceBar = !continued;
         return features.verify(query, place, o);
       },
-      options.gate == VerificationGate::Revisit};
+      options.gate == VerificationGate::Revisit,
+      options.nearPast,
+      [&features, &query, &options](PlaceId place, std::uint32_t needed, bool continued) {
+        VerificationOptions o = options;
+        o.minInliers = needed;
+        o.chanceBar = !continued;
+        o.signatureRatio = 0.0;
+        return features.verify(query, place, o);
+      },
+      options.bestOfPassing};
 }
 
 }  // namespace fabmap

@@ -85,6 +85,9 @@ proto::Model toProto(const Model& model) {
     p->set_verify_gate(toString(mp.verification.gate));
   p->set_second_words(mp.verification.secondWords);
   p->set_tight_fit_factor(mp.verification.tightFitFactor);
+  p->set_signature_ratio(mp.verification.signatureRatio);
+  p->set_near_past(mp.verification.nearPast);
+  p->set_best_of_passing(mp.verification.bestOfPassing);
   return m;
 }
 
@@ -184,6 +187,9 @@ Model fromProto(const proto::Model& m, const std::string& where) {
                                                  : parseVerificationGate(p.verify_gate());
   mp.verification.secondWords = p.second_words();
   mp.verification.tightFitFactor = p.tight_fit_factor();
+  mp.verification.signatureRatio = p.signature_ratio();
+  mp.verification.nearPast = p.near_past();
+  mp.verification.bestOfPassing = p.best_of_passing();
   try {
     mp.detector.validate();
     mp.filter.validate();
@@ -226,6 +232,9 @@ ModelParameters ParameterOverrides::applyTo(ModelParameters p) const {
   if (verifyGate) p.verification.gate = parseVerificationGate(*verifyGate);
   if (secondWords) p.verification.secondWords = *secondWords;
   if (tightFitFactor) p.verification.tightFitFactor = *tightFitFactor;
+  if (signatureRatio) p.verification.signatureRatio = *signatureRatio;
+  if (nearPast) p.verification.nearPast = *nearPast;
+  if (bestOfPassing) p.verification.bestOfPassing = *bestOfPassing;
   p.detector.validate();
   p.filter.validate();
   p.verification.validate();

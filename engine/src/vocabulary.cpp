@@ -155,6 +155,7 @@ Vocabulary::Vocabulary(FeatureOptions features, cv::Mat centers, Quantizer quant
                             centers_.rows, centers_.cols, toString(features_.type), expected));
   }
   if (quantizer_ == Quantizer::Flann) index_ = buildIndex(centers_, 0);
+  signatures_ = std::make_shared<const SignatureProjection>(centers_);
 }
 
 std::vector<WordId> Vocabulary::nearestWords(const cv::Mat& descriptors) const {
@@ -180,12 +181,15 @@ Vocabulary::ImageWords Vocabulary::describeImage(const cv::Mat& grey) const {
   const ImageFeatures f = extractFeatures(grey, features_);
   const std::vector<WordId> nearest = nearestWords(f.descriptors);
   const std::vector<WordId> second = secondNearest(f.descriptors, centers_, index_.get(), nearest);
+  const std::vector<Signature> signatures = signatures_->of(f.descriptors);
   ImageWords out;
   out.features.width = static_cast<std::uint32_t>(f.size.width);
   out.features.height = static_cast<std::uint32_t>(f.size.height);
   out.features.features.reserve(nearest.size());
   for (std::size_t i = 0; i < nearest.size(); ++i)
-    out.features.features.push_back({nearest[i], f.points[i].x, f.points[i].y, second[i]});
+    out.features.features.push_back(
+        {nearest[i], f.points[i].x, f.points[i].y, second[i], signatures[i]});
+  out.features.hasSignatures = true;
   out.words = nearest;
   std::sort(out.words.begin(), out.words.end());
   out.words.erase(std::unique(out.words.begin(), out.words.end()), out.words.end());

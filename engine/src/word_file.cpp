@@ -101,8 +101,8 @@ std::vector<ObservationFeatures> readFeatureFile(const std::string& path, const 
     header.str(line);
     header >> magic >> version >> n;
   }
-  if (magic != "fabmap-features" || (version != 1 && version != 2) || header.fail()) {
-    throw Error(fmt::format("{}:1: expected the header 'fabmap-features 2 N' (or 1 N)", path));
+  if (magic != "fabmap-features" || version < 1 || version > 3 || header.fail()) {
+    throw Error(fmt::format("{}:1: expected the header 'fabmap-features 3 N' (or 2 N, 1 N)", path));
   }
   if (n != words.observations.size()) {
     throw Error(fmt::format("{}:1: {} images, but the word file has {}", path, n,
@@ -122,8 +122,10 @@ std::vector<ObservationFeatures> readFeatureFile(const std::string& path, const 
     f.width = static_cast<std::uint32_t>(width);
     f.height = static_cast<std::uint32_t>(height);
     // Token by token, each whole: "1.5" is not a word id (a stream would read 1, then .5).
-    const std::size_t perFeature = version == 2 ? 4 : 3;
-    const char* layout = version == 2 ? "word second x y" : "word x y";
+    const std::size_t perFeature = version + 2;
+    const char* layout = version == 3   ? "word second x y signature"
+                         : version == 2 ? "word second x y"
+                                        : "word x y";
     std::vector<std::string> tokens;
     for (std::string t; fields >> t;) tokens.push_back(std::move(t));
     if (tokens.size() % perFeature != 0)
@@ -142,17 +144,41 @@ std::vector<ObservationFeatures> readFeatureFile(const std::string& path, const 
         throw Error(fmt::format("{}: position '{}' is not a number", where, t));
       return v;
     };
+    // A signature: 32 hex digits, bit b of the signature the b-th lowest; "-" for none (then for
+    // every feature of the image).
+    auto signature = [&](const std::string& t, bool& present) {
+      Signature sig{};
+      present = t != "-";
+      if (!present) return sig;
+      if (t.size() != 32)
+        throw Error(fmt::format("{}: signature '{}' is not 32 hex digits (or '-')", where, t));
+      for (int half = 0; half < 2; ++half) {
+        const char* first = t.data() + (1 - half) * 16;
+        const auto [end, ec] = std::from_chars(first, first + 16, sig[half], 16);
+        if (ec != std::errc() || end != first + 16)
+          throw Error(fmt::format("{}: signature '{}' is not 32 hex digits (or '-')", where, t));
+      }
+      return sig;
+    };
     for (std::size_t k = 0; k < tokens.size(); k += perFeature) {
       const std::int64_t word = integer(tokens[k], "word id");
-      const std::int64_t second = version == 2 ? integer(tokens[k + 1], "second word id") : -1;
-      const float x = real(tokens[k + perFeature - 2]), y = real(tokens[k + perFeature - 1]);
+      const std::int64_t second = version >= 2 ? integer(tokens[k + 1], "second word id") : -1;
+      const std::size_t at = version >= 2 ? 2 : 1;  // of x
+      const float x = real(tokens[k + at]), y = real(tokens[k + at + 1]);
+      bool present = false;
+      const Signature sig = version == 3 ? signature(tokens[k + 4], present) : Signature{};
+      if (k == 0) {
+        f.hasSignatures = present;
+      } else if (present != f.hasSignatures) {
+        throw Error(fmt::format("{}: either every feature has a signature or none", where));
+      }
       if (word < 0 || word > 0xFFFFFFFFll)
         throw Error(fmt::format("{}: word id {} is out of range", where, word));
       if (second < -1 || second >= 0xFFFFFFFFll)
         throw Error(
             fmt::format("{}: second word id {} is out of range (-1 = none)", where, second));
-      f.features.push_back(
-          {static_cast<WordId>(word), x, y, second < 0 ? kNoWord : static_cast<WordId>(second)});
+      f.features.push_back({static_cast<WordId>(word), x, y,
+                            second < 0 ? kNoWord : static_cast<WordId>(second), sig});
     }
     validateFeatures(f, words.observations[i], words.vocabularySize, 0, where);
     out.push_back(std::move(f));
@@ -163,12 +189,16 @@ std::vector<ObservationFeatures> readFeatureFile(const std::string& path, const 
 void writeFeatureFile(const std::string& path, const std::vector<ObservationFeatures>& features) {
   std::ofstream out(path);
   if (!out) throw Error(fmt::format("cannot write feature file '{}'", path));
-  out << "fabmap-features 2 " << features.size() << "\n";
+  out << "fabmap-features 3 " << features.size() << "\n";
   for (const auto& f : features) {
     out << f.width << ' ' << f.height;
     for (const auto& w : f.features) {
-      out << fmt::format(" {} {} {} {}", w.word,
+      out << fmt::format(" {} {} {} {} ", w.word,
                          w.second == kNoWord ? std::int64_t{-1} : std::int64_t{w.second}, w.x, w.y);
+      if (f.hasSignatures)
+        out << fmt::format("{:016x}{:016x}", w.signature[1], w.signature[0]);
+      else
+        out << '-';
     }
     out << '\n';
   }

@@ -69,7 +69,9 @@ wire::LogEntryMsg entryOf(const StoredObservation& o, std::uint64_t modelId) {
   m.imageWidth = o.features.width;
   m.imageHeight = o.features.height;
   m.features.reserve(o.features.features.size());
-  for (const auto& f : o.features.features) m.features.push_back({f.word, f.x, f.y, f.second});
+  for (const auto& f : o.features.features)
+    m.features.push_back({f.word, f.x, f.y, f.second, f.signature[0], f.signature[1]});
+  m.signatures = o.features.hasSignatures;
   return e;
 }
 

@@ -13,7 +13,9 @@ inline ObservationFeatures featuresOf(const wire::ObservationMsg& m) {
   f.width = m.imageWidth;
   f.height = m.imageHeight;
   f.features.reserve(m.features.size());
-  for (const auto& w : m.features) f.features.push_back({w.word, w.x, w.y, w.secondWord});
+  for (const auto& w : m.features)
+    f.features.push_back({w.word, w.x, w.y, w.secondWord, {w.signatureLow, w.signatureHigh}});
+  f.hasSignatures = m.signatures;
   return f;
 }
 

@@ -602,6 +602,9 @@ CheckReport PlaceStore::check() const {
       for (PlaceId place : r.state.recent)
         if (place >= k)
           problem(fmt::format("robot '{}': recent place {} is missing", r.name, place));
+      for (PlaceId place : r.state.nearPast)
+        if (place >= k)
+          problem(fmt::format("robot '{}': place {} of its near past is missing", r.name, place));
       if (r.state.hasCreated &&
           (r.state.lastCreated >= k || places[r.state.lastCreated].creator != r.name))
         problem(fmt::format("robot '{}': last created place {} is missing or not its own", r.name,

@@ -152,6 +152,11 @@ proto::ObservationRecord toProto(const StoredObservation& o) {
                                      [](const WordFeature& w) { return w.second != kNoWord; });
     if (seconds)
       for (const auto& w : o.features.features) f.add_second_words(w.second);
+    if (o.features.hasSignatures)
+      for (const auto& w : o.features.features) {
+        f.add_signatures(w.signature[0]);
+        f.add_signatures(w.signature[1]);
+      }
   }
   proto::ResultRecord& res = *r.mutable_result();
   const StoredResult& s = o.result;
@@ -208,6 +213,7 @@ proto::RobotRecord toProto(const StoredRobot& robot) {
   r.set_has_created(robot.state.hasCreated);
   r.set_last_created(robot.state.lastCreated);
   r.set_updated_unix_ns(robot.updatedNs);
+  r.mutable_near_past()->Add(robot.state.nearPast.begin(), robot.state.nearPast.end());
   return r;
 }
 
@@ -259,14 +265,22 @@ StoredObservation fromProto(const proto::ObservationRecord& r, std::uint32_t voc
   if (r.has_features()) {
     const auto& f = r.features();
     if (f.words_size() != f.x_size() || f.words_size() != f.y_size() ||
-        (f.second_words_size() != 0 && f.second_words_size() != f.words_size()))
-      bad(where, fmt::format("features have {} words, {} x, {} y and {} second words",
-                             f.words_size(), f.x_size(), f.y_size(), f.second_words_size()));
+        (f.second_words_size() != 0 && f.second_words_size() != f.words_size()) ||
+        (f.signatures_size() != 0 && f.signatures_size() != 2 * f.words_size()))
+      bad(where, fmt::format("features have {} words, {} x, {} y, {} second words and {} "
+                             "signature halves",
+                             f.words_size(), f.x_size(), f.y_size(), f.second_words_size(),
+                             f.signatures_size()));
     o.features.width = f.width();
     o.features.height = f.height();
-    for (int i = 0; i < f.words_size(); ++i)
-      o.features.features.push_back(
-          {f.words(i), f.x(i), f.y(i), f.second_words_size() ? f.second_words(i) : kNoWord});
+    o.features.hasSignatures = f.signatures_size() != 0;
+    for (int i = 0; i < f.words_size(); ++i) {
+      Signature signature{};
+      if (o.features.hasSignatures) signature = {f.signatures(2 * i), f.signatures(2 * i + 1)};
+      o.features.features.push_back({f.words(i), f.x(i), f.y(i),
+                                     f.second_words_size() ? f.second_words(i) : kNoWord,
+                                     signature});
+    }
     try {
       validateFeatures(o.features, o.words, vocabularySize, 0, "features");
     } catch (const Error& e) {
@@ -329,6 +343,7 @@ StoredRobot fromProto(const proto::RobotRecord& r, const std::string& where) {
   robot.state.hasCreated = r.has_created();
   robot.state.lastCreated = r.last_created();
   robot.updatedNs = r.updated_unix_ns();
+  robot.state.nearPast.assign(r.near_past().begin(), r.near_past().end());
   return robot;
 }
 

@@ -36,7 +36,8 @@ std::string statusName(std::int32_t status);  // "ok", "wrong-vocabulary", ...
 struct FeatureMsg {
   std::uint32_t word = 0;
   float x = 0.0f, y = 0.0f;
-  std::uint32_t secondWord = 0xFFFFFFFFu;  // fabmap::kNoWord: none
+  std::uint32_t secondWord = 0xFFFFFFFFu;             // fabmap::kNoWord: none
+  std::uint64_t signatureLow = 0, signatureHigh = 0;  // when ObservationMsg::signatures
 };
 
 struct ObservationMsg {
@@ -48,6 +49,7 @@ struct ObservationMsg {
   std::vector<std::uint32_t> words;
   std::uint32_t imageWidth = 0, imageHeight = 0;
   std::vector<FeatureMsg> features;  // empty: words only (unverifiable)
+  bool signatures = false;           // every feature carries its signature
 };
 
 struct VerificationMsg {

@@ -29,6 +29,9 @@ enum class VerificationGate {
 VerificationGate parseVerificationGate(const std::string& name);  // revisit|candidates
 std::string toString(VerificationGate gate);
 
+// The most observations a robot's near past spans (VerificationOptions::nearPast).
+inline constexpr std::uint32_t kNearPastKept = 256;
+
 struct VerificationOptions {
   VerificationModel model = VerificationModel::Fundamental;
   // Inliers a fresh candidate needs at least. A fundamental matrix has 7 degrees of freedom:
@@ -111,6 +114,32 @@ struct VerificationOptions {
   // lower, no false closure more (docs/RESULTS.md, "A tight fit"). 0 = off (models written
   // before session 25: their maps replay as stored).
   double tightFitFactor = 1e-3;
+  // When both images' features carry descriptor signatures (ObservationFeatures::
+  // hasSignatures), correspondences are each query feature's nearest stored feature by Hamming
+  // distance, kept when it is nearer than this ratio times the next nearest (Lowe's ratio test),
+  // whatever their words; one check at the full bar instead of the two by words. Words split
+  // a descriptor's neighbourhood at V boundaries: on a copy of the real sequence whose second
+  // traversal is slid, blurred, noisier and darker, true pairs had 16 correspondences by words
+  // of which too few fit, and the queries with a passing true place rose from 12 to 29 of 44
+  // with signatures. Over 108 runs of the real sequence and its copies (with nearPast and
+  // bestOfPassing), recall at 100% precision rose on 64 and fell on 5, +439 points, false loop
+  // closures and wrong verified matches 8 -> 5; at 0.7 +487 but 8 -> 19, at 0.8 +521 and 8 -> 22
+  // (docs/RESULTS.md, "Signatures"). 0 = words (models written before session 26: their maps
+  // replay as stored). Candidates in the robot's near past are checked by words (nearPast).
+  double signatureRatio = 0.6;
+  // A candidate among the places of the robot's last `nearPast` observations (beyond
+  // excludeRecent) is checked by words alone: there a passing pair is more often the scene the
+  // robot is approaching (a door at the end of a corridor, seen from 4 m back) than a return,
+  // and signatures verify such overlaps where words seldom do. 30 (three exclusion windows):
+  // at 20 the denser copies of the real sequence made 194 false loop closures and wrong
+  // verified matches over the 108 runs, at 40 the revisits of the original (40 images apart)
+  // lost much of the gain (docs/RESULTS.md). 0 = off.
+  std::uint32_t nearPast = 30;
+  // Every candidate of the top is checked, and the loop closes with the passing one whose
+  // geometry is least likely by chance (lowest ln NFA), not the first by posterior: where the
+  // check passes a neighbour of the right place, the right place fits better. false = the
+  // first passing (models written before session 26).
+  bool bestOfPassing = true;
   // Whether this is a fresh loop closure's check (maxFalseAlarms) or a continued one's
   // (consistentMaxFalseAlarms). Set per check by candidateVerifier, never stored.
   bool chanceBar = true;

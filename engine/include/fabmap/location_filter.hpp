@@ -106,6 +106,13 @@ struct CandidateVerifier {
   // The gate: the posterior of a revisit (true) or the candidates' (false) must reach the
   // loop threshold before any is checked (VerificationOptions::gate).
   bool revisitGate = true;
+  // A candidate among the places of the robot's last `nearPast` observations is checked with
+  // `checkByWords` instead (when set): VerificationOptions::nearPast says why.
+  std::uint32_t nearPast = 0;
+  std::function<PairVerification(PlaceId, std::uint32_t needed, bool continued)> checkByWords{};
+  // Check every candidate and close with the passing one of the lowest ln NFA
+  // (VerificationOptions::bestOfPassing); else stop at the first that passes.
+  bool bestOfPassing = false;
 };
 
 // A verifier checking `query` against `features` with `options` (its top, inliers and
@@ -143,7 +150,9 @@ struct FilterResult {
   Decision decision = Decision::None;
   PlaceId place = 0;  // the place created or updated by the decision
   // With a verifier: the candidates checked, in order (none when the gate was not reached).
-  // `verified` when one passed: `candidate` is that place. Otherwise `candidate` is the best.
+  // `verified` when one passed: `candidate` is that place, and its check is the last (with
+  // bestOfPassing, the chosen one of several passing is moved last). Otherwise `candidate` is
+  // the best.
   std::vector<VerificationAttempt> verification;
   bool verified = false;
   PlaceId candidate = 0;
@@ -160,6 +169,9 @@ struct RobotSnapshot {
   std::vector<PlaceId> recent;  // places made or updated by its last observations, oldest first
   bool hasCreated = false;
   PlaceId lastCreated = 0;  // the last place this robot made
+  // The places of its last observations (at most kNearPastKept), oldest first: its near past
+  // (VerificationOptions::nearPast). Empty in databases written before session 26.
+  std::vector<PlaceId> nearPast;
   bool operator==(const RobotSnapshot&) const = default;
 };
 inline constexpr std::size_t kBeliefEntries = 1024;
@@ -256,7 +268,8 @@ class LocationFilter {
   struct RobotState {
     std::uint32_t index = 0;
     std::vector<std::pair<PlaceId, double>> belief;  // see RobotSnapshot::belief
-    std::deque<PlaceId> recent;  // places made or updated by its last observations
+    std::deque<PlaceId> recent;    // places made or updated by its last observations
+    std::deque<PlaceId> nearPast;  // the same for its last kNearPastKept observations
     bool hasCreated = false;
     PlaceId lastCreated = 0;  // the last place this robot made
   };
@@ -276,8 +289,9 @@ class LocationFilter {
   // Checks the top candidates of r (see process) and fills r.verification/verified/candidate;
   // `closedWith` is recentClosure's answer.
   // `support` as keepBelief's.
+  // `state`: the robot's, for its near past (null: none).
   void verify(const CandidateVerifier& verifier, std::optional<PlaceId> closedWith,
-              const std::vector<PlaceId>* support, FilterResult& r) const;
+              const RobotState* state, const std::vector<PlaceId>* support, FilterResult& r) const;
   // Whether place `j` is at most `steps` places from `q` along q's creator's route.
   bool near(PlaceId q, PlaceId j, std::uint32_t steps) const;
   // Fills mapLogPrior_ with ln((1 - p_new) prior), the prior over places summing to 1 over

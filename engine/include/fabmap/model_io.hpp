@@ -35,7 +35,10 @@ struct ParameterOverrides {
   std::optional<std::string> placePrior, newPlace, method, bound, order, verify, verifyGate;
   std::optional<std::uint32_t> excludeRecent, samples, minInliers, verifyTop, consistentMinInliers,
       consistentSteps;
-  std::optional<double> ransacThreshold, maxFalseAlarms, consistentMaxFalseAlarms, tightFitFactor;
+  std::optional<double> ransacThreshold, maxFalseAlarms, consistentMaxFalseAlarms, tightFitFactor,
+      signatureRatio;
+  std::optional<std::uint32_t> nearPast;
+  std::optional<bool> bestOfPassing;
   std::optional<std::uint64_t> samplesSeed;
   std::optional<bool> alwaysRace;
   std::optional<bool> learnWhenToRace;  // BailoutOptions::learnWhenToRace

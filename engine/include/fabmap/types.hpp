@@ -1,6 +1,8 @@
 #pragma once
 // Basic vocabulary of the engine: word ids, observations and the error type.
 
+#include <array>
+#include <bit>
 #include <cstdint>
 #include <stdexcept>
 #include <string>
@@ -20,6 +22,16 @@ using Observation = std::vector<WordId>;
 // No word: a feature without a second-nearest word (kNoWord as WordFeature::second).
 inline constexpr WordId kNoWord = 0xFFFFFFFFu;
 
+// A feature's descriptor in 128 bits (SignatureProjection, descriptor_signature.hpp). Bit b:
+// on which side of hyperplane b the descriptor lies; the Hamming distance of two signatures
+// estimates the angle between their descriptors (Charikar 2002: a random hyperplane separates
+// two vectors with probability angle / pi).
+using Signature = std::array<std::uint64_t, 2>;
+
+inline int hammingDistance(const Signature& a, const Signature& b) {
+  return std::popcount(a[0] ^ b[0]) + std::popcount(a[1] ^ b[1]);
+}
+
 // One kept feature of an image: its word and where it was seen, in pixels of the image the
 // features were extracted from (after scaling to the model's image size). `second` is the
 // next nearest word to the feature's descriptor (kNoWord when unknown: producers before
@@ -30,6 +42,7 @@ struct WordFeature {
   WordId word = 0;
   float x = 0.0f, y = 0.0f;
   WordId second = kNoWord;
+  Signature signature{};  // meaningful when the observation hasSignatures
   bool operator==(const WordFeature&) const = default;
 };
 
@@ -39,6 +52,9 @@ struct WordFeature {
 struct ObservationFeatures {
   std::uint32_t width = 0, height = 0;  // of the image the positions are in
   std::vector<WordFeature> features;    // one per kept keypoint, in any order
+  // Whether each feature carries its descriptor's signature (producers before session 26, and
+  // features computed elsewhere without one, do not): verification then matches by words.
+  bool hasSignatures = false;
   bool empty() const { return features.empty(); }
   bool operator==(const ObservationFeatures&) const = default;
 };

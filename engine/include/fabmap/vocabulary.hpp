@@ -11,6 +11,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "fabmap/descriptor_signature.hpp"
 #include "fabmap/types.hpp"
 
 namespace cv::flann {
@@ -63,8 +64,8 @@ class Vocabulary {
   Observation quantize(const cv::Mat& descriptors) const;
   // Features of a grey image, quantized.
   Observation wordsOfImage(const cv::Mat& grey) const;
-  // The same, with each kept feature's word, its second-nearest word and its position
-  // (geometric verification). The words are exactly wordsOfImage's.
+  // The same, with each kept feature's word, its second-nearest word, its position and its
+  // descriptor's signature (geometric verification). The words are exactly wordsOfImage's.
   struct ImageWords {
     Observation words;
     ObservationFeatures features;
@@ -76,6 +77,7 @@ class Vocabulary {
   cv::Mat centers_;
   Quantizer quantizer_;
   std::shared_ptr<cv::flann::Index> index_;
+  std::shared_ptr<const SignatureProjection> signatures_;
 };
 
 using ProgressFn = std::function<void(std::uint64_t done, std::uint64_t total)>;

@@ -21,7 +21,8 @@
 //   verification: {model: fundamental, min_inliers: 16, top: 5, ransac_threshold: 3,
 //                  consistent_min_inliers: 12, consistent_steps: 3, max_false_alarms: 1e-3,
 //                  consistent_max_false_alarms: 1, gate: revisit, second_words: true,
-//                  tight_fit_factor: 1e-3}
+//                  tight_fit_factor: 1e-3, signature_ratio: 0.6, near_past: 30,
+//                  best_of_passing: true}
 //   http: {enabled: true, address: 127.0.0.1, port: 8080, token_file: token,
 //          max_connections: 4, max_queued: 32, rate_per_second: 50, burst: 100, recent: 50}
 //                              # the read-only web view (http_view.hpp); off without `http`
