@@ -104,6 +104,9 @@ expect_error "--stride-offset 2 is not below the stride 2" "$fabmap" run --model
 expect_error "--stride does not go with --db" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --stride 2 --db "$work/stride-db"
 expect_error "consistent max false alarms -3 is outside 0..1e6" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --consistent-max-false-alarms -3
 expect_error "tight fit factor 2 is outside 0..1" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --tight-fit-factor 2
+expect_error "signature ratio 1.5 is outside 0..1" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --signature-ratio 1.5
+printf 'domain: 5\ndatabase: db\nverification: {near_past: 300}\n' > "$work/near.yaml"
+expect_error "near past 300 is outside 0..256" "$fabmap" serve --config "$work/near.yaml"
 printf 'database: db\nfilter: {p_new: .nan}\n' > "$work/nan.yaml"
 expect_error "filter.p_new: must be a finite number" "$fabmap" serve --config "$work/nan.yaml"
 printf 'database: db\nlimits: {max_words: -3}\n' > "$work/negative.yaml"

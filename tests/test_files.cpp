@@ -176,6 +176,47 @@ TEST(ModelFile, TheTightFitFactorIsStoredAndAnOverrideReplacesIt) {
   }
 }
 
+// The signature settings are stored; a model written without them (every field 0) reads
+// correspondences by words, no near past and the first passing candidate: its maps replay.
+TEST(ModelFile, TheSignatureSettingsAreStoredAndOverridesReplaceThem) {
+  TempDir dir;
+  Model m = sampleModel(false);
+  EXPECT_EQ(m.parameters.verification.signatureRatio, 0.6);
+  EXPECT_EQ(m.parameters.verification.nearPast, 30u);
+  EXPECT_TRUE(m.parameters.verification.bestOfPassing);
+  m.parameters.verification.signatureRatio = 0.5;
+  m.parameters.verification.nearPast = 12;
+  saveModel(m, dir / "signatures.fabmap");
+  Model back = loadModel(dir / "signatures.fabmap");
+  EXPECT_EQ(back.parameters.verification.signatureRatio, 0.5);
+  EXPECT_EQ(back.parameters.verification.nearPast, 12u);
+  EXPECT_TRUE(back.parameters.verification.bestOfPassing);
+  m.parameters.verification.signatureRatio = 0.0;
+  m.parameters.verification.nearPast = 0;
+  m.parameters.verification.bestOfPassing = false;
+  saveModel(m, dir / "old.fabmap");
+  back = loadModel(dir / "old.fabmap");
+  EXPECT_EQ(back.parameters.verification.signatureRatio, 0.0);
+  EXPECT_EQ(back.parameters.verification.nearPast, 0u);
+  EXPECT_FALSE(back.parameters.verification.bestOfPassing);
+  ParameterOverrides o;
+  o.signatureRatio = 0.7;
+  o.nearPast = 40;
+  o.bestOfPassing = true;
+  const ModelParameters p = o.applyTo(back.parameters);
+  EXPECT_EQ(p.verification.signatureRatio, 0.7);
+  EXPECT_EQ(p.verification.nearPast, 40u);
+  EXPECT_TRUE(p.verification.bestOfPassing);
+  for (double bad : {-0.1, 1.5, std::nan("")}) {
+    ParameterOverrides b;
+    b.signatureRatio = bad;
+    EXPECT_THROW(b.applyTo(back.parameters), Error) << bad;
+  }
+  ParameterOverrides far;
+  far.nearPast = kNearPastKept + 1;
+  EXPECT_THROW(far.applyTo(back.parameters), Error);
+}
+
 // Feature files: version 3 carries each feature's second word (-1 = none) and its signature
 // (32 hex digits, "-" = none); versions 2 (no signatures, written in sessions 24-25) and 1
 // (word x y triples, before session 24) are still read, without them.

@@ -212,6 +212,92 @@ TEST(Filter, AVerifiedLoopClosureNeedsAPassingCheckOnATopCandidate) {
   }
 }
 
+// With bestOfPassing every candidate is checked and the loop closes with the passing one least
+// likely by chance (lowest ln NFA), its check moved last; without, with the first that passes.
+TEST(Filter, TheBestOfThePassingCandidatesClosesTheLoop) {
+  World w = makeWorld(3);
+  const ObservationModel model(w.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  FilterParameters p;
+  p.excludeRecent = 3;
+  std::vector<PlaceId> asked;
+  auto check = [&asked](PlaceId place, std::uint32_t, bool) {
+    asked.push_back(place);
+    PairVerification v;
+    v.correspondences = 40;
+    v.inliers = 30;
+    v.passed = true;
+    v.logFalseAlarms = -10.0 - static_cast<double>(place % 7);  // place 6 strongest of 0..6
+    return v;
+  };
+  for (const bool best : {false, true}) {
+    SCOPED_TRACE(best);
+    auto filter = tenPlaces(model, w, p);
+    asked.clear();
+    CandidateVerifier verifier{3, 20, 0, 0, check};
+    verifier.bestOfPassing = best;
+    const FilterResult r =
+        filter->process("robot", w.sequence[2], Association::LoopClosure, &verifier);
+    ASSERT_TRUE(r.verified);
+    EXPECT_EQ(r.decision, Decision::LoopClosure);
+    ASSERT_EQ(r.verification.size(), asked.size());
+    if (!best) {
+      EXPECT_EQ(asked, std::vector<PlaceId>{r.best});
+      EXPECT_EQ(r.candidate, r.best);
+      continue;
+    }
+    ASSERT_EQ(asked.size(), 3u);
+    PlaceId strongest = asked[0];
+    for (PlaceId j : asked)
+      if (j % 7 > strongest % 7) strongest = j;
+    EXPECT_EQ(r.candidate, strongest);
+    EXPECT_EQ(r.place, strongest);
+    EXPECT_EQ(r.verification.back().place, strongest);
+    // The others keep the order they were tried in.
+    std::vector<PlaceId> others;
+    for (PlaceId j : asked)
+      if (j != strongest) others.push_back(j);
+    for (std::size_t i = 0; i + 1 < r.verification.size(); ++i)
+      EXPECT_EQ(r.verification[i].place, others[i]);
+  }
+}
+
+// A candidate among the places of the robot's last nearPast observations is checked with
+// checkByWords; any other with check.
+TEST(Filter, CandidatesOfTheRobotsNearPastAreCheckedByWords) {
+  World w = makeWorld(3);
+  const ObservationModel model(w.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  FilterParameters p;
+  p.excludeRecent = 1;
+  std::vector<std::pair<PlaceId, bool>> asked;  // place, by words
+  auto checker = [&asked](bool byWords) {
+    return [&asked, byWords](PlaceId place, std::uint32_t, bool) {
+      asked.emplace_back(place, byWords);
+      return PairVerification{};  // fails: every candidate is tried
+    };
+  };
+  for (const std::uint32_t nearPast : {0u, 4u}) {
+    for (const int query : {2, 7}) {
+      SCOPED_TRACE(::testing::Message() << "near past " << nearPast << ", query " << query);
+      auto filter = tenPlaces(model, w, p);  // places 0..9; 9 is the recent, excluded one
+      asked.clear();
+      CandidateVerifier verifier{3, 20, 0, 0, checker(false)};
+      verifier.nearPast = nearPast;
+      verifier.checkByWords = checker(true);
+      const FilterResult r =
+          filter->process("robot", w.sequence[query], Association::LoopClosure, &verifier);
+      ASSERT_EQ(r.best, static_cast<PlaceId>(query));
+      ASSERT_FALSE(asked.empty());
+      for (const auto& [place, byWords] : asked)
+        EXPECT_EQ(byWords, nearPast > 0 && place >= 10 - nearPast) << "place " << place;
+    }
+  }
+  // The near past is the robot's own: its snapshot carries it, and a restored robot keeps it.
+  auto filter = tenPlaces(model, w, p);
+  const auto snapshot = filter->robot("robot");
+  ASSERT_TRUE(snapshot);
+  EXPECT_EQ(snapshot->nearPast, (std::vector<PlaceId>{0, 1, 2, 3, 4, 5, 6, 7, 8, 9}));
+}
+
 // A revisit whose posterior spreads over more look-alike places than are tried (a walk
 // recorded at video rate maps one scene as several places): the candidates tried hold less
 // than the loop threshold, the posterior of a revisit more. The gate is the latter, so the

@@ -502,5 +502,57 @@ TEST(Store, FeaturesKeepTheirSecondWords) {
   EXPECT_EQ(store->findObservation("alpha", 1)->features, without);
 }
 
+// Signatures are stored with their features, all or none per observation; a robot's near past
+// with its state.
+TEST(Store, FeaturesKeepTheirSignaturesAndRobotsTheirNearPast) {
+  const StoreWorld world = storeWorld();
+  const auto db = freshFolder("signatures");
+  const Observation z0 = world.observation(0, 0), z1 = world.observation(0, 1);
+  ASSERT_GE(z0.size(), 2u);
+  ASSERT_GE(z1.size(), 1u);
+  const ObservationFeatures signedFeatures{
+      100,
+      80,
+      {{z0[0], 1.0f, 2.0f, z0[1], {1, 0xffffffffffffffffull}},
+       {z0[1], 3.0f, 4.0f, kNoWord, {0x8000000000000000ull, 7}}},
+      true};
+  const ObservationFeatures unsignedFeatures{100, 80, {{z1[0], 5.0f, 6.0f, kNoWord}}};
+  auto change = [&](std::uint64_t sequence, const Observation& z, ObservationFeatures features) {
+    MapChange c;
+    c.observation.robot = c.place.creator = c.robot.name = "alpha";
+    c.observation.sequence = sequence;
+    c.observation.words = z;
+    c.observation.features = std::move(features);
+    c.observation.result.decision = Decision::NewPlace;
+    c.observation.result.place = static_cast<PlaceId>(sequence);
+    c.observation.result.placeCreator = "alpha";
+    c.place.model = placeFromObservation(z);
+    c.robot.observations = sequence + 1;
+    c.robot.lastSequence = sequence;
+    c.robot.state.hasCreated = true;
+    c.robot.state.lastCreated = static_cast<PlaceId>(sequence);
+    c.robot.state.recent = {static_cast<PlaceId>(sequence)};
+    c.robot.state.nearPast.assign(sequence + 1, 0);
+    for (std::uint64_t k = 0; k <= sequence; ++k)
+      c.robot.state.nearPast[k] = static_cast<PlaceId>(k);
+    return c;
+  };
+  {
+    auto store = PlaceStore::create(db, world.model);
+    store->commit(change(0, z0, signedFeatures));
+    store->commit(change(1, z1, unsignedFeatures));
+  }
+  const auto store = PlaceStore::open(db);
+  const auto first = store->findObservation("alpha", 0);
+  ASSERT_TRUE(first);
+  EXPECT_TRUE(first->features.hasSignatures);
+  EXPECT_EQ(first->features, signedFeatures);
+  EXPECT_FALSE(store->findObservation("alpha", 1)->features.hasSignatures);
+  EXPECT_EQ(store->findObservation("alpha", 1)->features, unsignedFeatures);
+  const auto robot = store->findRobot("alpha");
+  ASSERT_TRUE(robot);
+  EXPECT_EQ(robot->state.nearPast, (std::vector<PlaceId>{0, 1}));
+}
+
 }  // namespace
 }  // namespace fabmap

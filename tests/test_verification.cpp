@@ -12,6 +12,7 @@
 #include <opencv2/imgproc.hpp>
 #include <random>
 
+#include "fabmap/descriptor_signature.hpp"
 #include "fabmap/geometric_verification.hpp"
 #include "fabmap/location_filter.hpp"
 #include "fabmap/vocabulary.hpp"
@@ -165,6 +166,68 @@ TEST_F(VerificationTest, EachFeatureCarriesItsSecondNearestWord) {
   EXPECT_GE(exact, d.features.features.size() * 6 / 10)
       << exact << " of " << d.features.features.size() << " second words are the second-nearest";
   EXPECT_NO_THROW(validateFeatures(d.features, d.words, vocabulary_->size(), 500, "test"));
+}
+
+// A vocabulary's signatures: the same centres give the same projection; every bit splits the
+// centres about evenly; a descriptor moved a little keeps most bits, unrelated ones differ in
+// about half (a random hyperplane separates two vectors with probability angle / pi).
+TEST_F(VerificationTest, SignaturesAreTheVocabularysAndFollowTheDescriptors) {
+  const cv::Mat& centres = vocabulary_->centers();
+  const SignatureProjection a(centres), b(centres.clone());
+  const auto sa = a.of(centres), sb = b.of(centres);
+  EXPECT_EQ(sa, sb);
+  for (int bit = 0; bit < SignatureProjection::kBits; ++bit) {
+    int set = 0;
+    for (const Signature& s : sa) set += (s[bit / 64] >> (bit % 64)) & 1;
+    EXPECT_NEAR(static_cast<double>(set) / centres.rows, 0.5, 0.01) << "bit " << bit;
+  }
+  std::mt19937 rng(3);
+  double unrelated = 0.0;
+  int near = 0;
+  const int n = 500;
+  for (int k = 0; k < n; ++k) {
+    const int i = static_cast<int>(rng() % centres.rows),
+              j = static_cast<int>(rng() % centres.rows);
+    if (i != j) unrelated += hammingDistance(sa[i], sa[j]);
+    cv::Mat moved = centres.row(i).clone(), noise(moved.size(), CV_32F);
+    cv::randn(noise, 0.0, 0.02 * cv::norm(moved) / std::sqrt(moved.cols));
+    moved += noise;
+    near += hammingDistance(a.of(moved.ptr<float>()), sa[i]) <= 12;
+  }
+  EXPECT_GT(near, n * 9 / 10);
+  EXPECT_GT(unrelated / n, 40.0);
+  EXPECT_THROW(SignatureProjection(cv::Mat::zeros(10, 64, CV_32F)), Error);
+  // describeImage gives every feature its descriptor's signature, the same on every call.
+  const auto d1 = vocabulary_->describeImage(grey("building.jpg"));
+  const auto d2 = vocabulary_->describeImage(grey("building.jpg"));
+  EXPECT_TRUE(d1.features.hasSignatures);
+  EXPECT_EQ(d1.features, d2.features);
+}
+
+// Signatures pair features whatever their words: two warped views of one photograph still
+// verify when every word of one view is moved to an id the other never has; by words (ratio 0,
+// or one side without signatures) nothing pairs.
+TEST_F(VerificationTest, SignaturesPairFeaturesWhoseWordsDiffer) {
+  for (const char* name : {"building.jpg", "graf1.png", "box_in_scene.png"}) {
+    const cv::Mat photo = grey(name);
+    const auto a = vocabulary_->describeImage(warpedView(photo, 1));
+    auto b = vocabulary_->describeImage(warpedView(photo, 2));
+    for (WordFeature& f : b.features.features) f.word += 100000, f.second = kNoWord;
+    VerificationOptions o;
+    const PairVerification bySignatures = verifyPair(a.features, b.features, o);
+    EXPECT_TRUE(bySignatures.passed)
+        << name << ": " << bySignatures.inliers << " of " << bySignatures.correspondences;
+    EXPECT_LT(bySignatures.logFalseAlarms, std::log(1e-6)) << name;
+    o.signatureRatio = 0.0;
+    EXPECT_EQ(verifyPair(a.features, b.features, o).correspondences, 0u) << name;
+    o.signatureRatio = 0.6;
+    auto unsignedB = b.features;
+    unsignedB.hasSignatures = false;
+    EXPECT_EQ(verifyPair(a.features, unsignedB, o).correspondences, 0u) << name;
+    // A stricter ratio keeps fewer correspondences.
+    o.signatureRatio = 0.3;
+    EXPECT_LE(verifyPair(a.features, b.features, o).correspondences, bySignatures.correspondences);
+  }
 }
 
 TEST(Verification, MalformedFeaturesAreRefused) {
