@@ -106,7 +106,9 @@ class WebPoller {
 // instead (outliers). A revisit then passes the check as a real one does (most of its
 // shared words agree); the positions say nothing about which place it is. Each feature also
 // carries a second word (another word of the vocabulary, fixed per word), as a robot's client
-// sends: where words alone fail, the check runs again with them.
+// sends: where words alone fail, the check runs again with them. And a signature: its word's own
+// 128 bits (a hash of the id) with 8 of them flipped at random, so that signatures pair the
+// features words would, at the cost of the matching a robot's real features take.
 ObservationFeatures syntheticFeatures(const Observation& z, std::uint64_t seed,
                                       std::uint32_t vocabularySize) {
   std::mt19937_64 rng(seed);
@@ -120,8 +122,14 @@ ObservationFeatures syntheticFeatures(const Observation& z, std::uint64_t seed,
     float py = static_cast<float>((h >> 20) % 440) + 20.0f + noise(rng);
     if (outlier(rng)) px = x(rng), py = y(rng);
     const WordId second = static_cast<WordId>((q + 1 + (h >> 40) % 97) % vocabularySize);
-    f.features.push_back({q, px, py, second == q ? kNoWord : second});
+    Signature signature{h ^ 0xD1B54A32D192ED03ull, (h >> 7) * 0xABC98388FB8FAC03ull};
+    for (int flip = 0; flip < 8; ++flip) {
+      const unsigned bit = static_cast<unsigned>(rng() % 128);
+      signature[bit / 64] ^= std::uint64_t{1} << (bit % 64);
+    }
+    f.features.push_back({q, px, py, second == q ? kNoWord : second, signature});
   }
+  f.hasSignatures = true;
   return f;
 }
 
