@@ -131,9 +131,9 @@ struct VerificationOptions {
   // excludeRecent) is checked by words alone: there a passing pair is more often the scene the
   // robot is approaching (a door at the end of a corridor, seen from 4 m back) than a return,
   // and signatures verify such overlaps where words seldom do. 30 (three exclusion windows):
-  // at 20 the denser copies of the real sequence made 194 false loop closures and wrong
-  // verified matches over the 108 runs, at 40 the revisits of the original (40 images apart)
-  // lost much of the gain (docs/RESULTS.md). 0 = off.
+  // with signatures at 0.7, at 20 the denser copies of the real sequence made 194 false loop
+  // closures and wrong verified matches over the 108 runs (19 at 30), and at 40 the revisits of
+  // the original (40 images apart) lost much of the gain (docs/RESULTS.md). 0 = off.
   std::uint32_t nearPast = 30;
   // Every candidate of the top is checked, and the loop closes with the passing one whose
   // geometry is least likely by chance (lowest ln NFA), not the first by posterior: where the
