@@ -193,14 +193,7 @@ wire::ReplyMsg MapClient::query(std::uint64_t sequence, const Vocabulary::ImageW
   m.words = image.words;
   std::sort(m.words.begin(), m.words.end());
   m.words.erase(std::unique(m.words.begin(), m.words.end()), m.words.end());
-  if (!image.features.empty()) {
-    m.imageWidth = image.features.width;
-    m.imageHeight = image.features.height;
-    m.features.reserve(image.features.features.size());
-    for (const auto& f : image.features.features)
-      m.features.push_back({f.word, f.x, f.y, f.second, f.signature[0], f.signature[1]});
-    m.signatures = image.features.hasSignatures;
-  }
+  if (!image.features.empty()) wire::setFeatures(m, image.features);
   return send(m);
 }
 

@@ -1,9 +1,9 @@
 #include "fabmap/wire.hpp"
 
 #include <fmt/format.h>
-#include <cstddef>
 
 #include <algorithm>
+#include <cstddef>
 
 #include "fabmap/dds.hpp"
 #include "samples.hpp"
@@ -86,6 +86,28 @@ void drain(dds_entity_t reader, bool take, Convert&& convert) {
 }
 
 }  // namespace
+
+ObservationFeatures featuresOf(const ObservationMsg& m) {
+  ObservationFeatures f;
+  if (m.features.empty()) return f;
+  f.width = m.imageWidth;
+  f.height = m.imageHeight;
+  f.features.reserve(m.features.size());
+  for (const auto& w : m.features)
+    f.features.push_back({w.word, w.x, w.y, w.secondWord, {w.signatureLow, w.signatureHigh}});
+  f.hasSignatures = m.signatures;
+  return f;
+}
+
+void setFeatures(ObservationMsg& m, const ObservationFeatures& f) {
+  m.imageWidth = f.width;
+  m.imageHeight = f.height;
+  m.features.clear();
+  m.features.reserve(f.features.size());
+  for (const auto& w : f.features)
+    m.features.push_back({w.word, w.x, w.y, w.second, w.signature[0], w.signature[1]});
+  m.signatures = f.hasSignatures;
+}
 
 ObservationMsg fromSample(const fabmap_wire_Observation& s) {
   ObservationMsg m;

@@ -795,27 +795,26 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
 
 CandidateVerifier candidateVerifier(const PlaceFeatures& features, const ObservationFeatures& query,
                                     const VerificationOptions& options) {
-  return CandidateVerifier{
-      options.top,
-      options.minInliers,
-      options.consistentMinInliers,
-      options.consistentSteps,
-      [&features, &query, &options](PlaceId place, std::uint32_t needed, bool continued) {
-        VerificationOptions o = options;
-        o.minInliers = needed;
-        o.chanceBar = !continued;
-        return features.verify(query, place, o);
-      },
-      options.gate == VerificationGate::Revisit,
-      options.nearPast,
-      [&features, &query, &options](PlaceId place, std::uint32_t needed, bool continued) {
-        VerificationOptions o = options;
-        o.minInliers = needed;
-        o.chanceBar = !continued;
-        o.signatureRatio = 0.0;
-        return features.verify(query, place, o);
-      },
-      options.bestOfPassing};
+  // The check at the filter's bar; `byWords`: with correspondences by words alone.
+  auto checkWith = [&features, &query, &options](bool byWords) {
+    return [&features, &query, &options, byWords](PlaceId place, std::uint32_t needed,
+                                                  bool continued) {
+      VerificationOptions o = options;
+      o.minInliers = needed;
+      o.chanceBar = !continued;
+      if (byWords) o.signatureRatio = 0.0;
+      return features.verify(query, place, o);
+    };
+  };
+  return CandidateVerifier{options.top,
+                           options.minInliers,
+                           options.consistentMinInliers,
+                           options.consistentSteps,
+                           checkWith(false),
+                           options.gate == VerificationGate::Revisit,
+                           options.nearPast,
+                           checkWith(true),
+                           options.bestOfPassing};
 }
 
 }  // namespace fabmap

@@ -1,7 +1,5 @@
 #include "fabmap/map_server.hpp"
 
-#include "requests.hpp"
-
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
@@ -176,7 +174,7 @@ std::pair<std::int32_t, std::string> MapServer::validate(const wire::Observation
                                             m.features.size(), config_.maxFeatures)};
   }
   try {
-    validateFeatures(featuresOf(m), m.words, v, config_.maxFeatures, "features");
+    validateFeatures(wire::featuresOf(m), m.words, v, config_.maxFeatures, "features");
   } catch (const Error& e) {
     return {wire::kBadFeatures, e.what()};
   }
@@ -195,7 +193,7 @@ wire::ReplyMsg MapServer::handle(const wire::ObservationMsg& m, dds::TopicKind t
     LocalizationTrack* track =
         mode == Association::LocalizeOnly ? trackFor(m.robot, m.sequence) : nullptr;
     const MapAnswer a =
-        map_->process(m.robot, m.sequence, m.words, mode, featuresOf(m), m.stampNs, track);
+        map_->process(m.robot, m.sequence, m.words, mode, wire::featuresOf(m), m.stampNs, track);
     counters_.repeats += a.repeated;
     if (replicating() && mode != Association::LocalizeOnly && !a.repeated) publishLog(a, m);
     return okReply(a, map_->filter().places().size());

@@ -10,7 +10,6 @@
 #include <tuple>
 
 #include "fabmap/map_server.hpp"
-#include "requests.hpp"
 
 namespace fabmap {
 
@@ -66,12 +65,7 @@ wire::LogEntryMsg entryOf(const StoredObservation& o, std::uint64_t modelId) {
   m.mode = wire::kLocalizeAndAdd;
   m.stampNs = o.stampNs;
   m.words = o.words;
-  m.imageWidth = o.features.width;
-  m.imageHeight = o.features.height;
-  m.features.reserve(o.features.features.size());
-  for (const auto& f : o.features.features)
-    m.features.push_back({f.word, f.x, f.y, f.second, f.signature[0], f.signature[1]});
-  m.signatures = o.features.hasSignatures;
+  wire::setFeatures(m, o.features);
   return e;
 }
 
@@ -515,7 +509,7 @@ bool MapServer::applyEntry(const wire::LogEntryMsg& e) {
   }
   MapAnswer a;
   try {
-    a = map_->process(m.robot, m.sequence, m.words, Association::LoopClosure, featuresOf(m),
+    a = map_->process(m.robot, m.sequence, m.words, Association::LoopClosure, wire::featuresOf(m),
                       m.stampNs);
   } catch (const std::exception& ex) {
     spdlog::error("replication: log entry {} (robot '{}', sequence {}) not applied: {}", e.index,

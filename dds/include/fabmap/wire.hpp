@@ -9,6 +9,8 @@
 #include <string>
 #include <vector>
 
+#include "fabmap/types.hpp"
+
 namespace fabmap::wire {
 
 // Mirrors of the IDL constants (checked against the generated ones in wire.cpp).
@@ -51,6 +53,12 @@ struct ObservationMsg {
   std::vector<FeatureMsg> features;  // empty: words only (unverifiable)
   bool signatures = false;           // every feature carries its signature
 };
+
+// The engine's features of a request (none when it carries none), and a request's features from
+// the engine's: every path that sends or takes features (the client, the server, replication)
+// converts through these, so a field added to a feature reaches all of them.
+ObservationFeatures featuresOf(const ObservationMsg& m);
+void setFeatures(ObservationMsg& m, const ObservationFeatures& f);
 
 struct VerificationMsg {
   std::uint32_t place = 0, correspondences = 0, inliers = 0;
