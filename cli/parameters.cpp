@@ -20,7 +20,8 @@ void ParameterOptions::addTo(CLI::App& c) {
   g->add_option("--neighbour-bias", neighbourBias,
                 "share of a place's belief moving to its temporal neighbours [0.5]");
   g->add_option("--loop-threshold", loopThreshold,
-                "posterior needed to close a loop (with verification: see --verify-gate) [0.99]");
+                "posterior needed to close a loop without verification (with it: see "
+                "--verify-gate-threshold) [0.99]");
   g->add_option("--exclude-recent", excludeRecent,
                 "a robot's places of its last N observations cannot close loops [10]");
   g->add_option("--method", method, "likelihood: dense, full (exact sparse) or bailout [full]")
@@ -47,10 +48,14 @@ void ParameterOptions::addTo(CLI::App& c) {
   g->add_option("--verify-top", verifyTop,
                 "verification: candidates tried, best posterior first [5]");
   g->add_option("--verify-gate", verifyGate,
-                "verification: the posterior that must reach --loop-threshold before the "
+                "verification: the posterior that must reach --verify-gate-threshold before the "
                 "candidates are checked: revisit (every eligible place's, summed) or candidates "
                 "(theirs, as models trained before it) [revisit]")
       ->check(CLI::IsMember({"revisit", "candidates"}));
+  g->add_option("--verify-gate-threshold", gateThreshold,
+                "verification: the candidates are checked when the gate's posterior (see "
+                "--verify-gate) reaches this, and a passing one closes the loop (0..1; 0 = "
+                "--loop-threshold) [the model's; 0.001 since session 27]");
   g->add_option("--ransac-threshold", ransacThreshold,
                 "verification: RANSAC inlier distance, pixels [3]");
   g->add_option("--consistent-min-inliers", consistentMinInliers,

@@ -488,6 +488,7 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
     out.print("  \"verified_loop_closures\": {},\n", score.verifiedLoops);
     out.print(
         "  \"verification\": {{\"model\": {}, \"min_inliers\": {}, \"top\": {}, \"gate\": {}, "
+        "\"gate_threshold\": {}, "
         "\"ransac_threshold\": {}, \"consistent_min_inliers\": {}, \"consistent_steps\": {}, "
         "\"max_false_alarms\": {}, \"consistent_max_false_alarms\": {}, \"second_words\": {}, "
         "\"tight_fit_factor\": {}, \"signature_ratio\": {}, \"near_past\": {}, "
@@ -495,7 +496,8 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
         "\"verifiable_observations\": {}, \"checks\": {}, "
         "\"median_check_ms\": {:.4f}, \"p99_check_ms\": {:.4f}}},\n",
         jsonString(toString(verification.model)), verification.minInliers, verification.top,
-        jsonString(toString(verification.gate)), verification.ransacThreshold,
+        jsonString(toString(verification.gate)), verification.gateThreshold,
+        verification.ransacThreshold,
         verification.consistentMinInliers, verification.consistentSteps,
         verification.maxFalseAlarms, verification.consistentMaxFalseAlarms,
         verification.secondWords ? "true" : "false", verification.tightFitFactor,

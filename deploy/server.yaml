@@ -37,8 +37,9 @@ bailout:
 #   model: fundamental        # fundamental | homography | off
 #   min_inliers: 16
 #   top: 5                    # candidates tried, best posterior first
-#   gate: revisit             # checked when the posterior of a revisit reaches the loop
-#                             # threshold; candidates = their own share (older models)
+#   gate: revisit             # checked when the posterior of a revisit reaches
+#   gate_threshold: 0.001     # this (0 = the filter's loop_threshold, as older models);
+#                             # gate: candidates = their own share (older models)
 #   ransac_threshold: 3       # pixels
 #   consistent_min_inliers: 12  # a candidate continuing a loop closure of the robot's last
 #   consistent_steps: 3         # 3 observations, within 3 places of it (0 = none)

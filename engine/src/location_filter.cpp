@@ -586,7 +586,9 @@ void LocationFilter::verify(const CandidateVerifier& verifier, std::optional<Pla
           ? revisit
           : std::accumulate(candidates.begin(), candidates.end(), 0.0,
                             [&](double mass, PlaceId j) { return mass + r.posterior[j]; });
-  if (candidates.empty() || gate < parameters_.loopThreshold) return;
+  const double threshold =
+      verifier.gateThreshold > 0.0 ? verifier.gateThreshold : parameters_.loopThreshold;
+  if (candidates.empty() || gate < threshold) return;
   for (PlaceId j : candidates) {
     VerificationAttempt a;
     a.place = j;
@@ -812,6 +814,7 @@ CandidateVerifier candidateVerifier(const PlaceFeatures& features, const Observa
                            options.consistentSteps,
                            checkWith(false),
                            options.gate == VerificationGate::Revisit,
+                           options.gateThreshold,
                            options.nearPast,
                            checkWith(true),
                            options.bestOfPassing};

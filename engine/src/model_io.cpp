@@ -88,6 +88,7 @@ proto::Model toProto(const Model& model) {
   p->set_signature_ratio(mp.verification.signatureRatio);
   p->set_near_past(mp.verification.nearPast);
   p->set_best_of_passing(mp.verification.bestOfPassing);
+  p->set_gate_threshold(mp.verification.gateThreshold);
   return m;
 }
 
@@ -190,6 +191,7 @@ Model fromProto(const proto::Model& m, const std::string& where) {
   mp.verification.signatureRatio = p.signature_ratio();
   mp.verification.nearPast = p.near_past();
   mp.verification.bestOfPassing = p.best_of_passing();
+  mp.verification.gateThreshold = p.gate_threshold();
   try {
     mp.detector.validate();
     mp.filter.validate();
@@ -235,6 +237,7 @@ ModelParameters ParameterOverrides::applyTo(ModelParameters p) const {
   if (signatureRatio) p.verification.signatureRatio = *signatureRatio;
   if (nearPast) p.verification.nearPast = *nearPast;
   if (bestOfPassing) p.verification.bestOfPassing = *bestOfPassing;
+  if (gateThreshold) p.verification.gateThreshold = *gateThreshold;
   p.detector.validate();
   p.filter.validate();
   p.verification.validate();

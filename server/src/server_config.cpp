@@ -293,7 +293,8 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
         v, "verification",
         {"model", "min_inliers", "top", "ransac_threshold", "consistent_min_inliers",
          "consistent_steps", "max_false_alarms", "consistent_max_false_alarms", "gate",
-         "second_words", "tight_fit_factor", "signature_ratio", "near_past", "best_of_passing"});
+         "second_words", "tight_fit_factor", "signature_ratio", "near_past", "best_of_passing",
+         "gate_threshold"});
     p.verify = r.get<std::string>(v, "verification", "model");
     p.minInliers = r.get<std::uint32_t>(v, "verification", "min_inliers");
     p.verifyTop = r.get<std::uint32_t>(v, "verification", "top");
@@ -303,6 +304,7 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
     p.maxFalseAlarms = r.get<double>(v, "verification", "max_false_alarms");
     p.consistentMaxFalseAlarms = r.get<double>(v, "verification", "consistent_max_false_alarms");
     p.verifyGate = r.get<std::string>(v, "verification", "gate");
+    p.gateThreshold = r.get<double>(v, "verification", "gate_threshold");
     p.secondWords = r.get<bool>(v, "verification", "second_words");
     p.tightFitFactor = r.get<double>(v, "verification", "tight_fit_factor");
     p.signatureRatio = r.get<double>(v, "verification", "signature_ratio");

@@ -39,8 +39,8 @@ std::string toString(LikelihoodMethod method);
 
 enum class Association {
   LoopClosure,     // update the best place when its posterior >= loopThreshold (with a
-                   // verifier: the first top candidate that passes, when the posterior of a
-                   // revisit is >= loopThreshold), else add
+                   // verifier: a top candidate that passes, when the posterior of a revisit
+                   // reaches the verifier's gate threshold), else add
   AlwaysNewPlace,  // score, then add the observation as a new place (openFABMAP's tools)
   LocalizeOnly,    // score only: neither the map nor the robot's state changes
 };
@@ -61,8 +61,9 @@ struct FilterParameters {
   // after), the rest stays (anchor's neighbour bias: 0.5).
   double neighbourBias = 0.5;
   // Data association: a loop closes when the best place's posterior is at least this, in
-  // (0, 1]; with a verifier this gates the posterior of a revisit (the eligible places'
-  // summed posterior), and the check decides which of the top candidates it is.
+  // (0, 1]. With a verifier, the gate on the posterior of a revisit (the eligible places'
+  // summed posterior) is VerificationOptions::gateThreshold (this one for models written
+  // before session 27), and the check decides which of the top candidates it is.
   double loopThreshold = 0.99;
   // Places a robot made or updated in its last `excludeRecent` observations cannot close a
   // loop for it: consecutive images look alike without being a revisit.
@@ -103,9 +104,12 @@ struct CandidateVerifier {
   // consistentMinInliers, raised to the chance bar of
   // VerificationOptions::consistentMaxFalseAlarms, never above a fresh check's).
   std::function<PairVerification(PlaceId, std::uint32_t needed, bool continued)> check;
-  // The gate: the posterior of a revisit (true) or the candidates' (false) must reach the
-  // loop threshold before any is checked (VerificationOptions::gate).
+  // The gate: the posterior of a revisit (true) or the candidates' (false) must reach
+  // gateThreshold before any is checked (VerificationOptions::gate).
   bool revisitGate = true;
+  // The posterior the gate must reach (VerificationOptions::gateThreshold); 0 = the filter's
+  // loop threshold.
+  double gateThreshold = 0.0;
   // A candidate among the places of the robot's last `nearPast` observations is checked with
   // `checkByWords` instead (when set): VerificationOptions::nearPast says why.
   std::uint32_t nearPast = 0;

@@ -36,7 +36,7 @@ struct ParameterOverrides {
   std::optional<std::uint32_t> excludeRecent, samples, minInliers, verifyTop, consistentMinInliers,
       consistentSteps;
   std::optional<double> ransacThreshold, maxFalseAlarms, consistentMaxFalseAlarms, tightFitFactor,
-      signatureRatio;
+      signatureRatio, gateThreshold;
   std::optional<std::uint32_t> nearPast;
   std::optional<bool> bestOfPassing;
   std::optional<std::uint64_t> samplesSeed;
