@@ -90,9 +90,9 @@ done
 # frames share the posterior of a revisit. At the default settings: two traversals with no
 # wrong verified match and a floor, loop closure with no false one. Then a weak vocabulary
 # (the previous default: V = 1,000 from opencv-doc's photographs, 1,500 features), which
-# ranks places poorly, as FAB-MAP ranks the held-back walks of issue 12. There the defaults
-# (5 candidates, checked when the posterior of a revisit reaches the threshold) score above
-# the previous ones (3, checked when their own share did), and neither verifies a wrong place
+# ranks places poorly, as FAB-MAP ranks the held-back walks of issue 12. There 5 candidates,
+# checked when the posterior of a revisit reaches the threshold, score above 3, checked when
+# their own share did, and neither verifies a wrong place
 # (docs/RESULTS.md, "The gate is the posterior of a revisit").
 dense="$work/dense"
 rm -rf "$dense" "$work/train-cv"
@@ -138,16 +138,22 @@ loops=$(value "$report" loop_closures)
 echo "dense copy, loop closure: $loops loop closures, $false false"
 [ "$false" = 0 ] || { echo "false loop closures on the dense copy"; exit 1; }
 [ "$loops" -ge 60 ] || { echo "only $loops loop closures on the dense copy"; exit 1; }
-two weak "$work/weak-revisit.json"
-two weak "$work/weak-candidates.json" --verify-gate candidates --verify-top 3
+# Both gated at the loop threshold, as when this was measured (session 21); the defaults now
+# check from 10^-3 of it ("Checked from a low posterior" below), and score no lower.
+two weak "$work/weak-revisit.json" --verify-gate-threshold 0
+two weak "$work/weak-candidates.json" --verify-gate candidates --verify-top 3 --verify-gate-threshold 0
+two weak "$work/weak-default.json"
 revisit=$(value "$work/weak-revisit.json" recall_at_100_precision)
 candidates=$(value "$work/weak-candidates.json" recall_at_100_precision)
-echo "weak vocabulary, dense copy, two traversals: recall at 100% precision $revisit at the defaults, $candidates at the previous ones (3 candidates gated on their share)"
-for g in revisit candidates; do
+default=$(value "$work/weak-default.json" recall_at_100_precision)
+echo "weak vocabulary, dense copy, two traversals: recall at 100% precision $revisit gated on the revisit, $candidates on 3 candidates' share (both at the loop threshold), $default at the defaults"
+for g in revisit candidates default; do
   [ "$(wrong_verified "$work/weak-$g.json")" = 0 ] || { echo "wrong verified matches ($g gate)"; exit 1; }
 done
 awk -v a="$revisit" -v b="$candidates" 'BEGIN { exit !(a > b) }' ||
-  { echo "the defaults scored no higher than the previous ones"; exit 1; }
+  { echo "the revisit gate scored no higher than the candidates'"; exit 1; }
+awk -v a="$default" -v b="$revisit" 'BEGIN { exit !(a >= b) }' ||
+  { echo "the defaults scored lower than the gate at the loop threshold"; exit 1; }
 # The second traversal under changed conditions (fabmap make-dense-copy --changed-from): the view
 # slid sideways by 15% of the width, darker (gamma 1.5) and noisier (sigma 6 grey levels), as a
 # second walk a little to the side on a duller day sees it. The check still verifies most
@@ -254,6 +260,28 @@ done
 awk -v a="$(value "$work/harder-loops-default.json" recall_at_100_precision)" \
   -v b="$(value "$work/harder-loops-words.json" recall_at_100_precision)" 'BEGIN { exit !(a > b) }' ||
   { echo "signatures did not raise recall at 100% precision in loop closure"; exit 1; }
+# Checked from a low posterior (docs/RESULTS.md, "Checked from a low posterior"): in the
+# held-back regime FAB-MAP's posterior of a revisit often stays far below the loop threshold on
+# true revisits; checking the candidates once it reaches 10^-3 verifies more of them, in both
+# protocols, and no wrong place, against the gate at the loop threshold (0.99, as before).
+for proto in loops two; do
+  args=(--tolerance 5)
+  [ $proto = two ] && args=(--reference-count 40 --tolerance 5)
+  r="$work/harder-$proto-gate.json"
+  "$fabmap" --log-level warn eval --model "$work/model.fabmap" --words "$work/harder.words" \
+    --features "$work/harder.feat" --gt "$harder/gt.csv" "${args[@]}" --verify-gate-threshold 0 \
+    --report "$r"
+  valid_json "$r"
+  echo "held-back regime, $proto, gate at the loop threshold: recall at 100% precision" \
+    "$(value "$r" recall_at_100_precision), $(verified "$r") verified"
+  [ "$(jq .verification.gate_threshold "$work/harder-$proto-default.json")" = 0.001 ] ||
+    { echo "the default gate threshold is not 10^-3"; exit 1; }
+  [ "$(verified "$work/harder-$proto-default.json")" -gt "$(verified "$r")" ] ||
+    { echo "a low gate verified no more revisits ($proto)"; exit 1; }
+  awk -v a="$(value "$work/harder-$proto-default.json" recall_at_100_precision)" \
+    -v b="$(value "$r" recall_at_100_precision)" 'BEGIN { exit !(a > b) }' ||
+    { echo "a low gate did not raise recall at 100% precision ($proto)"; exit 1; }
+done
 # A tight fit (docs/RESULTS.md, "A tight fit"): the weak vocabulary on the original sequence, in
 # loop closure, with a pass by a tight fit and without one, by words (--signature-ratio 0). The lowest ln NFA of the models a
 # check judged ranks the unverified candidates better (seed 1: 70.5 -> 72.7%); no false loop
