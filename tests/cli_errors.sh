@@ -107,6 +107,9 @@ expect_error "tight fit factor 2 is outside 0..1" "$fabmap" run --model "$work/w
 expect_error "signature ratio 1.5 is outside 0..1" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --signature-ratio 1.5
 printf 'domain: 5\ndatabase: db\nverification: {near_past: 300}\n' > "$work/near.yaml"
 expect_error "near past 300 is outside 0..256" "$fabmap" serve --config "$work/near.yaml"
+expect_error "gate threshold 2 is outside 0..1" "$fabmap" run --model "$work/words.fabmap" --words "$work/train.txt" --out "$work/p.csv" --verify-gate-threshold 2
+printf 'domain: 5\ndatabase: db\nverification: {gate_threshold: -0.5}\n' > "$work/gate.yaml"
+expect_error "gate threshold -0.5 is outside 0..1" "$fabmap" serve --config "$work/gate.yaml"
 printf 'database: db\nfilter: {p_new: .nan}\n' > "$work/nan.yaml"
 expect_error "filter.p_new: must be a finite number" "$fabmap" serve --config "$work/nan.yaml"
 printf 'database: db\nlimits: {max_words: -3}\n' > "$work/negative.yaml"

@@ -217,6 +217,29 @@ TEST(ModelFile, TheSignatureSettingsAreStoredAndOverridesReplaceThem) {
   EXPECT_THROW(far.applyTo(back.parameters), Error);
 }
 
+// The gate threshold is stored; a model written without it (0) gates on the loop threshold,
+// so its maps replay. Values outside 0..1 are refused.
+TEST(ModelFile, TheGateThresholdIsStoredAndOverridesReplaceIt) {
+  TempDir dir;
+  Model m = sampleModel(false);
+  EXPECT_EQ(m.parameters.verification.gateThreshold, 1e-3);
+  m.parameters.verification.gateThreshold = 0.25;
+  saveModel(m, dir / "gate.fabmap");
+  EXPECT_EQ(loadModel(dir / "gate.fabmap").parameters.verification.gateThreshold, 0.25);
+  m.parameters.verification.gateThreshold = 0.0;
+  saveModel(m, dir / "old.fabmap");
+  const Model back = loadModel(dir / "old.fabmap");
+  EXPECT_EQ(back.parameters.verification.gateThreshold, 0.0);
+  ParameterOverrides o;
+  o.gateThreshold = 0.01;
+  EXPECT_EQ(o.applyTo(back.parameters).verification.gateThreshold, 0.01);
+  for (double bad : {-1e-3, 1.5, std::nan("")}) {
+    ParameterOverrides b;
+    b.gateThreshold = bad;
+    EXPECT_THROW(b.applyTo(back.parameters), Error) << bad;
+  }
+}
+
 // Feature files: version 3 carries each feature's second word (-1 = none) and its signature
 // (32 hex digits, "-" = none); versions 2 (no signatures, written in sessions 24-25) and 1
 // (word x y triples, before session 24) are still read, without them.

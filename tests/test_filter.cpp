@@ -261,6 +261,55 @@ TEST(Filter, TheBestOfThePassingCandidatesClosesTheLoop) {
   }
 }
 
+// With a gate threshold the candidates are checked once the posterior of a revisit reaches
+// it, below the loop threshold, and a passing one closes the loop; at 0 the loop threshold
+// gates, as in models written before it existed.
+TEST(Filter, TheGateThresholdChecksCandidatesBelowTheLoopThreshold) {
+  World w = makeWorld(3);
+  const ObservationModel model(w.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  FilterParameters p;
+  p.excludeRecent = 3;
+  // An unseen place's observation with more and more of place 2's words, until FAB-MAP's
+  // posterior of a revisit sits between 10^-6 and 0.5 (localizing changes nothing).
+  auto probe = tenPlaces(model, w, p);
+  Observation z;
+  double revisit = 0.0;
+  for (std::size_t m = 0; m <= w.sequence[2].size() && !(revisit >= 1e-6 && revisit <= 0.5);
+       ++m) {
+    z = w.sequence[25];
+    z.insert(z.end(), w.sequence[2].begin(), w.sequence[2].begin() + static_cast<long>(m));
+    std::sort(z.begin(), z.end());
+    z.erase(std::unique(z.begin(), z.end()), z.end());
+    revisit = 1.0 - probe->process("robot", z, Association::LocalizeOnly).newPlacePosterior;
+  }
+  ASSERT_GE(revisit, 1e-6);
+  ASSERT_LE(revisit, 0.5);
+  std::vector<PlaceId> asked;
+  auto check = [&asked](PlaceId place, std::uint32_t needed, bool) {
+    asked.push_back(place);
+    return targetCheck(place, needed, 2, 30);
+  };
+  for (const double gate : {0.0, revisit / 2, revisit * 2}) {
+    SCOPED_TRACE(gate);
+    auto filter = tenPlaces(model, w, p);
+    asked.clear();
+    CandidateVerifier verifier{3, 20, 0, 0, check};
+    verifier.gateThreshold = gate;
+    const FilterResult r = filter->process("robot", z, Association::LoopClosure, &verifier);
+    EXPECT_NEAR(1.0 - r.newPlacePosterior, revisit, 1e-9);
+    if (gate > 0.0 && gate <= revisit) {
+      EXPECT_FALSE(asked.empty());
+      ASSERT_TRUE(r.verified);
+      EXPECT_EQ(r.decision, Decision::LoopClosure);
+      EXPECT_EQ(r.place, 2u);
+    } else {
+      EXPECT_TRUE(asked.empty());
+      EXPECT_FALSE(r.verified);
+      EXPECT_EQ(r.decision, Decision::NewPlace);
+    }
+  }
+}
+
 // A candidate among the places of the robot's last nearPast observations is checked with
 // checkByWords; any other with check.
 TEST(Filter, CandidatesOfTheRobotsNearPastAreCheckedByWords) {
