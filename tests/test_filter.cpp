@@ -274,8 +274,7 @@ TEST(Filter, TheGateThresholdChecksCandidatesBelowTheLoopThreshold) {
   auto probe = tenPlaces(model, w, p);
   Observation z;
   double revisit = 0.0;
-  for (std::size_t m = 0; m <= w.sequence[2].size() && !(revisit >= 1e-6 && revisit <= 0.5);
-       ++m) {
+  for (std::size_t m = 0; m <= w.sequence[2].size() && !(revisit >= 1e-6 && revisit <= 0.5); ++m) {
     z = w.sequence[25];
     z.insert(z.end(), w.sequence[2].begin(), w.sequence[2].begin() + static_cast<long>(m));
     std::sort(z.begin(), z.end());

@@ -81,8 +81,8 @@ void VerificationOptions::validate() const {
     throw Error(fmt::format(
         "signature ratio {} is outside 0..1 (0 = correspondences by words alone)", signatureRatio));
   if (!(gateThreshold >= 0.0 && gateThreshold <= 1.0))
-    throw Error(fmt::format(
-        "gate threshold {} is outside 0..1 (0 = the filter's loop threshold)", gateThreshold));
+    throw Error(fmt::format("gate threshold {} is outside 0..1 (0 = the filter's loop threshold)",
+                            gateThreshold));
   if (nearPast > kNearPastKept)
     throw Error(fmt::format("near past {} is outside 0..{}", nearPast, kNearPastKept));
 }
