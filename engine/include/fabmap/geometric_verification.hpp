@@ -62,13 +62,13 @@ struct VerificationOptions {
   VerificationGate gate = VerificationGate::Revisit;
   // The gate's posterior at or above which the candidates are checked; a passing check then
   // closes the loop. FAB-MAP's posterior of a revisit collapses where appearance changes (a
-  // second walk a few metres aside, darker, blurred: true revisits at 10^-2 to 10^-4), and at the
+  // second walk a few metres aside, darker, blurred: true revisits down to 10^-4), and at the
   // loop threshold (0.99) those candidates were never checked, while the check alone kept
   // precision. RTAB-Map likewise checks its Bayes filter's candidates from a low posterior
   // (LoopThr 0.11). Over 108 runs of the real sequence and its copies: at 0.5 recall at 100%
   // precision rose on 52 and fell on none, +249 points; at 0.1 +291 (58 / 0); at 10^-2 +325
-  // (64 / 0); at 10^-3 +343 (66 / 0); at 10^-5 +342 (67 / 1); at 10^-12 +347 (68 / 1); no false loop
-  // closure or wrong verified match more at any (docs/RESULTS.md, "Checked from a low
+  // (64 / 0); at 10^-3 +343 (66 / 0); at 10^-5 +342 (67 / 1); at 10^-12 +347 (68 / 1); no false
+  // loop closure or wrong verified match more at any (docs/RESULTS.md, "Checked from a low
   // posterior"). 10^-3: where the gain levels off, before checks of candidates FAB-MAP gives
   // almost nothing lower a run. 0 = the filter's loop threshold (models written before
   // session 27: their maps replay as stored). Verification off: the loop threshold alone.
