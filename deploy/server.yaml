@@ -23,7 +23,7 @@ filter:                   # absent keys keep the model's values
   p_new: 0.9
   motion_weight: 0.5
   neighbour_bias: 0.5
-  loop_threshold: 0.99
+  loop_threshold: 0.99    # without verification; with it: verification.gate_threshold
   exclude_recent: 10
   new_place: sampling     # sampling | mean-field
 bailout:
