@@ -46,7 +46,8 @@ void ParameterOptions::addTo(CLI::App& c) {
       "--min-inliers", minInliers,
       "verification: RANSAC inliers a loop closure needs [the model's; 16 since session 23]");
   g->add_option("--verify-top", verifyTop,
-                "verification: candidates tried, best posterior first [5]");
+                "verification: candidates tried, best posterior first [the model's; 10 since "
+                "session 27]");
   g->add_option("--verify-gate", verifyGate,
                 "verification: the posterior that must reach --verify-gate-threshold before the "
                 "candidates are checked: revisit (every eligible place's, summed) or candidates "

@@ -36,7 +36,7 @@ bailout:
 # verification:
 #   model: fundamental        # fundamental | homography | off
 #   min_inliers: 16
-#   top: 5                    # candidates tried, best posterior first
+#   top: 10                   # candidates tried, best posterior first (older models: 5)
 #   gate: revisit             # checked when the posterior of a revisit reaches
 #   gate_threshold: 0.001     # this (0 = the filter's loop_threshold, as older models);
 #                             # gate: candidates = their own share (older models)

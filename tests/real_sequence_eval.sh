@@ -232,8 +232,8 @@ awk -v a="$(value "$work/harder-on.json" recall_at_100_precision)" \
 # Signatures (docs/RESULTS.md, "Signatures"): features paired by their descriptors' signatures,
 # whatever their words, verify more revisits of the held-back regime than words do, in both
 # protocols, and no wrong place; against the previous defaults (words, the first passing
-# candidate, no near past). Loop closure: 29.5 -> 36.4%; two traversals: 52.3% both (its
-# newly verified revisits were already ranked first).
+# candidate, no near past). Measured in session 26 (5 candidates gated at the loop threshold):
+# loop closure 29.5 -> 36.4%; two traversals 52.3% both.
 for proto in loops two; do
   args=(--tolerance 5)
   [ $proto = two ] && args=(--reference-count 40 --tolerance 5)
@@ -282,6 +282,24 @@ for proto in loops two; do
     -v b="$(value "$r" recall_at_100_precision)" 'BEGIN { exit !(a > b) }' ||
     { echo "a low gate did not raise recall at 100% precision ($proto)"; exit 1; }
 done
+# Ten candidates (docs/RESULTS.md, "Ten candidates"): checked from a low posterior, the right
+# place of the held-back regime is often below FAB-MAP's fifth; in two traversals 10 candidates
+# verify more revisits than 5, and no wrong place.
+r="$work/harder-two-top5.json"
+"$fabmap" --log-level warn eval --model "$work/model.fabmap" --words "$work/harder.words" \
+  --features "$work/harder.feat" --gt "$harder/gt.csv" --reference-count 40 --tolerance 5 \
+  --verify-top 5 --report "$r"
+valid_json "$r"
+echo "held-back regime, two, 5 candidates: recall at 100% precision" \
+  "$(value "$r" recall_at_100_precision), $(verified "$r") verified, $(wrong_verified "$r") wrong verified"
+[ "$(jq .verification.top "$work/harder-two-default.json")" = 10 ] ||
+  { echo "the default is not 10 candidates"; exit 1; }
+[ "$(wrong_verified "$r")" = 0 ] || { echo "wrong verified matches (5 candidates)"; exit 1; }
+[ "$(verified "$work/harder-two-default.json")" -gt "$(verified "$r")" ] ||
+  { echo "10 candidates verified no more revisits than 5"; exit 1; }
+awk -v a="$(value "$work/harder-two-default.json" recall_at_100_precision)" \
+  -v b="$(value "$r" recall_at_100_precision)" 'BEGIN { exit !(a >= b) }' ||
+  { echo "10 candidates scored lower than 5"; exit 1; }
 # A tight fit (docs/RESULTS.md, "A tight fit"): the weak vocabulary on the original sequence, in
 # loop closure, with a pass by a tight fit and without one, by words (--signature-ratio 0). The lowest ln NFA of the models a
 # check judged ranks the unverified candidates better (seed 1: 70.5 -> 72.7%); no false loop

@@ -53,8 +53,14 @@ struct VerificationOptions {
   // which on a walk recorded at video rate share its posterior. 5: on denser copies of the
   // real sequence, with a weaker vocabulary too, 3 -> 5 raised recall at 100% precision on
   // 13 of 24 runs (1.45x the checks), 5 -> 10 on 4 (1.75x more), 10 -> 20 on 5 but lowered
-  // one and made a false loop closure (docs/RESULTS.md).
-  std::uint32_t top = 5;
+  // one and made a false loop closure (docs/RESULTS.md). 10 since session 27: checked from a
+  // low posterior (gateThreshold), where FAB-MAP ranks revisits poorly the right place is often
+  // below the fifth. Over the 108 runs, 5 -> 10 raised recall at 100% precision on 34 and
+  // lowered it on 2 (-0.5, -0.7), +103 points, no false loop closure more, 1.98x the checks; 8:
+  // +73; 15: +125 but 12 false loop closures and wrong verified matches more, on the video-rate
+  // copies (K = 4), where 15 candidates reach the frames the robot approached from
+  // ("Ten candidates" in docs/RESULTS.md). Models written before store theirs (5).
+  std::uint32_t top = 10;
   // Revisit: where neighbouring places look alike (a walk recorded at video rate) the
   // posterior of a revisit spreads over more places than are tried, and the candidates'
   // share fell below the threshold on revisits the check then verified (docs/RESULTS.md).
