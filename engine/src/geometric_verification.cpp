@@ -574,17 +574,22 @@ std::vector<std::pair<std::uint32_t, std::uint32_t>> wordPairs(const Observation
 // and ORB-SLAM verify with, on descriptors rather than words. A pair whose words differ matches
 // too: a revisit seen through blur, noise or from a few metres aside moves many descriptors
 // across word boundaries (docs/RESULTS.md, "Signatures").
-std::vector<std::pair<std::uint32_t, std::uint32_t>> signaturePairs(
-    const ObservationFeatures& query, const ObservationFeatures& stored, double ratio) {
-  std::vector<std::pair<std::uint32_t, std::uint32_t>> index;
-  const auto& b = stored.features;
-  if (b.size() < 2) return index;
+using FeaturePairs = std::vector<std::pair<std::uint32_t, std::uint32_t>>;
+
+// The ratio-tested nearest neighbours of `query` among `stored` (contiguous: the inner loop is
+// the check's hottest on the map server). Inlined into each caller below, so the x86 one
+// compiles its popcounts to the POPCNT instruction; without it GCC calls libgcc's
+// __popcountdi2, which took a tenth of the map server's time at 16 robots.
+[[gnu::always_inline]] inline void nearestSignatures(const ObservationFeatures& query,
+                                                     const std::vector<Signature>& stored,
+                                                     double ratio, FeaturePairs& index) {
   for (std::uint32_t i = 0; i < query.features.size(); ++i) {
-    const Signature& s = query.features[i].signature;
+    const Signature s = query.features[i].signature;
     int best = std::numeric_limits<int>::max(), next = best;
     std::uint32_t at = 0;
-    for (std::uint32_t j = 0; j < b.size(); ++j) {
-      const int d = hammingDistance(s, b[j].signature);
+    for (std::uint32_t j = 0; j < stored.size(); ++j) {
+      const int d =
+          __builtin_popcountll(s[0] ^ stored[j][0]) + __builtin_popcountll(s[1] ^ stored[j][1]);
       if (d < best) {
         next = best;
         best = d;
@@ -595,6 +600,36 @@ std::vector<std::pair<std::uint32_t, std::uint32_t>> signaturePairs(
     }
     if (best < ratio * next) index.emplace_back(i, at);
   }
+}
+
+void nearestSignaturesPortable(const ObservationFeatures& query,
+                               const std::vector<Signature>& stored, double ratio,
+                               FeaturePairs& index) {
+  nearestSignatures(query, stored, ratio, index);
+}
+
+#if defined(__x86_64__) || defined(__i386__)
+[[gnu::target("popcnt")]] void nearestSignaturesPopcnt(const ObservationFeatures& query,
+                                                       const std::vector<Signature>& stored,
+                                                       double ratio, FeaturePairs& index) {
+  nearestSignatures(query, stored, ratio, index);
+}
+#endif
+
+FeaturePairs signaturePairs(const ObservationFeatures& query, const ObservationFeatures& stored,
+                            double ratio) {
+  FeaturePairs index;
+  if (stored.features.size() < 2) return index;
+  std::vector<Signature> signatures(stored.features.size());
+  for (std::size_t j = 0; j < signatures.size(); ++j) signatures[j] = stored.features[j].signature;
+#if defined(__x86_64__) || defined(__i386__)
+  static const bool popcnt = __builtin_cpu_supports("popcnt");
+  if (popcnt) {
+    nearestSignaturesPopcnt(query, signatures, ratio, index);
+    return index;
+  }
+#endif
+  nearestSignaturesPortable(query, signatures, ratio, index);
   return index;
 }
 
