@@ -56,7 +56,8 @@ void ParameterOptions::addTo(CLI::App& c) {
   g->add_option("--verify-gate-threshold", gateThreshold,
                 "verification: the candidates are checked when the gate's posterior (see "
                 "--verify-gate) reaches this, and a passing one closes the loop (0..1; 0 = "
-                "--loop-threshold) [the model's; 0.001 since session 27]");
+                "--loop-threshold, not 'always': for that give a tiny value, e.g. 1e-12) [the "
+                "model's; 0.001 since session 27]");
   g->add_option("--ransac-threshold", ransacThreshold,
                 "verification: RANSAC inlier distance, pixels [3]");
   g->add_option("--consistent-min-inliers", consistentMinInliers,

@@ -23,7 +23,8 @@ filter:                   # absent keys keep the model's values
   p_new: 0.9
   motion_weight: 0.5
   neighbour_bias: 0.5
-  loop_threshold: 0.99    # without verification; with it: verification.gate_threshold
+  loop_threshold: 0.99    # without verification (with it: verification.gate_threshold, or
+                          # this for models trained before session 27)
   exclude_recent: 10
   new_place: sampling     # sampling | mean-field
 bailout:
@@ -37,9 +38,10 @@ bailout:
 #   model: fundamental        # fundamental | homography | off
 #   min_inliers: 16
 #   top: 10                   # candidates tried, best posterior first (older models: 5)
-#   gate: revisit             # checked when the posterior of a revisit reaches
-#   gate_threshold: 0.001     # this (0 = the filter's loop_threshold, as older models);
-#                             # gate: candidates = their own share (older models)
+#   gate: revisit             # the posterior that must reach gate_threshold: a revisit's
+#                             # (candidates = the candidates' own share, as older models)
+#   gate_threshold: 0.001     # candidates checked from this posterior on; 0 = the filter's
+#                             # loop_threshold (older models), not "always" (use 1e-12)
 #   ransac_threshold: 3       # pixels
 #   consistent_min_inliers: 12  # a candidate continuing a loop closure of the robot's last
 #   consistent_steps: 3         # 3 observations, within 3 places of it (0 = none)

@@ -138,9 +138,10 @@ loops=$(value "$report" loop_closures)
 echo "dense copy, loop closure: $loops loop closures, $false false"
 [ "$false" = 0 ] || { echo "false loop closures on the dense copy"; exit 1; }
 [ "$loops" -ge 60 ] || { echo "only $loops loop closures on the dense copy"; exit 1; }
-# Both gated at the loop threshold, as when this was measured (session 21); the defaults now
-# check from 10^-3 of it ("Checked from a low posterior" below), and score no lower.
-two weak "$work/weak-revisit.json" --verify-gate-threshold 0
+# Both gated at the loop threshold with 5 and 3 candidates, as when this was measured (session
+# 21); the defaults now check 10 from a posterior of 10^-3 ("Checked from a low posterior"
+# below), and score no lower.
+two weak "$work/weak-revisit.json" --verify-gate-threshold 0 --verify-top 5
 two weak "$work/weak-candidates.json" --verify-gate candidates --verify-top 3 --verify-gate-threshold 0
 two weak "$work/weak-default.json"
 revisit=$(value "$work/weak-revisit.json" recall_at_100_precision)

@@ -426,9 +426,13 @@ TEST(Verification, TheCandidateVerifierChecksWithTheInliersTheFilterAsksFor) {
   VerificationOptions o;
   o.minInliers = 20;
   o.consistentMinInliers = 12;
+  o.gateThreshold = 0.02;
+  o.top = 7;
   const CandidateVerifier v = candidateVerifier(places, f, o);
   EXPECT_EQ(v.minInliers, 20u);
   EXPECT_EQ(v.consistentMinInliers, 12u);
+  EXPECT_EQ(v.gateThreshold, 0.02);
+  EXPECT_EQ(v.top, 7u);
   const PairVerification loose = v.check(0, 12, true), strict = v.check(0, 20, false);
   EXPECT_TRUE(loose.passed);
   EXPECT_GE(loose.inliers, 12u);
