@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <mutex>
 #include <numeric>
 #include <optional>
 
@@ -179,6 +180,7 @@ void runFilter(const RunOptions& o, SequenceRun& run) {
   LocalizationTrack queryTrack;
   run.first = o.start;
   ProgressBar bar("filter", stop - o.start);
+  std::mutex checkMsMutex;  // the checks of one update run on the pool's threads
   for (std::size_t k = o.start; k < stop; ++k) {
     const auto start = std::chrono::steady_clock::now();
     FilterResult r;
@@ -196,16 +198,18 @@ void runFilter(const RunOptions& o, SequenceRun& run) {
       r = repeated ? storedResult(a.observation.result) : std::move(*a.result);
     } else {
       CandidateVerifier verifier = candidateVerifier(placeFeatures, features, verification);
-      auto timed = [&run](auto check) {
-        return
-            [&run, check = std::move(check)](PlaceId place, std::uint32_t needed, bool continued) {
-              const auto t0 = std::chrono::steady_clock::now();
-              PairVerification v = check(place, needed, continued);
-              run.checkMs.push_back(
-                  std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
-                      .count());
-              return v;
-            };
+      auto timed = [&run, &checkMsMutex](auto check) {
+        return [&run, &checkMsMutex, check = std::move(check)](PlaceId place, std::uint32_t needed,
+                                                               bool continued) {
+          const auto t0 = std::chrono::steady_clock::now();
+          PairVerification v = check(place, needed, continued);
+          const double ms =
+              std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
+                  .count();
+          const std::lock_guard lock(checkMsMutex);
+          run.checkMs.push_back(ms);
+          return v;
+        };
       };
       verifier.check = timed(std::move(verifier.check));
       verifier.checkByWords = timed(std::move(verifier.checkByWords));
@@ -497,11 +501,10 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
         "\"median_check_ms\": {:.4f}, \"p99_check_ms\": {:.4f}}},\n",
         jsonString(toString(verification.model)), verification.minInliers, verification.top,
         jsonString(toString(verification.gate)), verification.gateThreshold,
-        verification.ransacThreshold,
-        verification.consistentMinInliers, verification.consistentSteps,
-        verification.maxFalseAlarms, verification.consistentMaxFalseAlarms,
-        verification.secondWords ? "true" : "false", verification.tightFitFactor,
-        verification.signatureRatio, verification.nearPast,
+        verification.ransacThreshold, verification.consistentMinInliers,
+        verification.consistentSteps, verification.maxFalseAlarms,
+        verification.consistentMaxFalseAlarms, verification.secondWords ? "true" : "false",
+        verification.tightFitFactor, verification.signatureRatio, verification.nearPast,
         verification.bestOfPassing ? "true" : "false", continued, verifiable, run.checkMs.size(),
         run.checkMs.empty() ? 0.0 : median(run.checkMs),
         run.checkMs.empty() ? 0.0 : quantile(run.checkMs, 0.99));

@@ -3,14 +3,19 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
+#include <mutex>
 #include <numeric>
 #include <optional>
 #include <random>
+#include <set>
+#include <thread>
 
 #include "fabmap/dense_likelihood.hpp"
 #include "fabmap/location_filter.hpp"
 #include "fabmap/synthetic.hpp"
+#include "fabmap/worker_pool.hpp"
 #include "store_support.hpp"
 #include "test_support.hpp"
 
@@ -258,6 +263,70 @@ TEST(Filter, TheBestOfThePassingCandidatesClosesTheLoop) {
       if (j != strongest) others.push_back(j);
     for (std::size_t i = 0; i + 1 < r.verification.size(); ++i)
       EXPECT_EQ(r.verification[i].place, others[i]);
+  }
+}
+
+// With every candidate checked (bestOfPassing), the checks run on the filter's worker pool and
+// the answers are what checking them one after another on the caller's thread gives: the same
+// attempts in the same order, the same decision. Without bestOfPassing they stay serial, as the
+// first passing check ends them.
+TEST(Filter, ChecksOnTheWorkerPoolGiveWhatOneAfterAnotherGives) {
+  World w = makeWorld(3);
+  const ObservationModel model(w.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  FilterParameters p;
+  p.excludeRecent = 3;
+  std::mutex mutex;
+  std::set<std::thread::id> threads;
+  std::size_t checks = 0;
+  // Passes for places 2 mod 3, with an NFA that differs by place; each takes a millisecond, so
+  // that the pool's other thread takes some of them.
+  auto check = [&](PlaceId place, std::uint32_t needed, bool) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    {
+      const std::lock_guard lock(mutex);
+      threads.insert(std::this_thread::get_id());
+      ++checks;
+    }
+    PairVerification v;
+    v.correspondences = 40;
+    v.inliers = place % 3 == 2 ? 20 + place : 9;
+    v.passed = v.inliers >= needed;
+    v.logFalseAlarms = -static_cast<double>(v.inliers);
+    return v;
+  };
+  WorkerPool pool(2);
+  for (const bool best : {true, false}) {
+    SCOPED_TRACE(best);
+    auto serial = tenPlaces(model, w, p);
+    auto pooled = tenPlaces(model, w, p);
+    pooled->setWorkerPool(&pool);
+    CandidateVerifier verifier{5, 20, 0, 0, check};
+    verifier.bestOfPassing = best;
+    verifier.gateThreshold = 1e-9;  // check every observation
+    threads.clear();
+    std::size_t checked = 0;
+    for (std::size_t k = 0; k < w.sequence.size(); ++k) {
+      const FilterResult a =
+          serial->process("robot", w.sequence[k], Association::LoopClosure, &verifier);
+      const std::size_t before = checks;
+      const FilterResult b =
+          pooled->process("robot", w.sequence[k], Association::LoopClosure, &verifier);
+      EXPECT_EQ(checks - before, b.verification.size());
+      EXPECT_EQ(a.verification, b.verification) << "observation " << k;
+      EXPECT_EQ(a.verified, b.verified);
+      EXPECT_EQ(a.decision, b.decision);
+      EXPECT_EQ(a.place, b.place);
+      EXPECT_EQ(a.candidate, b.candidate);
+      EXPECT_EQ(a.posterior, b.posterior);
+      checked += b.verification.size();
+      if (!best && b.verified) {
+        EXPECT_TRUE(b.verification.back().check.passed);
+      }
+    }
+    EXPECT_GT(checked, w.sequence.size());  // most observations tried several candidates
+    // Each pass ran through both filters: with every candidate checked, the pool's thread took
+    // some checks; stopping at the first that passes, the caller's thread did them all.
+    EXPECT_EQ(threads.size(), best ? 2u : 1u);
   }
 }
 

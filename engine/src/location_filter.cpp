@@ -589,7 +589,7 @@ void LocationFilter::verify(const CandidateVerifier& verifier, std::optional<Pla
   const double threshold =
       verifier.gateThreshold > 0.0 ? verifier.gateThreshold : parameters_.loopThreshold;
   if (candidates.empty() || gate < threshold) return;
-  for (PlaceId j : candidates) {
+  auto attempt = [&](PlaceId j) {
     VerificationAttempt a;
     a.place = j;
     a.posterior = r.posterior[j];
@@ -607,10 +607,24 @@ void LocationFilter::verify(const CandidateVerifier& verifier, std::optional<Pla
     // (no features) reports none, and a fresh one is still said to need the fresh bar.
     a.needed = std::max(a.needed, a.check.needed);
     if (!a.consistent) a.needed = std::max(a.needed, a.check.chanceInliers);
-    r.verification.push_back(a);
-    if (a.check.passed) {
-      r.verified = true;
-      if (!verifier.bestOfPassing) break;
+    return a;
+  };
+  if (verifier.bestOfPassing && candidates.size() > 1 && pool_ != nullptr && pool_->threads() > 1) {
+    // Every candidate is checked and each check reads only the query, its place's stored
+    // features and the robot's state, none written here: they run on the likelihood pass's
+    // threads, a few milliseconds each, and give what one after another gives.
+    r.verification.resize(candidates.size());
+    pool_->run(candidates.size(),
+               [&](std::size_t c) { r.verification[c] = attempt(candidates[c]); });
+    r.verified = std::any_of(r.verification.begin(), r.verification.end(),
+                             [](const VerificationAttempt& a) { return a.check.passed; });
+  } else {
+    for (PlaceId j : candidates) {
+      r.verification.push_back(attempt(j));
+      if (r.verification.back().check.passed) {
+        r.verified = true;
+        if (!verifier.bestOfPassing) break;
+      }
     }
   }
   if (!r.verified) return;
