@@ -661,7 +661,8 @@ void addSequenceOptions(CLI::App* c, RunOptions& o, bool requireOut) {
   c->add_option("--robot", o.robot, "robot name the sequence is attributed to")
       ->capture_default_str();
   c->add_option("--threads", o.threads,
-                "threads of the likelihood pass, 0 = every core (results do not depend on it)")
+                "threads of the likelihood pass and the checks, 0 = every core (results do not "
+                "depend on it)")
       ->capture_default_str()
       ->check(CLI::Range(0u, 256u));
   o.parameters.addTo(*c);

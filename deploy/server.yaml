@@ -11,7 +11,7 @@ status_period_ms: 1000    # MapStatus on fabmap_status
 top_places: 10            # places per reply (at most 32)
 localize_tracks: 1024     # localize-only robots whose belief carries to their next query, in
                           # memory (the least recently served dropped beyond); 0 = none
-threads: 0                # threads of the likelihood pass (0 = every core)
+threads: 0                # threads of the likelihood pass and the checks (0 = every core)
 limits:
   max_words: 8192         # words per observation (wire bound 16384)
   queue_per_robot: 64     # requests waiting per robot; beyond, the reply is `busy`

@@ -115,7 +115,9 @@ struct CandidateVerifier {
   std::uint32_t nearPast = 0;
   std::function<PairVerification(PlaceId, std::uint32_t needed, bool continued)> checkByWords{};
   // Check every candidate and close with the passing one of the lowest ln NFA
-  // (VerificationOptions::bestOfPassing); else stop at the first that passes.
+  // (VerificationOptions::bestOfPassing); else stop at the first that passes. With it the
+  // checks of one update may run at the same time on the filter's worker pool, so `check` and
+  // `checkByWords` must be safe to call concurrently (candidateVerifier's are: they only read).
   bool bestOfPassing = false;
 };
 
@@ -248,8 +250,10 @@ class LocationFilter {
   // Switches how likelihoods are computed; the map and the robots' states stay.
   void setLikelihoodMethod(LikelihoodMethod method) { parameters_.method = method; }
   // Threads for the likelihood pass (the full method; the bail-out's postings walks, or its
-  // exact pass where it does not race); nullptr = the caller's thread only. The pool must
-  // outlive the filter's use of it. Results do not depend on it.
+  // exact pass where it does not race) and for an update's geometric checks when every
+  // candidate is checked (CandidateVerifier::bestOfPassing: the checks must then be safe to
+  // call concurrently); nullptr = the caller's thread only. The pool must outlive the
+  // filter's use of it. Results do not depend on it.
   void setWorkerPool(WorkerPool* pool) {
     pool_ = pool;
     bailout_.setWorkerPool(pool);
