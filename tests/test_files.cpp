@@ -160,84 +160,62 @@ TEST(ModelFile, SecondWordsAreStoredAndAnOverrideReplacesThem) {
   EXPECT_TRUE(o.applyTo(back.parameters).verification.secondWords);
 }
 
-TEST(ModelFile, TheTightFitFactorIsStoredAndAnOverrideReplacesIt) {
+// A verification setting written to a model reads back as written, including `old`, what
+// models from before the setting hold (0: their maps replay as stored); an override replaces
+// it, and each of `bad` is refused.
+template <typename T>
+void expectStoredAndOverridden(T VerificationOptions::*setting,
+                               std::optional<T> ParameterOverrides::*override, T stored, T old,
+                               T replacement, const std::vector<T>& bad) {
   TempDir dir;
   Model m = sampleModel(false);
-  m.parameters.verification.tightFitFactor = 0.0;
-  saveModel(m, dir / "no-tight-fit.fabmap");
-  const Model back = loadModel(dir / "no-tight-fit.fabmap");
-  EXPECT_EQ(back.parameters.verification.tightFitFactor, 0.0);
-  ParameterOverrides o;
-  o.tightFitFactor = 0.01;
-  EXPECT_EQ(o.applyTo(back.parameters).verification.tightFitFactor, 0.01);
-  for (double bad : {-0.5, 2.0, std::nan("")}) {
-    o.tightFitFactor = bad;
-    EXPECT_THROW(o.applyTo(back.parameters), Error) << bad;
+  for (const T value : {stored, old}) {
+    SCOPED_TRACE(value);
+    m.parameters.verification.*setting = value;
+    saveModel(m, dir / "m.fabmap");
+    EXPECT_EQ(loadModel(dir / "m.fabmap").parameters.verification.*setting, value);
   }
+  const ModelParameters back = loadModel(dir / "m.fabmap").parameters;
+  ParameterOverrides o;
+  o.*override = replacement;
+  EXPECT_EQ(o.applyTo(back).verification.*setting, replacement);
+  for (const T value : bad) {
+    ParameterOverrides b;
+    b.*override = value;
+    EXPECT_THROW(b.applyTo(back), Error) << value;
+  }
+}
+
+TEST(ModelFile, TheTightFitFactorIsStoredAndAnOverrideReplacesIt) {
+  EXPECT_EQ(VerificationOptions{}.tightFitFactor, 1e-3);
+  expectStoredAndOverridden(&VerificationOptions::tightFitFactor,
+                            &ParameterOverrides::tightFitFactor, 0.5, 0.0, 0.01,
+                            {-0.5, 2.0, std::nan("")});
 }
 
 // The signature settings are stored; a model written without them (every field 0) reads
 // correspondences by words, no near past and the first passing candidate: its maps replay.
 TEST(ModelFile, TheSignatureSettingsAreStoredAndOverridesReplaceThem) {
-  TempDir dir;
-  Model m = sampleModel(false);
-  EXPECT_EQ(m.parameters.verification.signatureRatio, 0.6);
-  EXPECT_EQ(m.parameters.verification.nearPast, 30u);
-  EXPECT_TRUE(m.parameters.verification.bestOfPassing);
-  m.parameters.verification.signatureRatio = 0.5;
-  m.parameters.verification.nearPast = 12;
-  saveModel(m, dir / "signatures.fabmap");
-  Model back = loadModel(dir / "signatures.fabmap");
-  EXPECT_EQ(back.parameters.verification.signatureRatio, 0.5);
-  EXPECT_EQ(back.parameters.verification.nearPast, 12u);
-  EXPECT_TRUE(back.parameters.verification.bestOfPassing);
-  m.parameters.verification.signatureRatio = 0.0;
-  m.parameters.verification.nearPast = 0;
-  m.parameters.verification.bestOfPassing = false;
-  saveModel(m, dir / "old.fabmap");
-  back = loadModel(dir / "old.fabmap");
-  EXPECT_EQ(back.parameters.verification.signatureRatio, 0.0);
-  EXPECT_EQ(back.parameters.verification.nearPast, 0u);
-  EXPECT_FALSE(back.parameters.verification.bestOfPassing);
-  ParameterOverrides o;
-  o.signatureRatio = 0.7;
-  o.nearPast = 40;
-  o.bestOfPassing = true;
-  const ModelParameters p = o.applyTo(back.parameters);
-  EXPECT_EQ(p.verification.signatureRatio, 0.7);
-  EXPECT_EQ(p.verification.nearPast, 40u);
-  EXPECT_TRUE(p.verification.bestOfPassing);
-  for (double bad : {-0.1, 1.5, std::nan("")}) {
-    ParameterOverrides b;
-    b.signatureRatio = bad;
-    EXPECT_THROW(b.applyTo(back.parameters), Error) << bad;
-  }
-  ParameterOverrides far;
-  far.nearPast = kNearPastKept + 1;
-  EXPECT_THROW(far.applyTo(back.parameters), Error);
+  const VerificationOptions defaults;
+  EXPECT_EQ(defaults.signatureRatio, 0.6);
+  EXPECT_EQ(defaults.nearPast, 30u);
+  EXPECT_TRUE(defaults.bestOfPassing);
+  expectStoredAndOverridden(&VerificationOptions::signatureRatio,
+                            &ParameterOverrides::signatureRatio, 0.5, 0.0, 0.7,
+                            {-0.1, 1.5, std::nan("")});
+  expectStoredAndOverridden<std::uint32_t>(&VerificationOptions::nearPast,
+                                           &ParameterOverrides::nearPast, 12, 0, 40,
+                                           {kNearPastKept + 1});
+  expectStoredAndOverridden<bool>(&VerificationOptions::bestOfPassing,
+                                  &ParameterOverrides::bestOfPassing, true, false, true, {});
 }
 
 // The gate threshold is stored; a model written without it (0) gates on the loop threshold,
 // so its maps replay. Values outside 0..1 are refused.
 TEST(ModelFile, TheGateThresholdIsStoredAndOverridesReplaceIt) {
-  TempDir dir;
-  Model m = sampleModel(false);
-  EXPECT_EQ(m.parameters.verification.gateThreshold, 1e-3);
-  m.parameters.verification.gateThreshold = 0.25;
-  saveModel(m, dir / "gate.fabmap");
-  EXPECT_EQ(loadModel(dir / "gate.fabmap").parameters.verification.gateThreshold, 0.25);
-  m.parameters.verification.gateThreshold = 0.0;
-  saveModel(m, dir / "old.fabmap");
-  const Model back = loadModel(dir / "old.fabmap");
-  EXPECT_EQ(back.parameters.verification.gateThreshold, 0.0);
-  ParameterOverrides o;
-  o.gateThreshold = 0.01;
-  EXPECT_EQ(o.applyTo(back.parameters).verification.gateThreshold, 0.01);
-  for (double bad : {-1e-3, 1.5, std::nan("")}) {
-    ParameterOverrides b;
-    b.gateThreshold = bad;
-    EXPECT_THROW(b.applyTo(back.parameters), Error) << bad;
-  }
+  EXPECT_EQ(VerificationOptions{}.gateThreshold, 1e-3);
+  expectStoredAndOverridden(&VerificationOptions::gateThreshold, &ParameterOverrides::gateThreshold,
+                            0.25, 0.0, 0.01, {-1e-3, 1.5, std::nan("")});
 }
 
 // Feature files: version 3 carries each feature's second word (-1 = none) and its signature

@@ -588,8 +588,7 @@ using FeaturePairs = std::vector<std::pair<std::uint32_t, std::uint32_t>>;
     int best = std::numeric_limits<int>::max(), next = best;
     std::uint32_t at = 0;
     for (std::uint32_t j = 0; j < stored.size(); ++j) {
-      const int d =
-          __builtin_popcountll(s[0] ^ stored[j][0]) + __builtin_popcountll(s[1] ^ stored[j][1]);
+      const int d = hammingDistance(s, stored[j]);
       if (d < best) {
         next = best;
         best = d;

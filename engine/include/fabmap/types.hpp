@@ -2,7 +2,6 @@
 // Basic vocabulary of the engine: word ids, observations and the error type.
 
 #include <array>
-#include <bit>
 #include <cstdint>
 #include <stdexcept>
 #include <string>
@@ -28,8 +27,11 @@ inline constexpr WordId kNoWord = 0xFFFFFFFFu;
 // two vectors with probability angle / pi).
 using Signature = std::array<std::uint64_t, 2>;
 
-inline int hammingDistance(const Signature& a, const Signature& b) {
-  return std::popcount(a[0] ^ b[0]) + std::popcount(a[1] ^ b[1]);
+// Always inlined, so that a caller compiled for the POPCNT instruction
+// ([[gnu::target("popcnt")]], the signature pairing's hot loop) counts with it; x86-64's
+// baseline has no POPCNT, and an out-of-line count calls libgcc's __popcountdi2.
+[[gnu::always_inline]] inline int hammingDistance(const Signature& a, const Signature& b) {
+  return __builtin_popcountll(a[0] ^ b[0]) + __builtin_popcountll(a[1] ^ b[1]);
 }
 
 // One kept feature of an image: its word and where it was seen, in pixels of the image the
