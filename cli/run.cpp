@@ -50,7 +50,7 @@ struct RunOptions {
   // robot's sequence number k, so a second run over the same sequence resumes it.
   std::string db, durability = "synced";
   std::size_t start = 0;
-  unsigned threads = 0;  // of the likelihood pass; 0 = every core
+  unsigned threads = 0;  // of the likelihood pass and the checks; 0 = every core
   std::optional<std::size_t> stop;
   std::vector<std::string> extensions;
   // eval only
@@ -72,7 +72,7 @@ struct SequenceRun {
   std::vector<std::vector<std::size_t>> placeImages;  // images folded into each place
   std::vector<double> updateMs;
   std::vector<double> checkMs;         // each geometric check (in-memory runs)
-  std::shared_ptr<WorkerPool> pool;    // the likelihood pass's threads (before map: outlives it)
+  std::shared_ptr<WorkerPool> pool;    // likelihood pass and checks (before map: outlives it)
   std::shared_ptr<PersistentMap> map;  // with --db
   std::size_t first = 0;               // sequence index of queries[0] (--start)
   std::size_t imagesBeforeStride = 0;  // the sequence's length before --stride

@@ -187,7 +187,7 @@ void expectStoredAndOverridden(T VerificationOptions::*setting,
 }
 
 TEST(ModelFile, TheTightFitFactorIsStoredAndAnOverrideReplacesIt) {
-  EXPECT_EQ(VerificationOptions{}.tightFitFactor, 1e-3);
+  EXPECT_EQ(sampleModel(false).parameters.verification.tightFitFactor, 1e-3);
   expectStoredAndOverridden(&VerificationOptions::tightFitFactor,
                             &ParameterOverrides::tightFitFactor, 0.5, 0.0, 0.01,
                             {-0.5, 2.0, std::nan("")});
@@ -196,10 +196,21 @@ TEST(ModelFile, TheTightFitFactorIsStoredAndAnOverrideReplacesIt) {
 // The signature settings are stored; a model written without them (every field 0) reads
 // correspondences by words, no near past and the first passing candidate: its maps replay.
 TEST(ModelFile, TheSignatureSettingsAreStoredAndOverridesReplaceThem) {
-  const VerificationOptions defaults;
-  EXPECT_EQ(defaults.signatureRatio, 0.6);
-  EXPECT_EQ(defaults.nearPast, 30u);
-  EXPECT_TRUE(defaults.bestOfPassing);
+  Model m = sampleModel(false);
+  EXPECT_EQ(m.parameters.verification.signatureRatio, 0.6);
+  EXPECT_EQ(m.parameters.verification.nearPast, 30u);
+  EXPECT_TRUE(m.parameters.verification.bestOfPassing);
+  {  // all three unset at once, as models from before them hold
+    TempDir dir;
+    m.parameters.verification.signatureRatio = 0.0;
+    m.parameters.verification.nearPast = 0;
+    m.parameters.verification.bestOfPassing = false;
+    saveModel(m, dir / "old.fabmap");
+    const VerificationOptions back = loadModel(dir / "old.fabmap").parameters.verification;
+    EXPECT_EQ(back.signatureRatio, 0.0);
+    EXPECT_EQ(back.nearPast, 0u);
+    EXPECT_FALSE(back.bestOfPassing);
+  }
   expectStoredAndOverridden(&VerificationOptions::signatureRatio,
                             &ParameterOverrides::signatureRatio, 0.5, 0.0, 0.7,
                             {-0.1, 1.5, std::nan("")});
@@ -213,7 +224,7 @@ TEST(ModelFile, TheSignatureSettingsAreStoredAndOverridesReplaceThem) {
 // The gate threshold is stored; a model written without it (0) gates on the loop threshold,
 // so its maps replay. Values outside 0..1 are refused.
 TEST(ModelFile, TheGateThresholdIsStoredAndOverridesReplaceIt) {
-  EXPECT_EQ(VerificationOptions{}.gateThreshold, 1e-3);
+  EXPECT_EQ(sampleModel(false).parameters.verification.gateThreshold, 1e-3);
   expectStoredAndOverridden(&VerificationOptions::gateThreshold, &ParameterOverrides::gateThreshold,
                             0.25, 0.0, 0.01, {-1e-3, 1.5, std::nan("")});
 }

@@ -278,10 +278,10 @@ TEST(Filter, ChecksOnTheWorkerPoolGiveWhatOneAfterAnotherGives) {
   std::mutex mutex;
   std::set<std::thread::id> threads;
   std::size_t checks = 0;
-  // Passes for places 2 mod 3, with an NFA that differs by place; each takes a millisecond, so
-  // that the pool's other thread takes some of them.
+  // Passes for places 2 mod 3, with an NFA that differs by place; each takes 2 ms, so that the
+  // pool's other thread, woken at each update's first check, takes some of them.
   auto check = [&](PlaceId place, std::uint32_t needed, bool) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
     {
       const std::lock_guard lock(mutex);
       threads.insert(std::this_thread::get_id());

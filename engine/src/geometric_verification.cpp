@@ -97,6 +97,13 @@ double chanceAlpha(bool fundamental, double width, double height, double thresho
                                    : M_PI * threshold * threshold / area);
 }
 
+// ln Γ(x) without std::lgamma's write of the global `signgam` (glibc): the checks of one update
+// run on several threads (LocationFilter::verify). The same values as std::lgamma.
+double logGamma(double x) {
+  int sign = 0;
+  return lgamma_r(x, &sign);
+}
+
 }  // namespace
 
 std::uint32_t chanceInliers(VerificationModel model, std::uint32_t correspondences,
@@ -110,8 +117,8 @@ std::uint32_t chanceInliers(VerificationModel model, std::uint32_t correspondenc
   // ln NFA(k), k = s + 1, ..., n, by the ratio of consecutive terms:
   // NFA(k + 1) / NFA(k) = (n - k) / (k + 1 - s) * alpha.
   const double bar = std::log(maxFalseAlarms), logAlpha = std::log(alpha);
-  double logNfa = std::log((fundamental ? 3.0 : 1.0) * (n - s)) + std::lgamma(n + 1.0) -
-                  std::lgamma(s + 2.0) - std::lgamma(n - s + 0.0) + std::log(s + 1.0) + logAlpha;
+  double logNfa = std::log((fundamental ? 3.0 : 1.0) * (n - s)) + logGamma(n + 1.0) -
+                  logGamma(s + 2.0) - logGamma(n - s + 0.0) + std::log(s + 1.0) + logAlpha;
   for (std::uint32_t k = s + 1; k <= n; ++k) {
     if (logNfa <= bar) return k;
     logNfa +=
@@ -129,7 +136,7 @@ double logFalseAlarms(VerificationModel model, std::uint32_t correspondences, st
     return 0.0;
   const double alpha = chanceAlpha(fundamental, width, height, threshold);
   auto logChoose = [](double a, double b) {
-    return std::lgamma(a + 1.0) - std::lgamma(b + 1.0) - std::lgamma(a - b + 1.0);
+    return logGamma(a + 1.0) - logGamma(b + 1.0) - logGamma(a - b + 1.0);
   };
   return std::log((fundamental ? 3.0 : 1.0) * (n - s)) + logChoose(n, k) + logChoose(k, s) +
          (k - s) * std::log(alpha);

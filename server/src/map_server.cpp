@@ -89,7 +89,7 @@ MapServer::MapServer(const ServerConfig& config)
       endpoints_(config.domain, config.partition) {
   pool_ = std::make_unique<WorkerPool>(config.threads);
   map_->setWorkerPool(pool_.get());
-  spdlog::info("likelihood pass on {} thread{}", pool_->threads(),
+  spdlog::info("likelihood pass and checks on {} thread{}", pool_->threads(),
                pool_->threads() == 1 ? "" : "s");
   requestReader_ = endpoints_.makeReader(dds::TopicKind::Observation);
   try {

@@ -64,8 +64,9 @@ struct ServerConfig {
   // limit bounds what one request can make the geometric check cost.
   std::uint32_t maxFeatures = 2048;
   std::size_t queuePerRobot = 64;
-  // Threads of the likelihood pass (exact, or the bail-out's postings walks), the worker's
-  // included (0 = every core).
+  // Threads of the likelihood pass (exact, or the bail-out's postings walks) and of a
+  // request's geometric checks when every candidate is checked, the worker's included
+  // (0 = every core).
   unsigned threads = 0;
   ParameterOverrides parameters;
   HttpOptions http;                // off unless the file has an `http` section

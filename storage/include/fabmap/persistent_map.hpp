@@ -70,7 +70,7 @@ class PersistentMap {
 
   const LocationFilter& filter() const { return *filter_; }
   LocationFilter& filter() { return *filter_; }
-  // Threads for the filter's exact likelihood pass (LocationFilter::setWorkerPool), kept
+  // Threads for the filter's likelihood pass and checks (LocationFilter::setWorkerPool), kept
   // across reloads; the pool must outlive the map.
   void setWorkerPool(WorkerPool* pool) {
     pool_ = pool;
