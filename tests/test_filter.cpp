@@ -10,6 +10,7 @@
 #include <optional>
 #include <random>
 #include <set>
+#include <string>
 #include <thread>
 
 #include "fabmap/dense_likelihood.hpp"
@@ -328,6 +329,36 @@ TEST(Filter, ChecksOnTheWorkerPoolGiveWhatOneAfterAnotherGives) {
     // some checks; stopping at the first that passes, the caller's thread did them all.
     EXPECT_EQ(threads.size(), best ? 2u : 1u);
   }
+  // Checks that throw for even places: the error is the first such candidate's, on the pool as
+  // one after another, whichever thread raised its own first (places 0 mod 4 wait before they
+  // throw, so a later candidate's error often comes first in time).
+  auto throwing = [](PlaceId place, std::uint32_t, bool) -> PairVerification {
+    if (place % 4 == 0) std::this_thread::sleep_for(std::chrono::milliseconds(3));
+    if (place % 2 == 0) throw Error("place " + std::to_string(place));
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    return PairVerification{};
+  };
+  auto serial = tenPlaces(model, w, p);
+  auto pooled = tenPlaces(model, w, p);
+  pooled->setWorkerPool(&pool);
+  CandidateVerifier verifier{5, 20, 0, 0, throwing};
+  verifier.bestOfPassing = true;
+  verifier.gateThreshold = 1e-9;
+  std::size_t thrown = 0;
+  for (std::size_t k = 10; k < w.sequence.size(); ++k) {
+    auto errorOf = [&](LocationFilter& f) {
+      try {
+        f.process("robot", w.sequence[k], Association::LoopClosure, &verifier);
+      } catch (const Error& e) {
+        return std::string(e.what());
+      }
+      return std::string();
+    };
+    const std::string a = errorOf(*serial), b = errorOf(*pooled);
+    EXPECT_EQ(a, b) << "observation " << k;
+    thrown += !a.empty();
+  }
+  EXPECT_GT(thrown, 0u);
 }
 
 // With a gate threshold the candidates are checked once the posterior of a revisit reaches

@@ -5,6 +5,7 @@
 #include <array>
 #include <chrono>
 #include <cmath>
+#include <exception>
 #include <limits>
 #include <numeric>
 #include <optional>
@@ -612,10 +613,20 @@ void LocationFilter::verify(const CandidateVerifier& verifier, std::optional<Pla
   if (verifier.bestOfPassing && candidates.size() > 1 && pool_ != nullptr && pool_->threads() > 1) {
     // Every candidate is checked and each check reads only the query, its place's stored
     // features and the robot's state, none written here: they run on the likelihood pass's
-    // threads, a few milliseconds each, and give what one after another gives.
+    // threads, a few milliseconds each, and give what one after another gives. A check that
+    // throws (a stored feature it cannot read) is reported as one after another would: the
+    // first candidate's error, whichever thread raised its own first.
     r.verification.resize(candidates.size());
-    pool_->run(candidates.size(),
-               [&](std::size_t c) { r.verification[c] = attempt(candidates[c]); });
+    std::vector<std::exception_ptr> errors(candidates.size());
+    pool_->run(candidates.size(), [&](std::size_t c) {
+      try {
+        r.verification[c] = attempt(candidates[c]);
+      } catch (...) {
+        errors[c] = std::current_exception();
+      }
+    });
+    for (const std::exception_ptr& e : errors)
+      if (e) std::rethrow_exception(e);
     r.verified = std::any_of(r.verification.begin(), r.verification.end(),
                              [](const VerificationAttempt& a) { return a.check.passed; });
   } else {

@@ -118,8 +118,8 @@ struct CandidateVerifier {
   // (VerificationOptions::bestOfPassing); else stop at the first that passes. With it the
   // checks of one update may run at the same time on the filter's worker pool, so `check` and
   // `checkByWords` must be safe to call concurrently (candidateVerifier's are: they read the
-  // query and the stored features only). A check that throws: the first exception raised (in
-  // time, not in candidate order) reaches the caller before the map or the robot changes.
+  // query and the stored features only). A check that throws: the first candidate's exception
+  // reaches the caller, as one after another, before the map or the robot changes.
   bool bestOfPassing = false;
 };
 
