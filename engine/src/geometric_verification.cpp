@@ -536,19 +536,20 @@ void fundamentalRansac(const std::vector<cv::Point2f>& pa, const std::vector<cv:
 
 enum class Pairing { Words, SecondWords, Signatures };
 
+// Correspondences: (feature of the query, feature of the stored image).
+using FeaturePairs = std::vector<std::pair<std::uint32_t, std::uint32_t>>;
+
 // The correspondences of words (`secondWords`: and of second words): feature of the query, of
 // the stored image.
-std::vector<std::pair<std::uint32_t, std::uint32_t>> wordPairs(const ObservationFeatures& query,
-                                                               const ObservationFeatures& stored,
-                                                               const VerificationOptions& options,
-                                                               bool secondWords) {
+FeaturePairs wordPairs(const ObservationFeatures& query, const ObservationFeatures& stored,
+                       const VerificationOptions& options, bool secondWords) {
   const auto a = byWord(query, secondWords), b = byWord(stored, secondWords);
   // Tentative correspondences: every pair of features of a word seen at most
   // options.maxOccurrences times in each image (a word seen more often, on a repeated
   // texture, says nothing about where), a feature's second word counting as a sighting; two
   // second words never pair (neither feature is that word's), and a pair of features found
   // through two words counts once.
-  std::vector<std::pair<std::uint32_t, std::uint32_t>> index;  // feature of query, of stored
+  FeaturePairs index;  // feature of query, of stored
   std::unordered_set<std::uint64_t> paired;
   for (std::size_t i = 0, j = 0; i < a.size() && j < b.size();) {
     if (a[i].word < b[j].word) {
@@ -581,8 +582,6 @@ std::vector<std::pair<std::uint32_t, std::uint32_t>> wordPairs(const Observation
 // and ORB-SLAM verify with, on descriptors rather than words. A pair whose words differ matches
 // too: a revisit seen through blur, noise or from a few metres aside moves many descriptors
 // across word boundaries (docs/RESULTS.md, "Signatures").
-using FeaturePairs = std::vector<std::pair<std::uint32_t, std::uint32_t>>;
-
 // The ratio-tested nearest neighbours of `query` among `stored` (contiguous: the inner loop is
 // the check's hottest on the map server). Inlined into each caller below, so the x86 one
 // compiles its popcounts to the POPCNT instruction; without it GCC calls libgcc's
@@ -608,12 +607,6 @@ using FeaturePairs = std::vector<std::pair<std::uint32_t, std::uint32_t>>;
   }
 }
 
-void nearestSignaturesPortable(const ObservationFeatures& query,
-                               const std::vector<Signature>& stored, double ratio,
-                               FeaturePairs& index) {
-  nearestSignatures(query, stored, ratio, index);
-}
-
 #if defined(__x86_64__) || defined(__i386__)
 [[gnu::target("popcnt")]] void nearestSignaturesPopcnt(const ObservationFeatures& query,
                                                        const std::vector<Signature>& stored,
@@ -635,7 +628,7 @@ FeaturePairs signaturePairs(const ObservationFeatures& query, const ObservationF
     return index;
   }
 #endif
-  nearestSignaturesPortable(query, signatures, ratio, index);
+  nearestSignatures(query, signatures, ratio, index);
   return index;
 }
 
@@ -649,7 +642,7 @@ std::optional<PairVerification> checkPair(const ObservationFeatures& query,
                                           double share,
                                           std::optional<std::uint32_t> unless = std::nullopt) {
   PairVerification result;
-  const std::vector<std::pair<std::uint32_t, std::uint32_t>> index =
+  const FeaturePairs index =
       pairing == Pairing::Signatures
           ? signaturePairs(query, stored, options.signatureRatio)
           : wordPairs(query, stored, options, pairing == Pairing::SecondWords);

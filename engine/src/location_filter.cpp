@@ -610,7 +610,7 @@ void LocationFilter::verify(const CandidateVerifier& verifier, std::optional<Pla
     if (!a.consistent) a.needed = std::max(a.needed, a.check.chanceInliers);
     return a;
   };
-  if (verifier.bestOfPassing && candidates.size() > 1 && pool_ != nullptr && pool_->threads() > 1) {
+  if (verifier.bestOfPassing) {
     // Every candidate is checked and each check reads only the query, its place's stored
     // features and the robot's state, none written here: they run on the likelihood pass's
     // threads, a few milliseconds each, and give what one after another gives. A check that
@@ -618,23 +618,28 @@ void LocationFilter::verify(const CandidateVerifier& verifier, std::optional<Pla
     // first candidate's error, whichever thread raised its own first.
     r.verification.resize(candidates.size());
     std::vector<std::exception_ptr> errors(candidates.size());
-    pool_->run(candidates.size(), [&](std::size_t c) {
+    auto check = [&](std::size_t c) {
       try {
         r.verification[c] = attempt(candidates[c]);
       } catch (...) {
         errors[c] = std::current_exception();
       }
-    });
+    };
+    if (pool_ != nullptr && candidates.size() > 1) {
+      pool_->run(candidates.size(), check);
+    } else {
+      for (std::size_t c = 0; c < candidates.size(); ++c) check(c);
+    }
     for (const std::exception_ptr& e : errors)
       if (e) std::rethrow_exception(e);
     r.verified = std::any_of(r.verification.begin(), r.verification.end(),
                              [](const VerificationAttempt& a) { return a.check.passed; });
   } else {
-    for (PlaceId j : candidates) {
+    for (PlaceId j : candidates) {  // up to the first that passes
       r.verification.push_back(attempt(j));
       if (r.verification.back().check.passed) {
         r.verified = true;
-        if (!verifier.bestOfPassing) break;
+        break;
       }
     }
   }
