@@ -23,6 +23,8 @@ struct TrainOptions {
   int crops = 0, maxFeatures = 500, maxImageSize = 640, iterations = 10;
   std::size_t maxDescriptors = 200000;
   double minDescriptorsPerWord = 10;
+  double verificationContrast = -1.0;  // < 0: kDefaultVerificationContrast with sift, 0 with orb
+  int verificationBelow = kDefaultVerificationBelow;
   double smoothing = 0.5;
   std::vector<std::string> extensions;
   ParameterOptions parameters;
@@ -47,6 +49,12 @@ void train(const TrainOptions& o) {
     t.features.type = parseFeatureType(o.detector);
     t.features.maxFeatures = o.maxFeatures;
     t.features.maxImageSize = o.maxImageSize;
+    t.features.verificationContrast =
+        o.verificationContrast >= 0.0
+            ? o.verificationContrast
+            : (t.features.type == FeatureType::Sift ? kDefaultVerificationContrast : 0.0);
+    t.features.verificationBelow = o.verificationBelow;
+    t.features.validate();
     t.quantizer = o.quantizer == "auto"
                       ? (o.vocabularySize > 1024 ? Quantizer::Flann : Quantizer::Exact)
                       : parseQuantizer(o.quantizer);
@@ -131,6 +139,16 @@ void addTrainCommand(CLI::App& app) {
       ->check(CLI::Range(0, 1000));
   c->add_option("--max-features", o->maxFeatures, "strongest features per image, 0 = all")
       ->capture_default_str();
+  c->add_option("--verification-contrast", o->verificationContrast,
+                fmt::format("SIFT contrast threshold of the features added for the geometric "
+                            "check alone, not as words (the words' own is 0.04), given to images "
+                            "with fewer than --verification-below word features; 0 = none. "
+                            "Default {} with sift, 0 with orb",
+                            kDefaultVerificationContrast));
+  c->add_option("--verification-below", o->verificationBelow,
+                "images with fewer word features than this get the features for the check")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 1000000));
   c->add_option("--max-image-size", o->maxImageSize,
                 "scale images so the longer side is at most this")
       ->capture_default_str();

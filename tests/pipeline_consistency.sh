@@ -69,5 +69,11 @@ kill -TERM "$server_pid"; wait "$server_pid"; server_pid=
 most=$(awk -F, 'NR > 1 { if ($15 > m) m = $15 } END { print m + 0 }' replies.csv)
 [ "$(wc -l < replies.csv)" = 21 ] || fail "stream: $(($(wc -l < replies.csv) - 1)) replies"
 [ "$most" -le 200 ] && [ "$most" -gt 50 ] || fail "stream: $most features in one image (limit 200)"
+# The client extracts as `words` did, the features for the check alone included (the model
+# stores their contrast threshold, and the Vocabulary topic carries it): image by image, the
+# same feature counts.
+awk 'NR > 1 && NR <= 21 { print (NF - 2) / 5 }' seq.features > words.counts
+awk -F, 'NR > 1 { print $15 }' replies.csv > stream.counts
+cmp -s words.counts stream.counts || fail "stream and words extract different feature counts"
 echo "stream: 20 images through the server's vocabulary, at most $most features each"
 echo "pipeline consistency: ok"

@@ -229,6 +229,33 @@ TEST(ModelFile, TheGateThresholdIsStoredAndOverridesReplaceIt) {
                             0.25, 0.0, 0.01, {-1e-3, 1.5, std::nan("")});
 }
 
+// The contrast threshold of the features for the check alone is a feature-extraction setting:
+// stored with the vocabulary (0 in models trained before it: no such features), and a value no
+// detector can use is refused when the model is read.
+TEST(ModelFile, TheVerificationContrastIsStoredWithTheVocabulary) {
+  TempDir dir;
+  Model m = sampleModel(true);
+  const cv::Mat centers = m.vocabulary->centers().clone();
+  EXPECT_EQ(m.vocabulary->features().verificationContrast, 0.0);  // FeatureOptions' default
+  saveModel(m, dir / "none.fabmap");
+  EXPECT_EQ(loadModel(dir / "none.fabmap").vocabulary->features().verificationContrast, 0.0);
+
+  FeatureOptions options;
+  options.verificationContrast = 0.02;
+  options.verificationBelow = 100;
+  m.vocabulary.emplace(options, centers, Quantizer::Exact);
+  saveModel(m, dir / "set.fabmap");
+  const FeatureOptions back = loadModel(dir / "set.fabmap").vocabulary->features();
+  EXPECT_EQ(back.verificationContrast, 0.02);
+  EXPECT_EQ(back.verificationBelow, 100);
+
+  options.verificationContrast = 0.5;
+  m.vocabulary.emplace(options, centers, Quantizer::Exact);
+  saveModel(m, dir / "bad.fabmap");
+  const std::string error = errorOf([&] { loadModel(dir / "bad.fabmap"); });
+  EXPECT_NE(error.find("verification contrast 0.5 is outside"), std::string::npos) << error;
+}
+
 // Feature files: version 3 carries each feature's second word (-1 = none) and its signature
 // (32 hex digits, "-" = none); versions 2 (no signatures, written in sessions 24-25) and 1
 // (word x y triples, before session 24) are still read, without them.

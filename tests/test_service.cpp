@@ -122,7 +122,7 @@ TEST_F(ServiceTest, MalformedRequestsGetAnErrorReplyAndChangeNothing) {
   expectRefused(request("bad\x01name", 1, z), wire::kBadRobot, "control character");
   expectRefused(request("\xff\xfe", 1, z), wire::kBadRobot, "not valid UTF-8");
 
-  // Features for geometric verification that do not belong to the observation.
+  // Malformed features for geometric verification.
   auto withFeatures = [&](std::uint64_t sequence, std::vector<wire::FeatureMsg> features,
                           std::uint32_t width = 100, std::uint32_t height = 80) {
     auto m = request("alpha", sequence, z);
@@ -138,7 +138,16 @@ TEST_F(ServiceTest, MalformedRequestsGetAnErrorReplyAndChangeNothing) {
   expectRefused(withFeatures(1, {{z[0], 5.0f, -0.5f}}), wire::kBadFeatures, "outside");
   expectRefused(withFeatures(1, {{400, 5.0f, 5.0f}}), wire::kBadFeatures,
                 "word id 400, out of range");
-  expectRefused(withFeatures(1, {{absent, 5.0f, 5.0f}}), wire::kBadFeatures, "does not hold");
+  {
+    // A feature whose word the observation does not hold is one for the check alone
+    // (FeatureOptions::verificationContrast): answered. Localize-only, so the map is unchanged.
+    auto checkOnly = withFeatures(0, {{absent, 5.0f, 5.0f}, {z[0], 6.0f, 6.0f}});
+    checkOnly.robot = "check-only";
+    checkOnly.mode = wire::kLocalizeOnly;
+    const wire::ReplyMsg r = client().send(checkOnly);
+    EXPECT_EQ(r.status, wire::kOk) << r.message;
+    EXPECT_TRUE(r.verifiable);
+  }
   expectRefused(withFeatures(1, {{z[0], 5.0f, 5.0f}}, 0, 0), wire::kBadFeatures, "0 x 0");
   expectRefused(withFeatures(1, std::vector<wire::FeatureMsg>(41, {z[0], 5.0f, 5.0f})),
                 wire::kBadFeatures, "41 features, more than the server's limit of 40");

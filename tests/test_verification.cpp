@@ -1,6 +1,6 @@
 // Geometric verification on real photographs (Debian's opencv-doc, which tools/setup.sh
-// installs): two warped views of one photograph pass, unrelated photographs fail; features
-// that do not belong to their observation are refused.
+// installs): two warped views of one photograph pass, unrelated photographs fail; malformed
+// features are refused.
 
 #include <gtest/gtest.h>
 
@@ -128,8 +128,86 @@ TEST_F(VerificationTest, FeaturesFollowTheModelsSettingsAndBelongToTheirWords) {
   EXPECT_GT(d.features.features.size(), 100u);
   EXPECT_EQ(d.words, vocabulary_->wordsOfImage(photo));
   EXPECT_LE(std::max(d.features.width, d.features.height), 640u);
-  EXPECT_NO_THROW(validateFeatures(d.features, d.words, vocabulary_->size(), 500, "test"));
-  EXPECT_THROW(validateFeatures(d.features, d.words, vocabulary_->size(), 100, "test"), Error);
+  EXPECT_NO_THROW(validateFeatures(d.features, vocabulary_->size(), 500, "test"));
+  EXPECT_THROW(validateFeatures(d.features, vocabulary_->size(), 100, "test"), Error);
+}
+
+// Features for the check alone (verificationContrast) come after the words' own, which stay
+// exactly those of an extraction without them; they are not words, and they fill up to the
+// feature limit, not beyond it.
+TEST_F(VerificationTest, FeaturesForTheCheckAloneComeAfterTheWordsAndAreNotWords) {
+  FeatureOptions options = vocabulary_->features();
+  options.verificationContrast = kDefaultVerificationContrast;
+  options.verificationBelow = 500;  // any image under the limit
+  const Vocabulary withCheckFeatures(options, vocabulary_->centers(), vocabulary_->quantizer());
+  // A blurred, washed-out photograph: few features of full contrast, as in a texture-poor
+  // corridor.
+  cv::Mat blurred;
+  cv::GaussianBlur(grey("building.jpg"), blurred, cv::Size(), 2.0);
+  blurred.convertTo(blurred, -1, 0.3, 90);
+  const auto words = vocabulary_->describeImage(blurred);
+  const auto all = withCheckFeatures.describeImage(blurred);
+  ASSERT_LT(words.features.features.size(), 400u);
+  ASSERT_GT(words.features.features.size(), 20u);
+  const ImageFeatures e = extractFeatures(blurred, options);
+  EXPECT_EQ(e.wordFeatures, words.features.features.size());
+  EXPECT_EQ(all.words, words.words);
+  EXPECT_EQ(all.words, withCheckFeatures.wordsOfImage(blurred));
+  ASSERT_GT(all.features.features.size(), words.features.features.size() + 20);
+  EXPECT_LE(all.features.features.size(), 500u);
+  std::size_t notWords = 0;
+  for (std::size_t i = 0; i < all.features.features.size(); ++i) {
+    const WordFeature& f = all.features.features[i];
+    if (i < words.features.features.size()) {
+      const WordFeature& w = words.features.features[i];
+      EXPECT_EQ(f.word, w.word);
+      EXPECT_EQ(f.x, w.x);
+      EXPECT_EQ(f.y, w.y);
+      continue;
+    }
+    notWords += !std::binary_search(all.words.begin(), all.words.end(), f.word);
+    for (const WordFeature& w : words.features.features)  // found again: not added twice
+      EXPECT_FALSE(std::abs(w.x - f.x) < 0.5f && std::abs(w.y - f.y) < 0.5f) << i;
+  }
+  EXPECT_GT(notWords, 0u);
+  EXPECT_NO_THROW(validateFeatures(all.features, vocabulary_->size(), 500, "test"));
+
+  // An image with as many of the words' features as verificationBelow gets none added.
+  FeatureOptions enough = options;
+  enough.verificationBelow = static_cast<int>(words.features.features.size());
+  const Vocabulary notBelow(enough, vocabulary_->centers(), vocabulary_->quantizer());
+  EXPECT_EQ(notBelow.describeImage(blurred).features.features.size(),
+            words.features.features.size());
+  ++enough.verificationBelow;
+  const Vocabulary justBelow(enough, vocabulary_->centers(), vocabulary_->quantizer());
+  EXPECT_EQ(justBelow.describeImage(blurred).features.features.size(),
+            all.features.features.size());
+
+  // Settings no detector can use are refused, naming the setting.
+  for (const double bad : {-0.01, 0.04, 0.5, std::nan("")}) {
+    FeatureOptions b = options;
+    b.verificationContrast = bad;
+    EXPECT_THROW(b.validate(), Error) << bad;
+  }
+  FeatureOptions never = options;
+  never.verificationBelow = 0;
+  EXPECT_THROW(never.validate(), Error);
+  FeatureOptions orb = options;
+  orb.type = FeatureType::Orb;
+  EXPECT_THROW(orb.validate(), Error);
+  orb.verificationContrast = 0.0;
+  EXPECT_NO_THROW(orb.validate());
+}
+
+// FLANN's trees are drawn from std::rand and from the thread's OpenCV RNG: a vocabulary built
+// after something else drew from that RNG (here, noise) quantizes as the first one did.
+TEST_F(VerificationTest, VocabulariesOfTheSameCentresQuantizeAlike) {
+  ASSERT_EQ(vocabulary_->quantizer(), Quantizer::Flann);
+  cv::Mat noise(64, 64, CV_8UC1);
+  cv::randu(noise, 0, 255);
+  const Vocabulary again(vocabulary_->features(), vocabulary_->centers(), vocabulary_->quantizer());
+  const ImageFeatures f = extractFeatures(grey("building.jpg"), vocabulary_->features());
+  EXPECT_EQ(again.nearestWords(f.descriptors), vocabulary_->nearestWords(f.descriptors));
 }
 
 // A descriptor's second-nearest word is the next centre out, found apart from the nearest so
@@ -165,7 +243,7 @@ TEST_F(VerificationTest, EachFeatureCarriesItsSecondNearestWord) {
   }
   EXPECT_GE(exact, d.features.features.size() * 6 / 10)
       << exact << " of " << d.features.features.size() << " second words are the second-nearest";
-  EXPECT_NO_THROW(validateFeatures(d.features, d.words, vocabulary_->size(), 500, "test"));
+  EXPECT_NO_THROW(validateFeatures(d.features, vocabulary_->size(), 500, "test"));
 }
 
 // A vocabulary's signatures: the same centres give the same projection; every bit splits the
@@ -233,10 +311,10 @@ TEST_F(VerificationTest, SignaturesPairFeaturesWhoseWordsDiffer) {
 TEST(Verification, MalformedFeaturesAreRefused) {
   const Observation z = {3, 7, 9};
   ObservationFeatures f{100, 80, {{3, 10, 10}, {7, 99.5f, 79.5f}, {9, 0, 0}}};
-  EXPECT_NO_THROW(validateFeatures(f, z, 10, 0, "f"));
+  EXPECT_NO_THROW(validateFeatures(f, 10, 0, "f"));
   auto refused = [&](ObservationFeatures g, const std::string& text) {
     try {
-      validateFeatures(g, z, 10, 3, "f");
+      validateFeatures(g, 10, 3, "f");
       ADD_FAILURE() << "accepted: " << text;
     } catch (const Error& e) {
       EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << e.what();
@@ -255,8 +333,8 @@ TEST(Verification, MalformedFeaturesAreRefused) {
   g.features[0].word = 12;
   refused(g, "word id 12, out of range");
   g = f;
-  g.features[0].word = 4;  // < V but not among the observation's words
-  refused(g, "does not hold");
+  g.features[0].word = 4;  // < V but not among the observation's words: a feature for the check
+  EXPECT_NO_THROW(validateFeatures(g, 10, 3, "f"));
   g = f;
   g.features.push_back({3, 1, 1});
   refused(g, "4 features, at most 3");
@@ -271,8 +349,8 @@ TEST(Verification, MalformedFeaturesAreRefused) {
   refused(g, "second word 7, the same as its word");
   g = f;
   g.features[1].second = 4;  // any word of the vocabulary: the observation need not hold it
-  EXPECT_NO_THROW(validateFeatures(g, z, 10, 3, "f"));
-  EXPECT_NO_THROW(validateFeatures(ObservationFeatures{}, z, 10, 3, "f"));  // none: fine
+  EXPECT_NO_THROW(validateFeatures(g, 10, 3, "f"));
+  EXPECT_NO_THROW(validateFeatures(ObservationFeatures{}, 10, 3, "f"));  // none: fine
 }
 
 TEST(Verification, PlaceFeaturesTryTheNewestObservationsAndKeepTheBest) {

@@ -207,6 +207,8 @@ void write(dds_entity_t writer, const VocabularyMsg& m) {
   copyString(s.quantizer, m.quantizer);
   s.max_image_size = m.maxImageSize;
   s.max_features = m.maxFeatures;
+  s.verification_contrast = m.verificationContrast;
+  s.verification_below = m.verificationBelow;
   s.centers._length = s.centers._maximum = static_cast<std::uint32_t>(m.centers.size());
   s.centers._buffer = const_cast<float*>(m.centers.data());
   s.centers._release = false;
@@ -381,6 +383,8 @@ std::optional<VocabularyMsg> readVocabulary(dds_entity_t reader) {
     m.quantizer = readString(s.quantizer);
     m.maxImageSize = s.max_image_size;
     m.maxFeatures = s.max_features;
+    m.verificationContrast = s.verification_contrast;
+    m.verificationBelow = s.verification_below;
     m.centers.assign(s.centers._buffer, s.centers._buffer + s.centers._length);
     out = std::move(m);
   });

@@ -1,6 +1,7 @@
 #include "fabmap/model_io.hpp"
 
 #include <fmt/format.h>
+#include <algorithm>
 #include <cstring>
 #include <fstream>
 #include <sstream>
@@ -41,6 +42,8 @@ proto::Model toProto(const Model& model) {
     pv->set_quantizer(toString(v.quantizer()));
     pv->set_max_image_size(static_cast<std::uint32_t>(v.features().maxImageSize));
     pv->set_max_features(static_cast<std::uint32_t>(v.features().maxFeatures));
+    pv->set_verification_contrast(v.features().verificationContrast);
+    pv->set_verification_below(static_cast<std::uint32_t>(v.features().verificationBelow));
     cv::Mat c = v.centers().isContinuous() ? v.centers() : v.centers().clone();
     pv->set_centers(std::string(reinterpret_cast<const char*>(c.data), c.total() * sizeof(float)));
   }
@@ -144,6 +147,14 @@ Model fromProto(const proto::Model& m, const std::string& where) {
     features.type = parseFeatureType(pv.detector());
     features.maxImageSize = static_cast<int>(pv.max_image_size());
     features.maxFeatures = static_cast<int>(pv.max_features());
+    features.verificationContrast = pv.verification_contrast();
+    features.verificationBelow =
+        static_cast<int>(std::min<std::uint32_t>(pv.verification_below(), 1u << 30));
+    try {
+      features.validate();
+    } catch (const Error& e) {
+      throw Error(fmt::format("{}: {}", where, e.what()));
+    }
     cv::Mat centers(static_cast<int>(pv.size()), static_cast<int>(pv.dimension()), CV_32F);
     std::memcpy(centers.data, pv.centers().data(), pv.centers().size());
     model.vocabulary.emplace(features, centers, parseQuantizer(pv.quantizer()));

@@ -19,9 +19,8 @@ void validateObservation(const Observation& z, std::uint32_t vocabularySize,
   }
 }
 
-void validateFeatures(const ObservationFeatures& f, const Observation& z,
-                      std::uint32_t vocabularySize, std::size_t maxFeatures,
-                      std::string_view context) {
+void validateFeatures(const ObservationFeatures& f, std::uint32_t vocabularySize,
+                      std::size_t maxFeatures, std::string_view context) {
   if (f.features.empty()) return;
   if (maxFeatures > 0 && f.features.size() > maxFeatures) {
     throw Error(fmt::format("{}: {} features, at most {} are allowed", context, f.features.size(),
@@ -49,10 +48,6 @@ void validateFeatures(const ObservationFeatures& f, const Observation& z,
           w.y < static_cast<float>(f.height))) {
       throw Error(fmt::format("{}: feature {} at ({}, {}) is outside the {} x {} image", context, i,
                               w.x, w.y, f.width, f.height));
-    }
-    if (!std::binary_search(z.begin(), z.end(), w.word)) {
-      throw Error(fmt::format("{}: feature {} has word {}, which the observation does not hold",
-                              context, i, w.word));
     }
   }
 }

@@ -3,6 +3,8 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 #include <algorithm>
+#include <cmath>
+#include <cstdint>
 #include <cstdlib>
 #include <numeric>
 #include <opencv2/features2d.hpp>
@@ -35,8 +37,89 @@ std::string toString(Quantizer quantizer) {
   return quantizer == Quantizer::Exact ? "exact" : "flann";
 }
 
+void FeatureOptions::validate() const {
+  if (maxFeatures < 0 || maxImageSize < 0)
+    throw Error(fmt::format("max features {} and max image size {} must be >= 0", maxFeatures,
+                            maxImageSize));
+  // Written as a negation so that NaN fails too.
+  if (!(verificationContrast >= 0.0 && verificationContrast < 0.04))
+    throw Error(
+        fmt::format("verification contrast {} is outside [0, 0.04): 0 adds no features, "
+                    "and the words' own threshold is 0.04",
+                    verificationContrast));
+  if (verificationContrast > 0.0 && type != FeatureType::Sift)
+    throw Error("a verification contrast needs the sift detector (orb has no contrast threshold)");
+  if (verificationContrast > 0.0 && (verificationBelow < 1 || verificationBelow > 1000000))
+    throw Error(
+        fmt::format("verification below {} is outside 1..1000000 (the images that get "
+                    "features for the check have fewer word features than this)",
+                    verificationBelow));
+}
+
+namespace {
+
+// The `keep` strongest of the detector's features (all when 0), in the detector's order. Stable,
+// so that equal responses keep that order.
+void keepStrongest(std::vector<cv::KeyPoint>& keypoints, cv::Mat& raw, std::size_t keep) {
+  if (keep == 0 || keypoints.size() <= keep) return;
+  std::vector<int> order(keypoints.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::stable_sort(order.begin(), order.end(),
+                   [&](int a, int b) { return keypoints[a].response > keypoints[b].response; });
+  order.resize(keep);
+  std::sort(order.begin(), order.end());
+  std::vector<cv::KeyPoint> kept;
+  cv::Mat rows(static_cast<int>(order.size()), raw.cols, raw.type());
+  for (std::size_t i = 0; i < order.size(); ++i) {
+    kept.push_back(keypoints[order[i]]);
+    raw.row(order[i]).copyTo(rows.row(static_cast<int>(i)));
+  }
+  keypoints = std::move(kept);
+  raw = rows;
+}
+
+// Appends to the words' features those of a second SIFT pass at `contrast` that are not among
+// them (a weaker threshold finds the same extrema again, at the same positions), strongest
+// first, up to `maxFeatures` in all (0: all).
+void addVerificationFeatures(const cv::Mat& image, double contrast, int maxFeatures,
+                             std::vector<cv::KeyPoint>& keypoints, cv::Mat& raw) {
+  const std::size_t limit = maxFeatures > 0 ? static_cast<std::size_t>(maxFeatures) : SIZE_MAX;
+  if (keypoints.size() >= limit) return;
+  std::vector<cv::KeyPoint> weak;
+  cv::Mat weakRaw;
+  cv::SIFT::create(maxFeatures, 3, contrast)->detectAndCompute(image, cv::noArray(), weak, weakRaw);
+  if (weak.empty()) return;
+  std::vector<int> order(weak.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::stable_sort(order.begin(), order.end(),
+                   [&](int a, int b) { return weak[a].response > weak[b].response; });
+  const auto isWordFeature = [&](const cv::Point2f& p) {
+    constexpr float kSame = 0.5f;  // pixels; the same extremum interpolates to the same point
+    for (const auto& k : keypoints)
+      if (std::abs(k.pt.x - p.x) < kSame && std::abs(k.pt.y - p.y) < kSame) return true;
+    return false;
+  };
+  const std::size_t words = keypoints.size();
+  std::vector<int> added;
+  for (int i : order) {
+    if (words + added.size() >= limit) break;
+    if (!isWordFeature(weak[i].pt)) added.push_back(i);
+  }
+  if (added.empty()) return;
+  cv::Mat rows(static_cast<int>(words + added.size()), weakRaw.cols, weakRaw.type());
+  if (words > 0) raw.copyTo(rows.rowRange(0, static_cast<int>(words)));
+  for (std::size_t j = 0; j < added.size(); ++j) {
+    keypoints.push_back(weak[added[j]]);
+    weakRaw.row(added[j]).copyTo(rows.row(static_cast<int>(words + j)));
+  }
+  raw = rows;
+}
+
+}  // namespace
+
 ImageFeatures extractFeatures(const cv::Mat& grey, const FeatureOptions& options) {
   if (grey.empty() || grey.type() != CV_8UC1) throw Error("feature extraction needs a grey image");
+  options.validate();
   cv::Mat image = grey;
   const int longer = std::max(grey.cols, grey.rows);
   if (options.maxImageSize > 0 && longer > options.maxImageSize) {
@@ -52,24 +135,13 @@ ImageFeatures extractFeatures(const cv::Mat& grey, const FeatureOptions& options
     auto orb = cv::ORB::create(options.maxFeatures > 0 ? options.maxFeatures : 1500);
     orb->detectAndCompute(image, cv::noArray(), keypoints, raw);
   }
-  if (options.maxFeatures > 0 && keypoints.size() > static_cast<std::size_t>(options.maxFeatures)) {
-    // Strongest first, stable so that equal responses keep the detector's order.
-    std::vector<int> order(keypoints.size());
-    std::iota(order.begin(), order.end(), 0);
-    std::stable_sort(order.begin(), order.end(),
-                     [&](int a, int b) { return keypoints[a].response > keypoints[b].response; });
-    order.resize(static_cast<std::size_t>(options.maxFeatures));
-    std::sort(order.begin(), order.end());
-    std::vector<cv::KeyPoint> kept;
-    cv::Mat rows(static_cast<int>(order.size()), raw.cols, raw.type());
-    for (std::size_t i = 0; i < order.size(); ++i) {
-      kept.push_back(keypoints[order[i]]);
-      raw.row(order[i]).copyTo(rows.row(static_cast<int>(i)));
-    }
-    keypoints = std::move(kept);
-    raw = rows;
-  }
+  keepStrongest(keypoints, raw, static_cast<std::size_t>(std::max(options.maxFeatures, 0)));
   ImageFeatures f;
+  f.wordFeatures = keypoints.size();
+  if (options.type == FeatureType::Sift && options.verificationContrast > 0.0 &&
+      f.wordFeatures < static_cast<std::size_t>(options.verificationBelow))
+    addVerificationFeatures(image, options.verificationContrast, options.maxFeatures, keypoints,
+                            raw);
   f.size = image.size();
   for (const auto& k : keypoints) f.points.push_back(k.pt);
   if (raw.empty()) {
@@ -92,9 +164,18 @@ ImageFeatures extractFeatures(const cv::Mat& grey, const FeatureOptions& options
 namespace {
 
 std::shared_ptr<cv::flann::Index> buildIndex(const cv::Mat& centers, std::uint64_t seed) {
-  // FLANN picks split dimensions with std::rand: seed it so results repeat.
+  // FLANN picks split dimensions with std::rand and shuffles with the thread's OpenCV RNG
+  // (cv::randShuffle): seed both, so that every vocabulary of these centres, in any process or
+  // thread, quantizes alike whatever drew from them before. The RNG's state is a fresh thread's,
+  // as in a process that builds its index before drawing (the server, `words`, a robot's
+  // client), and the caller's is restored.
+  cv::RNG& rng = cv::theRNG();
+  const std::uint64_t saved = rng.state;
+  rng.state = 0xffffffffu;
   std::srand(static_cast<unsigned>(seed));
-  return std::make_shared<cv::flann::Index>(centers, cv::flann::KDTreeIndexParams(4));
+  auto index = std::make_shared<cv::flann::Index>(centers, cv::flann::KDTreeIndexParams(4));
+  rng.state = saved;
+  return index;
 }
 
 // The k nearest centres of each row, nearest first, as a rows x k CV_32S matrix: FLANN's
@@ -174,7 +255,9 @@ Observation Vocabulary::quantize(const cv::Mat& descriptors) const {
 }
 
 Observation Vocabulary::wordsOfImage(const cv::Mat& grey) const {
-  return quantize(extractFeatures(grey, features_).descriptors);
+  FeatureOptions words = features_;
+  words.verificationContrast = 0.0;  // the words' features alone
+  return quantize(extractFeatures(grey, words).descriptors);
 }
 
 Vocabulary::ImageWords Vocabulary::describeImage(const cv::Mat& grey) const {
@@ -190,7 +273,7 @@ Vocabulary::ImageWords Vocabulary::describeImage(const cv::Mat& grey) const {
     out.features.features.push_back(
         {nearest[i], f.points[i].x, f.points[i].y, second[i], signatures[i]});
   out.features.hasSignatures = true;
-  out.words = nearest;
+  out.words.assign(nearest.begin(), nearest.begin() + static_cast<std::ptrdiff_t>(f.wordFeatures));
   std::sort(out.words.begin(), out.words.end());
   out.words.erase(std::unique(out.words.begin(), out.words.end()), out.words.end());
   return out;
@@ -297,8 +380,11 @@ ImageTrainingResult trainFromImages(const std::vector<std::filesystem::path>& im
   std::size_t total = 0;
   {
     ProgressBar bar("features", images.size());
+    // The words' features alone: the vocabulary and the tree learn what an image's words are.
+    FeatureOptions words = options.features;
+    words.verificationContrast = 0.0;
     for (std::size_t i = 0; i < images.size(); ++i) {
-      features.push_back(extractFeatures(loadGreyImage(images[i]), options.features));
+      features.push_back(extractFeatures(loadGreyImage(images[i]), words));
       total += features.back().descriptors.rows;
       bar.update(i + 1);
     }

@@ -180,7 +180,7 @@ std::vector<ObservationFeatures> readFeatureFile(const std::string& path, const 
       f.features.push_back({static_cast<WordId>(word), x, y,
                             second < 0 ? kNoWord : static_cast<WordId>(second), sig});
     }
-    validateFeatures(f, words.observations[i], words.vocabularySize, 0, where);
+    validateFeatures(f, words.vocabularySize, 0, where);
     out.push_back(std::move(f));
   }
   return out;

@@ -31,6 +31,8 @@ wire::VocabularyMsg vocabularyMessage(const Model& model, std::uint64_t id) {
     m.quantizer = toString(v.quantizer());
     m.maxImageSize = static_cast<std::uint32_t>(v.features().maxImageSize);
     m.maxFeatures = static_cast<std::uint32_t>(v.features().maxFeatures);
+    m.verificationContrast = v.features().verificationContrast;
+    m.verificationBelow = static_cast<std::uint32_t>(v.features().verificationBelow);
     const cv::Mat centers = v.centers().isContinuous() ? v.centers() : v.centers().clone();
     const auto* data = centers.ptr<float>(0);
     m.centers.assign(data, data + centers.total());
@@ -174,7 +176,7 @@ std::pair<std::int32_t, std::string> MapServer::validate(const wire::Observation
                                             m.features.size(), config_.maxFeatures)};
   }
   try {
-    validateFeatures(wire::featuresOf(m), m.words, v, config_.maxFeatures, "features");
+    validateFeatures(wire::featuresOf(m), v, config_.maxFeatures, "features");
   } catch (const Error& e) {
     return {wire::kBadFeatures, e.what()};
   }

@@ -264,7 +264,7 @@ MapAnswer PersistentMap::process(const std::string& robot, std::uint64_t sequenc
   if (!failed_.empty()) throw StoreError(failed_);
   validateRobotName(robot);
   validateObservation(z, store_->model().vocabularySize(), "observation");
-  validateFeatures(features, z, store_->model().vocabularySize(), 0, "observation features");
+  validateFeatures(features, store_->model().vocabularySize(), 0, "observation features");
   MapAnswer answer;
   const bool changesMap = mode != Association::LocalizeOnly;
   const auto known = robots_.find(robot);

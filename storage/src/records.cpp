@@ -282,7 +282,7 @@ StoredObservation fromProto(const proto::ObservationRecord& r, std::uint32_t voc
                                      signature});
     }
     try {
-      validateFeatures(o.features, o.words, vocabularySize, 0, "features");
+      validateFeatures(o.features, vocabularySize, 0, "features");
     } catch (const Error& e) {
       bad(where, e.what());
     }

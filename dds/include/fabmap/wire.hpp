@@ -100,7 +100,9 @@ struct VocabularyMsg {
   std::uint32_t size = 0, dimension = 0;
   std::string detector, quantizer;
   std::uint32_t maxImageSize = 0, maxFeatures = 0;
-  std::vector<float> centers;  // size x dimension
+  double verificationContrast = 0.0;    // FeatureOptions::verificationContrast
+  std::uint32_t verificationBelow = 0;  // FeatureOptions::verificationBelow
+  std::vector<float> centers;           // size x dimension
 };
 
 struct StatusMsg {

@@ -71,13 +71,13 @@ class Error : public std::runtime_error {
 void validateObservation(const Observation& z, std::uint32_t vocabularySize,
                          std::string_view context);
 
-// Throws Error naming `context` when `f` does not belong to `z`: a feature's word not in `z`
-// or >= V, a second word >= V (other than kNoWord) or equal to its word, a position outside [0,
-// width) x [0, height), a size of 0 or above 65,536 with features, or more than `maxFeatures`
-// features (0 = no limit).
-void validateFeatures(const ObservationFeatures& f, const Observation& z,
-                      std::uint32_t vocabularySize, std::size_t maxFeatures,
-                      std::string_view context);
+// Throws Error naming `context` when `f` is not a valid set of features: a feature's word >= V,
+// a second word >= V (other than kNoWord) or equal to its word, a position outside [0, width) x
+// [0, height), a size of 0 or above 65,536 with features, or more than `maxFeatures` features (0
+// = no limit). A feature's word need not be among the observation's words: features found for
+// the check alone are not words (FeatureOptions::verificationContrast).
+void validateFeatures(const ObservationFeatures& f, std::uint32_t vocabularySize,
+                      std::size_t maxFeatures, std::string_view context);
 
 // Sorts `z` and checks it. Duplicates and ids >= V are errors (they mean the producer is
 // confused about the vocabulary), not something to silently repair.

@@ -31,20 +31,40 @@ enum class Quantizer {
 Quantizer parseQuantizer(const std::string& name);  // "exact" | "flann"
 std::string toString(Quantizer quantizer);
 
+// A quarter of the words' threshold (Lowe's 0.04, OpenCV's default), for images with fewer than 100
+// of the words' features: docs/RESULTS.md, "Features for the check alone", says why.
+inline constexpr double kDefaultVerificationContrast = 0.01;
+inline constexpr int kDefaultVerificationBelow = 100;
+
 struct FeatureOptions {
   FeatureType type = FeatureType::Sift;
   int maxFeatures = 500;   // strongest features kept per image (0 = all)
   int maxImageSize = 640;  // longer side is scaled down to this first (0 = keep)
+  // SIFT only. When > 0, an image with fewer than `verificationBelow` of the words' features gets
+  // the features the detector finds at this lower contrast threshold (OpenCV's default, which
+  // the words use, is 0.04), after the words' own and up to maxFeatures in all, for the geometric
+  // check alone: they are not words of the observation. Texture-poor and blurred images hold too
+  // few features of full contrast to verify, while weak features in the words make FAB-MAP rank
+  // worse; added to images that already verify, they let the scene a robot approaches pass as a
+  // return (docs/RESULTS.md, "Features for the check alone"). 0: the check uses the words'
+  // features (models trained before session 29).
+  double verificationContrast = 0.0;
+  int verificationBelow = 0;  // >= 1 with a verification contrast
+  void validate() const;      // throws Error
 };
 
 struct ImageFeatures {
   std::vector<cv::Point2f> points;  // in the scaled image
   cv::Size size;                    // of the scaled image
   cv::Mat descriptors;              // CV_32F, one row per point; ORB bits unpacked to 0/1
+  // The first `wordFeatures` points are the words' (FeatureOptions::maxFeatures strongest at the
+  // detector's own threshold); the others are for the check alone (verificationContrast).
+  std::size_t wordFeatures = 0;
 };
 
 // Detects and describes features in an 8-bit grey image: at most options.maxFeatures of them
-// (the strongest; detectors can return a few more on ties, which are cut here).
+// (the strongest; detectors can return a few more on ties, which are cut here), then, with
+// options.verificationContrast, the strongest of the weaker ones up to maxFeatures in all.
 ImageFeatures extractFeatures(const cv::Mat& grey, const FeatureOptions& options);
 
 class Vocabulary {
@@ -62,10 +82,12 @@ class Vocabulary {
   std::vector<WordId> nearestWords(const cv::Mat& descriptors) const;
   // The set of words present among `descriptors`.
   Observation quantize(const cv::Mat& descriptors) const;
-  // Features of a grey image, quantized.
+  // Features of a grey image, quantized (the words' features only: no verification features).
   Observation wordsOfImage(const cv::Mat& grey) const;
   // The same, with each kept feature's word, its second-nearest word, its position and its
-  // descriptor's signature (geometric verification). The words are exactly wordsOfImage's.
+  // descriptor's signature (geometric verification), the verification features included
+  // (FeatureOptions::verificationContrast): their words need not be among the observation's.
+  // The words are exactly wordsOfImage's.
   struct ImageWords {
     Observation words;
     ObservationFeatures features;
