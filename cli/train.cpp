@@ -144,7 +144,8 @@ void addTrainCommand(CLI::App& app) {
                             "check alone, not as words (the words' own is 0.04), given to images "
                             "with fewer than --verification-below word features; 0 = none. "
                             "Default {} with sift, 0 with orb",
-                            kDefaultVerificationContrast));
+                            kDefaultVerificationContrast))
+      ->check(CLI::Range(0.0, 0.04));
   c->add_option("--verification-below", o->verificationBelow,
                 "images with fewer word features than this get the features for the check")
       ->capture_default_str()

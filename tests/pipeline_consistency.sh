@@ -38,6 +38,22 @@ awk 'NR > 1 { for (i = 7; i <= NF; i += 5) if (length($i) != 32 || $i !~ /^[0-9a
 [ "$most" -le 200 ] && [ "$most" -gt 50 ] || fail "words: $most features in one image (limit 200)"
 echo "words: 84 images, at most $most features each"
 
+# Features for the check alone: the same training without them gives the same words, and no
+# image more features; the texture-poor images of the sequence get some.
+"$fabmap" --log-level warn train --images train --out model0.fabmap --vocab-size 100 \
+  --max-features 200 --crops 2 --seed 1 --verification-contrast 0
+"$fabmap" --log-level warn words --model model0.fabmap --images "$data" --out seq0.words \
+  --features-out seq0.features
+cmp -s seq.words seq0.words || fail "features for the check changed the words"
+paste -d' ' <(awk 'NR > 1 { print (NF - 2) / 5 }' seq.features) \
+  <(awk 'NR > 1 { print (NF - 2) / 5 }' seq0.features) > counts.txt
+awk '$1 < $2 { bad = 1 } END { exit bad }' counts.txt || fail "an image lost features"
+more=$(awk '$1 > $2 { n++ } END { print n + 0 }' counts.txt)
+[ "$more" -gt 0 ] || fail "no image got features for the check"
+awk 'NR <= 20 && $1 > $2 { n++ } END { exit !(n > 0) }' counts.txt ||
+  fail "none of the first 20 images (streamed below) got features for the check"
+echo "features for the check: the same words; $more of 84 images got more features"
+
 # eval --images: the same 84 images and the same limit; and the feature file verifies the
 # same way as the images it came from.
 "$fabmap" --log-level warn eval --model model.fabmap --images "$data" --gt "$data/samples_GT.bmp" \

@@ -164,11 +164,11 @@ ImageFeatures extractFeatures(const cv::Mat& grey, const FeatureOptions& options
 namespace {
 
 std::shared_ptr<cv::flann::Index> buildIndex(const cv::Mat& centers, std::uint64_t seed) {
-  // FLANN picks split dimensions with std::rand and shuffles with the thread's OpenCV RNG
-  // (cv::randShuffle): seed both, so that every vocabulary of these centres, in any process or
-  // thread, quantizes alike whatever drew from them before. The RNG's state is a fresh thread's,
-  // as in a process that builds its index before drawing (the server, `words`, a robot's
-  // client), and the caller's is restored.
+  // OpenCV 4.6's FLANN draws its kd-trees from the thread's OpenCV RNG (cv::theRNG), not from
+  // std::rand: set it, so that every vocabulary of these centres, in any process or thread,
+  // quantizes alike whatever drew from it before. The state is a fresh thread's, as in a process
+  // that builds its index before drawing (the server, `words`, a robot's client), and the
+  // caller's is restored. (So `seed` no longer varies k-means' per-iteration trees.)
   cv::RNG& rng = cv::theRNG();
   const std::uint64_t saved = rng.state;
   rng.state = 0xffffffffu;
