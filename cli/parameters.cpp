@@ -62,7 +62,8 @@ void ParameterOptions::addTo(CLI::App& c) {
                 "verification: RANSAC inlier distance, pixels [3]");
   g->add_option("--consistent-min-inliers", consistentMinInliers,
                 "verification: inliers a candidate needs when it continues a loop closure of "
-                "the robot's last --consistent-steps observations, 0 = no allowance [12]");
+                "the robot's last --consistent-steps observations, 0 = no allowance [the model's; "
+                "11 since session 30]");
   g->add_option("--max-false-alarms", maxFalseAlarms,
                 "verification: a fresh loop closure also needs more inliers than chance gives "
                 "its correspondences, at this many expected false alarms (a contrario); 0 = no "

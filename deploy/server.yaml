@@ -43,7 +43,7 @@ bailout:
 #   gate_threshold: 0.001     # candidates checked from this posterior on; 0 = the filter's
 #                             # loop_threshold (older models), not "always" (use 1e-12)
 #   ransac_threshold: 3       # pixels
-#   consistent_min_inliers: 12  # a candidate continuing a loop closure of the robot's last
+#   consistent_min_inliers: 11  # a candidate continuing a loop closure of the robot's last
 #   consistent_steps: 3         # 3 observations, within 3 places of it (0 = none)
 #   max_false_alarms: 0.001     # a fresh loop closure needs more inliers than chance gives
 #                               # its correspondences (a contrario; 0 = a fixed bar only)

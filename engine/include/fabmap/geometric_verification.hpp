@@ -45,8 +45,14 @@ struct VerificationOptions {
   std::uint32_t minInliers = 16;
   // Inliers a candidate needs when it continues the robot's previous loop closure: at most
   // consistentSteps places from that place along its route (CandidateVerifier says why).
-  // 12: above the 8-10 inliers RANSAC fits to random correspondences. 0 = no allowance.
-  std::uint32_t consistentMinInliers = 12;
+  // Raised to the continued check's chance bar (consistentMaxFalseAlarms), which decides from
+  // ~15 correspondences on: this floor only matters for the fewest. 11 since session 30 (12
+  // from session 7, chosen before that chance bar existed): over 162 runs of the real sequence
+  // and its copies, 12 -> 11 raised recall at 100% precision on 57 and lowered none, with no
+  // false loop closure more; 10 raised more (77), 9 let a 9-of-9 continuation of a false loop
+  // closure through and 8 three, so 11 keeps a margin of two ("A lower floor for continued
+  // loop closures" in docs/RESULTS.md). Models written before store theirs. 0 = no allowance.
+  std::uint32_t consistentMinInliers = 11;
   std::uint32_t consistentSteps = 3;
   // Candidates tried, best posterior first, when the best fails (1..32). FAB-MAP ranks the
   // right place first for most revisits; the next ones are mostly its temporal neighbours,

@@ -19,7 +19,7 @@
 //   bailout: {epsilon: 1e-5, margin: 15, bound: auto, order: information-gain,
 //             always_race: false, learn_when_to_race: true}
 //   verification: {model: fundamental, min_inliers: 16, top: 10, ransac_threshold: 3,
-//                  consistent_min_inliers: 12, consistent_steps: 3, max_false_alarms: 1e-3,
+//                  consistent_min_inliers: 11, consistent_steps: 3, max_false_alarms: 1e-3,
 //                  consistent_max_false_alarms: 1, gate: revisit, gate_threshold: 1e-3,
 //                  second_words: true,
 //                  tight_fit_factor: 1e-3, signature_ratio: 0.6, near_past: 30,
