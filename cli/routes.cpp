@@ -225,9 +225,8 @@ void drawSharedWords(const Vocabulary& vocabulary, const cv::Mat& a, const cv::M
   auto wordsOf = [&](const cv::Mat& img) {
     cv::Mat grey;
     cv::cvtColor(img, grey, cv::COLOR_BGR2GRAY);
-    FeatureOptions words = vocabulary.features();
-    words.verificationContrast = 0.0;  // the words' features: the picture shows shared words
-    ImageFeatures f = extractFeatures(grey, words);
+    // The words' features: the picture shows shared words.
+    ImageFeatures f = extractFeatures(grey, vocabulary.features().wordsOnly());
     const double scale = static_cast<double>(img.cols) / std::max(1, f.size.width);
     for (auto& p : f.points) p *= static_cast<float>(scale);
     return std::pair{f.points, vocabulary.nearestWords(f.descriptors)};

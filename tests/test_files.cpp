@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
@@ -249,11 +251,45 @@ TEST(ModelFile, TheVerificationContrastIsStoredWithTheVocabulary) {
   EXPECT_EQ(back.verificationContrast, 0.02);
   EXPECT_EQ(back.verificationBelow, 100);
 
+  // No vocabulary holds a bad setting (the constructor refuses it), so the stored value is
+  // rewritten in the file, and the checksum after it.
   options.verificationContrast = 0.5;
+  EXPECT_NE(errorOf([&] {
+              (void)Vocabulary(options, centers, Quantizer::Exact);
+            }).find("vocabulary: verification contrast 0.5 is outside"),
+            std::string::npos);
+  const double stored = 0.0312345, bad = 0.5;
+  options.verificationContrast = stored;
   m.vocabulary.emplace(options, centers, Quantizer::Exact);
   saveModel(m, dir / "bad.fabmap");
+  std::string bytes = readBytes(dir / "bad.fabmap");
+  const std::size_t at = bytes.find(std::string(reinterpret_cast<const char*>(&stored), 8));
+  ASSERT_NE(at, std::string::npos);
+  ASSERT_EQ(bytes.find(std::string(reinterpret_cast<const char*>(&stored), 8), at + 1),
+            std::string::npos);
+  std::memcpy(bytes.data() + at, &bad, 8);
+  constexpr std::size_t kHeader = 32;  // magic, version, length, then the payload's checksum
+  const std::uint64_t checksum = fnv1a64(bytes.data() + kHeader, bytes.size() - kHeader);
+  for (int i = 0; i < 8; ++i) bytes[24 + i] = static_cast<char>((checksum >> (8 * i)) & 0xff);
+  writeText(dir / "bad.fabmap", bytes);
   const std::string error = errorOf([&] { loadModel(dir / "bad.fabmap"); });
   EXPECT_NE(error.find("verification contrast 0.5 is outside"), std::string::npos) << error;
+
+  // The same settings as the Vocabulary topic carries them, and the words' own.
+  EXPECT_EQ(storedFeatureOptions("sift", 500, 640, 0.01, 100).verificationBelow, 100);
+  EXPECT_NE(errorOf([&] {
+              storedFeatureOptions("sift", 500, 640, 0.01, 4000000000u);
+            }).find("verification below 1073741824 is outside"),
+            std::string::npos);
+  EXPECT_NE(errorOf([&] {
+              storedFeatureOptions("sift", 2000000, 640, 0, 0);
+            }).find("feature settings out of range (max features 2000000"),
+            std::string::npos);
+  EXPECT_NE(
+      errorOf([&] { storedFeatureOptions("orb", 500, 640, 0.01, 100); }).find("needs the sift"),
+      std::string::npos);
+  EXPECT_EQ(storedFeatureOptions("sift", 500, 640, 0.01, 100).wordsOnly().verificationContrast,
+            0.0);
 }
 
 // Feature files: version 3 carries each feature's second word (-1 = none) and its signature

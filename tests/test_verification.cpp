@@ -199,7 +199,7 @@ TEST_F(VerificationTest, FeaturesForTheCheckAloneComeAfterTheWordsAndAreNotWords
   EXPECT_NO_THROW(orb.validate());
 }
 
-// FLANN's trees are drawn from std::rand and from the thread's OpenCV RNG: a vocabulary built
+// FLANN's trees are drawn from the thread's OpenCV RNG (cv::theRNG): a vocabulary built
 // after something else drew from that RNG (here, noise) quantizes as the first one did.
 TEST_F(VerificationTest, VocabulariesOfTheSameCentresQuantizeAlike) {
   ASSERT_EQ(vocabulary_->quantizer(), Quantizer::Flann);

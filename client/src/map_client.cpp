@@ -102,14 +102,9 @@ Vocabulary::ImageWords MapClient::wordsOfImage(const cv::Mat& grey) {
     if (v.centers.size() != static_cast<std::size_t>(v.size) * v.dimension)
       throw Error(fmt::format("the server's vocabulary has {} floats for {} x {}", v.centers.size(),
                               v.size, v.dimension));
-    FeatureOptions features;
-    features.type = parseFeatureType(v.detector);
-    features.maxImageSize = static_cast<int>(v.maxImageSize);
-    features.maxFeatures = static_cast<int>(v.maxFeatures);
-    features.verificationContrast = v.verificationContrast;
-    features.verificationBelow =
-        static_cast<int>(std::min<std::uint32_t>(v.verificationBelow, 1u << 30));
-    features.validate();  // a server's settings this client cannot extract with are refused
+    // A server's settings this client cannot extract with are refused.
+    const FeatureOptions features = storedFeatureOptions(
+        v.detector, v.maxFeatures, v.maxImageSize, v.verificationContrast, v.verificationBelow);
     cv::Mat centers(static_cast<int>(v.size), static_cast<int>(v.dimension), CV_32F,
                     const_cast<float*>(v.centers.data()));
     quantizer_.emplace(features, centers.clone(), parseQuantizer(v.quantizer));

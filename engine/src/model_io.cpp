@@ -139,19 +139,10 @@ Model fromProto(const proto::Model& m, const std::string& where) {
           "[--max-features N]",
           where));
     }
-    if (pv.max_features() > 1000000 || pv.max_image_size() > 1000000) {
-      throw Error(fmt::format("{}: feature settings out of range (max features {}, image size {})",
-                              where, pv.max_features(), pv.max_image_size()));
-    }
     FeatureOptions features;
-    features.type = parseFeatureType(pv.detector());
-    features.maxImageSize = static_cast<int>(pv.max_image_size());
-    features.maxFeatures = static_cast<int>(pv.max_features());
-    features.verificationContrast = pv.verification_contrast();
-    features.verificationBelow =
-        static_cast<int>(std::min<std::uint32_t>(pv.verification_below(), 1u << 30));
     try {
-      features.validate();
+      features = storedFeatureOptions(pv.detector(), pv.max_features(), pv.max_image_size(),
+                                      pv.verification_contrast(), pv.verification_below());
     } catch (const Error& e) {
       throw Error(fmt::format("{}: {}", where, e.what()));
     }

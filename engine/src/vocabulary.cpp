@@ -56,16 +56,41 @@ void FeatureOptions::validate() const {
                     verificationBelow));
 }
 
+FeatureOptions storedFeatureOptions(const std::string& detector, std::uint32_t maxFeatures,
+                                    std::uint32_t maxImageSize, double verificationContrast,
+                                    std::uint32_t verificationBelow) {
+  constexpr std::uint32_t kMost = 1000000;
+  if (maxFeatures > kMost || maxImageSize > kMost)
+    throw Error(fmt::format("feature settings out of range (max features {}, image size {})",
+                            maxFeatures, maxImageSize));
+  FeatureOptions features;
+  features.type = parseFeatureType(detector);
+  features.maxFeatures = static_cast<int>(maxFeatures);
+  features.maxImageSize = static_cast<int>(maxImageSize);
+  features.verificationContrast = verificationContrast;
+  // Clamped only so that the conversion cannot wrap; validate() refuses anything above 10^6.
+  features.verificationBelow =
+      static_cast<int>(std::min<std::uint32_t>(verificationBelow, 1u << 30));
+  features.validate();
+  return features;
+}
+
 namespace {
 
-// The `keep` strongest of the detector's features (all when 0), in the detector's order. Stable,
-// so that equal responses keep that order.
-void keepStrongest(std::vector<cv::KeyPoint>& keypoints, cv::Mat& raw, std::size_t keep) {
-  if (keep == 0 || keypoints.size() <= keep) return;
+// Indices of the features, strongest response first; stable, so that equal responses keep the
+// detector's order.
+std::vector<int> strongestFirst(const std::vector<cv::KeyPoint>& keypoints) {
   std::vector<int> order(keypoints.size());
   std::iota(order.begin(), order.end(), 0);
   std::stable_sort(order.begin(), order.end(),
                    [&](int a, int b) { return keypoints[a].response > keypoints[b].response; });
+  return order;
+}
+
+// The `keep` strongest of the detector's features (all when 0), in the detector's order.
+void keepStrongest(std::vector<cv::KeyPoint>& keypoints, cv::Mat& raw, std::size_t keep) {
+  if (keep == 0 || keypoints.size() <= keep) return;
+  std::vector<int> order = strongestFirst(keypoints);
   order.resize(keep);
   std::sort(order.begin(), order.end());
   std::vector<cv::KeyPoint> kept;
@@ -89,10 +114,7 @@ void addVerificationFeatures(const cv::Mat& image, double contrast, int maxFeatu
   cv::Mat weakRaw;
   cv::SIFT::create(maxFeatures, 3, contrast)->detectAndCompute(image, cv::noArray(), weak, weakRaw);
   if (weak.empty()) return;
-  std::vector<int> order(weak.size());
-  std::iota(order.begin(), order.end(), 0);
-  std::stable_sort(order.begin(), order.end(),
-                   [&](int a, int b) { return weak[a].response > weak[b].response; });
+  const std::vector<int> order = strongestFirst(weak);
   const auto isWordFeature = [&](const cv::Point2f& p) {
     constexpr float kSame = 0.5f;  // pixels; the same extremum interpolates to the same point
     for (const auto& k : keypoints)
@@ -163,16 +185,16 @@ ImageFeatures extractFeatures(const cv::Mat& grey, const FeatureOptions& options
 
 namespace {
 
-std::shared_ptr<cv::flann::Index> buildIndex(const cv::Mat& centers, std::uint64_t seed) {
+std::shared_ptr<cv::flann::Index> buildIndex(const cv::Mat& centers) {
   // OpenCV 4.6's FLANN draws its kd-trees from the thread's OpenCV RNG (cv::theRNG), not from
   // std::rand: set it, so that every vocabulary of these centres, in any process or thread,
   // quantizes alike whatever drew from it before. The state is a fresh thread's, as in a process
   // that builds its index before drawing (the server, `words`, a robot's client), and the
-  // caller's is restored. (So `seed` no longer varies k-means' per-iteration trees.)
+  // caller's is restored. k-means' per-iteration trees are built the same way: its seed decides
+  // the initial centres only.
   cv::RNG& rng = cv::theRNG();
   const std::uint64_t saved = rng.state;
   rng.state = 0xffffffffu;
-  std::srand(static_cast<unsigned>(seed));
   auto index = std::make_shared<cv::flann::Index>(centers, cv::flann::KDTreeIndexParams(4));
   rng.state = saved;
   return index;
@@ -227,6 +249,11 @@ std::vector<WordId> secondNearest(const cv::Mat& data, const cv::Mat& centers,
 
 Vocabulary::Vocabulary(FeatureOptions features, cv::Mat centers, Quantizer quantizer)
     : features_(features), centers_(std::move(centers)), quantizer_(quantizer) {
+  try {
+    features_.validate();
+  } catch (const Error& e) {
+    throw Error(fmt::format("vocabulary: {}", e.what()));
+  }
   if (centers_.empty() || centers_.type() != CV_32F) {
     throw Error("vocabulary: centres must be a non-empty CV_32F matrix");
   }
@@ -235,7 +262,7 @@ Vocabulary::Vocabulary(FeatureOptions features, cv::Mat centers, Quantizer quant
     throw Error(fmt::format("vocabulary: {} words have {} dimensions, but {} descriptors have {}",
                             centers_.rows, centers_.cols, toString(features_.type), expected));
   }
-  if (quantizer_ == Quantizer::Flann) index_ = buildIndex(centers_, 0);
+  if (quantizer_ == Quantizer::Flann) index_ = buildIndex(centers_);
   signatures_ = std::make_shared<const SignatureProjection>(centers_);
 }
 
@@ -255,9 +282,7 @@ Observation Vocabulary::quantize(const cv::Mat& descriptors) const {
 }
 
 Observation Vocabulary::wordsOfImage(const cv::Mat& grey) const {
-  FeatureOptions words = features_;
-  words.verificationContrast = 0.0;  // the words' features alone
-  return quantize(extractFeatures(grey, words).descriptors);
+  return quantize(extractFeatures(grey, features_.wordsOnly()).descriptors);
 }
 
 Vocabulary::ImageWords Vocabulary::describeImage(const cv::Mat& grey) const {
@@ -336,8 +361,7 @@ cv::Mat kmeansCenters(const cv::Mat& data, const KMeansOptions& options) {
   std::vector<WordId> assignment(n, 0), previous;
   for (int it = 0; it < options.iterations; ++it) {
     std::shared_ptr<cv::flann::Index> index;
-    if (options.assignment == Quantizer::Flann && k > 64)
-      index = buildIndex(centers, options.seed + it);
+    if (options.assignment == Quantizer::Flann && k > 64) index = buildIndex(centers);
     previous = assignment;
     assignment = nearest(data, centers, index.get());
     std::size_t changed = 0;
@@ -381,8 +405,7 @@ ImageTrainingResult trainFromImages(const std::vector<std::filesystem::path>& im
   {
     ProgressBar bar("features", images.size());
     // The words' features alone: the vocabulary and the tree learn what an image's words are.
-    FeatureOptions words = options.features;
-    words.verificationContrast = 0.0;
+    const FeatureOptions words = options.features.wordsOnly();
     for (std::size_t i = 0; i < images.size(); ++i) {
       features.push_back(extractFeatures(loadGreyImage(images[i]), words));
       total += features.back().descriptors.rows;

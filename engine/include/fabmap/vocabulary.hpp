@@ -51,7 +51,22 @@ struct FeatureOptions {
   double verificationContrast = 0.0;
   int verificationBelow = 0;  // >= 1 with a verification contrast
   void validate() const;      // throws Error
+
+  // These settings without the features for the check: what the observation's words, training
+  // and a picture of shared words are made from.
+  FeatureOptions wordsOnly() const {
+    FeatureOptions words = *this;
+    words.verificationContrast = 0.0;
+    return words;
+  }
 };
+
+// The feature settings as a model file and the Vocabulary topic store them (unsigned, the
+// detector by name), checked as validate() does and for counts beyond 10^6: throws Error naming
+// the bad one. Models and servers written before a field existed store 0 for it.
+FeatureOptions storedFeatureOptions(const std::string& detector, std::uint32_t maxFeatures,
+                                    std::uint32_t maxImageSize, double verificationContrast,
+                                    std::uint32_t verificationBelow);
 
 struct ImageFeatures {
   std::vector<cv::Point2f> points;  // in the scaled image
