@@ -63,7 +63,7 @@ void ParameterOptions::addTo(CLI::App& c) {
   g->add_option("--consistent-min-inliers", consistentMinInliers,
                 "verification: inliers a candidate needs when it continues a loop closure of "
                 "the robot's last --consistent-steps observations, 0 = no allowance [the model's; "
-                "11 since session 30]");
+                "10 since session 30]");
   g->add_option("--max-false-alarms", maxFalseAlarms,
                 "verification: a fresh loop closure also needs more inliers than chance gives "
                 "its correspondences, at this many expected false alarms (a contrario); 0 = no "
@@ -97,6 +97,11 @@ void ParameterOptions::addTo(CLI::App& c) {
                 "verification: check every candidate of --verify-top and close with the passing "
                 "one least likely by chance, not the first: on or off [the model's; on since "
                 "session 26]")
+      ->transform(CLI::IsMember(std::map<std::string, bool>{{"on", true}, {"off", false}}));
+  g->add_option("--mutual-signatures", mutualSignatures,
+                "verification: keep a signature correspondence only when no other feature of the "
+                "query is nearer to its stored feature (a cross-check): on or off [the model's; "
+                "on since session 30]")
       ->transform(CLI::IsMember(std::map<std::string, bool>{{"on", true}, {"off", false}}));
 }
 

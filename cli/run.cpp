@@ -496,7 +496,7 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
         "\"ransac_threshold\": {}, \"consistent_min_inliers\": {}, \"consistent_steps\": {}, "
         "\"max_false_alarms\": {}, \"consistent_max_false_alarms\": {}, \"second_words\": {}, "
         "\"tight_fit_factor\": {}, \"signature_ratio\": {}, \"near_past\": {}, "
-        "\"best_of_passing\": {}, \"loop_closures_continued\": {}, "
+        "\"best_of_passing\": {}, \"mutual_signatures\": {}, \"loop_closures_continued\": {}, "
         "\"verifiable_observations\": {}, \"checks\": {}, "
         "\"median_check_ms\": {:.4f}, \"p99_check_ms\": {:.4f}}},\n",
         jsonString(toString(verification.model)), verification.minInliers, verification.top,
@@ -505,7 +505,8 @@ void evaluate(const RunOptions& o, SequenceRun& run) {
         verification.consistentSteps, verification.maxFalseAlarms,
         verification.consistentMaxFalseAlarms, verification.secondWords ? "true" : "false",
         verification.tightFitFactor, verification.signatureRatio, verification.nearPast,
-        verification.bestOfPassing ? "true" : "false", continued, verifiable, run.checkMs.size(),
+        verification.bestOfPassing ? "true" : "false",
+        verification.mutualSignatures ? "true" : "false", continued, verifiable, run.checkMs.size(),
         run.checkMs.empty() ? 0.0 : median(run.checkMs),
         run.checkMs.empty() ? 0.0 : quantile(run.checkMs, 0.99));
     out.print("  \"mean_update_ms\": {:.6f},\n", meanMs);

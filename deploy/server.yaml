@@ -43,7 +43,7 @@ bailout:
 #   gate_threshold: 0.001     # candidates checked from this posterior on; 0 = the filter's
 #                             # loop_threshold (older models), not "always" (use 1e-12)
 #   ransac_threshold: 3       # pixels
-#   consistent_min_inliers: 11  # a candidate continuing a loop closure of the robot's last
+#   consistent_min_inliers: 10  # a candidate continuing a loop closure of the robot's last
 #   consistent_steps: 3         # 3 observations, within 3 places of it (0 = none)
 #   max_false_alarms: 0.001     # a fresh loop closure needs more inliers than chance gives
 #                               # its correspondences (a contrario; 0 = a fixed bar only)
@@ -57,6 +57,8 @@ bailout:
 #                             # session 26) pair by nearest signature, ratio-tested (0 = by words)
 #   near_past: 30             # candidates of the robot's last 30 observations: by words alone
 #   best_of_passing: true     # every candidate checked; the loop closes with the best passing one
+#   mutual_signatures: true   # a signature correspondence only when no other query feature is
+#                             # nearer to its stored one (older models: false)
 # The read-only web view and Prometheus metrics (docs/WEB.md); off without this section.
 # http:
 #   address: 127.0.0.1      # keep it on loopback; TLS termination in front for anything else

@@ -36,6 +36,9 @@ for mode in loop-closure new-place; do
   bailout_false=$(sed -n 's/.*"comparison": .*"false_loop_closures": \([0-9]*\).*/\1/p' "$report")
   echo "$mode, verified: recall at 100% precision $recall, $loops loop closures ($false false; bail-out $bailout_false false)"
   awk -v r="$recall" -v f="$floor" 'BEGIN { exit !(r >= f) }' || { echo "recall below the floor $floor"; exit 1; }
+  # Loop closure, verified: 85% at 100% precision (issue 12; 86.4% on seeds 1-3 since session 30).
+  [ "$mode" = new-place ] || awk -v r="$recall" 'BEGIN { exit !(r >= 0.85) }' ||
+    { echo "loop closure: recall at 100% precision $recall, under 0.85"; exit 1; }
   [ "$false" = 0 ] && [ "$bailout_false" = 0 ] || { echo "false loop closures at the default settings"; exit 1; }
   [ "$mode" = new-place ] || [ "$loops" -ge 20 ] || { echo "only $loops loop closures"; exit 1; }
   # Without verification: FAB-MAP's own ranking, which the bail-out approximates.
@@ -285,7 +288,9 @@ for proto in loops two; do
 done
 # Ten candidates (docs/RESULTS.md, "Ten candidates"): checked from a low posterior, the right
 # place of the held-back regime is often below FAB-MAP's fifth; in two traversals 10 candidates
-# verify more revisits than 5, and no wrong place.
+# verify no fewer revisits than 5, and no wrong place. (More, until session 30's cross-check of
+# the signatures let 5 candidates verify as many on this seed-1 run; over the 54 runs of the
+# default models 10 still raise 23 runs over 5 and lower none: "A cross-check of the signatures".)
 r="$work/harder-two-top5.json"
 "$fabmap" --log-level warn eval --model "$work/model.fabmap" --words "$work/harder.words" \
   --features "$work/harder.feat" --gt "$harder/gt.csv" --reference-count 40 --tolerance 5 \
@@ -296,8 +301,8 @@ echo "held-back regime, two, 5 candidates: recall at 100% precision" \
 [ "$(jq .verification.top "$work/harder-two-default.json")" = 10 ] ||
   { echo "the default is not 10 candidates"; exit 1; }
 [ "$(wrong_verified "$r")" = 0 ] || { echo "wrong verified matches (5 candidates)"; exit 1; }
-[ "$(verified "$work/harder-two-default.json")" -gt "$(verified "$r")" ] ||
-  { echo "10 candidates verified no more revisits than 5"; exit 1; }
+[ "$(verified "$work/harder-two-default.json")" -ge "$(verified "$r")" ] ||
+  { echo "10 candidates verified fewer revisits than 5"; exit 1; }
 awk -v a="$(value "$work/harder-two-default.json" recall_at_100_precision)" \
   -v b="$(value "$r" recall_at_100_precision)" 'BEGIN { exit !(a >= b) }' ||
   { echo "10 candidates scored lower than 5"; exit 1; }

@@ -196,22 +196,26 @@ TEST(ModelFile, TheTightFitFactorIsStoredAndAnOverrideReplacesIt) {
 }
 
 // The signature settings are stored; a model written without them (every field 0) reads
-// correspondences by words, no near past and the first passing candidate: its maps replay.
+// correspondences by words, no near past, the first passing candidate and no cross-check: its
+// maps replay.
 TEST(ModelFile, TheSignatureSettingsAreStoredAndOverridesReplaceThem) {
   Model m = sampleModel(false);
   EXPECT_EQ(m.parameters.verification.signatureRatio, 0.6);
   EXPECT_EQ(m.parameters.verification.nearPast, 30u);
   EXPECT_TRUE(m.parameters.verification.bestOfPassing);
-  {  // all three unset at once, as models from before them hold
+  EXPECT_TRUE(m.parameters.verification.mutualSignatures);
+  {  // all four unset at once, as models from before them hold
     TempDir dir;
     m.parameters.verification.signatureRatio = 0.0;
     m.parameters.verification.nearPast = 0;
     m.parameters.verification.bestOfPassing = false;
+    m.parameters.verification.mutualSignatures = false;
     saveModel(m, dir / "old.fabmap");
     const VerificationOptions back = loadModel(dir / "old.fabmap").parameters.verification;
     EXPECT_EQ(back.signatureRatio, 0.0);
     EXPECT_EQ(back.nearPast, 0u);
     EXPECT_FALSE(back.bestOfPassing);
+    EXPECT_FALSE(back.mutualSignatures);
   }
   expectStoredAndOverridden(&VerificationOptions::signatureRatio,
                             &ParameterOverrides::signatureRatio, 0.5, 0.0, 0.7,
@@ -221,6 +225,8 @@ TEST(ModelFile, TheSignatureSettingsAreStoredAndOverridesReplaceThem) {
                                            {kNearPastKept + 1});
   expectStoredAndOverridden<bool>(&VerificationOptions::bestOfPassing,
                                   &ParameterOverrides::bestOfPassing, true, false, true, {});
+  expectStoredAndOverridden<bool>(&VerificationOptions::mutualSignatures,
+                                  &ParameterOverrides::mutualSignatures, true, false, true, {});
 }
 
 // The gate threshold is stored; a model written without it (0) gates on the loop threshold,

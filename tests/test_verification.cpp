@@ -302,10 +302,41 @@ TEST_F(VerificationTest, SignaturesPairFeaturesWhoseWordsDiffer) {
     auto unsignedB = b.features;
     unsignedB.hasSignatures = false;
     EXPECT_EQ(verifyPair(a.features, unsignedB, o).correspondences, 0u) << name;
-    // A stricter ratio keeps fewer correspondences.
+    // A stricter ratio keeps fewer correspondences, and so does the cross-check.
+    o.mutualSignatures = false;
+    const PairVerification unchecked = verifyPair(a.features, b.features, o);
+    EXPECT_TRUE(unchecked.passed) << name;
+    EXPECT_LE(bySignatures.correspondences, unchecked.correspondences) << name;
+    o.mutualSignatures = true;
     o.signatureRatio = 0.3;
     EXPECT_LE(verifyPair(a.features, b.features, o).correspondences, bySignatures.correspondences);
   }
+}
+
+// The cross-check (VerificationOptions::mutualSignatures): of two query features whose nearest
+// stored feature is the same, only the nearer is paired with it; off, both are.
+TEST(Verification, TheCrossCheckPairsAStoredFeatureWithItsNearestQueryFeatureOnly) {
+  const Signature a{0x0123456789abcdefull, 0x0f1e2d3c4b5a6978ull};
+  const Signature far{~a[0], ~a[1]};  // 128 bits from a
+  Signature near = a, other = a;      // 3 and 5 bits from a: both pick a's feature
+  near[0] ^= 0x7ull;
+  other[1] ^= 0x1full;
+  ObservationFeatures stored{
+      640, 480, {{1, 10, 10, kNoWord, a}, {2, 300, 200, kNoWord, far}}, true};
+  ObservationFeatures query{
+      640, 480, {{5, 12, 11, kNoWord, other}, {6, 14, 9, kNoWord, near}}, true};
+  VerificationOptions o;
+  ASSERT_TRUE(o.mutualSignatures);  // the default
+  EXPECT_EQ(verifyPair(query, stored, o).correspondences, 1u);
+  o.mutualSignatures = false;
+  EXPECT_EQ(verifyPair(query, stored, o).correspondences, 2u);
+  // A third query feature nearer to the far one pairs with it either way.
+  Signature nearFar = far;
+  nearFar[1] ^= 0x3ull;
+  query.features.push_back({7, 290, 210, kNoWord, nearFar});
+  EXPECT_EQ(verifyPair(query, stored, o).correspondences, 3u);
+  o.mutualSignatures = true;
+  EXPECT_EQ(verifyPair(query, stored, o).correspondences, 2u);
 }
 
 TEST(Verification, MalformedFeaturesAreRefused) {

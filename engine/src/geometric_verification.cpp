@@ -581,20 +581,28 @@ FeaturePairs wordPairs(const ObservationFeatures& query, const ObservationFeatur
 // `ratio` times the next nearest (Lowe's ratio test, on Hamming distances): the matching RTAB-Map
 // and ORB-SLAM verify with, on descriptors rather than words. A pair whose words differ matches
 // too: a revisit seen through blur, noise or from a few metres aside moves many descriptors
-// across word boundaries (docs/RESULTS.md, "Signatures").
+// across word boundaries (docs/RESULTS.md, "Signatures"). With `mutual`, a pair is kept only
+// when no other query feature is nearer to its stored one (a cross-check): of several query
+// features that pick one stored feature at most one is right, and the others only raise the
+// chance bar (VerificationOptions::mutualSignatures).
 // The ratio-tested nearest neighbours of `query` among `stored` (contiguous: the inner loop is
 // the check's hottest on the map server). Inlined into each caller below, so the x86 one
 // compiles its popcounts to the POPCNT instruction; without it GCC calls libgcc's
-// __popcountdi2, which took a tenth of the map server's time at 16 robots.
+// __popcountdi2, which took a tenth of the map server's time at 16 robots. The cross-check's
+// nearest query distance per stored feature comes from the same distances, in the same loop.
 [[gnu::always_inline]] inline void nearestSignatures(const ObservationFeatures& query,
                                                      const std::vector<Signature>& stored,
-                                                     double ratio, FeaturePairs& index) {
+                                                     double ratio, bool mutual,
+                                                     FeaturePairs& index) {
+  std::vector<int> nearestQuery(mutual ? stored.size() : 0, std::numeric_limits<int>::max());
+  std::vector<int> distance;  // of each pair in `index`
   for (std::uint32_t i = 0; i < query.features.size(); ++i) {
     const Signature s = query.features[i].signature;
     int best = std::numeric_limits<int>::max(), next = best;
     std::uint32_t at = 0;
     for (std::uint32_t j = 0; j < stored.size(); ++j) {
       const int d = hammingDistance(s, stored[j]);
+      if (mutual) nearestQuery[j] = std::min(nearestQuery[j], d);
       if (d < best) {
         next = best;
         best = d;
@@ -603,20 +611,29 @@ FeaturePairs wordPairs(const ObservationFeatures& query, const ObservationFeatur
         next = d;
       }
     }
-    if (best < ratio * next) index.emplace_back(i, at);
+    if (best < ratio * next) {
+      index.emplace_back(i, at);
+      if (mutual) distance.push_back(best);
+    }
   }
+  if (!mutual) return;
+  std::size_t kept = 0;
+  for (std::size_t k = 0; k < index.size(); ++k)
+    if (distance[k] <= nearestQuery[index[k].second]) index[kept++] = index[k];
+  index.resize(kept);
 }
 
 #if defined(__x86_64__) || defined(__i386__)
 [[gnu::target("popcnt")]] void nearestSignaturesPopcnt(const ObservationFeatures& query,
                                                        const std::vector<Signature>& stored,
-                                                       double ratio, FeaturePairs& index) {
-  nearestSignatures(query, stored, ratio, index);
+                                                       double ratio, bool mutual,
+                                                       FeaturePairs& index) {
+  nearestSignatures(query, stored, ratio, mutual, index);
 }
 #endif
 
 FeaturePairs signaturePairs(const ObservationFeatures& query, const ObservationFeatures& stored,
-                            double ratio) {
+                            double ratio, bool mutual) {
   FeaturePairs index;
   if (stored.features.size() < 2) return index;
   std::vector<Signature> signatures(stored.features.size());
@@ -624,11 +641,11 @@ FeaturePairs signaturePairs(const ObservationFeatures& query, const ObservationF
 #if defined(__x86_64__) || defined(__i386__)
   static const bool popcnt = __builtin_cpu_supports("popcnt");
   if (popcnt) {
-    nearestSignaturesPopcnt(query, signatures, ratio, index);
+    nearestSignaturesPopcnt(query, signatures, ratio, mutual, index);
     return index;
   }
 #endif
-  nearestSignatures(query, signatures, ratio, index);
+  nearestSignatures(query, signatures, ratio, mutual, index);
   return index;
 }
 
@@ -644,7 +661,7 @@ std::optional<PairVerification> checkPair(const ObservationFeatures& query,
   PairVerification result;
   const FeaturePairs index =
       pairing == Pairing::Signatures
-          ? signaturePairs(query, stored, options.signatureRatio)
+          ? signaturePairs(query, stored, options.signatureRatio, options.mutualSignatures)
           : wordPairs(query, stored, options, pairing == Pairing::SecondWords);
   std::vector<cv::Point2f> pa, pb;
   pa.reserve(index.size());

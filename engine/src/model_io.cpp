@@ -91,6 +91,7 @@ proto::Model toProto(const Model& model) {
   p->set_signature_ratio(mp.verification.signatureRatio);
   p->set_near_past(mp.verification.nearPast);
   p->set_best_of_passing(mp.verification.bestOfPassing);
+  p->set_mutual_signatures(mp.verification.mutualSignatures);
   p->set_gate_threshold(mp.verification.gateThreshold);
   return m;
 }
@@ -193,6 +194,7 @@ Model fromProto(const proto::Model& m, const std::string& where) {
   mp.verification.signatureRatio = p.signature_ratio();
   mp.verification.nearPast = p.near_past();
   mp.verification.bestOfPassing = p.best_of_passing();
+  mp.verification.mutualSignatures = p.mutual_signatures();
   mp.verification.gateThreshold = p.gate_threshold();
   try {
     mp.detector.validate();
@@ -239,6 +241,7 @@ ModelParameters ParameterOverrides::applyTo(ModelParameters p) const {
   if (signatureRatio) p.verification.signatureRatio = *signatureRatio;
   if (nearPast) p.verification.nearPast = *nearPast;
   if (bestOfPassing) p.verification.bestOfPassing = *bestOfPassing;
+  if (mutualSignatures) p.verification.mutualSignatures = *mutualSignatures;
   if (gateThreshold) p.verification.gateThreshold = *gateThreshold;
   p.detector.validate();
   p.filter.validate();

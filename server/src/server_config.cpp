@@ -289,12 +289,11 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
     p.learnWhenToRace = r.get<bool>(b, "bailout", "learn_when_to_race");
   }
   if (const YAML::Node v = root["verification"]) {
-    r.allowOnly(
-        v, "verification",
-        {"model", "min_inliers", "top", "ransac_threshold", "consistent_min_inliers",
-         "consistent_steps", "max_false_alarms", "consistent_max_false_alarms", "gate",
-         "second_words", "tight_fit_factor", "signature_ratio", "near_past", "best_of_passing",
-         "gate_threshold"});
+    r.allowOnly(v, "verification",
+                {"model", "min_inliers", "top", "ransac_threshold", "consistent_min_inliers",
+                 "consistent_steps", "max_false_alarms", "consistent_max_false_alarms", "gate",
+                 "second_words", "tight_fit_factor", "signature_ratio", "near_past",
+                 "best_of_passing", "mutual_signatures", "gate_threshold"});
     p.verify = r.get<std::string>(v, "verification", "model");
     p.minInliers = r.get<std::uint32_t>(v, "verification", "min_inliers");
     p.verifyTop = r.get<std::uint32_t>(v, "verification", "top");
@@ -310,6 +309,7 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
     p.signatureRatio = r.get<double>(v, "verification", "signature_ratio");
     p.nearPast = r.get<std::uint32_t>(v, "verification", "near_past");
     p.bestOfPassing = r.get<bool>(v, "verification", "best_of_passing");
+    p.mutualSignatures = r.get<bool>(v, "verification", "mutual_signatures");
   }
   // The parameters are checked again against the model's when the server starts; checking
   // them here on defaults names a bad value before anything is opened.

@@ -46,13 +46,15 @@ struct VerificationOptions {
   // Inliers a candidate needs when it continues the robot's previous loop closure: at most
   // consistentSteps places from that place along its route (CandidateVerifier says why).
   // Raised to the continued check's chance bar (consistentMaxFalseAlarms), which decides from
-  // ~15 correspondences on: this floor only matters for the fewest. 11 since session 30 (12
-  // from session 7, chosen before that chance bar existed): over 162 runs of the real sequence
-  // and its copies, 12 -> 11 raised recall at 100% precision on 57 and lowered none, with no
-  // false loop closure more; 10 raised more (77), 9 let a 9-of-9 continuation of a false loop
-  // closure through and 8 three, so 11 keeps a margin of two ("A lower floor for continued
-  // loop closures" in docs/RESULTS.md). Models written before store theirs. 0 = no allowance.
-  std::uint32_t consistentMinInliers = 11;
+  // ~13 correspondences on: this floor only matters for the fewest. 10 since session 30 (12 from
+  // session 7, chosen before that chance bar and the signatures' cross-check existed): the
+  // 7-point sample and 3 more. Over 162 runs of the real sequence and its copies, with the
+  // cross-check (mutualSignatures), 12 -> 10 raised recall at 100% precision on 53 runs and
+  // lowered none, with no false loop closure more; 9 let a false loop closure continue (a
+  // look-alike's at 9-12 inliers), as it did without the cross-check, where 11 also lowered none
+  // ("A lower floor for continued loop closures" in docs/RESULTS.md). Models written before
+  // store theirs. 0 = no allowance.
+  std::uint32_t consistentMinInliers = 10;
   std::uint32_t consistentSteps = 3;
   // Candidates tried, best posterior first, when the best fails (1..32). FAB-MAP ranks the
   // right place first for most revisits; the next ones are mostly its temporal neighbours,
@@ -152,6 +154,16 @@ struct VerificationOptions {
   // (docs/RESULTS.md, "Signatures"). 0 = words (models written before session 26: their maps
   // replay as stored). Candidates in the robot's near past are checked by words (nearPast).
   double signatureRatio = 0.6;
+  // With signatures, a correspondence is kept only when no other query feature is nearer to its
+  // stored feature (a cross-check, as OpenCV's matchers offer and RTAB-Map's and ORB-SLAM's
+  // matching imply): when several query features pick one stored feature, at most one of them
+  // is right, and the rest add chance correspondences, which raise the chance bar more than the
+  // inliers. Over 162 runs of the real sequence and its copies, recall at 100% precision rose on
+  // 67 and fell on 14, +222 points, false loop closures and wrong verified matches 9 -> 6; in the
+  // held-back regime's copy (c2) loop closure rose by 2-11 points on every seed. With a ratio of
+  // 0.7 too: 9 -> 66 ("A cross-check of the signatures" in docs/RESULTS.md). false = every pair
+  // that passes the ratio test (models written before session 30: their maps replay as stored).
+  bool mutualSignatures = true;
   // A candidate among the places of the robot's last `nearPast` observations (beyond
   // excludeRecent) is checked by words alone: there a passing pair is more often the scene the
   // robot is approaching (a door at the end of a corridor, seen from 4 m back) than a return,

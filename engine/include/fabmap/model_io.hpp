@@ -39,6 +39,7 @@ struct ParameterOverrides {
       signatureRatio, gateThreshold;
   std::optional<std::uint32_t> nearPast;
   std::optional<bool> bestOfPassing;
+  std::optional<bool> mutualSignatures;  // VerificationOptions::mutualSignatures
   std::optional<std::uint64_t> samplesSeed;
   std::optional<bool> alwaysRace;
   std::optional<bool> learnWhenToRace;  // BailoutOptions::learnWhenToRace

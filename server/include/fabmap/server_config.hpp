@@ -19,11 +19,11 @@
 //   bailout: {epsilon: 1e-5, margin: 15, bound: auto, order: information-gain,
 //             always_race: false, learn_when_to_race: true}
 //   verification: {model: fundamental, min_inliers: 16, top: 10, ransac_threshold: 3,
-//                  consistent_min_inliers: 11, consistent_steps: 3, max_false_alarms: 1e-3,
+//                  consistent_min_inliers: 10, consistent_steps: 3, max_false_alarms: 1e-3,
 //                  consistent_max_false_alarms: 1, gate: revisit, gate_threshold: 1e-3,
 //                  second_words: true,
 //                  tight_fit_factor: 1e-3, signature_ratio: 0.6, near_past: 30,
-//                  best_of_passing: true}
+//                  best_of_passing: true, mutual_signatures: true}
 //   http: {enabled: true, address: 127.0.0.1, port: 8080, token_file: token,
 //          max_connections: 4, max_queued: 32, rate_per_second: 50, burst: 100, recent: 50}
 //                              # the read-only web view (http_view.hpp); off without `http`
