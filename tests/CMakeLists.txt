@@ -69,6 +69,11 @@ function(add_service_test name timeout)
 endfunction()
 add_service_test(test_service 300)
 
+# The server's configuration file.
+add_executable(test_server_config test_server_config.cpp)
+target_link_libraries(test_server_config PRIVATE fabmap_test_support fabmap_server)
+gtest_discover_tests(test_server_config DISCOVERY_TIMEOUT 60)
+
 # The web view's model and renderings, without HTTP.
 add_executable(test_map_view test_map_view.cpp)
 target_link_libraries(test_map_view PRIVATE fabmap_test_support fabmap_server)

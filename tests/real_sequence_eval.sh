@@ -36,9 +36,13 @@ for mode in loop-closure new-place; do
   bailout_false=$(sed -n 's/.*"comparison": .*"false_loop_closures": \([0-9]*\).*/\1/p' "$report")
   echo "$mode, verified: recall at 100% precision $recall, $loops loop closures ($false false; bail-out $bailout_false false)"
   awk -v r="$recall" -v f="$floor" 'BEGIN { exit !(r >= f) }' || { echo "recall below the floor $floor"; exit 1; }
-  # Loop closure, verified: 85% at 100% precision (issue 12; 86.4% on seeds 1-3 since session 30).
+  # Loop closure, verified: 85% at 100% precision (issue 12; 86.4%, 38 of 44, on seeds 1-3 since
+  # session 30; no margin: 37 would be 84.1%), with the defaults that gave it.
   [ "$mode" = new-place ] || awk -v r="$recall" 'BEGIN { exit !(r >= 0.85) }' ||
     { echo "loop closure: recall at 100% precision $recall, under 0.85"; exit 1; }
+  [ "$(jq .verification.mutual_signatures "$report")" = true ] &&
+    [ "$(jq .verification.consistent_min_inliers "$report")" = 10 ] ||
+    { echo "the default model does not cross-check signatures with a continued floor of 10"; exit 1; }
   [ "$false" = 0 ] && [ "$bailout_false" = 0 ] || { echo "false loop closures at the default settings"; exit 1; }
   [ "$mode" = new-place ] || [ "$loops" -ge 20 ] || { echo "only $loops loop closures"; exit 1; }
   # Without verification: FAB-MAP's own ranking, which the bail-out approximates.

@@ -133,6 +133,12 @@ TEST(ModelFile, AModelFromBeforeTemporalConsistencyKeepsItsIdAndHasNone) {
   EXPECT_EQ(m.parameters.verification.gate, VerificationGate::Candidates);
   EXPECT_FALSE(m.parameters.verification.secondWords);
   EXPECT_EQ(m.parameters.verification.tightFitFactor, 0.0);  // no pass by a tight fit
+  // No signatures, near past, best of passing or cross-check: fields it never wrote read off.
+  EXPECT_EQ(m.parameters.verification.signatureRatio, 0.0);
+  EXPECT_EQ(m.parameters.verification.nearPast, 0u);
+  EXPECT_FALSE(m.parameters.verification.bestOfPassing);
+  EXPECT_FALSE(m.parameters.verification.mutualSignatures);
+  EXPECT_EQ(m.parameters.verification.gateThreshold, 0.0);
   EXPECT_TRUE(m.parameters.verification.enabled());
 }
 
@@ -285,11 +291,11 @@ TEST(ModelFile, TheVerificationContrastIsStoredWithTheVocabulary) {
   EXPECT_EQ(storedFeatureOptions("sift", 500, 640, 0.01, 100).verificationBelow, 100);
   EXPECT_NE(errorOf([&] {
               storedFeatureOptions("sift", 500, 640, 0.01, 4000000000u);
-            }).find("verification below 1073741824 is outside"),
+            }).find("verification below 4000000000 is outside 1..1000000"),
             std::string::npos);
   EXPECT_NE(errorOf([&] {
               storedFeatureOptions("sift", 2000000, 640, 0, 0);
-            }).find("feature settings out of range (max features 2000000"),
+            }).find("max features 2000000 is outside 0..1000000"),
             std::string::npos);
   EXPECT_NE(
       errorOf([&] { storedFeatureOptions("orb", 500, 640, 0.01, 100); }).find("needs the sift"),

@@ -302,7 +302,8 @@ TEST_F(VerificationTest, SignaturesPairFeaturesWhoseWordsDiffer) {
     auto unsignedB = b.features;
     unsignedB.hasSignatures = false;
     EXPECT_EQ(verifyPair(a.features, unsignedB, o).correspondences, 0u) << name;
-    // A stricter ratio keeps fewer correspondences, and so does the cross-check.
+    // A stricter ratio keeps no more correspondences, nor does the cross-check (a sanity check:
+    // that it removes pairs is the synthetic test's).
     o.mutualSignatures = false;
     const PairVerification unchecked = verifyPair(a.features, b.features, o);
     EXPECT_TRUE(unchecked.passed) << name;
@@ -337,6 +338,11 @@ TEST(Verification, TheCrossCheckPairsAStoredFeatureWithItsNearestQueryFeatureOnl
   EXPECT_EQ(verifyPair(query, stored, o).correspondences, 3u);
   o.mutualSignatures = true;
   EXPECT_EQ(verifyPair(query, stored, o).correspondences, 2u);
+  // A tie keeps both: a fourth query feature exactly as near to a's feature as `near` is.
+  Signature tie = a;
+  tie[1] ^= 0x7ull;
+  query.features.push_back({8, 16, 12, kNoWord, tie});
+  EXPECT_EQ(verifyPair(query, stored, o).correspondences, 3u);
 }
 
 TEST(Verification, MalformedFeaturesAreRefused) {

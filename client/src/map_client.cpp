@@ -103,8 +103,13 @@ Vocabulary::ImageWords MapClient::wordsOfImage(const cv::Mat& grey) {
       throw Error(fmt::format("the server's vocabulary has {} floats for {} x {}", v.centers.size(),
                               v.size, v.dimension));
     // A server's settings this client cannot extract with are refused.
-    const FeatureOptions features = storedFeatureOptions(
-        v.detector, v.maxFeatures, v.maxImageSize, v.verificationContrast, v.verificationBelow);
+    FeatureOptions features;
+    try {
+      features = storedFeatureOptions(v.detector, v.maxFeatures, v.maxImageSize,
+                                      v.verificationContrast, v.verificationBelow);
+    } catch (const Error& e) {
+      throw Error(fmt::format("the server's vocabulary: {}", e.what()));
+    }
     cv::Mat centers(static_cast<int>(v.size), static_cast<int>(v.dimension), CV_32F,
                     const_cast<float*>(v.centers.data()));
     quantizer_.emplace(features, centers.clone(), parseQuantizer(v.quantizer));

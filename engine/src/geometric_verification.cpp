@@ -582,27 +582,31 @@ FeaturePairs wordPairs(const ObservationFeatures& query, const ObservationFeatur
 // and ORB-SLAM verify with, on descriptors rather than words. A pair whose words differ matches
 // too: a revisit seen through blur, noise or from a few metres aside moves many descriptors
 // across word boundaries (docs/RESULTS.md, "Signatures"). With `mutual`, a pair is kept only
-// when no other query feature is nearer to its stored one (a cross-check): of several query
-// features that pick one stored feature at most one is right, and the others only raise the
-// chance bar (VerificationOptions::mutualSignatures).
+// when no other query feature is nearer to its stored one (a cross-check: mutual nearest
+// neighbours), whether that feature paired elsewhere, failed the ratio test or picked the same
+// one; ties keep every tied pair. Of several query features that pick one stored feature at
+// most one is right, and the others only raise the chance bar
+// (VerificationOptions::mutualSignatures).
 // The ratio-tested nearest neighbours of `query` among `stored` (contiguous: the inner loop is
 // the check's hottest on the map server). Inlined into each caller below, so the x86 one
 // compiles its popcounts to the POPCNT instruction; without it GCC calls libgcc's
 // __popcountdi2, which took a tenth of the map server's time at 16 robots. The cross-check's
-// nearest query distance per stored feature comes from the same distances, in the same loop.
-[[gnu::always_inline]] inline void nearestSignatures(const ObservationFeatures& query,
-                                                     const std::vector<Signature>& stored,
-                                                     double ratio, bool mutual,
-                                                     FeaturePairs& index) {
-  std::vector<int> nearestQuery(mutual ? stored.size() : 0, std::numeric_limits<int>::max());
+// nearest query distance per stored feature comes from the same distances, in the same loop; a
+// template argument, so that the loop without it has no branch or store more.
+template <bool kMutual>
+[[gnu::always_inline]] inline void nearestSignaturesOf(const ObservationFeatures& query,
+                                                       const std::vector<Signature>& stored,
+                                                       double ratio, FeaturePairs& index) {
+  std::vector<int> nearestQuery(kMutual ? stored.size() : 0, std::numeric_limits<int>::max());
   std::vector<int> distance;  // of each pair in `index`
+  if constexpr (kMutual) distance.reserve(query.features.size());
   for (std::uint32_t i = 0; i < query.features.size(); ++i) {
     const Signature s = query.features[i].signature;
     int best = std::numeric_limits<int>::max(), next = best;
     std::uint32_t at = 0;
     for (std::uint32_t j = 0; j < stored.size(); ++j) {
       const int d = hammingDistance(s, stored[j]);
-      if (mutual) nearestQuery[j] = std::min(nearestQuery[j], d);
+      if constexpr (kMutual) nearestQuery[j] = std::min(nearestQuery[j], d);
       if (d < best) {
         next = best;
         best = d;
@@ -613,14 +617,25 @@ FeaturePairs wordPairs(const ObservationFeatures& query, const ObservationFeatur
     }
     if (best < ratio * next) {
       index.emplace_back(i, at);
-      if (mutual) distance.push_back(best);
+      if constexpr (kMutual) distance.push_back(best);
     }
   }
-  if (!mutual) return;
-  std::size_t kept = 0;
-  for (std::size_t k = 0; k < index.size(); ++k)
-    if (distance[k] <= nearestQuery[index[k].second]) index[kept++] = index[k];
-  index.resize(kept);
+  if constexpr (kMutual) {
+    std::size_t kept = 0;
+    for (std::size_t k = 0; k < index.size(); ++k)
+      if (distance[k] <= nearestQuery[index[k].second]) index[kept++] = index[k];
+    index.resize(kept);
+  }
+}
+
+[[gnu::always_inline]] inline void nearestSignatures(const ObservationFeatures& query,
+                                                     const std::vector<Signature>& stored,
+                                                     double ratio, bool mutual,
+                                                     FeaturePairs& index) {
+  if (mutual)
+    nearestSignaturesOf<true>(query, stored, ratio, index);
+  else
+    nearestSignaturesOf<false>(query, stored, ratio, index);
 }
 
 #if defined(__x86_64__) || defined(__i386__)

@@ -60,15 +60,21 @@ FeatureOptions storedFeatureOptions(const std::string& detector, std::uint32_t m
                                     std::uint32_t maxImageSize, double verificationContrast,
                                     std::uint32_t verificationBelow) {
   constexpr std::uint32_t kMost = 1000000;
-  if (maxFeatures > kMost || maxImageSize > kMost)
-    throw Error(fmt::format("feature settings out of range (max features {}, image size {})",
-                            maxFeatures, maxImageSize));
+  if (maxFeatures > kMost)
+    throw Error(fmt::format("max features {} is outside 0..{}", maxFeatures, kMost));
+  if (maxImageSize > kMost)
+    throw Error(fmt::format("max image size {} is outside 0..{}", maxImageSize, kMost));
+  if (verificationContrast > 0.0 && verificationBelow > kMost)
+    throw Error(
+        fmt::format("verification below {} is outside 1..{} (the images that get "
+                    "features for the check have fewer word features than this)",
+                    verificationBelow, kMost));
   FeatureOptions features;
   features.type = parseFeatureType(detector);
   features.maxFeatures = static_cast<int>(maxFeatures);
   features.maxImageSize = static_cast<int>(maxImageSize);
   features.verificationContrast = verificationContrast;
-  // Clamped only so that the conversion cannot wrap; validate() refuses anything above 10^6.
+  // Unused without a contrast: clamped only so that the conversion cannot wrap.
   features.verificationBelow =
       static_cast<int>(std::min<std::uint32_t>(verificationBelow, 1u << 30));
   features.validate();

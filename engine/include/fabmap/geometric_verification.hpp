@@ -49,10 +49,11 @@ struct VerificationOptions {
   // ~13 correspondences on: this floor only matters for the fewest. 10 since session 30 (12 from
   // session 7, chosen before that chance bar and the signatures' cross-check existed): the
   // 7-point sample and 3 more. Over 162 runs of the real sequence and its copies, with the
-  // cross-check (mutualSignatures), 12 -> 10 raised recall at 100% precision on 53 runs and
-  // lowered none, with no false loop closure more; 9 let a false loop closure continue (a
-  // look-alike's at 9-12 inliers), as it did without the cross-check, where 11 also lowered none
-  // ("A lower floor for continued loop closures" in docs/RESULTS.md). Models written before
+  // cross-check (mutualSignatures), 11 -> 10 raised recall at 100% precision on 53 runs and
+  // lowered none, with no false loop closure more, and 12 -> 10 on 96, lowered 1, with 2 fewer; 9
+  // let a false loop closure continue (a look-alike's, at 9-12 inliers), with or without the
+  // cross-check: a margin of one, taken because the cross-check leaves fewer correspondences for
+  // the same geometry ("A cross-check of the signatures" in docs/RESULTS.md). Models written before
   // store theirs. 0 = no allowance.
   std::uint32_t consistentMinInliers = 10;
   std::uint32_t consistentSteps = 3;
@@ -155,14 +156,16 @@ struct VerificationOptions {
   // replay as stored). Candidates in the robot's near past are checked by words (nearPast).
   double signatureRatio = 0.6;
   // With signatures, a correspondence is kept only when no other query feature is nearer to its
-  // stored feature (a cross-check, as OpenCV's matchers offer and RTAB-Map's and ORB-SLAM's
-  // matching imply): when several query features pick one stored feature, at most one of them
-  // is right, and the rest add chance correspondences, which raise the chance bar more than the
-  // inliers. Over 162 runs of the real sequence and its copies, recall at 100% precision rose on
-  // 67 and fell on 14, +222 points, false loop closures and wrong verified matches 9 -> 6; in the
-  // held-back regime's copy (c2) loop closure rose by 2-11 points on every seed. With a ratio of
-  // 0.7 too: 9 -> 66 ("A cross-check of the signatures" in docs/RESULTS.md). false = every pair
-  // that passes the ratio test (models written before session 30: their maps replay as stored).
+  // stored feature (a cross-check: mutual nearest neighbours, as OpenCV's matchers offer), whether
+  // that nearer feature paired elsewhere, failed the ratio test or picked the same one: when
+  // several query features pick one stored feature, at most one of them is right, and the rest
+  // add chance correspondences, which raise the chance bar more than the inliers. Ties keep every
+  // tied pair. Over 162 runs of the real sequence and its copies (at a continued floor of 11, with
+  // against without), recall at 100% precision rose on 67 and fell on 14, +222 points, false loop
+  // closures and wrong verified matches 9 -> 6; in the held-back regime's copy (c2) loop closure
+  // rose by 2-11 points on every seed. With the cross-check, a ratio of 0.7 takes them 9 -> 66
+  // ("A cross-check of the signatures" in docs/RESULTS.md). false = every pair that passes the
+  // ratio test (models written before session 30: their maps replay as stored).
   bool mutualSignatures = true;
   // A candidate among the places of the robot's last `nearPast` observations (beyond
   // excludeRecent) is checked by words alone: there a passing pair is more often the scene the
