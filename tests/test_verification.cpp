@@ -326,23 +326,25 @@ TEST(Verification, TheCrossCheckPairsAStoredFeatureWithItsNearestQueryFeatureOnl
       640, 480, {{1, 10, 10, kNoWord, a}, {2, 300, 200, kNoWord, far}}, true};
   ObservationFeatures query{
       640, 480, {{5, 12, 11, kNoWord, other}, {6, 14, 9, kNoWord, near}}, true};
-  VerificationOptions o;
-  ASSERT_TRUE(o.mutualSignatures);  // the default
-  EXPECT_EQ(verifyPair(query, stored, o).correspondences, 1u);
-  o.mutualSignatures = false;
-  EXPECT_EQ(verifyPair(query, stored, o).correspondences, 2u);
+  // Correspondences with the cross-check on, then off.
+  auto pairs = [&] {
+    VerificationOptions o;
+    const std::uint32_t on = verifyPair(query, stored, o).correspondences;
+    o.mutualSignatures = false;
+    return std::pair{on, verifyPair(query, stored, o).correspondences};
+  };
+  ASSERT_TRUE(VerificationOptions{}.mutualSignatures);  // the default
+  EXPECT_EQ(pairs(), std::pair(1u, 2u));
   // A third query feature nearer to the far one pairs with it either way.
   Signature nearFar = far;
   nearFar[1] ^= 0x3ull;
   query.features.push_back({7, 290, 210, kNoWord, nearFar});
-  EXPECT_EQ(verifyPair(query, stored, o).correspondences, 3u);
-  o.mutualSignatures = true;
-  EXPECT_EQ(verifyPair(query, stored, o).correspondences, 2u);
+  EXPECT_EQ(pairs(), std::pair(2u, 3u));
   // A tie keeps both: a fourth query feature exactly as near to a's feature as `near` is.
   Signature tie = a;
   tie[1] ^= 0x7ull;
   query.features.push_back({8, 16, 12, kNoWord, tie});
-  EXPECT_EQ(verifyPair(query, stored, o).correspondences, 3u);
+  EXPECT_EQ(pairs().first, 3u);
 }
 
 TEST(Verification, MalformedFeaturesAreRefused) {
