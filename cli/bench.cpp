@@ -31,7 +31,7 @@ struct BenchOptions {
   std::uint64_t seed = 1;
   std::string plot, exportDir;
   bool anchor = false, scale = true, fullQueries = true, prune = true;
-  double epsilon = 1e-5, margin = 15;
+  double epsilon = 1e-5, margin = 15, giveUpShare = BailoutOptions{}.giveUpShare;
   unsigned threads = 0;  // the multi-threaded rows (0 = every core; 1 = none)
 };
 
@@ -93,6 +93,7 @@ void scaleSetting(const BenchOptions& o) {
     p.bailout.epsilon = o.epsilon;
     p.bailout.margin = o.margin;
     p.bailout.prune = o.prune;
+    p.bailout.giveUpShare = o.giveUpShare;
     LocationFilter filter(model, world.training, p);
     for (const auto& z : world.map) filter.addPlace("map", z);
     const double bytes = static_cast<double>(filter.places().memoryBytes()) / k;
@@ -132,13 +133,13 @@ void scaleSetting(const BenchOptions& o) {
           spdlog::debug(
               "query {}: best {}, full {} ms, bail-out {:.3f} ms (search {:.3f}), {} survivors, "
               "race cost {:.2f} "
-              "of the postings ({:.2f} walked, {} hypotheses, {} checked, {} postings){}",
+              "of the postings ({:.2f} walked, {} hypotheses, {} checked, {} postings){}{}",
               q, bestOf(rb), o.fullQueries || q == 0 ? fmt::format("{:.3f}", full.ms.back()) : "-",
               bail.ms.back(), rb.statistics.milliseconds, rb.statistics.survivors,
               rb.statistics.raceCost / std::max<double>(1.0, rb.statistics.postingsWork),
               rb.statistics.postingsWalked / std::max<double>(1.0, rb.statistics.postingsWork),
               rb.statistics.hypotheses, rb.statistics.checkedHypotheses, rb.statistics.postingsWork,
-              rb.statistics.raced ? "" : ", exact");
+              rb.statistics.raced ? "" : ", exact", rb.statistics.gaveUp ? ", gave up" : "");
         fullBits = bitsOf(rf.posterior);
         bailBits = bitsOf(rb.posterior);
         survivors += rb.statistics.survivors;
@@ -347,6 +348,10 @@ void addBenchCommand(CLI::App& app) {
   c->add_flag("--anchor,!--no-anchor", o->anchor, "also run the anchor (openFABMAP) setting");
   c->add_flag("--scale,!--no-scale", o->scale, "run the scale setting");
   c->add_flag("!--no-full", o->fullQueries, "time one full query only (profiling the bail-out)");
+  c->add_option("--give-up-share", o->giveUpShare,
+                "the race gives up after a first check that would keep more than this share")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 0.999));
   c->add_flag("!--no-prune", o->prune,
               "bail-out by Bennett's bound alone, without the sure (MaxScore) bound");
   c->callback([o] {

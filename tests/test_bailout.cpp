@@ -509,6 +509,52 @@ TEST(Bailout, ImplicitHypothesesGiveTheExactSumsAndLeaveOutTheOthers) {
   EXPECT_GT(gaveUpEarly, 0u) << "no unseen place gave up before dropping: a path left untested";
 }
 
+// BailoutOptions::giveUpShare: an unseen place whose first check would drop a tenth of the
+// hypotheses (places of a far lower prior) and no more gives up at a bar of one half, answering
+// every hypothesis exactly, and races on at a bar of 95%; one that gives up at neither bar
+// dropped at least half.
+TEST(Bailout, AFirstCheckThatKeepsMostGivesUpAndAnswersExactly) {
+  std::mt19937_64 rng(43);
+  const std::uint32_t v = 2000;
+  const ChowLiuTree tree = randomChowLiuTree(v, rng, optionsForWordsPerObservation(v, 80));
+  const auto map = sampleObservations(tree, 40000, rng);
+  const ObservationModel model(tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  PlaceIndex index(model);
+  for (const auto& z : map) index.add(placeFromObservation(z));
+  std::vector<double> prior(index.size(), std::log(1.0 / 40000.0));
+  for (PlaceId i = 0; i < index.size(); i += 10) prior[i] -= 1000.0;  // far behind from the start
+  const HypothesisSet sets[] = {{&index, prior}};
+  BailoutOptions half, most;
+  half.alwaysRace = most.alwaysRace = true;
+  half.giveUpShare = 0.5;
+  most.giveUpShare = 0.95;
+  BailoutSearch atHalf(model, half), atMost(model, most);
+  std::size_t gaveUp = 0;
+  for (int t = 0; t < 8; ++t) {
+    const auto active = activeWords(model, sampleObservations(tree, 1, rng)[0]);
+    std::vector<double> exact;
+    index.logLikelihoods(active, exact, nullptr);
+    const SearchResult a = atHalf.search(active, sets);
+    const SearchResult b = atMost.search(active, sets);
+    ASSERT_TRUE(a.statistics.raced && b.statistics.raced);
+    // Some unseen places of a small map still have a clear leader: they race on at either bar.
+    if (!a.statistics.gaveUp) {
+      EXPECT_LE(a.statistics.survivors, index.size() / 2) << "query " << t;
+      continue;
+    }
+    ++gaveUp;
+    EXPECT_TRUE(a.statistics.gaveUpBeforeDropping) << "query " << t;
+    EXPECT_EQ(a.statistics.survivors, index.size()) << "query " << t;
+    std::size_t wrong = 0;
+    for (PlaceId i = 0; i < index.size(); ++i)
+      wrong += !(std::abs(a.logLikelihood[0][i] - exact[i]) <= 1e-9 * std::abs(exact[i]));
+    EXPECT_EQ(wrong, 0u) << "query " << t << ": given up, yet not every sum is the exact one";
+    EXPECT_FALSE(b.statistics.gaveUp) << "query " << t;
+    EXPECT_LE(b.statistics.survivors, index.size() * 9 / 10) << "query " << t;
+  }
+  EXPECT_GE(gaveUp, 2u) << "too few unseen places gave up: the bar went untested";
+}
+
 // What the ranking of eval reads: with the discarded hypotheses counted at their bounds, the
 // bail-out's log-odds of its best place never claim more than the exact calculation's (the
 // same best place, its rivals at least the exact ones with probability 1 - epsilon each).
@@ -658,6 +704,10 @@ TEST(Bailout, RejectsBadOptions) {
   EXPECT_THROW(o.validate(), Error);
   o.epsilon = 1e-5;
   o.margin = -1;
+  EXPECT_THROW(o.validate(), Error);
+  o.margin = 15;
+  EXPECT_NO_THROW(o.validate());
+  o.giveUpShare = 1.0;
   EXPECT_THROW(o.validate(), Error);
   EXPECT_THROW(parseBoundPolicy("chernoff"), Error);
   EXPECT_THROW(parseFeatureOrder("alphabetical"), Error);

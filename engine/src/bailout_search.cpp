@@ -58,6 +58,9 @@ void BailoutOptions::validate() const {
     throw Error(
         fmt::format("bail-out survivor list share must be in [0, 1] (got {})", survivorListShare));
   }
+  if (!(giveUpShare >= 0.0 && giveUpShare < 1.0)) {
+    throw Error(fmt::format("bail-out give-up share must be in [0, 1) (got {})", giveUpShare));
+  }
 }
 
 double bailoutThreshold(BoundPolicy policy, double epsilon, std::size_t hypotheses, double maxAbs,
@@ -81,20 +84,18 @@ struct BinValue {
   double absent;   // c: the same for the all-absent observation
 };
 
-// Whether a sample of the hypotheses, judged as a check's drop pass would judge them (dropped
-// below `cut` by value, or below `sureBelow` by bound), says the check would leave 99% of them
-// standing, counting the `dropped` of earlier checks: an even spread of about `sample` of them,
-// none when there are too few for a sample to say it (the drop pass then decides).
+// The share of the hypotheses alive that a check's drop pass would keep (dropped below `cut` by
+// value, or below `sureBelow` by bound), judged on a sample: an even spread of about `sample` of
+// them. -1 when there are too few for a sample to say it (the drop pass then decides).
 // Kept out of line, so that the search's hot loops compile as they did before it was added
 // (inlined, revisits at a million places ran 0.3 ms slower in one run of each).
 template <typename States>
-[[gnu::noinline]] bool wouldGiveUp(const States& state, const std::vector<double>& groupSum,
-                                   const std::vector<double>& fullGroupSum, double cut,
-                                   double sureBelow, std::size_t dropped, std::size_t hypotheses,
-                                   std::size_t sample) {
+[[gnu::noinline]] double sampledKeptShare(const States& state, const std::vector<double>& groupSum,
+                                          const std::vector<double>& fullGroupSum, double cut,
+                                          double sureBelow, std::size_t sample) {
   std::size_t alive = 0;
   for (const auto& st : state) alive += st.count;
-  if (sample == 0 || alive < 4 * sample) return false;
+  if (sample == 0 || alive < 4 * sample) return -1.0;
   const std::size_t stride = alive / sample;
   std::size_t sampled = 0, drops = 0;
   auto judge = [&](const auto& st, PlaceId i) {
@@ -112,11 +113,8 @@ template <typename States>
         if (st.partial[i] > -inf) judge(st, static_cast<PlaceId>(i));
     }
   }
-  if (sampled == 0) return false;
-  const double estimate = static_cast<double>(dropped) + static_cast<double>(drops) /
-                                                             static_cast<double>(sampled) *
-                                                             static_cast<double>(alive);
-  return estimate * 100.0 < static_cast<double>(hypotheses);
+  if (sampled == 0) return -1.0;
+  return 1.0 - static_cast<double>(drops) / static_cast<double>(sampled);
 }
 
 // One set's starting sums: every place with a finite prior is a hypothesis, its partial sum its
@@ -575,12 +573,17 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   double walked = 0;       // postings walked, and finishing's cost in postings
   std::size_t passed = 0;  // hypotheses visited by the checks
   std::size_t droppedTotal = 0;
-  // A check that leaves nearly every hypothesis standing marks a query of no clear leader (an
+  // A first check that leaves most hypotheses standing marks a query of no clear leader (an
   // unseen place): later checks would drop most of them, but only after walking most of the
   // postings anyway, and then finishing thousands of survivors from their own word lists at
   // random places in memory. Such a query gives up the race: the rest of its words are walked
   // for all it kept, as the exact pass would, with no further checks.
   bool givenUp = false;
+  // Whether `dropped` of the hypotheses leaves more than BailoutOptions::giveUpShare standing.
+  const auto keepsMost = [&](double dropped) {
+    return options_.giveUp && dropped < (1.0 - options_.giveUpShare) *
+                                            static_cast<double>(result.statistics.hypotheses);
+  };
   double discardedFeatures = 0;  // active features evaluated by the discarded hypotheses
   // The words up to the next check are walked together, a tile of places at a time (every
   // word's postings in a tile before the next tile): a large map's per-place sums then stay
@@ -759,16 +762,19 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     // rounding, so that with C = 0 the sure leader's own place is never dropped).
     const double sureBelow = sureLeader - options_.margin - 1e-9 * (1.0 + std::abs(sureLeader)) -
                              suffixGain[end];  // against partial + fullGroupSum
-    // A check about to give up (it would leave 99% standing) need not drop anything: keeping a
+    // A check about to give up (it would leave most standing) need not drop anything: keeping a
     // hypothesis is always allowed, and a race with no drop walks the rest of its words without
     // testing who is alive and answers exactly. A sample of the hypotheses says so before the
     // pass that drops: on a query with no clear leader (an unseen place) that pass is skipped.
-    if (options_.giveUp && droppedTotal * 100 < result.statistics.hypotheses &&
-        wouldGiveUp(state, groupSum, fullGroupSum, cut, sureBelow, droppedTotal,
-                    result.statistics.hypotheses, options_.giveUpSample)) {
-      givenUp = true;
-      result.statistics.gaveUpBeforeDropping = true;
-      continue;
+    if (keepsMost(static_cast<double>(droppedTotal))) {
+      const double keptShare =
+          sampledKeptShare(state, groupSum, fullGroupSum, cut, sureBelow, options_.giveUpSample);
+      if (keptShare >= 0.0 && keepsMost(static_cast<double>(droppedTotal) +
+                                        (1.0 - keptShare) * static_cast<double>(aliveTotal))) {
+        givenUp = true;
+        result.statistics.gaveUpBeforeDropping = true;
+        continue;
+      }
     }
     aliveTotal = 0;
     std::size_t dropped = 0, surely = 0;
@@ -814,7 +820,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     result.statistics.surelyDiscarded += surely;
     discardedFeatures += static_cast<double>(end) * static_cast<double>(dropped);
     droppedTotal += dropped;
-    if (options_.giveUp && droppedTotal * 100 < result.statistics.hypotheses) givenUp = true;
+    if (keepsMost(static_cast<double>(droppedTotal))) givenUp = true;
   }
   result.statistics.gaveUp = givenUp;
   // A set no drop pass listed keeps every hypothesis (a race given up on at its first check:

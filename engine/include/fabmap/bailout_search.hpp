@@ -21,10 +21,10 @@
 //   sums its words in race order; with a worker pool the tiles are shared between threads).
 //   Once so few survive that finishing each from its own word list is cheaper than the
 //   remaining postings, they are finished that way, exactly, with no further checks.
-//   A check that leaves 99% of the hypotheses standing (no clear leader: an unseen place)
-//   ends the race instead: the rest of the words are walked for all kept, with no further
-//   checks, so that such a query costs about an exact pass and its answer is exact. When a
-//   sample of the hypotheses shows beforehand that the check would, it drops none of them.
+//   A first check that leaves more than half of the hypotheses standing (no clear leader: an
+//   unseen place) ends the race instead: the rest of the words are walked for all kept, with
+//   no further checks, so that such a query costs about an exact pass and its answer is exact.
+//   When a sample of the hypotheses shows beforehand that the check would, it drops none.
 // - At each check a second, certain cut (MaxScore's bound from text retrieval): a place can
 //   gain at most, from each remaining word, that word's largest correction over its (m, n)
 //   bins (0 without the word). The few places with the best such bound are finished exactly;
@@ -84,8 +84,14 @@ struct BailoutOptions {
   // false: race whenever the query's postings volume would pay for the set-up.
   bool learnWhenToRace = true;
   // Give up the race, and walk the rest of the words for every hypothesis kept, after a
-  // check that leaves 99% of them standing (a query with no clear leader).
+  // first check that leaves more than giveUpShare of them standing (a query with no clear
+  // leader). The first check's share is far from one half either way: on the bench's million
+  // places (200 queries, docs/BENCHMARKS.md) it kept at most 0.1% of the hypotheses on 107
+  // queries and at least 96% on the other 93. At a bar of 99% the three between 96% and 99%
+  // raced on, their thousands of survivors checked again and again and finished one by one, at
+  // 1.3-1.8 times the exact pass's time. Giving up only makes an answer more exact.
   bool giveUp = true;
+  double giveUpShare = 0.5;  // in [0, 1)
   // Before a check's drop pass, this many hypotheses (spread evenly) are judged first; when they
   // say the check would give up, it drops none and gives up at once (an unseen place then skips
   // the pass and is answered exactly). Only with four times as many hypotheses alive; 0 = never
@@ -126,11 +132,13 @@ struct SearchStatistics {
   // This query's part in the search's RaceCostModel of stored queries (`asked` false for
   // the others, and where the race could not pay for its set-up).
   RaceCostEntry costModel;
-  // The first check left more than 99% standing (later ones cannot: the drops are counted
-  // from the start), so the rest of the words were walked for all kept, with no checks.
+  // The first check left more than BailoutOptions::giveUpShare standing (later ones cannot:
+  // the drops are counted from the start), so the rest of the words were walked for all kept,
+  // with no checks.
   bool gaveUp = false;
   // It gave up before its drop pass, a sample of the hypotheses showing that the pass would
-  // leave 99% standing: nothing was dropped, and every likelihood is exact.
+  // leave more than BailoutOptions::giveUpShare standing: nothing was dropped, and every
+  // likelihood is exact.
   bool gaveUpBeforeDropping = false;
   std::size_t surelyDiscarded = 0;  // dropped by the sure bound, not by Bennett's
   std::size_t sharedWalks = 0;      // batches of the race whose tiles the worker pool shared
