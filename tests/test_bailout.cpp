@@ -511,8 +511,9 @@ TEST(Bailout, ImplicitHypothesesGiveTheExactSumsAndLeaveOutTheOthers) {
 
 // BailoutOptions::giveUpShare: an unseen place whose first check would drop a tenth of the
 // hypotheses (places of a far lower prior) and no more gives up at a bar of one half, answering
-// every hypothesis exactly, and races on at a bar of 95%; one that gives up at neither bar
-// dropped at least half.
+// every hypothesis exactly (or, with no sample to say so first, after its drop pass, each kept
+// one exact), and races on at a bar of 95%; one that gives up at neither bar dropped at least
+// half.
 TEST(Bailout, AFirstCheckThatKeepsMostGivesUpAndAnswersExactly) {
   std::mt19937_64 rng(43);
   const std::uint32_t v = 2000;
@@ -528,7 +529,9 @@ TEST(Bailout, AFirstCheckThatKeepsMostGivesUpAndAnswersExactly) {
   half.alwaysRace = most.alwaysRace = true;
   half.giveUpShare = 0.5;
   most.giveUpShare = 0.95;
-  BailoutSearch atHalf(model, half), atMost(model, most);
+  BailoutOptions unsampled = half;  // no sample: it gives up after its drop pass
+  unsampled.giveUpSample = 0;
+  BailoutSearch atHalf(model, half), atMost(model, most), afterDropping(model, unsampled);
   std::size_t gaveUp = 0;
   for (int t = 0; t < 8; ++t) {
     const auto active = activeWords(model, sampleObservations(tree, 1, rng)[0]);
@@ -551,6 +554,17 @@ TEST(Bailout, AFirstCheckThatKeepsMostGivesUpAndAnswersExactly) {
     EXPECT_EQ(wrong, 0u) << "query " << t << ": given up, yet not every sum is the exact one";
     EXPECT_FALSE(b.statistics.gaveUp) << "query " << t;
     EXPECT_LE(b.statistics.survivors, index.size() * 9 / 10) << "query " << t;
+    // Without the sample the same bar gives up once the pass has dropped the tenth: the rest
+    // are walked to their end, each exact.
+    const SearchResult c = afterDropping.search(active, sets);
+    EXPECT_TRUE(c.statistics.gaveUp && !c.statistics.gaveUpBeforeDropping) << "query " << t;
+    EXPECT_LE(c.statistics.survivors, index.size() * 9 / 10) << "query " << t;
+    EXPECT_GE(c.statistics.survivors, index.size() / 2) << "query " << t;
+    std::size_t wrongKept = 0;
+    for (PlaceId i = 0; i < index.size(); ++i)
+      if (c.logLikelihood[0][i] > -std::numeric_limits<double>::infinity())
+        wrongKept += !(std::abs(c.logLikelihood[0][i] - exact[i]) <= 1e-9 * std::abs(exact[i]));
+    EXPECT_EQ(wrongKept, 0u) << "query " << t;
   }
   EXPECT_GE(gaveUp, 2u) << "too few unseen places gave up: the bar went untested";
 }

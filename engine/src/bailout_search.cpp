@@ -84,13 +84,13 @@ struct BinValue {
   double absent;   // c: the same for the all-absent observation
 };
 
-// The share of the hypotheses alive that a check's drop pass would keep (dropped below `cut` by
-// value, or below `sureBelow` by bound), judged on a sample: an even spread of about `sample` of
-// them. -1 when there are too few for a sample to say it (the drop pass then decides).
+// The share of the hypotheses alive that a check's drop pass would drop (below `cut` by value, or
+// below `sureBelow` by bound), judged on a sample: an even spread of about `sample` of them. -1
+// when there are too few for a sample to say it (the drop pass then decides).
 // Kept out of line, so that the search's hot loops compile as they did before it was added
 // (inlined, revisits at a million places ran 0.3 ms slower in one run of each).
 template <typename States>
-[[gnu::noinline]] double sampledKeptShare(const States& state, const std::vector<double>& groupSum,
+[[gnu::noinline]] double sampledDropShare(const States& state, const std::vector<double>& groupSum,
                                           const std::vector<double>& fullGroupSum, double cut,
                                           double sureBelow, std::size_t sample) {
   std::size_t alive = 0;
@@ -114,7 +114,7 @@ template <typename States>
     }
   }
   if (sampled == 0) return -1.0;
-  return 1.0 - static_cast<double>(drops) / static_cast<double>(sampled);
+  return static_cast<double>(drops) / static_cast<double>(sampled);
 }
 
 // One set's starting sums: every place with a finite prior is a hypothesis, its partial sum its
@@ -579,10 +579,11 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   // random places in memory. Such a query gives up the race: the rest of its words are walked
   // for all it kept, as the exact pass would, with no further checks.
   bool givenUp = false;
-  // Whether `dropped` of the hypotheses leaves more than BailoutOptions::giveUpShare standing.
+  // Whether `dropped` of the hypotheses leaves more than BailoutOptions::giveUpShare standing
+  // (the kept count against the bar: at 0.99 exactly the old integer test, D * 100 < H).
   const auto keepsMost = [&](double dropped) {
-    return options_.giveUp && dropped < (1.0 - options_.giveUpShare) *
-                                            static_cast<double>(result.statistics.hypotheses);
+    const auto hypotheses = static_cast<double>(result.statistics.hypotheses);
+    return options_.giveUp && hypotheses - dropped > options_.giveUpShare * hypotheses;
   };
   double discardedFeatures = 0;  // active features evaluated by the discarded hypotheses
   // The words up to the next check are walked together, a tile of places at a time (every
@@ -631,7 +632,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       // tileEnd, leaving them there. A place's sum is only ever touched by its own tile.
       // Until the first drop every place is walked without testing whether it is alive: a
       // place that is not a hypothesis has a sum that nothing reads (the first batch of every
-      // race, and all of one that gave up on its first check).
+      // race, and all of one that gave up before its first drop pass).
       auto walkWords = [&](PlaceId tileEnd, std::span<PostingsList::Cursor> cursors,
                            auto testAlive) {
         for (std::size_t j = k; j < end; ++j) {
@@ -767,10 +768,10 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     // testing who is alive and answers exactly. A sample of the hypotheses says so before the
     // pass that drops: on a query with no clear leader (an unseen place) that pass is skipped.
     if (keepsMost(static_cast<double>(droppedTotal))) {
-      const double keptShare =
-          sampledKeptShare(state, groupSum, fullGroupSum, cut, sureBelow, options_.giveUpSample);
-      if (keptShare >= 0.0 && keepsMost(static_cast<double>(droppedTotal) +
-                                        (1.0 - keptShare) * static_cast<double>(aliveTotal))) {
+      const double dropShare =
+          sampledDropShare(state, groupSum, fullGroupSum, cut, sureBelow, options_.giveUpSample);
+      if (dropShare >= 0.0 && keepsMost(static_cast<double>(droppedTotal) +
+                                        dropShare * static_cast<double>(aliveTotal))) {
         givenUp = true;
         result.statistics.gaveUpBeforeDropping = true;
         continue;

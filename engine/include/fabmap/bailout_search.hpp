@@ -89,7 +89,7 @@ struct BailoutOptions {
   // places (200 queries, docs/BENCHMARKS.md) it kept at most 0.1% of the hypotheses on 107
   // queries and at least 96% on the other 93. At a bar of 99% the three between 96% and 99%
   // raced on, their thousands of survivors checked again and again and finished one by one, at
-  // 1.3-1.8 times the exact pass's time. Giving up only makes an answer more exact.
+  // 1.14-1.56 times the exact pass's time. Giving up only makes an answer more exact.
   bool giveUp = true;
   double giveUpShare = 0.5;  // in [0, 1)
   // Before a check's drop pass, this many hypotheses (spread evenly) are judged first; when they
