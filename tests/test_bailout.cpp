@@ -429,12 +429,34 @@ TEST(BinnedLogSum, CountingTheValuesBelowTheFloorEqualsAddingThem) {
 // exact one, every other place -inf, the hypotheses counted right; revisits drop most places and
 // keep the best; unseen places that give up before dropping are answered exactly; and with a
 // tight margin the race finishes its few survivors from their own words.
+// A random world at V = 2,000, ~80 words per observation: its tree, `places` observations of it
+// as a map, the model, and the generator the test goes on drawing from (the tree first, then the
+// map, as the tests that use it drew them).
+struct RandomMap {
+  RandomMap(std::uint64_t seed, std::size_t places)
+      : rng(seed),
+        tree(randomChowLiuTree(kWords, rng, optionsForWordsPerObservation(kWords, 80))),
+        map(sampleObservations(tree, places, rng)),
+        model(tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal) {}
+  static constexpr std::uint32_t kWords = 2000;
+  std::mt19937_64 rng;
+  ChowLiuTree tree;
+  std::vector<Observation> map;
+  ObservationModel model;
+};
+
+// How many of a race's finite likelihoods differ from the exact ones by more than 1e-9 relative.
+std::size_t inexactSurvivors(const std::vector<double>& race, const std::vector<double>& exact) {
+  std::size_t wrong = 0;
+  for (std::size_t i = 0; i < race.size(); ++i)
+    if (race[i] > -std::numeric_limits<double>::infinity())
+      wrong += !(std::abs(race[i] - exact[i]) <= 1e-9 * std::abs(exact[i]));
+  return wrong;
+}
+
 TEST(Bailout, ImplicitHypothesesGiveTheExactSumsAndLeaveOutTheOthers) {
-  std::mt19937_64 rng(31);
-  const std::uint32_t v = 2000;
-  const ChowLiuTree tree = randomChowLiuTree(v, rng, optionsForWordsPerObservation(v, 80));
-  const auto map = sampleObservations(tree, 40000, rng);
-  const ObservationModel model(tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  RandomMap world(31, 40000);
+  auto& [rng, tree, map, model] = world;
   const double inf = std::numeric_limits<double>::infinity();
   std::size_t gaveUpEarly = 0;
   for (int groups = 0; groups < 2; ++groups) {
@@ -515,11 +537,8 @@ TEST(Bailout, ImplicitHypothesesGiveTheExactSumsAndLeaveOutTheOthers) {
 // one exact), and races on at a bar of 95%; one that gives up at neither bar dropped at least
 // half.
 TEST(Bailout, AFirstCheckThatKeepsMostGivesUpAndAnswersExactly) {
-  std::mt19937_64 rng(43);
-  const std::uint32_t v = 2000;
-  const ChowLiuTree tree = randomChowLiuTree(v, rng, optionsForWordsPerObservation(v, 80));
-  const auto map = sampleObservations(tree, 40000, rng);
-  const ObservationModel model(tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  RandomMap world(43, 40000);
+  auto& [rng, tree, map, model] = world;
   PlaceIndex index(model);
   for (const auto& z : map) index.add(placeFromObservation(z));
   std::vector<double> prior(index.size(), std::log(1.0 / 40000.0));
@@ -548,10 +567,8 @@ TEST(Bailout, AFirstCheckThatKeepsMostGivesUpAndAnswersExactly) {
     ++gaveUp;
     EXPECT_TRUE(a.statistics.gaveUpBeforeDropping) << "query " << t;
     EXPECT_EQ(a.statistics.survivors, index.size()) << "query " << t;
-    std::size_t wrong = 0;
-    for (PlaceId i = 0; i < index.size(); ++i)
-      wrong += !(std::abs(a.logLikelihood[0][i] - exact[i]) <= 1e-9 * std::abs(exact[i]));
-    EXPECT_EQ(wrong, 0u) << "query " << t << ": given up, yet not every sum is the exact one";
+    EXPECT_EQ(inexactSurvivors(a.logLikelihood[0], exact), 0u)
+        << "query " << t << ": given up, yet not every sum is the exact one";
     EXPECT_FALSE(b.statistics.gaveUp) << "query " << t;
     EXPECT_LE(b.statistics.survivors, index.size() * 9 / 10) << "query " << t;
     // Without the sample the same bar gives up once the pass has dropped the tenth: the rest
@@ -560,11 +577,7 @@ TEST(Bailout, AFirstCheckThatKeepsMostGivesUpAndAnswersExactly) {
     EXPECT_TRUE(c.statistics.gaveUp && !c.statistics.gaveUpBeforeDropping) << "query " << t;
     EXPECT_LE(c.statistics.survivors, index.size() * 9 / 10) << "query " << t;
     EXPECT_GE(c.statistics.survivors, index.size() / 2) << "query " << t;
-    std::size_t wrongKept = 0;
-    for (PlaceId i = 0; i < index.size(); ++i)
-      if (c.logLikelihood[0][i] > -std::numeric_limits<double>::infinity())
-        wrongKept += !(std::abs(c.logLikelihood[0][i] - exact[i]) <= 1e-9 * std::abs(exact[i]));
-    EXPECT_EQ(wrongKept, 0u) << "query " << t;
+    EXPECT_EQ(inexactSurvivors(c.logLikelihood[0], exact), 0u) << "query " << t;
   }
   EXPECT_GE(gaveUp, 2u) << "too few unseen places gave up: the bar went untested";
 }
@@ -654,12 +667,9 @@ TEST(Bailout, AMapOfSeveralTilesEqualsTheFullCalculation) {
 // for unseen places, with and without the sure cut, and with a prior that leaves out a run
 // of places across a tile boundary (3 threads: tiles of 4,167 places, one ends at 33,336).
 TEST(Bailout, ThreadsShareTheTilesAndGiveTheSameSumsToTheBit) {
-  std::mt19937_64 rng(23);
-  const std::uint32_t v = 2000;
-  const ChowLiuTree tree = randomChowLiuTree(v, rng, optionsForWordsPerObservation(v, 80));
-  const auto map = sampleObservations(tree, 50000, rng);
+  RandomMap world(23, 50000);
+  auto& [rng, tree, map, model] = world;
   const auto extra = sampleObservations(tree, 200, rng);
-  const ObservationModel model(tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
   PlaceIndex index(model);
   for (const auto& z : map) index.add(placeFromObservation(z));
   for (PlaceId i = 0; i < 50000; i += 97) index.addObservation(i, extra[i % extra.size()]);
