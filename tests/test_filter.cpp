@@ -677,6 +677,37 @@ TEST(Filter, RecentPlacesAreExcludedAndOtherRobotsCanCloseLoops) {
   EXPECT_EQ(filter.creatorOf(other.place), "a");
 }
 
+// The best place is the eligible place of the highest posterior, the first of equals: copies of
+// one observation tie (the first eligible copy at an id that is not a multiple of four, the
+// others after it at every other position of four, the last of them after the last multiple of
+// four), and the robot's own recent copies, made before them, are not eligible.
+TEST(Filter, TheBestIsTheFirstEligiblePlaceOfTheHighestPosterior) {
+  World w = makeWorld(12);
+  const ObservationModel model(w.tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
+  for (LikelihoodMethod method :
+       {LikelihoodMethod::Full, LikelihoodMethod::Bailout, LikelihoodMethod::Dense}) {
+    SCOPED_TRACE(toString(method));
+    FilterParameters p;
+    p.excludeRecent = 3;
+    p.method = method;
+    LocationFilter filter(model, w.training, p);
+    for (int k = 0; k < 6; ++k) filter.addPlace("map", w.sequence[k]);  // places 0..5
+    const Observation& seen = w.sequence[20];
+    for (int c = 0; c < 3; ++c) filter.process("a", seen, Association::AlwaysNewPlace);  // 6..8
+    // By a robot of their own: no place of a's belief has them as its temporal neighbours, so
+    // they share one prior.
+    for (int c = 0; c < 6; ++c) filter.addPlace("copies", seen);  // 9..14
+    const FilterResult r = filter.process("a", seen, Association::LocalizeOnly);
+    ASSERT_EQ(r.posterior.size(), 15u);
+    for (PlaceId j = 6; j <= 8; ++j) EXPECT_EQ(r.posterior[j], 0.0) << j;
+    for (PlaceId j = 10; j <= 14; ++j) EXPECT_EQ(r.posterior[j], r.posterior[9]) << j;
+    for (PlaceId j = 0; j <= 5; ++j) EXPECT_LT(r.posterior[j], r.posterior[9]) << j;
+    ASSERT_TRUE(r.hasBest);
+    EXPECT_EQ(r.best, 9u);
+    EXPECT_EQ(r.bestPosterior, r.posterior[9]);
+  }
+}
+
 TEST(Filter, LocalizeOnlyChangesNothing) {
   World w = makeWorld(5);
   const ObservationModel model(w.tree, DetectorModel{}, PlacePrior::Marginal);
@@ -1055,6 +1086,10 @@ TEST(Filter, ThePosteriorAndTheLogOddsAreTheirDefinitions) {
       const long double newPosterior = std::exp(logNew - norm);
       EXPECT_NEAR(r.newPlacePosterior, static_cast<double>(newPosterior),
                   4e-16L * (1 + std::abs(logNew)) * newPosterior + 1e-300L);
+      // The best: the first place of the highest posterior (every place is eligible here).
+      const auto top = std::max_element(r.posterior.begin(), r.posterior.end());
+      EXPECT_EQ(r.best, static_cast<PlaceId>(top - r.posterior.begin()));
+      EXPECT_EQ(r.bestPosterior, *top);
       const long double logOdds = all[r.best] - logSumExpLong(rivals);
       EXPECT_NEAR(r.bestLogOdds, static_cast<double>(logOdds), 1e-12 * std::abs(logOdds) + 1e-12);
       confident += logOdds > 20;

@@ -143,50 +143,54 @@ template <bool kListed>
   return {first, second, firstAt};
 }
 
-// Calls f(t, v_t, e^(v_t - top)) for t = 0..n-1 in order, the exps taken a block at a time by
-// exponentials() (within an ulp of std::exp; glibc's exp, one call per value, was most of a
-// large map's update after the likelihoods). f may write values[t] (through its own pointer).
-template <typename F>
-void forEachTerm(const double* values, std::size_t n, double top, F f) {
+// Replaces each v_t by its term e^(v_t - top) (the exps a block at a time, by exponentials():
+// within an ulp of std::exp; glibc's exp, one call per value, was most of a large map's update
+// after the likelihoods). Returns the sum of the terms within kNegligible of the top, and the
+// sum of the terms of t != skip within kNegligible of rivalTop (when `rivals`), each added in
+// place order. Not inlined, and the sums locals within a block: inside the update (its many
+// values spilled) or held in a lambda's captured references (a store to values[t] might change
+// them), they went through memory at every value, 5.8 ns a value at a million places where the
+// exps take 2.
+[[gnu::noinline]] std::pair<double, double> termsOf(double* values, std::size_t n, double top,
+                                                    std::size_t skip, double rivalTop,
+                                                    bool rivals) {
   constexpr std::size_t kBlock = 512;
-  std::array<double, kBlock> terms;
+  std::array<double, kBlock> exps;
+  double sum = 0.0, rivalSum = 0.0;
   for (std::size_t b = 0; b < n; b += kBlock) {
     const std::size_t m = std::min(kBlock, n - b);
-    for (std::size_t i = 0; i < m; ++i) terms[i] = values[b + i] - top;
-    exponentials({terms.data(), m});
-    for (std::size_t i = 0; i < m; ++i) f(b + i, values[b + i], terms[i]);
+    double* const v = values + b;
+    for (std::size_t i = 0; i < m; ++i) exps[i] = v[i] - top;
+    exponentials({exps.data(), m});
+    double s = sum, r = rivalSum;
+    // Within the block skip is at skipAt (m or more: not in it).
+    const std::size_t skipAt = skip >= b ? skip - b : m;
+    for (std::size_t i = 0; i < m; ++i) {
+      // Selects, not branches (which way each goes is random); adding 0.0 changes no sum.
+      // A NaN log posterior (none is expected) gets the 0 it got before, not a NaN posterior.
+      const double x = v[i];
+      const double term = x - top >= -746.0 ? exps[i] : 0.0;
+      s += x - top > kNegligible ? term : 0.0;
+      r += rivals && i != skipAt && x - rivalTop > kNegligible ? term : 0.0;
+      v[i] = term;
+    }
+    sum = s;
+    rivalSum = r;
   }
-}
-
-// Replaces each v_t by its term e^(v_t - top). Returns the sum of the terms within kNegligible
-// of the top, and the sum of the terms of t != skip within kNegligible of rivalTop (when
-// `rivals`), each added in place order.
-std::pair<double, double> termsOf(double* values, std::size_t n, double top, std::size_t skip,
-                                  double rivalTop, bool rivals) {
-  double sum = 0.0, rivalSum = 0.0;
-  forEachTerm(values, n, top, [&](std::size_t t, double v, double e) {
-    // Selects, not branches (which way each goes is random); adding 0.0 changes no sum.
-    // A NaN log posterior (none is expected) gets the 0 it got before, not a NaN posterior.
-    const double term = v - top >= -746.0 ? e : 0.0;
-    sum += v - top > kNegligible ? term : 0.0;
-    rivalSum += rivals && t != skip && v - rivalTop > kNegligible ? term : 0.0;
-    values[t] = term;
-  });
   return {sum, rivalSum};
 }
 
-// posterior[j] = term_t / sum for the t-th place j (of `listed`, or t itself); the best
-// eligible place (the first of equals) and its posterior when there is one.
-template <bool kListed>
-std::optional<std::pair<PlaceId, double>> posteriorsOf(const double* terms, double sum,
-                                                       const PlaceId* listed, std::size_t n,
-                                                       const std::uint8_t* eligible,
-                                                       double* posterior) {
+// posterior[j] = term_t / sum for the t-th place j of `listed`; the best eligible place (the
+// first of equals) and its posterior when there is one.
+std::optional<std::pair<PlaceId, double>> listedPosteriorsOf(const double* terms, double sum,
+                                                             const PlaceId* listed, std::size_t n,
+                                                             const std::uint8_t* eligible,
+                                                             double* posterior) {
   bool found = false;
   PlaceId best = 0;
   double bestPosterior = 0.0;
   for (std::size_t t = 0; t < n; ++t) {
-    const PlaceId j = kListed ? listed[t] : static_cast<PlaceId>(t);
+    const PlaceId j = listed[t];
     const double p = terms[t] / sum;
     posterior[j] = p;
     if (eligible[j] && (!found || p > bestPosterior)) {
@@ -199,14 +203,48 @@ std::optional<std::pair<PlaceId, double>> posteriorsOf(const double* terms, doub
   return std::pair{best, bestPosterior};
 }
 
+// listedPosteriorsOf for every place 0..n-1 in order, without a chain from one place to the next:
+// the bests of four interleaved runs of places (each the first of its equals), combined at the end
+// into the first of equals of them all. One running best carried a compare and a select from
+// each place to the next (~3.6 ns a place at a million). The posteriors are never NaN (each
+// term is in [0, 1] and the sum at least 1), so an eligible place's posterior is never below 0,
+// and -1 stands for an ineligible one.
+[[gnu::noinline]] std::optional<std::pair<PlaceId, double>> allPosteriorsOf(
+    const double* terms, double sum, std::size_t n, const std::uint8_t* eligible,
+    double* posterior) {
+  constexpr std::size_t kRuns = 4;
+  std::array<double, kRuns> bestOf{-1.0, -1.0, -1.0, -1.0};
+  std::array<std::size_t, kRuns> bestAt{n, n, n, n};
+  auto place = [&](std::size_t t, std::size_t run) {
+    const double p = terms[t] / sum;
+    posterior[t] = p;
+    const double q = eligible[t] ? p : -1.0;
+    if (q > bestOf[run]) {
+      bestOf[run] = q;
+      bestAt[run] = t;
+    }
+  };
+  std::size_t t = 0;
+  for (; t + kRuns <= n; t += kRuns)
+    for (std::size_t run = 0; run < kRuns; ++run) place(t + run, run);
+  for (; t < n; ++t) place(t, t - (n - n % kRuns));  // the last places, after the others
+  std::size_t run = 0;
+  for (std::size_t o = 1; o < kRuns; ++o)
+    if (bestOf[o] > bestOf[run] || (bestOf[o] == bestOf[run] && bestAt[o] < bestAt[run])) run = o;
+  if (bestOf[run] < 0.0) return std::nullopt;
+  return std::pair{static_cast<PlaceId>(bestAt[run]), bestOf[run]};
+}
+
 double logSumExp(const std::vector<double>& values) {
   double top = -std::numeric_limits<double>::infinity();
   for (double v : values) top = std::max(top, v);
   if (!std::isfinite(top)) return top;
+  std::vector<double> terms(values.size());
+  for (std::size_t i = 0; i < values.size(); ++i) terms[i] = values[i] - top;
+  exponentials(terms);
   double sum = 0.0;  // the terms within kNegligible of the top, in order
-  forEachTerm(values.data(), values.size(), top, [&](std::size_t, double v, double e) {
-    sum += v - top > kNegligible ? e : 0.0;  // adding 0.0 changes nothing
-  });
+  for (std::size_t i = 0; i < values.size(); ++i)
+    sum += values[i] - top > kNegligible ? terms[i] : 0.0;  // adding 0.0 changes nothing
   return top + std::log(sum);
 }
 
@@ -740,10 +778,10 @@ FilterResult LocationFilter::process(const std::string& robot, const Observation
   } else {
     r.posterior.resize(k);
   }
-  const auto best = sparse ? posteriorsOf<true>(terms.data(), sum, support.data(), n,
-                                                eligible_.data(), r.posterior.data())
-                           : posteriorsOf<false>(terms.data(), sum, nullptr, n, eligible_.data(),
-                                                 r.posterior.data());
+  const auto best =
+      sparse ? listedPosteriorsOf(terms.data(), sum, support.data(), n, eligible_.data(),
+                                  r.posterior.data())
+             : allPosteriorsOf(terms.data(), sum, n, eligible_.data(), r.posterior.data());
   if (best) {
     r.hasBest = true;
     std::tie(r.best, r.bestPosterior) = *best;
