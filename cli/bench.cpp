@@ -30,8 +30,9 @@ struct BenchOptions {
   std::uint32_t queries = 200, denseQueries = 6, training = 5000, samples = 2000;
   std::uint64_t seed = 1;
   std::string plot, exportDir;
-  bool anchor = false, scale = true, fullQueries = true, prune = true;
-  double epsilon = 1e-5, margin = 15, giveUpShare = BailoutOptions{}.giveUpShare;
+  bool anchor = false, scale = true, fullQueries = true, prune = true, leaderCut = true;
+  double epsilon = 1e-5, margin = 15, giveUpShare = BailoutOptions{}.giveUpShare,
+         firstCheckPostings = BailoutOptions{}.firstCheckPostings;
   unsigned threads = 0;  // the multi-threaded rows (0 = every core; 1 = none)
 };
 
@@ -93,6 +94,8 @@ void scaleSetting(const BenchOptions& o) {
     p.bailout.epsilon = o.epsilon;
     p.bailout.margin = o.margin;
     p.bailout.prune = o.prune;
+    p.bailout.exactLeaderCut = o.leaderCut;
+    p.bailout.firstCheckPostings = o.firstCheckPostings;
     p.bailout.giveUpShare = o.giveUpShare;
     LocationFilter filter(model, world.training, p);
     for (const auto& z : world.map) filter.addPlace("map", z);
@@ -352,6 +355,12 @@ void addBenchCommand(CLI::App& app) {
                 "the race gives up after a first check that would keep more than this share")
       ->capture_default_str()
       ->check(CLI::Range(0.0, 0.999));
+  c->add_option("--first-check-postings", o->firstCheckPostings,
+                "the race's first check after this many postings per hypothesis")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  c->add_flag("!--no-leader-cut", o->leaderCut,
+              "bail-out without the cut against the exact score of the sure leader");
   c->add_flag("!--no-prune", o->prune,
               "bail-out by Bennett's bound alone, without the sure (MaxScore) bound");
   c->callback([o] {

@@ -32,6 +32,9 @@ void ParameterOptions::addTo(CLI::App& c) {
       ->check(CLI::IsMember({"bennett", "hoeffding", "auto"}));
   g->add_flag("--always-race", alwaysRaceFlag,
               "bail-out: race even where the exact path is cheaper");
+  g->add_flag("--no-leader-cut", noLeaderCutFlag,
+              "bail-out: without the cut against the exact score of a place finished at each "
+              "check (Bennett's two-hypothesis cut alone)");
   g->add_flag("--race-by-volume", raceByVolumeFlag,
               "bail-out: race whenever the query's postings could pay for it, without learning "
               "from the map's races whether they do");
@@ -109,6 +112,7 @@ ModelParameters ParameterOptions::applyTo(ModelParameters p) const {
   ParameterOverrides overrides = *this;
   if (alwaysRaceFlag) overrides.alwaysRace = true;
   if (raceByVolumeFlag) overrides.learnWhenToRace = false;
+  if (noLeaderCutFlag) overrides.exactLeaderCut = false;
   return overrides.applyTo(p);
 }
 

@@ -12,6 +12,7 @@ namespace fabmap::cli {
 
 struct ParameterOptions : ParameterOverrides {
   bool alwaysRaceFlag = false;
+  bool noLeaderCutFlag = false;
   bool raceByVolumeFlag = false;
 
   void addTo(CLI::App& command);

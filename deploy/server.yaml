@@ -33,6 +33,7 @@ bailout:
   bound: auto             # bennett | hoeffding | auto
   order: information-gain
   learn_when_to_race: true  # false: race whenever the postings could pay, without the cost model
+  exact_leader_cut: true    # false: Bennett's two-hypothesis cut alone (before session 32)
 # Geometric verification of loop closures; absent keys keep the model's values (README).
 # verification:
 #   model: fundamental        # fundamental | homography | off

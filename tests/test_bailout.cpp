@@ -81,6 +81,11 @@ TEST(ConcentrationBounds, ThresholdInvertsTheBound) {
             << "M " << maxAbs << " v " << variance;
         const double h = hoeffdingThreshold(eps, variance);
         EXPECT_NEAR(hoeffdingTailBound(h, variance), eps, 1e-9 * eps);
+        // The one-sided form, with maxAbs as its bound above the mean.
+        const double oneSided = oneSidedBennettThreshold(eps, maxAbs, variance);
+        EXPECT_NEAR(std::log(oneSidedBennettTailBound(oneSided, maxAbs, variance)), std::log(eps),
+                    1e-6 * std::abs(std::log(eps)))
+            << "one-sided, b " << maxAbs << " v " << variance;
       }
     }
   }
@@ -92,6 +97,47 @@ TEST(ConcentrationBounds, ThresholdInvertsTheBound) {
   EXPECT_NEAR(bennettG(1e-9), -0.5e-18, 1e-30);
   EXPECT_NEAR(inverseBennettG(bennettG(1e-6)), 1e-6, 1e-15);
   EXPECT_TRUE(std::isinf(bennettThreshold(1e-5, 1e200, 1e-200)));
+}
+
+// The one-sided form, for a sum of skewed variables: X_q = r_q (B_q - p_q), B_q a Bernoulli(p_q)
+// (a place that has the word or not), zero mean, at most r_q (1 - p_q) above it, variance
+// p_q (1 - p_q) r_q^2. Against Monte Carlo.
+TEST(ConcentrationBounds, TheOneSidedBoundHoldsForSkewedSums) {
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> range(0.1, 3.0), prob(0.01, 0.3);
+  for (int world = 0; world < 4; ++world) {
+    const int n = 40 + 120 * world;
+    std::vector<double> r(n), p(n);
+    double maxUp = 0, variance = 0;
+    for (int q = 0; q < n; ++q) {
+      r[q] = range(rng);
+      p[q] = prob(rng);
+      maxUp = std::max(maxUp, r[q] * (1 - p[q]));
+      variance += p[q] * (1 - p[q]) * r[q] * r[q];
+    }
+    const double sd = std::sqrt(variance);
+    const std::vector<double> deltas = {0.5 * sd, sd, 2 * sd, 3 * sd, 4 * sd};
+    constexpr int kTrials = 200000;
+    std::vector<double> hits(deltas.size(), 0.0);
+    std::mt19937_64 draw(11 + world);
+    std::uniform_real_distribution<double> unit(0.0, 1.0);
+    for (int t = 0; t < kTrials; ++t) {
+      double sum = 0;
+      for (int q = 0; q < n; ++q) sum += r[q] * ((unit(draw) < p[q] ? 1.0 : 0.0) - p[q]);
+      for (std::size_t d = 0; d < deltas.size(); ++d) hits[d] += sum >= deltas[d];
+    }
+    for (std::size_t d = 0; d < deltas.size(); ++d) {
+      const double empirical = hits[d] / kTrials;
+      const double slack = 3 * std::sqrt(empirical * (1 - empirical) / kTrials) + 1e-6;
+      EXPECT_LE(empirical, oneSidedBennettTailBound(deltas[d], maxUp, variance) + slack)
+          << "world " << world << " delta " << deltas[d];
+    }
+  }
+  // Its threshold against the bound: ThresholdInvertsTheBound.
+  EXPECT_EQ(oneSidedBennettThreshold(1e-5, 0.0, 3.0), 0.0);
+  EXPECT_EQ(oneSidedBennettThreshold(1e-5, 2.0, 0.0), 0.0);
+  EXPECT_NEAR(bennettH(1e-4), 0.5e-8 - 1e-12 / 6, 1e-15);  // u^2 / 2 - u^3 / 6 + ...
+  EXPECT_TRUE(std::isinf(oneSidedBennettThreshold(1e-5, 1e200, 1e-200)));
 }
 
 struct Race {
@@ -531,6 +577,47 @@ TEST(Bailout, ImplicitHypothesesGiveTheExactSumsAndLeaveOutTheOthers) {
   EXPECT_GT(gaveUpEarly, 0u) << "no unseen place gave up before dropping: a path left untested";
 }
 
+// The exact-leader cut against places that look like the leader: revisits of a place the map
+// holds six times (more places than a check finishes exactly), every copy with the same prior
+// and so the leader's exact score. Each copy survives with its exact sum, with the cut and
+// without it, while the race drops nearly every other place. (Taking the two copies left
+// unfinished for draws of all places' remaining words, the cut drops them: the band.)
+TEST(Bailout, CopiesOfTheLeaderSurviveTheExactLeaderCut) {
+  RandomMap world(47, 40000);
+  auto& [rng, tree, map, model] = world;
+  for (int query = 0; query < 4; ++query) {
+    std::vector<PlaceId> copies;
+    for (int c = 0; c < 6; ++c) copies.push_back(static_cast<PlaceId>(1000 * query + 6601 * c + 7));
+    PlaceIndex index(model);
+    for (PlaceId i = 0; i < map.size(); ++i) {
+      const bool copy = std::find(copies.begin(), copies.end(), i) != copies.end();
+      index.add(placeFromObservation(copy ? map[copies[0]] : map[i]));
+    }
+    const std::vector<double> prior(index.size(), std::log(1.0 / 40000.0));
+    const HypothesisSet sets[] = {{&index, prior}};
+    const auto active = activeWords(model, map[copies[0]]);
+    std::vector<double> exact;
+    index.logLikelihoods(active, exact, nullptr);
+    for (bool leaderCut : {true, false}) {
+      SCOPED_TRACE("query " + std::to_string(query) + (leaderCut ? ", cut" : ", no cut"));
+      BailoutOptions o;
+      o.alwaysRace = true;
+      o.exactLeaderCut = leaderCut;
+      // Sooner than the default: here the cut would drop copies at the first check, were
+      // places like the leader not left to race on.
+      o.firstCheckPostings = 0.5;
+      const SearchResult r = BailoutSearch(model, o).search(active, sets);
+      ASSERT_TRUE(r.statistics.raced);
+      EXPECT_LT(r.statistics.survivors, 400u);
+      for (PlaceId c : copies) {
+        EXPECT_EQ(exact[c], exact[copies[0]]);
+        EXPECT_NEAR(r.logLikelihood[0][c], exact[c], 1e-9 * std::abs(exact[c])) << "copy " << c;
+      }
+      EXPECT_EQ(inexactSurvivors(r.logLikelihood[0], exact), 0u);
+    }
+  }
+}
+
 // BailoutOptions::giveUpShare: an unseen place whose first check would drop a tenth of the
 // hypotheses (places of a far lower prior) and no more gives up at a bar of one half, answering
 // every hypothesis exactly (or, with no sample to say so first, after its drop pass, each kept
@@ -691,6 +778,9 @@ TEST(Bailout, ThreadsShareTheTilesAndGiveTheSameSumsToTheBit) {
     o.prune = prune;
     o.giveUp = giveUp;
     if (variant == 3) o.giveUpSample = 0;
+    // A revisit's first batch large enough to share out: at the default, one posting per
+    // hypothesis, this map's is below kWorkWorthSharing.
+    o.firstCheckPostings = 4.0;
     BailoutSearch one(model, o), shared(model, o);
     shared.setWorkerPool(&pool);
     for (int t = 0; t < 6; ++t) {
@@ -733,6 +823,11 @@ TEST(Bailout, RejectsBadOptions) {
   EXPECT_NO_THROW(o.validate());
   o.giveUpShare = 1.0;
   EXPECT_THROW(o.validate(), Error);
+  o.giveUpShare = 0.5;
+  for (double bad : {0.0, -1.0, std::numeric_limits<double>::infinity()}) {
+    o.firstCheckPostings = bad;
+    EXPECT_THROW(o.validate(), Error) << bad;
+  }
   EXPECT_THROW(parseBoundPolicy("chernoff"), Error);
   EXPECT_THROW(parseFeatureOrder("alphabetical"), Error);
 }

@@ -39,5 +39,20 @@ TEST(ServerConfig, VerificationSettingsOverrideTheModelsAndAMisspeltOneIsRefused
   }
 }
 
+// The bail-out's exact-leader cut can be turned off from the configuration, over the model's
+// parameters; unset, the model's (on) stands.
+TEST(ServerConfig, TheExactLeaderCutCanBeTurnedOff) {
+  const ServerConfig c = parseServerConfig(
+      "domain: 5\ndatabase: db\nbailout: {margin: 15, exact_leader_cut: false}\n", "server.yaml");
+  ASSERT_TRUE(c.parameters.exactLeaderCut.has_value());
+  EXPECT_FALSE(*c.parameters.exactLeaderCut);
+  ModelParameters p;
+  EXPECT_TRUE(p.filter.bailout.exactLeaderCut);
+  EXPECT_FALSE(c.parameters.applyTo(p).filter.bailout.exactLeaderCut);
+  const ServerConfig none = parseServerConfig("domain: 5\ndatabase: db\n", "server.yaml");
+  EXPECT_FALSE(none.parameters.exactLeaderCut.has_value());
+  EXPECT_TRUE(none.parameters.applyTo(p).filter.bailout.exactLeaderCut);
+}
+
 }  // namespace
 }  // namespace fabmap

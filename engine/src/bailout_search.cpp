@@ -61,6 +61,12 @@ void BailoutOptions::validate() const {
   if (!(giveUpShare >= 0.0 && giveUpShare < 1.0)) {
     throw Error(fmt::format("bail-out give-up share must be in [0, 1) (got {})", giveUpShare));
   }
+  if (!(firstCheckPostings > 0.0) || !std::isfinite(firstCheckPostings)) {
+    throw Error(fmt::format(
+        "bail-out first check must come after a finite number > 0 of postings per hypothesis "
+        "(got {})",
+        firstCheckPostings));
+  }
 }
 
 double bailoutThreshold(BoundPolicy policy, double epsilon, std::size_t hypotheses, double maxAbs,
@@ -394,6 +400,11 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       suffixRange2(nA + 1, 0.0);
   std::vector<double> variance(nA), range(nA);
   std::vector<double> withWord(nG);
+  // The same per group, about the group's own mean, for the cut against an exact leader: per
+  // word and group the mean of d_q, its variance and its largest rise above the mean (one
+  // hypothesis' own spread, not the difference of two).
+  std::vector<double> groupMean(nA * nG), groupVariance(nA * nG), groupRise(nA * nG);
+  std::vector<double> groupSumOf(nG), groupSum2Of(nG), groupHi(nG);
   for (std::size_t k = 0; k < nA; ++k) {
     const ActiveWord& w = active[k];
     for (std::size_t j = 0; j < nG; ++j) {
@@ -402,6 +413,9 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     }
     binStart[k] = static_cast<std::uint32_t>(bins.size());
     std::fill(withWord.begin(), withWord.end(), 0.0);
+    std::fill(groupSumOf.begin(), groupSumOf.end(), 0.0);
+    std::fill(groupSum2Of.begin(), groupSum2Of.end(), 0.0);
+    std::fill(groupHi.begin(), groupHi.end(), -inf);
     double sum = 0, sum2 = 0, lo = inf, hi = -inf;
     for (std::size_t s = 0; s < sets.size(); ++s) {
       // An index whose places were all seen once has one bin per word, (1, 1), as large
@@ -431,6 +445,9 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
         lo = std::min(lo, value);
         hi = std::max(hi, value);
         withWord[j] += b.places;
+        groupSumOf[j] += b.places * value;
+        groupSum2Of[j] += b.places * value * value;
+        groupHi[j] = std::max(groupHi[j], value);
       }
     }
     for (std::size_t j = 0; j < nG; ++j) {
@@ -441,6 +458,16 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       sum2 += rest * value * value;
       lo = std::min(lo, value);
       hi = std::max(hi, value);
+      groupSumOf[j] += rest * value;
+      groupSum2Of[j] += rest * value * value;
+      groupHi[j] = std::max(groupHi[j], value);
+    }
+    for (std::size_t j = 0; j < nG; ++j) {
+      const double places = std::max(1.0, groupPlaces[j]);
+      const double mean = groupSumOf[j] / places;
+      groupMean[k * nG + j] = mean;
+      groupVariance[k * nG + j] = std::max(0.0, groupSum2Of[j] / places - mean * mean);
+      groupRise[k * nG + j] = groupHi[j] > mean ? groupHi[j] - mean : 0.0;
     }
     const double n = static_cast<double>(std::max<std::size_t>(1, totalPlaces));
     const double mean = sum / n;
@@ -460,6 +487,18 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     for (std::uint32_t b = binStart[k]; b < binStart[k + 1]; ++b)
       gain = std::max(gain, bins[b].present - bins[b].absent);
     suffixGain[k] = suffixGain[k + 1] + gain;
+  }
+  // Per group, after word k: the remaining words' summed mean and variance, and their largest
+  // rise above the mean.
+  std::vector<double> suffixGroupMean((nA + 1) * nG, 0.0), suffixGroupVariance((nA + 1) * nG, 0.0),
+      suffixGroupRise((nA + 1) * nG, 0.0);
+  for (std::size_t k = nA; k-- > 0;) {
+    for (std::size_t j = 0; j < nG; ++j) {
+      const std::size_t at = k * nG + j, after = (k + 1) * nG + j;
+      suffixGroupMean[at] = suffixGroupMean[after] + groupMean[at];
+      suffixGroupVariance[at] = suffixGroupVariance[after] + groupVariance[at];
+      suffixGroupRise[at] = std::max(suffixGroupRise[after], groupRise[at]);
+    }
   }
 
   // The inactive words come first: their factors are known in closed form, per group
@@ -579,6 +618,8 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   // random places in memory. Such a query gives up the race: the rest of its words are walked
   // for all it kept, as the exact pass would, with no further checks.
   bool givenUp = false;
+  bool lastCheckDroppedMost = false;
+  constexpr std::size_t kFinishAnyway = 64;
   // Whether `dropped` of the hypotheses leaves more than BailoutOptions::giveUpShare standing
   // (the kept count against the bar: at 0.99 exactly the old integer test, D * 100 < H).
   const auto keepsMost = [&](double dropped) {
@@ -607,14 +648,21 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       // remaining postings: finish them exactly, no more checks. A word of a place's own list
       // (a varint decoded, its race position looked up at random, its bin found) costs more
       // than a posting of a walk (a sequential read and an alive test): finishCostPerWord.
-      if (static_cast<double>(aliveTotal) * meanPlaceWords * finishCostPerWord <
-          static_cast<double>(postingsAfter[end])) {
+      // While the checks still drop most of what they judge and more than a few survive,
+      // another check (due after a word or two) is cheaper still: a revisit whose first check
+      // kept thousands near the leader (the exact-leader cut's band) drops most of them within
+      // a few words, where finishing them all cost as much as the rest of the race.
+      const bool checksPay = lastCheckDroppedMost && aliveTotal > kFinishAnyway;
+      if (!checksPay && static_cast<double>(aliveTotal) * meanPlaceWords * finishCostPerWord <
+                            static_cast<double>(postingsAfter[end])) {
         finish = true;
         break;
       }
       // Check when the work since the last check pays several times for a pass over the
       // survivors (an early check, with Delta still large, discards little).
-      if (work >= 4 * aliveTotal) break;
+      // (The first check sooner: BailoutOptions::firstCheckPostings.)
+      const double perHypothesis = passed == 0 ? options_.firstCheckPostings : 4.0;
+      if (static_cast<double>(work) >= perHypothesis * static_cast<double>(aliveTotal)) break;
     }
     const std::size_t batchWork = work;
     walked += static_cast<double>(batchWork);
@@ -697,8 +745,13 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     if (finish || end == nA) break;
     work = 0;
     passed += aliveTotal;
-    const double delta = bailoutThreshold(options_.policy, options_.epsilon, aliveTotal,
-                                          suffixMax[end], suffixVariance[end], suffixRange2[end]);
+    // With the exact-leader cut each of the two cuts may drop the best with half of epsilon.
+    const bool bennett = options_.policy == BoundPolicy::Bennett ||
+                         (options_.policy == BoundPolicy::Auto && aliveTotal >= 32);
+    const bool leaderCut = options_.exactLeaderCut && options_.prune && bennett;
+    const double epsilon = leaderCut ? options_.epsilon / 2.0 : options_.epsilon;
+    const double delta = bailoutThreshold(options_.policy, epsilon, aliveTotal, suffixMax[end],
+                                          suffixVariance[end], suffixRange2[end]);
     double leader = -inf;
     // The few best by their bound (partial plus every remaining word's largest gain, the same
     // for all) are finished exactly: their best is a sure leader.
@@ -751,11 +804,42 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       const double best = std::max(std::max(b0, b1), std::max(b2, b3));
       leader = std::max(leader, best);
     }
-    for (const auto& [bound, where] : top)
-      if (bound > -inf)
-        sureLeader = std::max(sureLeader, finished(where.first, where.second, end) +
-                                              fullGroupSum[state[where.first].group[where.second]]);
+    std::array<double, kFinished> finishedScore;  // each of top's exact final score
+    for (std::size_t t = 0; t < kFinished; ++t) {
+      const auto& [bound, where] = top[t];
+      finishedScore[t] = bound > -inf ? finished(where.first, where.second, end) +
+                                            fullGroupSum[state[where.first].group[where.second]]
+                                      : -inf;
+      sureLeader = std::max(sureLeader, finishedScore[t]);
+    }
     const double cut = leader - delta - options_.margin;
+    // The exact-leader cut, per group g: a place whose value plus the remaining words' mean for
+    // g and Bennett's one-sided deviation (epsilon / 2) stays more than C below the sure
+    // leader's exact score. One comparison serves both cuts: a group's sums are lowered by how
+    // far its own cut lies above `cut`, so that value < cut where either cut drops, and the
+    // trailing gap bound of a drop (value - leader + delta) becomes the tighter of the two
+    // cuts' (value + mean + deviation - sure leader, where the exact-leader cut is higher).
+    std::vector<double> judgedSums = groupSum;
+    // The finished places within C of the sure leader (their scores are exact, and a revisit's
+    // own remaining words are far above the mean: the cut would drop the best) stay.
+    std::array<bool, kFinished> held{};
+    const double band = 2.0 * options_.margin;
+    if (leaderCut && sureLeader > -inf) {
+      for (std::size_t t = 0; t < kFinished; ++t)
+        held[t] = finishedScore[t] > -inf && finishedScore[t] >= sureLeader - options_.margin;
+      for (std::size_t g = 0; g < nG; ++g) {
+        const std::size_t at = end * nG + g;
+        const double deviation =
+            oneSidedBennettThreshold(epsilon, suffixGroupRise[at], suffixGroupVariance[at]);
+        // Never within `band` of the leader's value: the cut takes a place's remaining words
+        // as a draw from all places', which a place that has matched the query as well as the
+        // leader so far (a copy of it, a neighbour on the route) is not. Such places race on.
+        // The gap bound of a drop below the clamped cut is then looser, never wrong.
+        const double groupCut =
+            std::min(sureLeader - options_.margin - deviation - suffixGroupMean[at], leader - band);
+        if (groupCut > cut) judgedSums[g] -= groupCut - cut;
+      }
+    }
     spdlog::trace(
         "bail-out check after {} of {} active words: {} alive, M {:.3g}, v {:.3g}, delta {:.3g}",
         end, nA, aliveTotal, suffixMax[end], suffixVariance[end], delta);
@@ -769,7 +853,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     // pass that drops: on a query with no clear leader (an unseen place) that pass is skipped.
     if (keepsMost(static_cast<double>(droppedTotal))) {
       const double dropShare =
-          sampledDropShare(state, groupSum, fullGroupSum, cut, sureBelow, options_.giveUpSample);
+          sampledDropShare(state, judgedSums, fullGroupSum, cut, sureBelow, options_.giveUpSample);
       if (dropShare >= 0.0 && keepsMost(static_cast<double>(droppedTotal) +
                                         dropShare * static_cast<double>(aliveTotal))) {
         givenUp = true;
@@ -780,18 +864,57 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     aliveTotal = 0;
     std::size_t dropped = 0, surely = 0;
     const double gainAfter = suffixGain[end];
-    const CheckCut checkCut{cut,       sureBelow,  leader,          delta,
-                            gainAfter, sureLeader, groupSum.data(), fullGroupSum.data()};
+    const CheckCut checkCut{cut,
+                            sureBelow,
+                            leader,
+                            delta,
+                            gainAfter,
+                            sureLeader,
+                            judgedSums.data(),
+                            fullGroupSum.data()};
     // The best few by their bound are likely the best of the drops: with the floor at theirs
     // from the start, the compare in add() is rarely mispredicted.
-    for (const auto& [b, where] : top) {
-      if (b == -inf) continue;
+    for (std::size_t t = 0; t < kFinished; ++t) {
+      const auto& [b, where] = top[t];
+      if (b == -inf || held[t]) continue;
       const double p = state[where.first].partial[where.second];
       const std::uint32_t g = state[where.first].group[where.second];
-      const double value = p + groupSum[g];
+      const double value = p + judgedSums[g];
       const double bound = p + fullGroupSum[g];
       if (value >= cut && !(bound < sureBelow)) continue;
       dropGaps.raiseFloor(dropGapOf(checkCut, value, bound));
+    }
+    // And an even spread of the hypotheses: when the best few are all held (places like the
+    // leader), nothing else raised the floor, and the pass gathered every drop, the floor
+    // rising as they came (a million of them at a million places: 5 to 13 ms instead of 1.7).
+    // Each is a drop the pass adds, so the floor stays at or below the largest of them.
+    constexpr std::size_t kFloorSample = 256;
+    const auto isHeld = [&](std::size_t s, PlaceId i) {
+      for (std::size_t t = 0; t < kFinished; ++t)
+        if (held[t] && top[t].second == std::pair<std::size_t, PlaceId>{s, i}) return true;
+      return false;
+    };
+    for (std::size_t s = 0; s < state.size(); ++s) {
+      const SetState& st = state[s];
+      const std::size_t n = st.listed ? st.count : st.priors;
+      const std::size_t step = std::max<std::size_t>(1, n / kFloorSample);
+      for (std::size_t a = 0; a < n; a += step) {
+        const PlaceId i = st.listed ? st.aliveList[a] : static_cast<PlaceId>(a);
+        const double p = st.partial[i];
+        if (!(p > -inf) || isHeld(s, i)) continue;
+        const double value = p + judgedSums[st.group[i]];
+        const double bound = p + fullGroupSum[st.group[i]];
+        if (value >= cut && !(bound < sureBelow)) continue;
+        dropGaps.raiseFloor(dropGapOf(checkCut, value, bound));
+      }
+    }
+    // Held places pass the drop pass with an infinite sum, restored after it.
+    std::array<double, kFinished> heldPartial{};
+    for (std::size_t t = 0; t < kFinished; ++t) {
+      if (!held[t]) continue;
+      double& p = state[top[t].second.first].partial[top[t].second.second];
+      heldPartial[t] = p;
+      p = inf;
     }
     for (std::size_t s = 0; s < state.size(); ++s) {
       SetState& st = state[s];
@@ -816,11 +939,14 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       st.listed = true;
       aliveTotal += d.kept;
     }
+    for (std::size_t t = 0; t < kFinished; ++t)
+      if (held[t]) state[top[t].second.first].partial[top[t].second.second] = heldPartial[t];
     result.statistics.discardedLogGap =
         BinnedLogSum::logAdd(result.statistics.discardedLogGap, dropGaps.take());
     result.statistics.surelyDiscarded += surely;
     discardedFeatures += static_cast<double>(end) * static_cast<double>(dropped);
     droppedTotal += dropped;
+    lastCheckDroppedMost = 2 * dropped > dropped + aliveTotal;
     if (keepsMost(static_cast<double>(droppedTotal))) givenUp = true;
   }
   result.statistics.gaveUp = givenUp;

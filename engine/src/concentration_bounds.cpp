@@ -45,6 +45,35 @@ double bennettThreshold(double epsilon, double maxAbs, double variance) {
   return inverseBennettG(target) * variance / maxAbs;
 }
 
+double bennettH(double u) {
+  return (1.0 + u) * std::log1p(u) - u;
+}
+
+double oneSidedBennettTailBound(double delta, double maxUp, double variance) {
+  if (delta <= 0.0) return 1.0;
+  if (maxUp <= 0.0 || variance <= 0.0) return 0.0;
+  return std::exp(-variance / (maxUp * maxUp) * bennettH(delta * maxUp / variance));
+}
+
+double oneSidedBennettThreshold(double epsilon, double maxUp, double variance) {
+  if (maxUp <= 0.0 || variance <= 0.0) return 0.0;
+  if (epsilon >= 1.0) return 0.0;
+  const double inf = std::numeric_limits<double>::infinity();
+  if (!std::isfinite(maxUp) || !std::isfinite(variance)) return inf;
+  const double target = -std::log(epsilon) * maxUp * maxUp / variance;  // h(u) = target > 0
+  if (!std::isfinite(target)) return inf;                               // keep everyone
+  // h(u) <= u^2 / 2, so the root lies above sqrt(2 target): doubling from there brackets it.
+  double u = std::max(1.0, 2.0 * std::sqrt(2.0 * target));
+  while (bennettH(u) < target) u *= 2.0;
+  // Newton from the right converges monotonically down to the root (h convex, h' = ln(1 + u)).
+  for (int i = 0; i < 100; ++i) {
+    const double step = (bennettH(u) - target) / std::log1p(u);  // >= 0
+    u -= step;
+    if (std::abs(step) <= 1e-12 * u) break;
+  }
+  return u * variance / maxUp;
+}
+
 double hoeffdingTailBound(double delta, double sumSquaredRanges) {
   if (delta <= 0.0) return 1.0;
   if (sumSquaredRanges <= 0.0) return 0.0;

@@ -227,6 +227,7 @@ ModelParameters ParameterOverrides::applyTo(ModelParameters p) const {
   if (order) p.filter.bailout.order = parseFeatureOrder(*order);
   if (alwaysRace) p.filter.bailout.alwaysRace = *alwaysRace;
   if (learnWhenToRace) p.filter.bailout.learnWhenToRace = *learnWhenToRace;
+  if (exactLeaderCut) p.filter.bailout.exactLeaderCut = *exactLeaderCut;
   if (verify) p.verification.model = parseVerificationModel(*verify);
   if (minInliers) p.verification.minInliers = *minInliers;
   if (verifyTop) p.verification.top = *verifyTop;

@@ -280,13 +280,15 @@ ServerConfig fromDocument(const YAML::Node& root, const fs::path& file) {
   }
   if (const YAML::Node b = root["bailout"]) {
     r.allowOnly(b, "bailout",
-                {"epsilon", "margin", "bound", "order", "always_race", "learn_when_to_race"});
+                {"epsilon", "margin", "bound", "order", "always_race", "learn_when_to_race",
+                 "exact_leader_cut"});
     p.epsilon = r.get<double>(b, "bailout", "epsilon");
     p.margin = r.get<double>(b, "bailout", "margin");
     p.bound = r.get<std::string>(b, "bailout", "bound");
     p.order = r.get<std::string>(b, "bailout", "order");
     p.alwaysRace = r.get<bool>(b, "bailout", "always_race");
     p.learnWhenToRace = r.get<bool>(b, "bailout", "learn_when_to_race");
+    p.exactLeaderCut = r.get<bool>(b, "bailout", "exact_leader_cut");
   }
   if (const YAML::Node v = root["verification"]) {
     r.allowOnly(v, "verification",

@@ -100,6 +100,17 @@ struct BailoutOptions {
   // Also drop, with certainty, places whose score plus the most the remaining words can add
   // falls more than C below the exact score of a place finished early (MaxScore's bound).
   bool prune = true;
+  // Also drop, by Bennett's one-sided bound, places whose score plus the remaining words' mean
+  // and the bound's deviation falls more than C below the exact final score of a place finished
+  // at the check (the sure leader of `prune`'s bound): the leader's own remaining words, a
+  // revisit's gains, are then known instead of bounded. With Bennett's policy only; the chance
+  // of dropping the best is then shared between the two cuts, epsilon / 2 each.
+  bool exactLeaderCut = true;
+  // The first check comes once the race has walked this many postings per hypothesis (later
+  // checks after four per survivor). With the exact-leader cut a revisit's first check drops
+  // nearly every place after one posting each (a twentieth of its postings at ~300 words per
+  // place); without it, four (about a fifth) were needed, and an earlier check only cost a pass.
+  double firstCheckPostings = 1.0;  // > 0
   // A race lists its survivors (SearchResult::survivors) when they are at most this share of a
   // set's places, so that the filter's update reads only them instead of every place; 0 =
   // never. Results do not depend on it, to the bit.

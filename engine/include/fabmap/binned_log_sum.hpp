@@ -49,6 +49,8 @@ class BinnedLogSum {
     ~Batch() {
       sum_.skipped_ += skipped_;
       sum_.binned_ += binned_;
+      sum_.others_ += others_;
+      sum_.othersMax_ = std::max(sum_.othersMax_, othersMax_);
       if (top_ > sum_.top_) {  // never lower the sum's largest (the skipped counts rely on it)
         sum_.top_ = top_;
         sum_.floor_ = floor_;
@@ -69,8 +71,14 @@ class BinnedLogSum {
       if (below >= 0.0 && below < static_cast<double>(kBins)) {
         ++bins_[static_cast<std::size_t>(below)];
         ++binned_;
-      } else {
-        sum_.addOutsideBins(x);
+      } else if (std::isnan(x)) {
+        ++others_;  // no bound is known: the sum becomes +inf, never a silent 0
+        othersMax_ = std::numeric_limits<double>::infinity();
+      } else if (x > -std::numeric_limits<double>::infinity()) {
+        // In locals too: the exact-leader cut's drops lie mostly beyond the bins, where a
+        // member update per value cost a few ms of a million-place check.
+        ++others_;
+        othersMax_ = std::max(othersMax_, x);
       }
     }
 
@@ -78,7 +86,8 @@ class BinnedLogSum {
     BinnedLogSum& sum_;
     std::uint32_t* bins_;
     double ceiling_, top_, floor_;
-    std::size_t skipped_ = 0, binned_ = 0;
+    std::size_t skipped_ = 0, binned_ = 0, others_ = 0;
+    double othersMax_ = -std::numeric_limits<double>::infinity();
   };
 
   // Values added from now on that are more than kNegligible nats below x are only counted,
@@ -150,16 +159,6 @@ class BinnedLogSum {
   }
 
  private:
-  void addOutsideBins(double x) {
-    if (std::isnan(x)) {
-      ++others_;  // no bound is known: the sum becomes +inf, never a silent 0
-      othersMax_ = std::numeric_limits<double>::infinity();
-    } else if (x > -std::numeric_limits<double>::infinity()) {
-      ++others_;
-      othersMax_ = std::max(othersMax_, x);
-    }
-  }
-
   double ceiling_;
   bool batchOpen_ = false;  // a Batch holds the running values
   std::vector<std::uint32_t> bins_;

@@ -20,6 +20,16 @@ double bennettTailBound(double delta, double maxAbs, double variance);
 // The smallest delta >= 0 whose Bennett bound is <= epsilon (0 when M = 0 or v = 0).
 double bennettThreshold(double epsilon, double maxAbs, double variance);
 
+// Bennett's inequality in its classical one-sided form, for a sum S of independent zero-mean X_q
+// with X_q <= b (bounded above only; not symmetric) and sum of variances v:
+// P(S >= delta) <= exp(-(v / b^2) h(delta b / v)), h(u) = (1 + u) ln(1 + u) - u. For the race
+// against a leader whose final score is known exactly: one hypothesis' remaining sum about its
+// mean, not the difference of two hypotheses' (BailoutSearch).
+double bennettH(double u);
+double oneSidedBennettTailBound(double delta, double maxUp, double variance);
+// The smallest delta >= 0 whose one-sided bound is <= epsilon (0 when b = 0 or v = 0).
+double oneSidedBennettThreshold(double epsilon, double maxUp, double variance);
+
 // Hoeffding for X_q in [-r_q, r_q]: P(S >= delta) <= exp(-delta^2 / (2 sum r_q^2)).
 double hoeffdingTailBound(double delta, double sumSquaredRanges);
 double hoeffdingThreshold(double epsilon, double sumSquaredRanges);

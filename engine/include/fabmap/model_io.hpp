@@ -43,6 +43,7 @@ struct ParameterOverrides {
   std::optional<std::uint64_t> samplesSeed;
   std::optional<bool> alwaysRace;
   std::optional<bool> learnWhenToRace;  // BailoutOptions::learnWhenToRace
+  std::optional<bool> exactLeaderCut;   // BailoutOptions::exactLeaderCut
   std::optional<bool> secondWords;      // VerificationOptions::secondWords
 
   // `parameters` with the overrides applied; throws Error naming an invalid result.
