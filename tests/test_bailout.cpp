@@ -598,6 +598,7 @@ TEST(Bailout, CopiesOfTheLeaderSurviveTheExactLeaderCut) {
     const auto active = activeWords(model, map[copies[0]]);
     std::vector<double> exact;
     index.logLikelihoods(active, exact, nullptr);
+    for (PlaceId c : copies) ASSERT_EQ(exact[c], exact[copies[0]]);  // the set-up: they tie
     for (bool leaderCut : {true, false}) {
       SCOPED_TRACE("query " + std::to_string(query) + (leaderCut ? ", cut" : ", no cut"));
       BailoutOptions o;
@@ -609,10 +610,8 @@ TEST(Bailout, CopiesOfTheLeaderSurviveTheExactLeaderCut) {
       const SearchResult r = BailoutSearch(model, o).search(active, sets);
       ASSERT_TRUE(r.statistics.raced);
       EXPECT_LT(r.statistics.survivors, 400u);
-      for (PlaceId c : copies) {
-        EXPECT_EQ(exact[c], exact[copies[0]]);
+      for (PlaceId c : copies)
         EXPECT_NEAR(r.logLikelihood[0][c], exact[c], 1e-9 * std::abs(exact[c])) << "copy " << c;
-      }
       EXPECT_EQ(inexactSurvivors(r.logLikelihood[0], exact), 0u);
     }
   }

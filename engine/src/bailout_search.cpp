@@ -604,6 +604,14 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     return value;
   };
   double sureLeader = -inf;  // the best exact score found so far
+  // Every place finished at a check so far, with its exact final score: those within C of the
+  // sure leader are held at every later check (the exact-leader cut would drop them).
+  struct Finished {
+    std::size_t set;
+    PlaceId place;
+    double score;
+  };
+  std::vector<Finished> finishedSoFar;
   // The drops' gaps of one check, every one below -C, summed to the bound of
   // SearchStatistics::discardedLogGap without an exp each (take() empties it for the next).
   BinnedLogSum& dropGaps = dropGaps_;
@@ -804,13 +812,15 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       const double best = std::max(std::max(b0, b1), std::max(b2, b3));
       leader = std::max(leader, best);
     }
-    std::array<double, kFinished> finishedScore;  // each of top's exact final score
-    for (std::size_t t = 0; t < kFinished; ++t) {
-      const auto& [bound, where] = top[t];
-      finishedScore[t] = bound > -inf ? finished(where.first, where.second, end) +
-                                            fullGroupSum[state[where.first].group[where.second]]
-                                      : -inf;
-      sureLeader = std::max(sureLeader, finishedScore[t]);
+    for (const auto& [bound, where] : top) {
+      if (bound == -inf) continue;
+      const double score = finished(where.first, where.second, end) +
+                           fullGroupSum[state[where.first].group[where.second]];
+      sureLeader = std::max(sureLeader, score);
+      if (std::none_of(finishedSoFar.begin(), finishedSoFar.end(), [&](const Finished& f) {
+            return f.set == where.first && f.place == where.second;
+          }))
+        finishedSoFar.push_back({where.first, where.second, score});
     }
     const double cut = leader - delta - options_.margin;
     // The exact-leader cut, per group g: a place whose value plus the remaining words' mean for
@@ -820,13 +830,17 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     // trailing gap bound of a drop (value - leader + delta) becomes the tighter of the two
     // cuts' (value + mean + deviation - sure leader, where the exact-leader cut is higher).
     std::vector<double> judgedSums = groupSum;
-    // The finished places within C of the sure leader (their scores are exact, and a revisit's
-    // own remaining words are far above the mean: the cut would drop the best) stay.
-    std::array<bool, kFinished> held{};
+    // The places finished so far within C of the sure leader (their scores are exact, and a
+    // revisit's own remaining words are far above the mean: the cut would drop the best) stay.
+    // Those still alive: every hypothesis before a set's first drop pass, its alive flag after.
+    std::vector<Finished> held;
     const double band = 2.0 * options_.margin;
-    if (leaderCut && sureLeader > -inf) {
-      for (std::size_t t = 0; t < kFinished; ++t)
-        held[t] = finishedScore[t] > -inf && finishedScore[t] >= sureLeader - options_.margin;
+    // (With an infinite delta Bennett's cut is -inf and drops nothing; this cut is then off too.)
+    if (leaderCut && sureLeader > -inf && cut > -inf) {
+      for (const Finished& f : finishedSoFar)
+        if (f.score >= sureLeader - options_.margin &&
+            (!state[f.set].listed || state[f.set].alive[f.place] != 0))
+          held.push_back(f);
       for (std::size_t g = 0; g < nG; ++g) {
         const std::size_t at = end * nG + g;
         const double deviation =
@@ -874,9 +888,13 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
                             fullGroupSum.data()};
     // The best few by their bound are likely the best of the drops: with the floor at theirs
     // from the start, the compare in add() is rarely mispredicted.
+    const auto isHeld = [&](std::size_t s, PlaceId i) {
+      return std::any_of(held.begin(), held.end(),
+                         [&](const Finished& f) { return f.set == s && f.place == i; });
+    };
     for (std::size_t t = 0; t < kFinished; ++t) {
       const auto& [b, where] = top[t];
-      if (b == -inf || held[t]) continue;
+      if (b == -inf || isHeld(where.first, where.second)) continue;
       const double p = state[where.first].partial[where.second];
       const std::uint32_t g = state[where.first].group[where.second];
       const double value = p + judgedSums[g];
@@ -889,11 +907,6 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     // rising as they came (a million of them at a million places: 5 to 13 ms instead of 1.7).
     // Each is a drop the pass adds, so the floor stays at or below the largest of them.
     constexpr std::size_t kFloorSample = 256;
-    const auto isHeld = [&](std::size_t s, PlaceId i) {
-      for (std::size_t t = 0; t < kFinished; ++t)
-        if (held[t] && top[t].second == std::pair<std::size_t, PlaceId>{s, i}) return true;
-      return false;
-    };
     for (std::size_t s = 0; s < state.size(); ++s) {
       const SetState& st = state[s];
       const std::size_t n = st.listed ? st.count : st.priors;
@@ -909,11 +922,10 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       }
     }
     // Held places pass the drop pass with an infinite sum, restored after it.
-    std::array<double, kFinished> heldPartial{};
-    for (std::size_t t = 0; t < kFinished; ++t) {
-      if (!held[t]) continue;
-      double& p = state[top[t].second.first].partial[top[t].second.second];
-      heldPartial[t] = p;
+    std::vector<double> heldPartial(held.size());
+    for (std::size_t h = 0; h < held.size(); ++h) {
+      double& p = state[held[h].set].partial[held[h].place];
+      heldPartial[h] = p;
       p = inf;
     }
     for (std::size_t s = 0; s < state.size(); ++s) {
@@ -939,8 +951,8 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       st.listed = true;
       aliveTotal += d.kept;
     }
-    for (std::size_t t = 0; t < kFinished; ++t)
-      if (held[t]) state[top[t].second.first].partial[top[t].second.second] = heldPartial[t];
+    for (std::size_t h = 0; h < held.size(); ++h)
+      state[held[h].set].partial[held[h].place] = heldPartial[h];
     result.statistics.discardedLogGap =
         BinnedLogSum::logAdd(result.statistics.discardedLogGap, dropGaps.take());
     result.statistics.surelyDiscarded += surely;

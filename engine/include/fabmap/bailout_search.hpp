@@ -101,10 +101,12 @@ struct BailoutOptions {
   // falls more than C below the exact score of a place finished early (MaxScore's bound).
   bool prune = true;
   // Also drop, by Bennett's one-sided bound, places whose score plus the remaining words' mean
-  // and the bound's deviation falls more than C below the exact final score of a place finished
-  // at the check (the sure leader of `prune`'s bound): the leader's own remaining words, a
-  // revisit's gains, are then known instead of bounded. With Bennett's policy only; the chance
-  // of dropping the best is then shared between the two cuts, epsilon / 2 each.
+  // and the bound's deviation falls more than C below the exact final score of the best place
+  // finished at a check so far (the sure leader of `prune`'s bound): the leader's own remaining
+  // words, a revisit's gains, are then known instead of bounded. With Bennett's policy only. Each
+  // cut is given epsilon / 2 under the model both rest on (a hypothesis' remaining words a draw
+  // from all places'); the places plainly not such draws, those finished within C of the sure
+  // leader and those within 2C of the leader's score, are never dropped by it.
   bool exactLeaderCut = true;
   // The first check comes once the race has walked this many postings per hypothesis (later
   // checks after four per survivor). With the exact-leader cut a revisit's first check drops
