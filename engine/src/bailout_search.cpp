@@ -812,15 +812,16 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       const double best = std::max(std::max(b0, b1), std::max(b2, b3));
       leader = std::max(leader, best);
     }
-    for (const auto& [bound, where] : top) {
-      if (bound == -inf) continue;
-      const double score = finished(where.first, where.second, end) +
-                           fullGroupSum[state[where.first].group[where.second]];
+    for (const auto& entry : top) {
+      if (entry.first == -inf) continue;
+      // Named, not bound: clang 14 cannot capture a structured binding in a lambda.
+      const std::size_t set = entry.second.first;
+      const PlaceId place = entry.second.second;
+      const double score = finished(set, place, end) + fullGroupSum[state[set].group[place]];
       sureLeader = std::max(sureLeader, score);
-      if (std::none_of(finishedSoFar.begin(), finishedSoFar.end(), [&](const Finished& f) {
-            return f.set == where.first && f.place == where.second;
-          }))
-        finishedSoFar.push_back({where.first, where.second, score});
+      if (std::none_of(finishedSoFar.begin(), finishedSoFar.end(),
+                       [&](const Finished& f) { return f.set == set && f.place == place; }))
+        finishedSoFar.push_back({set, place, score});
     }
     const double cut = leader - delta - options_.margin;
     // The exact-leader cut, per group g: a place whose value plus the remaining words' mean for
