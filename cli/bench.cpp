@@ -134,11 +134,13 @@ void scaleSetting(const BenchOptions& o) {
         // Per query, to tell revisits (one survivor or a few) from unseen places apart.
         if (spdlog::should_log(spdlog::level::debug))
           spdlog::debug(
-              "query {}: best {}, full {} ms, bail-out {:.3f} ms (search {:.3f}), {} survivors, "
+              "query {}: best {}, full {} ms (likelihoods {:.3f}), bail-out {:.3f} ms (search "
+              "{:.3f}), {} survivors, "
               "race cost {:.2f} "
               "of the postings ({:.2f} walked, {} hypotheses, {} checked, {} postings){}{}",
               q, bestOf(rb), o.fullQueries || q == 0 ? fmt::format("{:.3f}", full.ms.back()) : "-",
-              bail.ms.back(), rb.statistics.milliseconds, rb.statistics.survivors,
+              o.fullQueries || q == 0 ? rf.statistics.milliseconds : 0.0, bail.ms.back(),
+              rb.statistics.milliseconds, rb.statistics.survivors,
               rb.statistics.raceCost / std::max<double>(1.0, rb.statistics.postingsWork),
               rb.statistics.postingsWalked / std::max<double>(1.0, rb.statistics.postingsWork),
               rb.statistics.hypotheses, rb.statistics.checkedHypotheses, rb.statistics.postingsWork,

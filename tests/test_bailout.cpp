@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <limits>
+#include <optional>
 #include <random>
 
 #include "fabmap/bailout_search.hpp"
@@ -518,11 +519,17 @@ TEST(Bailout, ImplicitHypothesesGiveTheExactSumsAndLeaveOutTheOthers) {
     for (PlaceId i = 31768; i < 33768; ++i) prior[i] = -inf;
     std::size_t hypotheses = 0;
     for (double p : prior) hypotheses += p > -inf;
-    const HypothesisSet sets[] = {{&index, prior}};
-    for (int variant = 0; variant < 2; ++variant) {
+    // The count of hypotheses the caller may give only plans the race's first check: none (the
+    // race counts them first), the true one, or wrong ones (the race counts them as it walks).
+    const std::optional<std::size_t> hints[] = {std::nullopt, hypotheses, 0, 3 * hypotheses};
+    for (int variant = 0; variant < 5; ++variant) {
       BailoutOptions o;
       o.alwaysRace = true;
       if (variant == 1) o.margin = 0.0;  // few survive: finished from their own word lists
+      const HypothesisSet sets[] = {{&index, prior, hints[variant < 2 ? 0 : variant - 1]}};
+      // A wrong count puts the first check elsewhere: with none (a check after the first word)
+      // a revisit's check keeps most and gives up. Its sums must still be exact.
+      const bool plannedWell = variant < 3;
       BailoutSearch race(model, o);
       for (int t = 0; t < 8; ++t) {
         const bool revisit = t % 2 == 0;
@@ -562,7 +569,9 @@ TEST(Bailout, ImplicitHypothesesGiveTheExactSumsAndLeaveOutTheOthers) {
         EXPECT_GT(r.logLikelihood[0][best], -inf) << where << ": the best was dropped";
         if (revisit) {
           EXPECT_EQ(best, j) << where;
-          EXPECT_LT(r.statistics.survivors, hypotheses / 10) << where;
+          if (plannedWell) {
+            EXPECT_LT(r.statistics.survivors, hypotheses / 10) << where;
+          }
           if (r.survivors[0]) {
             EXPECT_EQ(r.survivors[0]->size(), r.statistics.survivors) << where;
           }

@@ -123,21 +123,109 @@ template <typename States>
   return static_cast<double>(drops) / static_cast<double>(sampled);
 }
 
-// One set's starting sums: every place with a finite prior is a hypothesis, its partial sum its
-// log prior plus its own words' constant C_i (finite); the others' is -inf (a -inf prior), and
-// stays so through the walks. A hypothesis' sum stays finite: every term is the log of a
+// Places [from, to)'s starting sums: every place with a finite prior is a hypothesis, its partial
+// sum its log prior plus its own words' constant C_i (finite); the others' is -inf (a -inf prior),
+// and stays so through the walks. A hypothesis' sum stays finite: every term is the log of a
 // probability the model keeps inside (0, 1), so "partial > -inf" tells the hypotheses apart.
-// Returns how many are hypotheses. Out of line over raw pointers, so that the count stays in a
-// register (inside the search it was kept on the stack).
+// Returns how many are hypotheses. Called for each tile of the first walk just before its
+// postings, so that the sums are written while in cache. Out of line over raw pointers, so that
+// the count stays in a register (inside the search it was kept on the stack).
 [[gnu::noinline]] std::size_t startPartials(const double* prior, const double* correction,
-                                            std::size_t priors, double* partial) {
+                                            std::size_t from, std::size_t to, double* partial) {
   const double inf = std::numeric_limits<double>::infinity();
   std::size_t hypotheses = 0;
-  for (std::size_t i = 0; i < priors; ++i) {
+  for (std::size_t i = from; i < to; ++i) {
     hypotheses += prior[i] > -inf;
     partial[i] = prior[i] + correction[i];
   }
   return hypotheses;
+}
+
+// How many of the n priors are finite (where the caller did not say: HypothesisSet::hypotheses).
+[[gnu::noinline]] std::size_t countHypotheses(const double* prior, std::size_t n) {
+  const double inf = std::numeric_limits<double>::infinity();
+  std::size_t hypotheses = 0;
+  for (std::size_t i = 0; i < n; ++i) hypotheses += prior[i] > -inf;
+  return hypotheses;
+}
+
+// A check's leader pass over some of the hypotheses: the best value (partial plus its group's sum
+// so far), and the best four by their bound (partial plus its group's full sum), the highest
+// first and of equal bounds the first offered, which the check finishes exactly. Kept per set
+// (and per tile where the tiles are shared out) and merged in order, the four are those of one
+// pass over every set's hypotheses in order: the rule keeps the four highest, ties by order.
+struct Leading {
+  static constexpr std::size_t kTop = 4;
+  struct Entry {
+    double bound;
+    std::size_t set;
+    PlaceId place;
+  };
+  double best = -std::numeric_limits<double>::infinity();
+  std::array<Entry, kTop> top;
+  Leading() { top.fill({-std::numeric_limits<double>::infinity(), 0, 0}); }
+  double fourth() const { return top.back().bound; }
+  void offer(double bound, std::size_t set, PlaceId place) {
+    if (!(bound > top.back().bound)) return;
+    top.back() = {bound, set, place};
+    for (std::size_t t = kTop - 1; t > 0 && top[t].bound > top[t - 1].bound; --t)
+      std::swap(top[t], top[t - 1]);
+  }
+  void merge(const Leading& other) {
+    best = std::max(best, other.best);
+    for (const Entry& e : other.top) offer(e.bound, e.set, e.place);
+  }
+};
+
+// The leader pass over the places placeAt(0..n-1) of one set. Four maxima side by side, so that
+// each max waits on the one four places back (the same maximum: max is exact); the places are
+// still offered in order for the top four. A set still implicit visits every place below its
+// priors: those that are not hypotheses have partial -inf, which neither leads nor enters the top
+// four. `group` null: every place is in group 0.
+template <typename PlaceAt>
+FABMAP_INLINE_CALLBACK inline void visitLeading(PlaceAt placeAt, std::size_t n,
+                                                const double* partial, const std::uint32_t* group,
+                                                const double* sums, const double* fullSums,
+                                                bool prune, std::size_t set, Leading& lead) {
+  double fourth = lead.fourth();
+  auto visit = [&](PlaceId i, double& best) FABMAP_INLINE_CALLBACK {
+    const double p = partial[i];
+    const std::uint32_t g = group != nullptr ? group[i] : 0;
+    best = std::max(best, p + sums[g]);
+    const double bound = p + fullSums[g];
+    if (bound > fourth && prune) [[unlikely]] {
+      lead.offer(bound, set, i);
+      fourth = lead.fourth();
+    }
+  };
+  double b0 = -std::numeric_limits<double>::infinity(), b1 = b0, b2 = b0, b3 = b0;
+  std::size_t a = 0;
+  for (; a + 4 <= n; a += 4) {
+    visit(placeAt(a), b0);
+    visit(placeAt(a + 1), b1);
+    visit(placeAt(a + 2), b2);
+    visit(placeAt(a + 3), b3);
+  }
+  for (; a < n; ++a) visit(placeAt(a), b0);
+  lead.best = std::max(lead.best, std::max(std::max(b0, b1), std::max(b2, b3)));
+}
+
+// The leader pass over places [from, to) of a set still implicit, and over a set's list. Out of
+// line over raw pointers and locals, as the drop pass.
+[[gnu::noinline]] void leadingOfRange(PlaceId from, PlaceId to, const double* partial,
+                                      const std::uint32_t* group, const double* sums,
+                                      const double* fullSums, bool prune, std::size_t set,
+                                      Leading& lead) {
+  visitLeading([from](std::size_t a) { return static_cast<PlaceId>(from + a); }, to - from, partial,
+               group, sums, fullSums, prune, set, lead);
+}
+
+[[gnu::noinline]] void leadingOfList(const PlaceId* list, std::size_t n, const double* partial,
+                                     const std::uint32_t* group, const double* sums,
+                                     const double* fullSums, bool prune, std::size_t set,
+                                     Leading& lead) {
+  visitLeading([list](std::size_t a) { return list[a]; }, n, partial, group, sums, fullSums, prune,
+               set, lead);
 }
 
 // The hypotheses of a set still implicit, made explicit: alive flags for its k places (0 from
@@ -156,20 +244,22 @@ template <typename States>
   return listed;
 }
 
-// The likelihoods of a set whose every hypothesis survived (no drop pass listed them): ln p(Z | L)
-// = partial + its group's full sum - prior where the prior is finite, else -inf, for its k places
-// (those from `priors` on are no hypotheses). One pass that writes each value once (an assign
-// first would fill the million values it then overwrites).
-[[gnu::noinline]] void impliedLogLikelihoods(const double* partial, const std::uint32_t* group,
-                                             const double* fullSums, const double* prior,
-                                             std::size_t priors, std::size_t k,
-                                             std::vector<double>& out) {
+// The likelihoods of places [from, to) of a set whose every hypothesis survived (no drop pass
+// listed them), appended to `out` (which holds those before `from`): ln p(Z | L) = partial + its
+// group's full sum - prior where the prior is finite, else -inf; from `priors` on no place is a
+// hypothesis. Called for each tile of the race's last walk just after its postings, while its
+// sums are in cache, and each value is written once (an assign first would fill the million
+// values it then overwrites).
+[[gnu::noinline]] void appendImpliedLogLikelihoods(const double* partial,
+                                                   const std::uint32_t* group,
+                                                   const double* fullSums, const double* prior,
+                                                   std::size_t priors, std::size_t from,
+                                                   std::size_t to, std::vector<double>& out) {
   const double inf = std::numeric_limits<double>::infinity();
-  out.clear();
-  out.reserve(k);
-  for (std::size_t i = 0; i < priors; ++i)
+  const std::size_t last = std::min(to, priors);
+  for (std::size_t i = from; i < last; ++i)
     out.push_back(prior[i] > -inf ? partial[i] + fullSums[group[i]] - prior[i] : -inf);
-  out.resize(k, -inf);
+  if (to > out.size()) out.resize(to, -inf);
 }
 
 // What one check's drop pass did to one set: hypotheses kept (moved to the front of the list),
@@ -536,19 +626,19 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     // reloaded (and the list's end re-read for a push_back) for every place.
     const std::uint32_t* const observations = index.observationCounts().data();
     const double* const prior = sets[s].logPrior.data();
-    const double* const correction = index.placeCorrections().data();
     const std::size_t priors = std::min(sets[s].logPrior.size(), k);
-    double* const partial = st.partial.data();
     std::uint32_t* const group = st.group.data();
     if (!oneGroup)
       for (PlaceId i = 0; i < k; ++i)
         group[i] = static_cast<std::uint32_t>(groupOf(observations[i]));
     st.listed = false;
     st.priors = priors;
-    st.count = startPartials(prior, correction, priors, partial);
+    // The sums start in the first walk, tile by tile (startPartials), which also counts the
+    // hypotheses; until then the count is the caller's, or one pass over the priors.
+    st.count =
+        sets[s].hypotheses ? std::min(*sets[s].hypotheses, priors) : countHypotheses(prior, priors);
     aliveTotal += st.count;
   }
-  result.statistics.hypotheses = aliveTotal;
   result.statistics.activeWords = nA;
   // A set whose hypotheses are still implicit (no drop pass yet), listed.
   auto listAlive = [&](std::size_t s) {
@@ -642,6 +732,17 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   constexpr PlaceId kTile = 1 << 15, kMinThreadTile = 1 << 12;
   const unsigned threads = pool_ != nullptr ? pool_->threads() : 1;
   std::vector<PostingsList::Cursor> cursors;
+  // A set no drop pass listed keeps every hypothesis (a race given up on at its first check:
+  // an unseen place). It is listed only to finish its survivors or to hand them on; else its
+  // likelihoods are written by its last walk (`written`), or in one pass over its places after.
+  auto handsOnList = [&](std::size_t s, std::size_t survivors) {
+    return options_.survivorListShare > 0.0 &&
+           static_cast<double>(survivors) <=
+               options_.survivorListShare * static_cast<double>(sets[s].index->size());
+  };
+  std::vector<std::uint8_t> written(sets.size(), 0);
+  std::vector<Leading> setLeading(sets.size());  // a check's leader pass over each implicit set
+  bool walkedBefore = false;
   for (std::size_t k = 0; k < nA;) {
     // The batch [k, end): where the word-by-word race would check or finish next.
     std::size_t end = k;
@@ -676,14 +777,30 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     walked += static_cast<double>(batchWork);
     for (std::size_t j = k; j < end; ++j)
       for (std::size_t g = 0; g < nG; ++g) groupSum[g] += without[j * nG + g];
+    // What the walk does besides its postings, tile by tile while a tile's sums are in cache
+    // (each a pass of its own over a million places' sums otherwise): the first walk starts
+    // the sums and counts the hypotheses; a walk that a check follows makes the check's leader
+    // pass over a set still implicit; the last walk of a set that no drop pass listed writes
+    // its likelihoods.
+    const bool firstWalk = !walkedBefore;
+    walkedBefore = true;
+    const bool checkAfter = !finish && end < nA;
+    const bool lastWalk = !finish && end == nA;
+    for (auto& lead : setLeading) lead = Leading{};
     for (std::size_t s = 0; s < sets.size(); ++s) {
       const PlaceIndex& index = *sets[s].index;
       SetState& st = state[s];
-      if (st.count == 0) continue;
+      if (st.count == 0 && !firstWalk) continue;
       const std::uint32_t* const observations = index.observationCounts().data();
       const std::uint8_t* const alive = st.alive.data();
       double* const partial = st.partial.data();
+      const double* const prior = sets[s].logPrior.data();
+      const double* const correction = index.placeCorrections().data();
+      const std::uint32_t* const group = st.group.data();
+      const std::uint32_t* const leadGroup = nG > 1 ? group : nullptr;
+      const std::size_t priors = st.priors;
       const PlaceId count = static_cast<PlaceId>(index.size());
+      const bool leadHere = checkAfter && !st.listed;
       // Walks the batch's words from `cursors` (one per word of the batch) up to the place
       // tileEnd, leaving them there. A place's sum is only ever touched by its own tile.
       // Until the first drop every place is walked without testing whether it is alive: a
@@ -716,37 +833,71 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
         }
       };
       const bool noneDropped = droppedTotal == 0;
-      auto walkTile = [&](PlaceId tileEnd, std::span<PostingsList::Cursor> cursors) {
+      // One tile [from, to): returns the hypotheses it started (the first walk), offers its
+      // places to `lead` (a leader pass here), appends its likelihoods to `out` (non-null).
+      auto walkTile = [&](PlaceId from, PlaceId to, std::span<PostingsList::Cursor> cursors,
+                          Leading* lead, std::vector<double>* out) {
+        const std::size_t last = std::min<std::size_t>(to, priors);
+        std::size_t started = 0;
+        if (firstWalk) started = startPartials(prior, correction, from, last, partial);
         if (noneDropped) {
-          walkWords(tileEnd, cursors, std::false_type{});
+          walkWords(to, cursors, std::false_type{});
         } else {
-          walkWords(tileEnd, cursors, std::true_type{});
+          walkWords(to, cursors, std::true_type{});
         }
+        if (lead != nullptr && from < last)
+          leadingOfRange(from, static_cast<PlaceId>(last), partial, leadGroup, groupSum.data(),
+                         fullGroupSum.data(), options_.prune, s, *lead);
+        if (out != nullptr)
+          appendImpliedLogLikelihoods(partial, group, fullGroupSum.data(), prior, priors, from, to,
+                                      *out);
+        return started;
       };
       // With several threads, and a batch with postings enough to pay for waking them (as
       // the exact pass decides), the tiles are shared out: about four per thread so that
       // they even out (fewer on a small map: a tile holds at least kMinThreadTile places),
       // each finding its start in every list. The sums are the same to the bit: each place
-      // still adds its words in race order.
+      // still adds its words in race order, and the tiles' leader passes are merged in order.
       const bool share = threads > 1 && batchWork >= kWorkWorthSharing;
       const PlaceId tile =
           share ? std::clamp<PlaceId>(count / (4 * threads) + 1, kMinThreadTile, kTile) : kTile;
       const std::size_t tiles = (static_cast<std::size_t>(count) + tile - 1) / tile;
+      std::size_t started = 0;
       if (share && tiles > 1) {
         ++result.statistics.sharedWalks;
+        std::vector<Leading> tileLeading(leadHere ? tiles : 0);
+        std::vector<std::size_t> tileStarted(tiles, 0);
         pool_->run(tiles, [&](std::size_t t) {
           const PlaceId from = static_cast<PlaceId>(t * tile);
           const auto to = static_cast<PlaceId>(std::min<std::size_t>(count, (t + 1) * tile));
           std::vector<PostingsList::Cursor> own(end - k);
           for (std::size_t j = k; j < end; ++j)
             own[j - k] = index.postings(active[j].word).cursorAt(from);
-          walkTile(to, own);
+          tileStarted[t] = walkTile(from, to, own, leadHere ? &tileLeading[t] : nullptr, nullptr);
         });
-        continue;
+        for (const Leading& lead : tileLeading) setLeading[s].merge(lead);
+        for (const std::size_t n : tileStarted) started += n;
+      } else {
+        // A set that no drop pass listed and that hands on no list: its likelihoods are
+        // written here (the survivors are all its hypotheses, the hint's count until counted).
+        std::vector<double>* out = nullptr;
+        if (lastWalk && !st.listed && !handsOnList(s, st.count)) {
+          out = &result.logLikelihood[s];
+          out->clear();
+          out->reserve(count);
+          written[s] = 1;
+        }
+        cursors.assign(end - k, PostingsList::Cursor{});
+        for (PlaceId from = 0; from < count; from += std::min(tile, count - from))
+          started += walkTile(from, from + std::min(tile, count - from), cursors,
+                              leadHere ? &setLeading[s] : nullptr, out);
       }
-      cursors.assign(end - k, PostingsList::Cursor{});
-      for (PlaceId from = 0; from < count; from += std::min(tile, count - from))
-        walkTile(from + std::min(tile, count - from), cursors);
+      if (firstWalk) st.count = started;
+    }
+    if (firstWalk) {
+      aliveTotal = 0;
+      for (const SetState& st : state) aliveTotal += st.count;
+      result.statistics.hypotheses = aliveTotal;
     }
     processed = end;
     k = end;
@@ -760,63 +911,27 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     const double epsilon = leaderCut ? options_.epsilon / 2.0 : options_.epsilon;
     const double delta = bailoutThreshold(options_.policy, epsilon, aliveTotal, suffixMax[end],
                                           suffixVariance[end], suffixRange2[end]);
-    double leader = -inf;
-    // The few best by their bound (partial plus every remaining word's largest gain, the same
-    // for all) are finished exactly: their best is a sure leader.
-    constexpr std::size_t kFinished = 4;
-    std::array<std::pair<double, std::pair<std::size_t, PlaceId>>, kFinished> top;
-    top.fill({-inf, {0, 0}});
+    // The leader pass: the best value, and the few best by their bound (partial plus every
+    // remaining word's largest gain, the same for all), finished exactly: their best is a sure
+    // leader. A set still implicit had its pass in the walk; a listed one's is over its list.
+    Leading lead;
     for (std::size_t s = 0; s < state.size(); ++s) {
-      // Locals and raw pointers: kept in registers (the loop is over every survivor).
       const SetState& st = state[s];
-      const double* const partial = st.partial.data();
-      // With one group every place's is 0: not read (a pass over a million places' groups).
-      const std::uint32_t* const group = nG > 1 ? st.group.data() : nullptr;
-      const double* const sums = groupSum.data();
-      const double* const fullSums = fullGroupSum.data();
-      double fourth = top.back().first;
-      const bool prune = options_.prune;
-      auto visit = [&](PlaceId i, double& best) FABMAP_INLINE_CALLBACK {
-        const double p = partial[i];
-        const std::uint32_t g = group != nullptr ? group[i] : 0;
-        best = std::max(best, p + sums[g]);
-        const double bound = p + fullSums[g];
-        if (bound > fourth && prune) [[unlikely]] {
-          top.back() = {bound, {s, i}};
-          for (std::size_t t = kFinished - 1; t > 0 && top[t].first > top[t - 1].first; --t)
-            std::swap(top[t], top[t - 1]);
-          fourth = top.back().first;
-        }
-      };
-      // Four maxima side by side, so that each max waits on the one four places back (the
-      // same maximum: max is exact); the places are still visited in order for the top four.
-      // A set still implicit visits every place below its priors: those that are not
-      // hypotheses have partial -inf, which neither leads nor enters the top four.
-      double b0 = -inf, b1 = -inf, b2 = -inf, b3 = -inf;
-      auto visitAll = [&](auto placeAt, std::size_t n) FABMAP_INLINE_CALLBACK {
-        std::size_t a = 0;
-        for (; a + 4 <= n; a += 4) {
-          visit(placeAt(a), b0);
-          visit(placeAt(a + 1), b1);
-          visit(placeAt(a + 2), b2);
-          visit(placeAt(a + 3), b3);
-        }
-        for (; a < n; ++a) visit(placeAt(a), b0);
-      };
-      if (st.listed) {
-        const PlaceId* const list = st.aliveList.data();
-        visitAll([list](std::size_t a) { return list[a]; }, st.count);
-      } else {
-        visitAll([](std::size_t a) { return static_cast<PlaceId>(a); }, st.priors);
+      if (!st.listed) {
+        lead.merge(setLeading[s]);
+        continue;
       }
-      const double best = std::max(std::max(b0, b1), std::max(b2, b3));
-      leader = std::max(leader, best);
+      leadingOfList(st.aliveList.data(), st.count, st.partial.data(),
+                    nG > 1 ? st.group.data() : nullptr, groupSum.data(), fullGroupSum.data(),
+                    options_.prune, s, lead);
     }
-    for (const auto& entry : top) {
-      if (entry.first == -inf) continue;
-      // Named, not bound: clang 14 cannot capture a structured binding in a lambda.
-      const std::size_t set = entry.second.first;
-      const PlaceId place = entry.second.second;
+    const double leader = lead.best;
+    constexpr std::size_t kFinished = Leading::kTop;
+    const auto& top = lead.top;
+    for (const Leading::Entry& entry : top) {
+      if (entry.bound == -inf) continue;
+      const std::size_t set = entry.set;
+      const PlaceId place = entry.place;
       const double score = finished(set, place, end) + fullGroupSum[state[set].group[place]];
       sureLeader = std::max(sureLeader, score);
       if (std::none_of(finishedSoFar.begin(), finishedSoFar.end(),
@@ -894,10 +1009,10 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
                          [&](const Finished& f) { return f.set == s && f.place == i; });
     };
     for (std::size_t t = 0; t < kFinished; ++t) {
-      const auto& [b, where] = top[t];
-      if (b == -inf || isHeld(where.first, where.second)) continue;
-      const double p = state[where.first].partial[where.second];
-      const std::uint32_t g = state[where.first].group[where.second];
+      const Leading::Entry& e = top[t];
+      if (e.bound == -inf || isHeld(e.set, e.place)) continue;
+      const double p = state[e.set].partial[e.place];
+      const std::uint32_t g = state[e.set].group[e.place];
       const double value = p + judgedSums[g];
       const double bound = p + fullGroupSum[g];
       if (value >= cut && !(bound < sureBelow)) continue;
@@ -963,14 +1078,6 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     if (keepsMost(static_cast<double>(droppedTotal))) givenUp = true;
   }
   result.statistics.gaveUp = givenUp;
-  // A set no drop pass listed keeps every hypothesis (a race given up on at its first check:
-  // an unseen place). It is listed only to finish its survivors or to hand them on; else its
-  // likelihoods are written in one pass over its places below.
-  auto handsOnList = [&](std::size_t s, std::size_t survivors) {
-    return options_.survivorListShare > 0.0 &&
-           static_cast<double>(survivors) <=
-               options_.survivorListShare * static_cast<double>(sets[s].index->size());
-  };
   for (std::size_t s = 0; s < state.size(); ++s)
     if (processed < nA || handsOnList(s, state[s].count)) listAlive(s);
 
@@ -992,8 +1099,12 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     SetState& st = state[s];
     auto& out = result.logLikelihood[s];
     if (!st.listed) {
-      impliedLogLikelihoods(st.partial.data(), st.group.data(), fullGroupSum.data(),
-                            sets[s].logPrior.data(), st.priors, index.size(), out);
+      if (!written[s]) {
+        out.clear();
+        out.reserve(index.size());
+        appendImpliedLogLikelihoods(st.partial.data(), st.group.data(), fullGroupSum.data(),
+                                    sets[s].logPrior.data(), st.priors, 0, index.size(), out);
+      }
       result.statistics.survivors += st.count;
       continue;
     }

@@ -430,7 +430,9 @@ bool LocationFilter::score(const Observation& z, const std::vector<double>& mapL
       // Each new-place hypothesis carries its share of p_new: the race is for the posterior.
       const std::vector<double> newLogPrior(
           newPlaces.size(), std::log(parameters_.pNew / static_cast<double>(newPlaces.size())));
-      const HypothesisSet sets[] = {{&places_, mapLogPrior}, {&newPlaces, newLogPrior}};
+      const HypothesisSet sets[] = {
+          {&places_, mapLogPrior, mapHypotheses},
+          {&newPlaces, newLogPrior, parameters_.pNew > 0.0 ? newPlaces.size() : 0}};
       SearchResult s = bailout_.search(activeWords(model_, z), sets, stored);
       r.logLikelihood = std::move(s.logLikelihood[0]);
       newLogLikelihood = std::move(s.logLikelihood[1]);

@@ -207,31 +207,33 @@ void PlaceIndex::logLikelihoods(std::span<const ActiveWord> active, std::vector<
     base.emplace_back(m, sum);
   }
   const auto n = static_cast<PlaceId>(counts_.size());
-  out.resize(n);
   std::size_t work = n;
   for (const auto& w : active) work += postings_[w.word].size();
   const unsigned threads = pool ? pool->threads() : 1;
   if (threads < 2 || work < kWorkWorthSharing || n < 2 * threads) {
-    logLikelihoodsOf(active, base, 0, n, out);
+    out.clear();
+    out.reserve(n);
+    logLikelihoodsOf(active, base, 0, n, out, true);
     return;
   }
+  out.resize(n);
   pool->run(threads, [&](std::size_t c) {
     const auto begin = static_cast<PlaceId>(static_cast<std::uint64_t>(n) * c / threads);
     const auto end = static_cast<PlaceId>(static_cast<std::uint64_t>(n) * (c + 1) / threads);
-    logLikelihoodsOf(active, base, begin, end, out);
+    logLikelihoodsOf(active, base, begin, end, out, false);
   });
 }
 
 void PlaceIndex::logLikelihoodsOf(std::span<const ActiveWord> active,
                                   const std::vector<std::pair<std::uint32_t, double>>& base,
-                                  PlaceId begin, PlaceId end, std::vector<double>& out) const {
+                                  PlaceId begin, PlaceId end, std::vector<double>& out,
+                                  bool append) const {
   auto baseOf = [&base](std::uint32_t m) {
     if (base.size() == 1) return base.front().second;
     return std::lower_bound(base.begin(), base.end(), m,
                             [](const auto& b, std::uint32_t key) { return b.first < key; })
         ->second;
   };
-  for (PlaceId i = begin; i < end; ++i) out[i] = baseOf(observations_[i]) + placeCorrection_[i];
 
   // Per active word, a correction for each place that saw the word. It depends on the
   // place's (m, n) only, and the word's histogram lists every (m, n) its places have: the
@@ -261,7 +263,8 @@ void PlaceIndex::logLikelihoodsOf(std::span<const ActiveWord> active,
     if (begin > 0) cursors[k] = postings_[w.word].cursorAt(begin);
   }
   firstCorrection[active.size()] = static_cast<std::uint32_t>(corrections.size());
-  double* const sums = out.data();
+  assert(!append || (out.size() == begin && out.capacity() >= end));
+  double* const sums = out.data();  // stable: `out` has room for every place up to `end`
   const std::uint32_t* const observations = observations_.data();
   // A large map is walked in tiles of places, every word's postings in a tile before the next
   // tile: the sums and m of a tile's places stay in cache instead of being fetched from memory
@@ -269,6 +272,15 @@ void PlaceIndex::logLikelihoodsOf(std::span<const ActiveWord> active,
   constexpr PlaceId kTile = 1 << 15;
   for (PlaceId tile = begin; tile < end; tile = tile + std::min(kTile, end - tile)) {
     const PlaceId tileEnd = tile + std::min(kTile, end - tile);
+    // Each tile's sums start just before its walk, so that they are written while in cache
+    // (a pass of their own wrote a million of them to memory and read them back).
+    if (append) {
+      for (PlaceId i = tile; i < tileEnd; ++i)
+        out.push_back(baseOf(observations[i]) + placeCorrection_[i]);
+    } else {
+      for (PlaceId i = tile; i < tileEnd; ++i)
+        sums[i] = baseOf(observations[i]) + placeCorrection_[i];
+    }
     for (std::size_t k = 0; k < active.size(); ++k) {
       constexpr std::size_t kAhead = 4;
       if (k + kAhead < active.size())

@@ -125,6 +125,11 @@ struct BailoutOptions {
 struct HypothesisSet {
   const PlaceIndex* index;
   std::span<const double> logPrior;
+  // How many of the first min(logPrior.size(), index->size()) priors are finite, where the caller
+  // knows it (the filter counts them as it makes the prior): the race then plans its first check
+  // from it instead of a pass over the priors, and counts them itself while its first words are
+  // walked. Only the race's schedule depends on it, never a likelihood it returns.
+  std::optional<std::size_t> hypotheses = std::nullopt;
 };
 
 struct SearchStatistics {

@@ -117,10 +117,12 @@ class PlaceIndex {
   // The per-place arrays and the observation group of a place whose postings are in.
   void appendPerPlace(const PlaceModel& place);
   void changeBin(WordId q, std::uint32_t m, std::uint32_t n, int delta);
-  // The pass over places [begin, end), given the per-m bases.
+  // The pass over places [begin, end), given the per-m bases. `append`: `out` holds the places
+  // before `begin` and has room for those up to `end`, which are appended tile by tile (one
+  // write each; a resize first would zero a million values in memory). Else `out` holds them all.
   void logLikelihoodsOf(std::span<const ActiveWord> active,
                         const std::vector<std::pair<std::uint32_t, double>>& base, PlaceId begin,
-                        PlaceId end, std::vector<double>& out) const;
+                        PlaceId end, std::vector<double>& out, bool append) const;
 
   const ObservationModel& model_;
   std::vector<PackedCounts> counts_;         // per place: its word counts
