@@ -502,7 +502,7 @@ std::size_t inexactSurvivors(const std::vector<double>& race, const std::vector<
 }
 
 TEST(Bailout, ImplicitHypothesesGiveTheExactSumsAndLeaveOutTheOthers) {
-  RandomMap world(31, 40000);
+  RandomMap world(31, 70000);
   auto& [rng, tree, map, model] = world;
   const double inf = std::numeric_limits<double>::infinity();
   std::size_t gaveUpEarly = 0;
@@ -510,13 +510,13 @@ TEST(Bailout, ImplicitHypothesesGiveTheExactSumsAndLeaveOutTheOthers) {
     PlaceIndex index(model);
     for (const auto& z : map) index.add(placeFromObservation(z));
     if (groups == 1)
-      for (PlaceId i = 3; i < 40000; i += 101) {
+      for (PlaceId i = 3; i < 70000; i += 101) {
         index.addObservation(i, map[(i + 11) % map.size()]);
         if (i % 2 == 0) index.addObservation(i, map[(i + 5) % map.size()]);
       }
     // The last 500 places have no prior at all; 2,000 around a tile boundary a -inf one.
-    std::vector<double> prior(index.size() - 500, std::log(1.0 / 39500.0));
-    for (PlaceId i = 31768; i < 33768; ++i) prior[i] = -inf;
+    std::vector<double> prior(index.size() - 500, std::log(1.0 / 69500.0));
+    for (PlaceId i = 64536; i < 66536; ++i) prior[i] = -inf;
     std::size_t hypotheses = 0;
     for (double p : prior) hypotheses += p > -inf;
     // The count of hypotheses the caller may give only plans the race's first check: none (the
@@ -536,7 +536,7 @@ TEST(Bailout, ImplicitHypothesesGiveTheExactSumsAndLeaveOutTheOthers) {
         // Revisits of places that are hypotheses; unseen places sampled afresh.
         PlaceId j = 0;
         do {
-          j = std::uniform_int_distribution<PlaceId>(0, 39499)(rng);
+          j = std::uniform_int_distribution<PlaceId>(0, 69499)(rng);
         } while (!(prior[j] > -inf));
         const Observation z = revisit ? map[j] : sampleObservations(tree, 1, rng)[0];
         const auto active = activeWords(model, z);
@@ -712,14 +712,14 @@ TEST(Bailout, ItsLogOddsNeverExceedTheExactOnes) {
   EXPECT_GT(bounding, queries / 4) << "the bound on the discarded mass must matter in some";
 }
 
-// A map larger than a tile of the race's walk (32,768 places): each batch of words is walked
+// A map larger than a tile of the race's walk (65,536 places): each batch of words is walked
 // tile by tile, every word's cursor carried from one tile to the next.
 TEST(Bailout, AMapOfSeveralTilesEqualsTheFullCalculation) {
   std::mt19937_64 rng(11);
   const std::uint32_t v = 2000;
   const ChowLiuTree tree = randomChowLiuTree(v, rng, optionsForWordsPerObservation(v, 80));
   const auto training = sampleObservations(tree, 200, rng);
-  const auto map = sampleObservations(tree, 40000, rng);
+  const auto map = sampleObservations(tree, 70000, rng);
   const ObservationModel model(tree, DetectorModel{0.39, 0.0}, PlacePrior::Marginal);
   FilterParameters full, wide, tight;
   wide.method = tight.method = LikelihoodMethod::Bailout;

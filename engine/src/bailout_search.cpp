@@ -728,8 +728,9 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   // The words up to the next check are walked together, a tile of places at a time (every
   // word's postings in a tile before the next tile): a large map's per-place sums then stay
   // in cache instead of being fetched once per posting. Each place still sums its words in
-  // race order, so the result is the same as walking word by word.
-  constexpr PlaceId kTile = 1 << 15, kMinThreadTile = 1 << 12;
+  // race order, so the result is the same as walking word by word. The tile is the exact pass's
+  // (PlaceIndex::logLikelihoodsOf).
+  constexpr PlaceId kTile = 1 << 16, kMinThreadTile = 1 << 12;
   const unsigned threads = pool_ != nullptr ? pool_->threads() : 1;
   std::vector<PostingsList::Cursor> cursors;
   // A set no drop pass listed keeps every hypothesis (a race given up on at its first check:

@@ -268,8 +268,10 @@ void PlaceIndex::logLikelihoodsOf(std::span<const ActiveWord> active,
   const std::uint32_t* const observations = observations_.data();
   // A large map is walked in tiles of places, every word's postings in a tile before the next
   // tile: the sums and m of a tile's places stay in cache instead of being fetched from memory
-  // once per posting. Each place still sums its words in the same order.
-  constexpr PlaceId kTile = 1 << 15;
+  // once per posting. Each place still sums its words in the same order. 65,536 places (512 KB
+  // of sums, half this machine's L2) walked a million places 5% faster than 32,768 or 131,072
+  // (bench, one run each: docs/BENCHMARKS.md).
+  constexpr PlaceId kTile = 1 << 16;
   for (PlaceId tile = begin; tile < end; tile = tile + std::min(kTile, end - tile)) {
     const PlaceId tileEnd = tile + std::min(kTile, end - tile);
     // Each tile's sums start just before its walk, so that they are written while in cache
