@@ -19,49 +19,73 @@
 namespace fabmap {
 namespace {
 
-// Sums of independent symmetric variables: X_q = +-r_q with probability p_q / 2 each,
-// else 0. Returns the empirical P(S >= delta) for each delta.
-std::vector<double> monteCarloTail(const std::vector<double>& r, const std::vector<double>& p,
-                                   const std::vector<double>& deltas, int trials,
-                                   std::uint64_t seed) {
-  std::mt19937_64 rng(seed);
-  std::uniform_real_distribution<double> unit(0, 1);
-  std::vector<double> hits(deltas.size(), 0);
+// The terms of a random sum: n ranges r_q in [0.1, 3) and probabilities p_q in [pLo, pHi), drawn
+// a range then a probability per term.
+struct RandomTerms {
+  std::vector<double> r, p;
+};
+RandomTerms drawTerms(std::mt19937_64& rng, int n, double pLo, double pHi) {
+  std::uniform_real_distribution<double> range(0.1, 3.0), prob(pLo, pHi);
+  RandomTerms t{std::vector<double>(n), std::vector<double>(n)};
+  for (int q = 0; q < n; ++q) {
+    t.r[q] = range(rng);
+    t.p[q] = prob(rng);
+  }
+  return t;
+}
+
+// The empirical P(S >= delta) for each delta, over `trials` sums S = sum(draw, unit) drawn with
+// a generator seeded `seed` and a uniform on [0, 1).
+template <typename Sum>
+std::vector<double> monteCarloTail(const std::vector<double>& deltas, int trials,
+                                   std::uint64_t seed, Sum sum) {
+  std::mt19937_64 draw(seed);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  std::vector<double> hits(deltas.size(), 0.0);
   for (int t = 0; t < trials; ++t) {
-    double s = 0;
-    for (std::size_t q = 0; q < r.size(); ++q) {
-      const double u = unit(rng);
-      if (u < p[q] / 2)
-        s += r[q];
-      else if (u < p[q])
-        s -= r[q];
-    }
+    const double s = sum(draw, unit);
     for (std::size_t d = 0; d < deltas.size(); ++d) hits[d] += s >= deltas[d];
   }
   for (auto& h : hits) h /= trials;
   return hits;
 }
 
+// Three standard errors of an empirical probability from `trials` draws, the slack a bound is
+// allowed over it.
+double monteCarloSlack(double empirical, int trials) {
+  return 3 * std::sqrt(empirical * (1 - empirical) / trials) + 1e-6;
+}
+
+// Sums of independent symmetric variables: X_q = +-r_q with probability p_q / 2 each, else 0.
 TEST(ConcentrationBounds, HoldAgainstMonteCarlo) {
   std::mt19937_64 rng(1);
-  std::uniform_real_distribution<double> range(0.1, 3.0), prob(0.01, 0.5);
   for (int world = 0; world < 4; ++world) {
     const int n = 50 + 150 * world;
-    std::vector<double> r(n), p(n);
+    // Named, not bound: clang 14 cannot capture a structured binding in a lambda.
+    const RandomTerms terms = drawTerms(rng, n, 0.01, 0.5);
+    const std::vector<double>&r = terms.r, &p = terms.p;
     double maxAbs = 0, variance = 0, range2 = 0;
     for (int q = 0; q < n; ++q) {
-      r[q] = range(rng);
-      p[q] = prob(rng);
       maxAbs = std::max(maxAbs, r[q]);
       variance += p[q] * r[q] * r[q];
       range2 += r[q] * r[q];
     }
     const double sd = std::sqrt(variance);
     const std::vector<double> deltas = {0.5 * sd, sd, 2 * sd, 3 * sd, 4 * sd};
-    const auto empirical = monteCarloTail(r, p, deltas, 200000, 7 + world);
+    constexpr int kTrials = 200000;
+    const auto empirical = monteCarloTail(deltas, kTrials, 7 + world, [&](auto& draw, auto& unit) {
+      double s = 0;
+      for (int q = 0; q < n; ++q) {
+        const double u = unit(draw);
+        if (u < p[q] / 2)
+          s += r[q];
+        else if (u < p[q])
+          s -= r[q];
+      }
+      return s;
+    });
     for (std::size_t d = 0; d < deltas.size(); ++d) {
-      // Three standard errors of slack for the Monte Carlo estimate.
-      const double slack = 3 * std::sqrt(empirical[d] * (1 - empirical[d]) / 200000) + 1e-6;
+      const double slack = monteCarloSlack(empirical[d], kTrials);
       EXPECT_LE(empirical[d], bennettTailBound(deltas[d], maxAbs, variance) + slack)
           << "world " << world << " delta " << deltas[d];
       EXPECT_LE(empirical[d], hoeffdingTailBound(deltas[d], range2) + slack);
@@ -105,32 +129,26 @@ TEST(ConcentrationBounds, ThresholdInvertsTheBound) {
 // p_q (1 - p_q) r_q^2. Against Monte Carlo.
 TEST(ConcentrationBounds, TheOneSidedBoundHoldsForSkewedSums) {
   std::mt19937_64 rng(5);
-  std::uniform_real_distribution<double> range(0.1, 3.0), prob(0.01, 0.3);
   for (int world = 0; world < 4; ++world) {
     const int n = 40 + 120 * world;
-    std::vector<double> r(n), p(n);
+    const RandomTerms terms = drawTerms(rng, n, 0.01, 0.3);
+    const std::vector<double>&r = terms.r, &p = terms.p;
     double maxUp = 0, variance = 0;
     for (int q = 0; q < n; ++q) {
-      r[q] = range(rng);
-      p[q] = prob(rng);
       maxUp = std::max(maxUp, r[q] * (1 - p[q]));
       variance += p[q] * (1 - p[q]) * r[q] * r[q];
     }
     const double sd = std::sqrt(variance);
     const std::vector<double> deltas = {0.5 * sd, sd, 2 * sd, 3 * sd, 4 * sd};
     constexpr int kTrials = 200000;
-    std::vector<double> hits(deltas.size(), 0.0);
-    std::mt19937_64 draw(11 + world);
-    std::uniform_real_distribution<double> unit(0.0, 1.0);
-    for (int t = 0; t < kTrials; ++t) {
-      double sum = 0;
-      for (int q = 0; q < n; ++q) sum += r[q] * ((unit(draw) < p[q] ? 1.0 : 0.0) - p[q]);
-      for (std::size_t d = 0; d < deltas.size(); ++d) hits[d] += sum >= deltas[d];
-    }
+    const auto empirical = monteCarloTail(deltas, kTrials, 11 + world, [&](auto& draw, auto& unit) {
+      double s = 0;
+      for (int q = 0; q < n; ++q) s += r[q] * ((unit(draw) < p[q] ? 1.0 : 0.0) - p[q]);
+      return s;
+    });
     for (std::size_t d = 0; d < deltas.size(); ++d) {
-      const double empirical = hits[d] / kTrials;
-      const double slack = 3 * std::sqrt(empirical * (1 - empirical) / kTrials) + 1e-6;
-      EXPECT_LE(empirical, oneSidedBennettTailBound(deltas[d], maxUp, variance) + slack)
+      EXPECT_LE(empirical[d], oneSidedBennettTailBound(deltas[d], maxUp, variance) +
+                                  monteCarloSlack(empirical[d], kTrials))
           << "world " << world << " delta " << deltas[d];
     }
   }

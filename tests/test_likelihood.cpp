@@ -370,21 +370,25 @@ TEST(Exponentials, AreWithinAnUlpOfTheExactValueAndAgreeWithoutAvx2) {
   std::vector<double> zero = {0.0};
   exponentials(zero);
   EXPECT_EQ(zero[0], 1.0);
-  // Outside: std::exp's own values, at any position in a block.
+  // Outside: std::exp's own values, at any position in a block, and in a tail of each length
+  // after the last whole vector (the last value always outside).
   const double inf = std::numeric_limits<double>::infinity();
   std::vector<double> outside = {-708.5, -720.0, -745.0, -745.1, -745.2, -746.0, -800.0,
                                  -inf,   709.5,  709.78, 710.0,  1e6,    inf};
-  std::vector<double> mixed;
-  for (int i = 0; i < 600; ++i) mixed.push_back(i % 7 == 0 ? outside[i % outside.size()] : -1.5);
-  std::vector<double> got = mixed;
-  exponentials(got);
-  for (std::size_t i = 0; i < mixed.size(); ++i) {
-    if (mixed[i] == -1.5) {
-      EXPECT_LE(ulpsBetween(got[i], std::exp(-1.5)), 1);
-    } else {
-      EXPECT_EQ(std::bit_cast<std::uint64_t>(got[i]),
-                std::bit_cast<std::uint64_t>(std::exp(mixed[i])))
-          << "x = " << mixed[i];
+  for (std::size_t n = 600; n < 608; ++n) {
+    std::vector<double> mixed;
+    for (std::size_t i = 0; i < n; ++i)
+      mixed.push_back(i % 7 == 0 || i + 1 == n ? outside[(i + n) % outside.size()] : -1.5);
+    std::vector<double> got = mixed;
+    exponentials(got);
+    for (std::size_t i = 0; i < mixed.size(); ++i) {
+      if (mixed[i] == -1.5) {
+        EXPECT_LE(ulpsBetween(got[i], std::exp(-1.5)), 1);
+      } else {
+        EXPECT_EQ(std::bit_cast<std::uint64_t>(got[i]),
+                  std::bit_cast<std::uint64_t>(std::exp(mixed[i])))
+            << "x = " << mixed[i] << " at " << i << " of " << n;
+      }
     }
   }
   std::vector<double> nan = {std::numeric_limits<double>::quiet_NaN(), -2.0};
