@@ -539,14 +539,15 @@ TEST(Bailout, ImplicitHypothesesGiveTheExactSumsAndLeaveOutTheOthers) {
     for (double p : prior) hypotheses += p > -inf;
     // The count of hypotheses the caller may give only plans the race's first check: none (the
     // race counts them first), the true one, or wrong ones (the race counts them as it walks).
-    const std::optional<std::size_t> hints[] = {std::nullopt, hypotheses, 0, 3 * hypotheses};
+    const std::optional<std::size_t> hints[] = {std::nullopt, hypotheses, 0, hypotheses / 3};
     for (int variant = 0; variant < 5; ++variant) {
       BailoutOptions o;
       o.alwaysRace = true;
       if (variant == 1) o.margin = 0.0;  // few survive: finished from their own word lists
       const HypothesisSet sets[] = {{&index, prior, hints[variant < 2 ? 0 : variant - 1]}};
-      // A wrong count puts the first check elsewhere: with none (a check after the first word)
-      // a revisit's check keeps most and gives up. Its sums must still be exact.
+      // A wrong count moves the first check: with 0 the race finishes every hypothesis from its
+      // own words after the first word (none is dropped), with a third of the true count it
+      // checks sooner and may keep most. The sums must still be exact.
       const bool plannedWell = variant < 3;
       BailoutSearch race(model, o);
       for (int t = 0; t < 8; ++t) {
@@ -602,6 +603,43 @@ TEST(Bailout, ImplicitHypothesesGiveTheExactSumsAndLeaveOutTheOthers) {
     }
   }
   EXPECT_GT(gaveUpEarly, 0u) << "no unseen place gave up before dropping: a path left untested";
+}
+
+// With no active word (an empty observation) the race has no walk: its sums still start from
+// this query's priors, not the last query's scratch, and are the exact ones.
+TEST(Bailout, AnObservationWithNoActiveWordGivesTheExactSums) {
+  RandomMap world(37, 3000);
+  auto& [rng, tree, map, model] = world;
+  PlaceIndex index(model);
+  for (const auto& z : map) index.add(placeFromObservation(z));
+  const double inf = std::numeric_limits<double>::infinity();
+  std::vector<double> prior(index.size(), std::log(1.0 / 3000.0));
+  for (PlaceId i = 0; i < 3000; i += 7) prior[i] = -inf;
+  std::size_t hypotheses = 0;
+  for (double p : prior) hypotheses += p > -inf;
+  BailoutOptions o;
+  o.alwaysRace = true;
+  BailoutSearch race(model, o);
+  const std::optional<std::size_t> hints[] = {std::nullopt, hypotheses};
+  for (const std::optional<std::size_t>& hint : hints) {
+    const HypothesisSet sets[] = {{&index, prior, hint}};
+    race.search(activeWords(model, map[5]), sets);  // leaves its sums in the race's scratch
+    const std::vector<ActiveWord> none;
+    std::vector<double> exact;
+    index.logLikelihoods(none, exact, nullptr);
+    const SearchResult r = race.search(none, sets);
+    ASSERT_TRUE(r.statistics.raced);
+    EXPECT_EQ(r.statistics.hypotheses, hypotheses);
+    EXPECT_EQ(r.statistics.survivors, hypotheses);
+    ASSERT_EQ(r.logLikelihood[0].size(), index.size());
+    for (PlaceId i = 0; i < index.size(); ++i) {
+      if (prior[i] > -inf) {
+        EXPECT_NEAR(r.logLikelihood[0][i], exact[i], 1e-9 * std::abs(exact[i])) << i;
+      } else {
+        EXPECT_EQ(r.logLikelihood[0][i], -inf) << i;
+      }
+    }
+  }
 }
 
 // The exact-leader cut against places that look like the leader: revisits of a place the map

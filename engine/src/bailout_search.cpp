@@ -634,11 +634,18 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     st.listed = false;
     st.priors = priors;
     // The sums start in the first walk, tile by tile (startPartials), which also counts the
-    // hypotheses; until then the count is the caller's, or one pass over the priors.
-    st.count =
-        sets[s].hypotheses ? std::min(*sets[s].hypotheses, priors) : countHypotheses(prior, priors);
+    // hypotheses; until then the count is the caller's, or one pass over the priors. With no
+    // active word there is no walk: they start here.
+    if (nA == 0) {
+      st.count =
+          startPartials(prior, index.placeCorrections().data(), 0, priors, st.partial.data());
+    } else {
+      st.count = sets[s].hypotheses ? std::min(*sets[s].hypotheses, priors)
+                                    : countHypotheses(prior, priors);
+    }
     aliveTotal += st.count;
   }
+  if (nA == 0) result.statistics.hypotheses = aliveTotal;
   result.statistics.activeWords = nA;
   // A set whose hypotheses are still implicit (no drop pass yet), listed.
   auto listAlive = [&](std::size_t s) {

@@ -128,7 +128,9 @@ struct HypothesisSet {
   // How many of the first min(logPrior.size(), index->size()) priors are finite, where the caller
   // knows it (the filter counts them as it makes the prior): the race then plans its first check
   // from it instead of a pass over the priors, and counts them itself while its first words are
-  // walked. Only the race's schedule depends on it, never a likelihood it returns.
+  // walked. Only the race's schedule depends on it (and so which places it drops), never the
+  // value of a likelihood it returns; a wrong count costs time (0: every hypothesis finished from
+  // its own words after the first word).
   std::optional<std::size_t> hypotheses = std::nullopt;
 };
 
