@@ -73,6 +73,18 @@ void scaleSetting(const BenchOptions& o) {
       "| places | method | queries | median ms | p99 ms | speed-up vs dense | vs full | "
       "survivors | features/hyp. | bytes/place | best differs | max abs dP |\n");
   fmt::print("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+  // Per map size, the bail-out's queries by what its race did: went on (a clear leader: a
+  // revisit), gave up at its first check (none: an unseen place, which costs an exact pass), or
+  // did not race. The median of all mixes them, and with about half revisits and half unseen
+  // places it sits in the tail of one of them.
+  struct Kind {
+    Timed full, bail;
+  };
+  struct Kinds {
+    std::uint32_t places;
+    Kind kind[3];  // 0: the race went on, 1: it gave up, 2: no race (the exact path)
+  };
+  std::vector<Kinds> byKind;
   std::vector<LineSeries> series(3);
   series[0].label = "dense";
   series[1].label = "full (exact sparse)";
@@ -107,6 +119,8 @@ void scaleSetting(const BenchOptions& o) {
     Timed full, bail, dense, fullThreads, bailThreads;
     WorkerPool pool(o.threads);
     const bool threaded = pool.threads() > 1;
+    Kinds& kinds = byKind.emplace_back();
+    kinds.places = k;
     std::size_t differ = 0, threadsDiffer = 0;
     double maxDiff = 0, survivors = 0, features = 0, raced = 0, sure = 0, dropped = 0;
     for (std::size_t q = 0; q < world.queries.size() && q < o.queries; ++q) {
@@ -145,6 +159,9 @@ void scaleSetting(const BenchOptions& o) {
               rb.statistics.postingsWalked / std::max<double>(1.0, rb.statistics.postingsWork),
               rb.statistics.hypotheses, rb.statistics.checkedHypotheses, rb.statistics.postingsWork,
               rb.statistics.raced ? "" : ", exact", rb.statistics.gaveUp ? ", gave up" : "");
+        Kind& kind = kinds.kind[!rb.statistics.raced ? 2 : rb.statistics.gaveUp ? 1 : 0];
+        kind.bail.ms.push_back(bail.ms.back());
+        if (o.fullQueries) kind.full.ms.push_back(full.ms.back());
         fullBits = bitsOf(rf.posterior);
         bailBits = bitsOf(rb.posterior);
         survivors += rb.statistics.survivors;
@@ -201,6 +218,30 @@ void scaleSetting(const BenchOptions& o) {
     series[0].x.push_back(k), series[0].y.push_back(mDense);
     series[1].x.push_back(k), series[1].y.push_back(mFull);
     series[2].x.push_back(k), series[2].y.push_back(mBail);
+  }
+  fmt::print("\n");
+  fmt::print(
+      "Bail-out by kind of query (a race that gave up at its first check: no clear leader, an "
+      "unseen place):\n\n"
+      "| places | queries | kind | full median ms | bail-out median ms | bail-out p99 ms | vs full "
+      "|\n|---|---|---|---|---|---|---|\n");
+  const char* const kindNames[] = {"raced on (revisits)", "gave up (unseen places)",
+                                   "exact path (no race)"};
+  for (const Kinds& kinds : byKind) {
+    for (int g = 0; g < 3; ++g) {
+      const Kind& kind = kinds.kind[g];
+      if (kind.bail.ms.empty()) continue;
+      const double mBail = quantile(kind.bail.ms, 0.5);
+      const std::string mFull = kind.full.ms.empty()
+                                    ? std::string("-")
+                                    : fmt::format("{:.3f}", quantile(kind.full.ms, 0.5));
+      const std::string ratio = kind.full.ms.empty()
+                                    ? std::string("-")
+                                    : fmt::format("{:.2f}x", quantile(kind.full.ms, 0.5) / mBail);
+      fmt::print("| {} | {} | {} | {} | {:.3f} | {:.3f} | {} |\n", kinds.places,
+                 kind.bail.ms.size(), kindNames[g], mFull, mBail, quantile(kind.bail.ms, 0.99),
+                 ratio);
+    }
   }
   fmt::print("\n");
   if (!o.plot.empty()) {
