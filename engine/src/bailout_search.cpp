@@ -211,13 +211,57 @@ FABMAP_INLINE_CALLBACK inline void visitLeading(PlaceAt placeAt, std::size_t n,
 }
 
 // The leader pass over places [from, to) of a set still implicit, and over a set's list. Out of
-// line over raw pointers and locals, as the drop pass.
+// line over raw pointers and locals, as the drop pass. With one group (`group` null) the range's
+// pass is in vector arithmetic, four places at a time in two pairs: the same sums and the same
+// maxima (each lane's max is std::max's select), and a group of four any of whose bounds passes
+// the fourth is offered place by place, in order (scalar, every place was 0.7 ns at a million).
 [[gnu::noinline]] void leadingOfRange(PlaceId from, PlaceId to, const double* partial,
                                       const std::uint32_t* group, const double* sums,
                                       const double* fullSums, bool prune, std::size_t set,
                                       Leading& lead) {
-  visitLeading([from](std::size_t a) { return static_cast<PlaceId>(from + a); }, to - from, partial,
-               group, sums, fullSums, prune, set, lead);
+  if (group != nullptr) {
+    visitLeading([from](std::size_t a) { return static_cast<PlaceId>(from + a); }, to - from,
+                 partial, group, sums, fullSums, prune, set, lead);
+    return;
+  }
+  using Pair = double __attribute__((vector_size(16)));
+  const double inf = std::numeric_limits<double>::infinity();
+  const double sum0 = sums[0], fullSum0 = fullSums[0];
+  const Pair vSum = {sum0, sum0}, vFull = {fullSum0, fullSum0};
+  Pair best0 = {-inf, -inf}, best1 = best0;
+  double fourth = lead.fourth();
+  Pair vFourth = {fourth, fourth};
+  PlaceId i = from;
+  for (; i + 4 <= to; i += 4) {
+    Pair p0, p1;
+    std::memcpy(&p0, partial + i, sizeof p0);
+    std::memcpy(&p1, partial + i + 2, sizeof p1);
+    const Pair v0 = p0 + vSum, v1 = p1 + vSum;
+    best0 = best0 < v0 ? v0 : best0;
+    best1 = best1 < v1 ? v1 : best1;
+    if (!prune) continue;
+    const auto over = (p0 + vFull > vFourth) | (p1 + vFull > vFourth);
+    if ((over[0] | over[1]) != 0) [[unlikely]] {
+      for (PlaceId l = i; l < i + 4; ++l) {
+        const double bound = partial[l] + fullSum0;
+        if (bound > fourth) {
+          lead.offer(bound, set, l);
+          fourth = lead.fourth();
+        }
+      }
+      vFourth = Pair{fourth, fourth};
+    }
+  }
+  double best = std::max(std::max(best0[0], best0[1]), std::max(best1[0], best1[1]));
+  for (; i < to; ++i) {
+    best = std::max(best, partial[i] + sum0);
+    const double bound = partial[i] + fullSum0;
+    if (bound > fourth && prune) {
+      lead.offer(bound, set, i);
+      fourth = lead.fourth();
+    }
+  }
+  lead.best = std::max(lead.best, best);
 }
 
 [[gnu::noinline]] void leadingOfList(const PlaceId* list, std::size_t n, const double* partial,
