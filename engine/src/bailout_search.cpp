@@ -241,26 +241,17 @@ FABMAP_INLINE_CALLBACK inline void visitLeading(PlaceAt placeAt, std::size_t n,
     best1 = best1 < v1 ? v1 : best1;
     if (!prune) continue;
     const auto over = (p0 + vFull > vFourth) | (p1 + vFull > vFourth);
-    if ((over[0] | over[1]) != 0) [[unlikely]] {
-      for (PlaceId l = i; l < i + 4; ++l) {
-        const double bound = partial[l] + fullSum0;
-        if (bound > fourth) {
-          lead.offer(bound, set, l);
-          fourth = lead.fourth();
-        }
-      }
+    if ((over[0] | over[1]) != 0) [[unlikely]] {  // the four offered in order, as the scalar pass
+      visitLeading([i](std::size_t a) { return static_cast<PlaceId>(i + a); }, 4, partial, nullptr,
+                   sums, fullSums, prune, set, lead);
+      fourth = lead.fourth();
       vFourth = Pair{fourth, fourth};
     }
   }
-  double best = std::max(std::max(best0[0], best0[1]), std::max(best1[0], best1[1]));
-  for (; i < to; ++i) {
-    best = std::max(best, partial[i] + sum0);
-    const double bound = partial[i] + fullSum0;
-    if (bound > fourth && prune) {
-      lead.offer(bound, set, i);
-      fourth = lead.fourth();
-    }
-  }
+  const double best = std::max(std::max(best0[0], best0[1]), std::max(best1[0], best1[1]));
+  // The last places, as the scalar pass.
+  visitLeading([i](std::size_t a) { return static_cast<PlaceId>(i + a); }, to - i, partial, nullptr,
+               sums, fullSums, prune, set, lead);
   lead.best = std::max(lead.best, best);
 }
 
@@ -794,7 +785,6 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
   };
   std::vector<std::uint8_t> written(sets.size(), 0);
   std::vector<Leading> setLeading(sets.size());  // a check's leader pass over each implicit set
-  bool walkedBefore = false;
   for (std::size_t k = 0; k < nA;) {
     // The batch [k, end): where the word-by-word race would check or finish next.
     std::size_t end = k;
@@ -834,8 +824,7 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
     // the sums and counts the hypotheses; a walk that a check follows makes the check's leader
     // pass over a set still implicit; the last walk of a set that no drop pass listed writes
     // its likelihoods.
-    const bool firstWalk = !walkedBefore;
-    walkedBefore = true;
+    const bool firstWalk = k == 0;
     const bool checkAfter = !finish && end < nA;
     const bool lastWalk = !finish && end == nA;
     for (auto& lead : setLeading) lead = Leading{};
@@ -978,7 +967,6 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
                     options_.prune, s, lead);
     }
     const double leader = lead.best;
-    constexpr std::size_t kFinished = Leading::kTop;
     const auto& top = lead.top;
     for (const Leading::Entry& entry : top) {
       if (entry.bound == -inf) continue;
@@ -1060,16 +1048,18 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       return std::any_of(held.begin(), held.end(),
                          [&](const Finished& f) { return f.set == s && f.place == i; });
     };
-    for (std::size_t t = 0; t < kFinished; ++t) {
-      const Leading::Entry& e = top[t];
-      if (e.bound == -inf || isHeld(e.set, e.place)) continue;
-      const double p = state[e.set].partial[e.place];
-      const std::uint32_t g = state[e.set].group[e.place];
+    // The floor raised to place i's gap if the pass drops it.
+    const auto raiseFloorTo = [&](std::size_t s, PlaceId i) {
+      const double p = state[s].partial[i];
+      if (!(p > -inf) || isHeld(s, i)) return;
+      const std::uint32_t g = state[s].group[i];
       const double value = p + judgedSums[g];
       const double bound = p + fullGroupSum[g];
-      if (value >= cut && !(bound < sureBelow)) continue;
+      if (value >= cut && !(bound < sureBelow)) return;
       dropGaps.raiseFloor(dropGapOf(checkCut, value, bound));
-    }
+    };
+    for (const Leading::Entry& e : top)
+      if (e.bound > -inf) raiseFloorTo(e.set, e.place);
     // And an even spread of the hypotheses: when the best few are all held (places like the
     // leader), nothing else raised the floor, and the pass gathered every drop, the floor
     // rising as they came (a million of them at a million places: 5 to 13 ms instead of 1.7).
@@ -1079,15 +1069,8 @@ SearchResult BailoutSearch::search(const std::vector<ActiveWord>& activeIn,
       const SetState& st = state[s];
       const std::size_t n = st.listed ? st.count : st.priors;
       const std::size_t step = std::max<std::size_t>(1, n / kFloorSample);
-      for (std::size_t a = 0; a < n; a += step) {
-        const PlaceId i = st.listed ? st.aliveList[a] : static_cast<PlaceId>(a);
-        const double p = st.partial[i];
-        if (!(p > -inf) || isHeld(s, i)) continue;
-        const double value = p + judgedSums[st.group[i]];
-        const double bound = p + fullGroupSum[st.group[i]];
-        if (value >= cut && !(bound < sureBelow)) continue;
-        dropGaps.raiseFloor(dropGapOf(checkCut, value, bound));
-      }
+      for (std::size_t a = 0; a < n; a += step)
+        raiseFloorTo(s, st.listed ? st.aliveList[a] : static_cast<PlaceId>(a));
     }
     // Held places pass the drop pass with an infinite sum, restored after it.
     std::vector<double> heldPartial(held.size());
